@@ -1,0 +1,32 @@
+//! The command-line interface (`../shared/CLI.md` is the contract). Thin: every command
+//! parses its flags, validates them, and calls the library.
+
+use clap::{Parser, Subcommand};
+
+pub mod simulate;
+pub mod train;
+
+/// `standup`: learning to stand up (Morimoto & Doya, IROS 1998), as a population trainer.
+#[derive(Debug, Parser)]
+#[command(name = "standup", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The commands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the robot with no learning; CSV out.
+    Simulate(simulate::SimulateArgs),
+    /// Train one population of learners.
+    Train(train::TrainArgs),
+}
+
+/// Run a parsed command line.
+pub fn run(cli: Cli) -> crate::Result<()> {
+    match cli.command {
+        Command::Simulate(a) => simulate::run(&a),
+        Command::Train(a) => train::run(&a),
+    }
+}

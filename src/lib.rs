@@ -1,0 +1,27 @@
+//! `standup`: Morimoto & Doya (IROS 1998), "Reinforcement learning of dynamic motor
+//! sequence: learning to stand up", reproduced as a population trainer.
+//!
+//! Module map (the paper's parts, see `DESIGN.md`):
+//! - [`robot`]: the plant — Table 1 parameters, kinematics, equations of motion, contact,
+//!   PD servo, integrator; an f64 reference and the f32 batched form.
+//! - [`rng`]: counter-based randomness shared by every backend.
+//! - [`gsbf`]: Gaussian softmax basis function networks over flat buffers.
+//! - [`learner`]: continuous-time TD actor–critic.
+//! - [`task`]: what is rewarded (pendulum, plain, …).
+//! - [`population`]: population buffers and backends.
+//! - [`results`], [`report`]: run records and tables.
+//! - [`cli`]: the command-line interface (thin; every command calls the library).
+
+pub mod cli;
+pub mod error;
+pub mod feasibility;
+pub mod gsbf;
+pub mod learner;
+pub mod population;
+pub mod report;
+pub mod results;
+pub mod rng;
+pub mod robot;
+pub mod task;
+
+pub use error::{Error, Result};

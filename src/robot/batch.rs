@@ -1,0 +1,575 @@
+//! The f32 batched form of the plant: the equations of `reference.rs`, written over plain
+//! `Pod` structs so that population buffers hold them directly and `shaders/robot.wgsl` can
+//! mirror this file line by line (same names, same order of operations).
+//!
+//! Differences from the reference, all for speed and none in the equations: cos(φj − φk) and
+//! sin(φj − φk) come from the angle-sum identities on the three sin/cos pairs; the 5×5 system
+//! is solved by an unrolled Cholesky factorisation; contact anchors are stored as a value plus
+//! a bit in `touching` instead of an `Option`.
+//!
+//! ## Integrator (measured, `tests/robot_integrator.rs` and `benches/physics.rs`)
+//! RK4 at dt_sim = 1 ms is the default. Measured on the default model:
+//! * free flight with gravity, 2 s, f64: RK4 relative energy drift ~1e-11, semi-implicit Euler
+//!   ~1e-4 (energy oscillates with the step; it does not drift away, but is 7 orders worse);
+//! * seated start, settle and 2 s of a servo swing with contacts, f64, against RK4 at 0.1 ms:
+//!   RK4 1 ms angle error ~1e-6 rad, semi-implicit Euler 1 ms ~1e-2 rad;
+//! * cost: semi-implicit Euler is about 3.5× faster per sub-step (1 force evaluation vs 4).
+//!   The learners' reward depends on fast transients through contact, so accuracy wins; a
+//!   population that wants speed over accuracy can set `robot.integrator = "semi_implicit_euler"`.
+
+use super::params::{Integrator, RobotParams};
+use super::Switches;
+use bytemuck::{Pod, Zeroable};
+
+/// Number of contact points: heel, toe, knee, hip, head (bit order of the masks).
+pub const N_POINTS: usize = 5;
+/// Bit of each contact point in the `touching`/`touched`/`failure` masks.
+pub const HEEL: u32 = 1;
+pub const TOE: u32 = 2;
+pub const KNEE: u32 = 4;
+pub const HIP: u32 = 8;
+pub const HEAD: u32 = 16;
+
+/// Flag bits of [`Plant::flags`].
+pub const FLAG_GRAVITY: u32 = 1;
+pub const FLAG_CONTACT: u32 = 2;
+pub const FLAG_SERVO: u32 = 4;
+pub const FLAG_SEMI_IMPLICIT: u32 = 8;
+pub const FLAG_FAIL_ON_KNEE: u32 = 16;
+
+/// Per-learner plant constants (f32), derived once from [`RobotParams`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Plant {
+    pub len_s: f32,
+    pub len_h: f32,
+    pub len_t: f32,
+    pub half_width: f32,
+    pub total_mass: f32,
+    pub c_s: f32,
+    pub c_h: f32,
+    pub c_t: f32,
+    pub d_ss: f32,
+    pub d_hh: f32,
+    pub d_tt: f32,
+    pub d_sh: f32,
+    pub d_st: f32,
+    pub d_ht: f32,
+    pub gravity: f32,
+    pub dt_sim: f32,
+    pub hip_kp: f32,
+    pub knee_kp: f32,
+    pub hip_kd: f32,
+    pub knee_kd: f32,
+    pub hip_torque_max: f32,
+    pub knee_torque_max: f32,
+    pub hip_min: f32,
+    pub hip_max: f32,
+    pub knee_min: f32,
+    pub knee_max: f32,
+    pub stop_stiffness: f32,
+    pub stop_damping: f32,
+    pub contact_stiffness: f32,
+    pub contact_damping: f32,
+    pub friction_stiffness: f32,
+    pub friction_damping: f32,
+    pub friction: f32,
+    pub hip_lift_height: f32,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Per-learner robot state (f32).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct RobotState {
+    /// (x_f, y_f, φS, φH, φT).
+    pub q: [f32; 5],
+    /// Their rates.
+    pub qd: [f32; 5],
+    /// Tangential anchor x of each contact point (valid where its `touching` bit is set).
+    pub anchor: [f32; 5],
+    /// Points in contact after the last sub-step.
+    pub touching: u32,
+    /// Points that touched during any sub-step since the mask was last cleared.
+    pub touched: u32,
+    /// Contacts that count as a fall (SPEC §3.6), since the mask was last cleared.
+    pub failure: u32,
+    /// 1 once the hip has risen above `hip_lift_height` in this trial.
+    pub hip_lifted: u32,
+    /// Hip and knee servo torques of the last sub-step (N·m), for logs and tests.
+    pub tau: [f32; 2],
+    pub _pad: u32,
+}
+
+impl Plant {
+    /// Derive the f32 constants from the parameters (same formulas as `reference::Model`).
+    pub fn new(p: &RobotParams, sw: Switches) -> Self {
+        let m = super::reference::Model::new(p);
+        let mut flags = 0;
+        if sw.gravity {
+            flags |= FLAG_GRAVITY;
+        }
+        if sw.contact {
+            flags |= FLAG_CONTACT;
+        }
+        if sw.servo {
+            flags |= FLAG_SERVO;
+        }
+        if p.integrator == Integrator::SemiImplicitEuler {
+            flags |= FLAG_SEMI_IMPLICIT;
+        }
+        if p.fail_on_knee {
+            flags |= FLAG_FAIL_ON_KNEE;
+        }
+        Plant {
+            len_s: m.len[0] as f32,
+            len_h: m.len[1] as f32,
+            len_t: m.len[2] as f32,
+            half_width: (0.5 * p.link_width) as f32,
+            total_mass: m.total_mass as f32,
+            c_s: m.c[0] as f32,
+            c_h: m.c[1] as f32,
+            c_t: m.c[2] as f32,
+            d_ss: m.d[0][0] as f32,
+            d_hh: m.d[1][1] as f32,
+            d_tt: m.d[2][2] as f32,
+            d_sh: m.d[0][1] as f32,
+            d_st: m.d[0][2] as f32,
+            d_ht: m.d[1][2] as f32,
+            gravity: p.gravity as f32,
+            dt_sim: p.dt_sim as f32,
+            hip_kp: p.hip_kp as f32,
+            knee_kp: p.knee_kp as f32,
+            hip_kd: p.hip_kd as f32,
+            knee_kd: p.knee_kd as f32,
+            hip_torque_max: p.hip_torque_max as f32,
+            knee_torque_max: p.knee_torque_max as f32,
+            hip_min: p.hip_min as f32,
+            hip_max: p.hip_max as f32,
+            knee_min: p.knee_min as f32,
+            knee_max: p.knee_max as f32,
+            stop_stiffness: p.stop_stiffness as f32,
+            stop_damping: p.stop_damping as f32,
+            contact_stiffness: p.contact_stiffness as f32,
+            contact_damping: p.contact_damping as f32,
+            friction_stiffness: p.friction_stiffness as f32,
+            friction_damping: p.friction_damping as f32,
+            friction: p.friction as f32,
+            hip_lift_height: p.hip_lift_height as f32,
+            flags,
+            _pad: 0,
+        }
+    }
+}
+
+/// sin and cos of the three link angles.
+#[derive(Clone, Copy)]
+struct Trig {
+    s: [f32; 3],
+    c: [f32; 3],
+}
+
+impl Trig {
+    #[inline(always)]
+    fn of(q: &[f32; 5]) -> Trig {
+        let (s0, c0) = q[2].sin_cos();
+        let (s1, c1) = q[3].sin_cos();
+        let (s2, c2) = q[4].sin_cos();
+        Trig {
+            s: [s0, s1, s2],
+            c: [c0, c1, c2],
+        }
+    }
+}
+
+/// Position, velocity and the angular Jacobian columns of one contact point:
+/// ∂p/∂φj = (jx[j], jy[j]); ∂p/∂(x, y) is the identity.
+#[derive(Clone, Copy)]
+struct PointKin {
+    px: f32,
+    py: f32,
+    vx: f32,
+    vy: f32,
+    jx: [f32; 3],
+    jy: [f32; 3],
+}
+
+#[inline(always)]
+fn point_kinematics(pl: &Plant, q: &[f32; 5], qd: &[f32; 5], tr: &Trig, i: usize) -> PointKin {
+    let mut jx = [0.0f32; 3];
+    let mut jy = [0.0f32; 3];
+    if i < 2 {
+        // Heel (i = 0) and toe (i = 1): p = foot ∓ (w/2) t(φS), ∂p/∂φS = ±(w/2) e(φS).
+        let s = if i == 0 { 1.0 } else { -1.0 };
+        jx[0] = s * pl.half_width * tr.s[0];
+        jy[0] = s * pl.half_width * tr.c[0];
+        let px = q[0] - s * pl.half_width * tr.c[0];
+        let py = q[1] + s * pl.half_width * tr.s[0];
+        return PointKin {
+            px,
+            py,
+            vx: qd[0] + jx[0] * qd[2],
+            vy: qd[1] + jy[0] * qd[2],
+            jx,
+            jy,
+        };
+    }
+    // Knee (2), hip (3), head (4): p = foot + Σ_j a_j e(φj), ∂p/∂φj = a_j t(φj).
+    let a = [
+        pl.len_s,
+        if i >= 3 { pl.len_h } else { 0.0 },
+        if i >= 4 { pl.len_t } else { 0.0 },
+    ];
+    let mut px = q[0];
+    let mut py = q[1];
+    let mut vx = qd[0];
+    let mut vy = qd[1];
+    for j in 0..3 {
+        px += a[j] * tr.s[j];
+        py += a[j] * tr.c[j];
+        jx[j] = a[j] * tr.c[j];
+        jy[j] = -a[j] * tr.s[j];
+        vx += jx[j] * qd[2 + j];
+        vy += jy[j] * qd[2 + j];
+    }
+    PointKin {
+        px,
+        py,
+        vx,
+        vy,
+        jx,
+        jy,
+    }
+}
+
+/// Servo torque with saturation (SPEC §3.3).
+#[inline(always)]
+pub fn servo_torque(pl: &Plant, theta: [f32; 2], theta_dot: [f32; 2], target: [f32; 2]) -> [f32; 2] {
+    let t1 = (pl.hip_kp * (target[0] - theta[0]) - pl.hip_kd * theta_dot[0])
+        .clamp(-pl.hip_torque_max, pl.hip_torque_max);
+    let t2 = (pl.knee_kp * (target[1] - theta[1]) - pl.knee_kd * theta_dot[1])
+        .clamp(-pl.knee_torque_max, pl.knee_torque_max);
+    [t1, t2]
+}
+
+/// Soft joint stop of one joint; pushes out of the stop only (see `reference::Model::stop`).
+#[inline(always)]
+fn stop_torque(pl: &Plant, theta: f32, theta_dot: f32, lo: f32, hi: f32) -> f32 {
+    if theta > hi {
+        (-pl.stop_stiffness * (theta - hi) - pl.stop_damping * theta_dot).min(0.0)
+    } else if theta < lo {
+        (-pl.stop_stiffness * (theta - lo) - pl.stop_damping * theta_dot).max(0.0)
+    } else {
+        0.0
+    }
+}
+
+/// Solve M x = f for a symmetric positive definite 5×5 M (lower triangle used), by Cholesky.
+#[inline(always)]
+fn solve_spd5(m: &[[f32; 5]; 5], f: &[f32; 5]) -> [f32; 5] {
+    let mut l = [[0.0f32; 5]; 5];
+    for i in 0..5 {
+        for j in 0..=i {
+            let mut s = m[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut y = [0.0f32; 5];
+    for i in 0..5 {
+        let mut s = f[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    let mut x = [0.0f32; 5];
+    for i in (0..5).rev() {
+        let mut s = y[i];
+        for k in i + 1..5 {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    x
+}
+
+/// q̈ at (q, q̇). `anchor`/`touching` are the contact anchors at the start of the sub-step;
+/// a point touching without an anchor gets a zero-length spring. Returns (q̈, servo torque).
+#[inline(always)]
+pub fn acceleration(
+    pl: &Plant,
+    q: &[f32; 5],
+    qd: &[f32; 5],
+    anchor: &[f32; 5],
+    touching: u32,
+    target: [f32; 2],
+) -> ([f32; 5], [f32; 2]) {
+    let tr = Trig::of(q);
+    let g = if pl.flags & FLAG_GRAVITY != 0 { pl.gravity } else { 0.0 };
+    let theta = [q[4] - q[3], q[3] - q[2]];
+    let theta_dot = [qd[4] - qd[3], qd[3] - qd[2]];
+    let servo = if pl.flags & FLAG_SERVO != 0 {
+        servo_torque(pl, theta, theta_dot, target)
+    } else {
+        [0.0, 0.0]
+    };
+    let tau1 = servo[0] + stop_torque(pl, theta[0], theta_dot[0], pl.hip_min, pl.hip_max);
+    let tau2 = servo[1] + stop_torque(pl, theta[1], theta_dot[1], pl.knee_min, pl.knee_max);
+
+    let c = [pl.c_s, pl.c_h, pl.c_t];
+    let d = [
+        [pl.d_ss, pl.d_sh, pl.d_st],
+        [pl.d_sh, pl.d_hh, pl.d_ht],
+        [pl.d_st, pl.d_ht, pl.d_tt],
+    ];
+    let mut f = [0.0, 0.0, -tau2, tau2 - tau1, tau1];
+    let mut m = [[0.0f32; 5]; 5];
+    m[0][0] = pl.total_mass;
+    m[1][1] = pl.total_mass;
+    for j in 0..3 {
+        let w2 = qd[2 + j] * qd[2 + j];
+        f[0] += c[j] * tr.s[j] * w2;
+        f[1] += c[j] * tr.c[j] * w2;
+        f[2 + j] += g * c[j] * tr.s[j];
+        m[2 + j][0] = c[j] * tr.c[j];
+        m[2 + j][1] = -c[j] * tr.s[j];
+        for k in 0..3 {
+            // cos(φj − φk) and sin(φj − φk) by the angle-sum identities.
+            let cos_jk = tr.c[j] * tr.c[k] + tr.s[j] * tr.s[k];
+            let sin_jk = tr.s[j] * tr.c[k] - tr.c[j] * tr.s[k];
+            f[2 + j] -= d[j][k] * sin_jk * qd[2 + k] * qd[2 + k];
+            m[2 + j][2 + k] = d[j][k] * cos_jk;
+        }
+    }
+    f[1] -= pl.total_mass * g;
+
+    if pl.flags & FLAG_CONTACT != 0 {
+        for i in 0..N_POINTS {
+            let k = point_kinematics(pl, q, qd, &tr, i);
+            if k.py >= 0.0 {
+                continue;
+            }
+            let f_n = (-pl.contact_stiffness * k.py - pl.contact_damping * k.vy).max(0.0);
+            let a = if touching & (1 << i) != 0 { anchor[i] } else { k.px };
+            let limit = pl.friction * f_n;
+            let f_t = (-pl.friction_stiffness * (k.px - a) - pl.friction_damping * k.vx)
+                .clamp(-limit, limit);
+            f[0] += f_t;
+            f[1] += f_n;
+            for j in 0..3 {
+                f[2 + j] += k.jx[j] * f_t + k.jy[j] * f_n;
+            }
+        }
+    }
+    (solve_spd5(&m, &f), servo)
+}
+
+/// Stick–slip anchor update after a sub-step (see `reference::Model::update_anchors`), and the
+/// fall bookkeeping of SPEC §3.6: head contact, or hip contact once the hip has lifted off.
+#[inline(always)]
+fn after_substep(pl: &Plant, st: &mut RobotState) {
+    let tr = Trig::of(&st.q);
+    let mut touching = 0u32;
+    if pl.flags & FLAG_CONTACT != 0 {
+        for i in 0..N_POINTS {
+            let k = point_kinematics(pl, &st.q, &st.qd, &tr, i);
+            if k.py >= 0.0 {
+                continue;
+            }
+            let bit = 1u32 << i;
+            touching |= bit;
+            if st.touching & bit == 0 {
+                st.anchor[i] = k.px;
+                continue;
+            }
+            let f_n = (-pl.contact_stiffness * k.py - pl.contact_damping * k.vy).max(0.0);
+            let limit = pl.friction * f_n;
+            let f_t = -pl.friction_stiffness * (k.px - st.anchor[i]) - pl.friction_damping * k.vx;
+            if f_t.abs() > limit {
+                let f_c = if f_t > 0.0 { limit } else { -limit };
+                st.anchor[i] = k.px + (f_c + pl.friction_damping * k.vx) / pl.friction_stiffness;
+            }
+        }
+    }
+    st.touching = touching;
+    st.touched |= touching;
+    let mut fall = touching & HEAD;
+    if st.hip_lifted != 0 {
+        fall |= touching & HIP;
+    }
+    if pl.flags & FLAG_FAIL_ON_KNEE != 0 {
+        fall |= touching & KNEE;
+    }
+    st.failure |= fall;
+    let hip_y = st.q[1] + pl.len_s * tr.c[0] + pl.len_h * tr.c[1];
+    if hip_y > pl.hip_lift_height {
+        st.hip_lifted = 1;
+    }
+}
+
+/// Advance one physics sub-step with servo set-points `target` (θd1, θd2).
+#[inline]
+pub fn substep(pl: &Plant, st: &mut RobotState, target: [f32; 2]) {
+    let h = pl.dt_sim;
+    if pl.flags & FLAG_SEMI_IMPLICIT != 0 {
+        let (a, tau) = acceleration(pl, &st.q, &st.qd, &st.anchor, st.touching, target);
+        for i in 0..5 {
+            st.qd[i] += a[i] * h;
+            st.q[i] += st.qd[i] * h;
+        }
+        st.tau = tau;
+    } else {
+        let (q0, v0) = (st.q, st.qd);
+        let (a1, tau) = acceleration(pl, &q0, &v0, &st.anchor, st.touching, target);
+        let mut q1 = q0;
+        let mut v1 = v0;
+        for i in 0..5 {
+            q1[i] = q0[i] + 0.5 * h * v0[i];
+            v1[i] = v0[i] + 0.5 * h * a1[i];
+        }
+        let (a2, _) = acceleration(pl, &q1, &v1, &st.anchor, st.touching, target);
+        let mut q2 = q0;
+        let mut v2 = v0;
+        for i in 0..5 {
+            q2[i] = q0[i] + 0.5 * h * v1[i];
+            v2[i] = v0[i] + 0.5 * h * a2[i];
+        }
+        let (a3, _) = acceleration(pl, &q2, &v2, &st.anchor, st.touching, target);
+        let mut q3 = q0;
+        let mut v3 = v0;
+        for i in 0..5 {
+            q3[i] = q0[i] + h * v2[i];
+            v3[i] = v0[i] + h * a3[i];
+        }
+        let (a4, _) = acceleration(pl, &q3, &v3, &st.anchor, st.touching, target);
+        for i in 0..5 {
+            st.q[i] = q0[i] + (h / 6.0) * (v0[i] + 2.0 * v1[i] + 2.0 * v2[i] + v3[i]);
+            st.qd[i] = v0[i] + (h / 6.0) * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]);
+        }
+        st.tau = tau;
+    }
+    after_substep(pl, st);
+}
+
+/// Advance `n` sub-steps holding `target` (zero-order hold over a control step).
+#[inline]
+pub fn advance(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) {
+    for _ in 0..n {
+        substep(pl, st, target);
+    }
+}
+
+/// What the learners and logs read off the state (SPEC §3.1).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Observation {
+    pub theta1: f32,
+    pub dtheta1: f32,
+    pub theta2: f32,
+    pub dtheta2: f32,
+    pub pitch: f32,
+    pub dpitch: f32,
+    /// d = x_C − x_f: horizontal offset of the centre of mass from the foot centre (m).
+    pub com_offset: f32,
+    /// ḋ (m/s).
+    pub com_offset_rate: f32,
+    pub com_x: f32,
+    pub com_y: f32,
+    /// Height of the head (free end of the trunk) above the ground (m).
+    pub head_height: f32,
+    /// Height of the hip joint (m).
+    pub hip_height: f32,
+}
+
+/// Observables of a state.
+#[inline]
+pub fn observe(pl: &Plant, st: &RobotState) -> Observation {
+    let tr = Trig::of(&st.q);
+    let (q, qd) = (&st.q, &st.qd);
+    let c = [pl.c_s, pl.c_h, pl.c_t];
+    let mut sx = 0.0;
+    let mut sy = 0.0;
+    let mut sv = 0.0;
+    for j in 0..3 {
+        sx += c[j] * tr.s[j];
+        sy += c[j] * tr.c[j];
+        sv += c[j] * tr.c[j] * qd[2 + j];
+    }
+    let d = sx / pl.total_mass;
+    let hip_height = q[1] + pl.len_s * tr.c[0] + pl.len_h * tr.c[1];
+    Observation {
+        theta1: q[4] - q[3],
+        dtheta1: qd[4] - qd[3],
+        theta2: q[3] - q[2],
+        dtheta2: qd[3] - qd[2],
+        pitch: q[2],
+        dpitch: qd[2],
+        com_offset: d,
+        com_offset_rate: sv / pl.total_mass,
+        com_x: q[0] + d,
+        com_y: q[1] + sy / pl.total_mass,
+        head_height: hip_height + pl.len_t * tr.c[2],
+        hip_height,
+    }
+}
+
+/// Kinetic + potential energy (J), as in `reference::Model::energy`.
+pub fn energy(pl: &Plant, st: &RobotState) -> f32 {
+    let tr = Trig::of(&st.q);
+    let g = if pl.flags & FLAG_GRAVITY != 0 { pl.gravity } else { 0.0 };
+    let (q, qd) = (&st.q, &st.qd);
+    let c = [pl.c_s, pl.c_h, pl.c_t];
+    let d = [
+        [pl.d_ss, pl.d_sh, pl.d_st],
+        [pl.d_sh, pl.d_hh, pl.d_ht],
+        [pl.d_st, pl.d_ht, pl.d_tt],
+    ];
+    let mut kin = 0.5 * pl.total_mass * (qd[0] * qd[0] + qd[1] * qd[1]);
+    let mut height = pl.total_mass * q[1];
+    for j in 0..3 {
+        kin += qd[2 + j] * c[j] * (tr.c[j] * qd[0] - tr.s[j] * qd[1]);
+        for k in 0..3 {
+            let cos_jk = tr.c[j] * tr.c[k] + tr.s[j] * tr.s[k];
+            kin += 0.5 * d[j][k] * cos_jk * qd[2 + j] * qd[2 + k];
+        }
+        height += c[j] * tr.c[j];
+    }
+    kin + g * height
+}
+
+/// Lowest point of the robot among the contact points (m).
+pub fn lowest_point(pl: &Plant, st: &RobotState) -> f32 {
+    let tr = Trig::of(&st.q);
+    (0..N_POINTS)
+        .map(|i| point_kinematics(pl, &st.q, &st.qd, &tr, i).py)
+        .fold(f32::INFINITY, f32::min)
+}
+
+impl RobotState {
+    /// At rest at joint angles (θ1, θ2) and pitch θp with the foot centre at (x, y).
+    pub fn at_pose(hip: f32, knee: f32, pitch: f32, x: f32, y: f32) -> Self {
+        RobotState {
+            q: [x, y, pitch, pitch + knee, pitch + knee + hip],
+            ..Default::default()
+        }
+    }
+
+    /// Clear the per-trial bookkeeping (touched, failure, hip lift-off).
+    pub fn clear_trial_flags(&mut self) {
+        self.touched = 0;
+        self.failure = 0;
+        self.hip_lifted = 0;
+    }
+
+    /// True when every coordinate is finite.
+    pub fn is_finite(&self) -> bool {
+        self.q.iter().chain(self.qd.iter()).all(|v| v.is_finite())
+    }
+}

@@ -1,0 +1,113 @@
+//! The plant only: Table 1 parameters, kinematics, equations of motion, ground contact, PD
+//! servo, integrator (SPEC §2–3). No learning here.
+//!
+//! Two forms of the same equations:
+//! - [`reference`]: scalar f64, readable against SPEC, for tests;
+//! - [`batch`]: f32 over `Pod` structs, what the population backends run and the shaders mirror.
+
+pub mod batch;
+pub mod params;
+pub mod reference;
+
+pub use batch::{Observation, Plant, RobotState};
+pub use params::{Integrator, RobotParams};
+
+/// The contact points, in the bit order of the contact masks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Point {
+    Heel,
+    Toe,
+    Knee,
+    Hip,
+    Head,
+}
+
+/// All contact points in mask order.
+pub const POINTS: [Point; 5] = [Point::Heel, Point::Toe, Point::Knee, Point::Hip, Point::Head];
+
+impl Point {
+    /// One-letter name used in CSV logs: h heel, t toe, k knee, p hip, d head.
+    pub fn letter(self) -> char {
+        match self {
+            Point::Heel => 'h',
+            Point::Toe => 't',
+            Point::Knee => 'k',
+            Point::Hip => 'p',
+            Point::Head => 'd',
+        }
+    }
+}
+
+/// The letters of the points set in a contact mask, in mask order.
+pub fn contact_letters(mask: u32) -> String {
+    POINTS
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| mask & (1 << i) != 0)
+        .map(|(_, p)| p.letter())
+        .collect()
+}
+
+/// Which parts of the physics are on (all on by default).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Switches {
+    pub gravity: bool,
+    pub contact: bool,
+    pub servo: bool,
+}
+
+impl Default for Switches {
+    fn default() -> Self {
+        Switches {
+            gravity: true,
+            contact: true,
+            servo: true,
+        }
+    }
+}
+
+/// Number of physics sub-steps in a control step of `dt` seconds.
+pub fn substeps_per_control(dt: f64, dt_sim: f64) -> u32 {
+    ((dt / dt_sim).round() as u32).max(1)
+}
+
+/// A robot at rest at the pose (θ1, θ2, θp), lifted so its lowest contact point is `height`
+/// above the ground (f32 form). The foot centre starts at x = 0.
+pub fn place(pl: &Plant, hip: f32, knee: f32, pitch: f32, height: f32) -> RobotState {
+    let mut st = RobotState::at_pose(hip, knee, pitch, 0.0, 0.0);
+    st.q[1] = height - batch::lowest_point(pl, &st);
+    st
+}
+
+/// The initial state x(0) of every trial (SPEC §3.5, default A): the seated pose of Table 2
+/// placed with its lowest point on the floor, then `settle_time` seconds with the servo
+/// holding the initial joint angles, no learning and no failure checks. Deterministic.
+pub fn initial_state(p: &RobotParams, pl: &Plant) -> RobotState {
+    let (hip, knee, pitch) = (
+        p.initial_hip as f32,
+        p.initial_knee as f32,
+        p.initial_pitch as f32,
+    );
+    let mut st = place(pl, hip, knee, pitch, 0.0);
+    settle(pl, &mut st, p.settle_time);
+    st
+}
+
+/// Run the settle phase in place: the servo's set-points are the joint angles the state starts
+/// with, held for `seconds`; then the trial bookkeeping is cleared.
+pub fn settle(pl: &Plant, st: &mut RobotState, seconds: f64) {
+    let o = batch::observe(pl, st);
+    let n = (seconds / pl.dt_sim as f64).round() as u32;
+    batch::advance(pl, st, [o.theta1, o.theta2], n);
+    st.clear_trial_flags();
+}
+
+/// Servo set-points that hold the initial state x(0): the Table 2 joint angles (θ1, θ2).
+pub fn initial_target(p: &RobotParams) -> [f32; 2] {
+    [p.initial_hip as f32, p.initial_knee as f32]
+}
+
+/// Head height at which an Exp. 1 trial counts as standing: 0.9 l (SPEC §3.6).
+pub fn standing_height(p: &RobotParams) -> f64 {
+    0.9 * p.total_length()
+}
