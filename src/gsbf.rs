@@ -1,1 +1,355 @@
-//! (being built)
+//! Gaussian softmax basis function networks (GSBFN, SPEC §4.3–§4.4), over flat f32 buffers.
+//!
+//! A network with capacity `K_max`, input dimension `dim` and `n_out` outputs owns one
+//! contiguous region of `Shape::len()` floats:
+//!
+//! ```text
+//! [ centres: K_max × dim | mu (inverse widths): K_max × dim | weights: K_max × n_out ]
+//! ```
+//!
+//! plus an active unit count (`u32`, kept by the owner next to its other counters). Only the
+//! first `count` units are live. The functions work on borrowed slices ([`GsbfView`],
+//! [`GsbfMut`]) so that a population can keep many learners' networks back to back in a few big
+//! `Vec<f32>`s, and a WGSL shader can index the same layout.
+//!
+//! * activation a_k(x) = exp(−½ ‖M_k (x − c_k)‖²), M_k = diag(μ_k);
+//! * softmax basis b_k = a_k / Σ_l a_l, with b_k := 0 below [`BASIS_CUTOFF`] (Morimoto's code);
+//! * output y = Σ_k w_k b_k.
+//!
+//! The basis is evaluated with a max-shift: log-activations first, then
+//! b_k = exp(l_k − max l) / Σ exp(l_l − max l). This is algebraically the softmax above, but stays
+//! defined when every raw a_k underflows to 0 (an input far from every unit); the code's
+//! "if Σ a = 0 then b = a" fallback is then never needed. The allocation test still uses the raw
+//! max_k a_k = exp(max l), which [`GsbfView::evaluate`] returns.
+
+/// Basis values below this are set to 0 (SPEC §4.3, from Morimoto's code). The remaining
+/// values are not renormalised, as in the code, so Σ b_k ≥ 1 − (number cut) × 0.001.
+pub const BASIS_CUTOFF: f32 = 0.001;
+
+/// Sizes of one network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// Input dimension.
+    pub dim: usize,
+    /// Number of outputs (1 for a critic, 2 for the stand-up actor).
+    pub n_out: usize,
+    /// K_max: the most units the network can hold.
+    pub capacity: usize,
+}
+
+impl Shape {
+    /// Floats in the network's region.
+    pub const fn len(&self) -> usize {
+        self.capacity * (2 * self.dim + self.n_out)
+    }
+
+    /// Whether the region is empty (capacity 0).
+    pub const fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn offsets(&self) -> (usize, usize) {
+        let c = self.capacity * self.dim;
+        (c, 2 * c)
+    }
+
+    /// Borrow a region (of at least `len()` floats) with `count` active units.
+    pub fn view<'a>(&self, region: &'a [f32], count: u32) -> GsbfView<'a> {
+        let (m0, w0) = self.offsets();
+        GsbfView {
+            shape: *self,
+            count: count as usize,
+            centres: &region[..m0],
+            mu: &region[m0..w0],
+            weights: &region[w0..self.len()],
+        }
+    }
+
+    /// Borrow a region mutably, together with its active count.
+    pub fn view_mut<'a>(&self, region: &'a mut [f32], count: &'a mut u32) -> GsbfMut<'a> {
+        let (m0, w0) = self.offsets();
+        let region = &mut region[..self.len()];
+        let (centres, rest) = region.split_at_mut(m0);
+        let (mu, weights) = rest.split_at_mut(w0 - m0);
+        GsbfMut {
+            shape: *self,
+            count,
+            centres,
+            mu,
+            weights,
+        }
+    }
+}
+
+/// A read-only network.
+#[derive(Debug, Clone, Copy)]
+pub struct GsbfView<'a> {
+    /// Sizes.
+    pub shape: Shape,
+    /// Active units.
+    pub count: usize,
+    /// Unit centres c_k, `capacity × dim`.
+    pub centres: &'a [f32],
+    /// Inverse widths μ_k (the diagonal of M_k), `capacity × dim`.
+    pub mu: &'a [f32],
+    /// Output weights w_k, `capacity × n_out`.
+    pub weights: &'a [f32],
+}
+
+/// A network that can learn and grow.
+#[derive(Debug)]
+pub struct GsbfMut<'a> {
+    /// Sizes.
+    pub shape: Shape,
+    /// Active units.
+    pub count: &'a mut u32,
+    /// Unit centres c_k, `capacity × dim`.
+    pub centres: &'a mut [f32],
+    /// Inverse widths μ_k, `capacity × dim`.
+    pub mu: &'a mut [f32],
+    /// Output weights w_k, `capacity × n_out`.
+    pub weights: &'a mut [f32],
+}
+
+/// log a_k(x) = −½ Σ_i (μ_i (x_i − c_i))² for one unit.
+#[inline]
+pub fn log_activation(x: &[f32], centre: &[f32], mu: &[f32]) -> f32 {
+    let mut s = 0.0f32;
+    for i in 0..x.len() {
+        let z = mu[i] * (x[i] - centre[i]);
+        s += z * z;
+    }
+    -0.5 * s
+}
+
+/// The allocation rule (SPEC §4.3): add a unit when the error is large and no unit covers x.
+#[inline]
+pub fn allocation_wanted(error: f32, max_activation: f32, e_max: f32, a_min: f32) -> bool {
+    error > e_max && max_activation < a_min
+}
+
+impl<'a> GsbfView<'a> {
+    /// Evaluate at `x`: writes b_k(x) into `basis[..count]` and y(x) into `y[..n_out]`, and
+    /// returns the raw max_k a_k(x) (0 for a network with no units).
+    pub fn evaluate(&self, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
+        let d = self.shape.dim;
+        let no = self.shape.n_out;
+        let k = self.count;
+        y[..no].fill(0.0);
+        if k == 0 {
+            return 0.0;
+        }
+        let x = &x[..d];
+        let basis = &mut basis[..k];
+        let mut lmax = f32::NEG_INFINITY;
+        for (u, l) in basis.iter_mut().enumerate() {
+            let o = u * d;
+            *l = log_activation(x, &self.centres[o..o + d], &self.mu[o..o + d]);
+            lmax = lmax.max(*l);
+        }
+        let mut sum = 0.0f32;
+        for l in basis.iter_mut() {
+            *l = (*l - lmax).exp();
+            sum += *l;
+        }
+        let inv = 1.0 / sum;
+        for (u, b) in basis.iter_mut().enumerate() {
+            let v = *b * inv;
+            *b = if v < BASIS_CUTOFF { 0.0 } else { v };
+            if *b != 0.0 {
+                let w = &self.weights[u * no..u * no + no];
+                for j in 0..no {
+                    y[j] += w[j] * *b;
+                }
+            }
+        }
+        lmax.exp()
+    }
+
+    /// y(x) only, for callers without a scratch buffer at hand (tests, reports). Allocates.
+    pub fn output(&self, x: &[f32]) -> Vec<f32> {
+        let mut basis = vec![0.0; self.count.max(1)];
+        let mut y = vec![0.0; self.shape.n_out];
+        self.evaluate(x, &mut basis, &mut y);
+        y
+    }
+}
+
+impl<'a> GsbfMut<'a> {
+    /// A read-only view of the same network.
+    pub fn as_view(&self) -> GsbfView<'_> {
+        GsbfView {
+            shape: self.shape,
+            count: *self.count as usize,
+            centres: self.centres,
+            mu: self.mu,
+            weights: self.weights,
+        }
+    }
+
+    /// Active units.
+    pub fn count(&self) -> usize {
+        *self.count as usize
+    }
+
+    /// LMS step (SPEC §4.3): w_kj += eta · err_j · b_k, with the basis from the last
+    /// [`GsbfView::evaluate`] at the input the error belongs to.
+    pub fn lms(&mut self, basis: &[f32], err: &[f32], eta: f32) {
+        let no = self.shape.n_out;
+        for (u, &b) in basis[..*self.count as usize].iter().enumerate() {
+            if b != 0.0 {
+                let w = &mut self.weights[u * no..u * no + no];
+                for j in 0..no {
+                    w[j] += eta * err[j] * b;
+                }
+            }
+        }
+    }
+
+    /// Add a unit with centre `x`, inverse widths `mu` and output weights `w`. Returns false,
+    /// changing nothing, when the network is at capacity (the caller reports it).
+    pub fn add_unit(&mut self, x: &[f32], mu: &[f32], w: &[f32]) -> bool {
+        let k = *self.count as usize;
+        if k >= self.shape.capacity {
+            return false;
+        }
+        let d = self.shape.dim;
+        let no = self.shape.n_out;
+        self.centres[k * d..k * d + d].copy_from_slice(&x[..d]);
+        self.mu[k * d..k * d + d].copy_from_slice(&mu[..d]);
+        self.weights[k * no..k * no + no].copy_from_slice(&w[..no]);
+        *self.count += 1;
+        true
+    }
+
+    /// Centre and shape learning (SPEC §4.3, gradient descent on E = ½ Σ_j err_j²), for the
+    /// basis `basis` and output `y` evaluated at `x`:
+    ///
+    /// Δc_ki = η_c Σ_j err_j b_k (w_kj − y_j) μ_ki² (x_i − c_ki)
+    /// Δμ_ki = −η_M Σ_j err_j b_k (w_kj − y_j) μ_ki (x_i − c_ki)²
+    ///
+    /// (M diagonal, so M ᵀM (x − c) and M (x − c)(x − c)ᵀ reduce to the elementwise forms.)
+    /// Departure: a width step is limited to halving μ, so μ stays positive whatever the rate;
+    /// the formula alone can step μ through zero when η_M is large.
+    pub fn learn_shape(
+        &mut self,
+        x: &[f32],
+        basis: &[f32],
+        y: &[f32],
+        err: &[f32],
+        eta_c: f32,
+        eta_m: f32,
+    ) {
+        let d = self.shape.dim;
+        let no = self.shape.n_out;
+        for (u, &b) in basis[..*self.count as usize].iter().enumerate() {
+            if b == 0.0 {
+                continue;
+            }
+            let mut g = 0.0f32;
+            for j in 0..no {
+                g += err[j] * (self.weights[u * no + j] - y[j]);
+            }
+            let g = g * b;
+            for i in 0..d {
+                let o = u * d + i;
+                let dx = x[i] - self.centres[o];
+                let m = self.mu[o];
+                self.centres[o] += eta_c * g * m * m * dx;
+                let dm = -eta_m * g * m * dx * dx;
+                self.mu[o] = (m + dm).max(0.5 * m);
+            }
+        }
+    }
+
+    /// Fill the network with a fixed grid (SPEC §7): `n[i]` units along input i over
+    /// `[lo[i], hi[i]]`, width_i = (hi − lo)/(2 n_i), centres lo + width·(2j + 1), μ = 1/width,
+    /// weights 0. Input 0 varies slowest. Fails when the grid exceeds the capacity.
+    pub fn fill_grid(&mut self, n: &[usize], lo: &[f32], hi: &[f32]) -> crate::Result<()> {
+        let d = self.shape.dim;
+        if n.len() != d || lo.len() != d || hi.len() != d {
+            return Err(crate::Error::bad(format!(
+                "grid: {} counts and {}/{} bounds for a {d}-input network",
+                n.len(),
+                lo.len(),
+                hi.len()
+            )));
+        }
+        let total: usize = n.iter().product();
+        if total > self.shape.capacity {
+            return Err(crate::Error::bad(format!(
+                "grid: {total} units exceed the network capacity {}",
+                self.shape.capacity
+            )));
+        }
+        let width: Vec<f32> = (0..d).map(|i| (hi[i] - lo[i]) / (2 * n[i]) as f32).collect();
+        let mut idx = vec![0usize; d];
+        for u in 0..total {
+            let mut r = u;
+            for i in (0..d).rev() {
+                idx[i] = r % n[i];
+                r /= n[i];
+            }
+            for i in 0..d {
+                self.centres[u * d + i] = lo[i] + width[i] * (2 * idx[i] + 1) as f32;
+                self.mu[u * d + i] = 1.0 / width[i];
+            }
+        }
+        let no = self.shape.n_out;
+        self.weights[..total * no].fill(0.0);
+        *self.count = total as u32;
+        Ok(())
+    }
+}
+
+/// One network that owns its buffer: for tests, benches and tools. Populations use
+/// [`Shape::view`] over their own buffers instead.
+#[derive(Debug, Clone)]
+pub struct Gsbf {
+    /// Sizes.
+    pub shape: Shape,
+    /// Active units.
+    pub count: u32,
+    /// The region, `shape.len()` floats.
+    pub data: Vec<f32>,
+}
+
+impl Gsbf {
+    /// An empty network.
+    pub fn new(dim: usize, n_out: usize, capacity: usize) -> Self {
+        let shape = Shape {
+            dim,
+            n_out,
+            capacity,
+        };
+        Gsbf {
+            shape,
+            count: 0,
+            data: vec![0.0; shape.len()],
+        }
+    }
+
+    /// The preliminary experiment's fixed grid (SPEC §7): (7, 3, 7, 3, 10, 3) = 13,230 units
+    /// over (θ1, θ̇1, θ2, θ̇2, d, ḋ), with ranges ±π rad, ±16.7 rad/s, ±π, ±16.7, ±1.25 m, ±6 m/s.
+    pub fn preliminary_grid(n_out: usize) -> Self {
+        let n = [7, 3, 7, 3, 10, 3];
+        let pi = std::f32::consts::PI;
+        let hi = [pi, 16.7, pi, 16.7, 1.25, 6.0];
+        let lo = hi.map(|h| -h);
+        let mut g = Gsbf::new(6, n_out, n.iter().product());
+        g.view_mut()
+            .fill_grid(&n, &lo, &hi)
+            .expect("the grid fits its own capacity");
+        g
+    }
+
+    /// Read-only view.
+    pub fn view(&self) -> GsbfView<'_> {
+        self.shape.view(&self.data, self.count)
+    }
+
+    /// Mutable view.
+    pub fn view_mut(&mut self) -> GsbfMut<'_> {
+        self.shape.view_mut(&mut self.data, &mut self.count)
+    }
+}

@@ -1,0 +1,241 @@
+//! GSBF network: basis, LMS, allocation, shape learning, fixed grid (SPEC §4.3, §7).
+
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use standup::gsbf::{allocation_wanted, Gsbf, BASIS_CUTOFF};
+
+fn uniform(rng: &mut StdRng, lo: f32, hi: f32) -> f32 {
+    lo + (hi - lo) * rng.random::<f32>()
+}
+
+#[test]
+fn basis_sums_to_one_up_to_the_cutoff() {
+    let mut rng = StdRng::seed_from_u64(1);
+    let mut g = Gsbf::new(3, 1, 64);
+    for _ in 0..40 {
+        let c: Vec<f32> = (0..3).map(|_| uniform(&mut rng, -1.0, 1.0)).collect();
+        let m: Vec<f32> = (0..3).map(|_| uniform(&mut rng, 0.5, 4.0)).collect();
+        assert!(g.view_mut().add_unit(&c, &m, &[0.0]));
+    }
+    let mut basis = vec![0.0; 64];
+    let mut y = [0.0];
+    for trial in 0..200 {
+        // Include inputs far from every unit: raw activations underflow to 0 there.
+        let scale = if trial % 10 == 0 { 200.0 } else { 1.5 };
+        let x: Vec<f32> = (0..3).map(|_| uniform(&mut rng, -scale, scale)).collect();
+        let max_a = g.view().evaluate(&x, &mut basis, &mut y);
+        let b = &basis[..40];
+        assert!(b.iter().all(|v| v.is_finite() && *v >= 0.0 && *v <= 1.0));
+        let sum: f32 = b.iter().sum();
+        let cut = b.iter().filter(|&&v| v == 0.0).count() as f32;
+        assert!(sum <= 1.0 + 1e-5, "sum {sum}");
+        assert!(sum >= 1.0 - cut * BASIS_CUTOFF - 1e-5, "sum {sum}, {cut} cut");
+        if cut == 0.0 {
+            assert!((sum - 1.0).abs() < 1e-5);
+        }
+        assert!((0.0..=1.0).contains(&max_a));
+        if scale > 100.0 {
+            assert!(max_a < 1e-30, "far input has raw max activation {max_a}");
+            // The nearest unit (in the M-metric) dominates and the basis is still defined.
+            assert!(b.iter().cloned().fold(0.0, f32::max) > 0.5);
+        }
+    }
+    // A network whose units all sit on one point: the basis is uniform.
+    let mut h = Gsbf::new(1, 1, 4);
+    for _ in 0..4 {
+        h.view_mut().add_unit(&[0.5], &[2.0], &[1.0]);
+    }
+    let mut b4 = [0.0; 4];
+    h.view().evaluate(&[0.0], &mut b4, &mut y);
+    assert!(b4.iter().all(|v| (v - 0.25).abs() < 1e-6));
+    assert!((y[0] - 1.0).abs() < 1e-6);
+}
+
+#[test]
+fn lms_converges_on_a_1d_target() {
+    let target = |x: f32| (2.0 * std::f32::consts::PI * x).sin();
+    let n = 20;
+    let mut g = Gsbf::new(1, 1, n);
+    g.view_mut().fill_grid(&[n], &[0.0], &[1.0]).unwrap();
+    let mut rng = StdRng::seed_from_u64(2);
+    let mut basis = vec![0.0; n];
+    let mut y = [0.0];
+    let rms = |g: &Gsbf| {
+        let mut s = 0.0;
+        for i in 0..200 {
+            let x = (i as f32 + 0.5) / 200.0;
+            let e = target(x) - g.view().output(&[x])[0];
+            s += e * e;
+        }
+        (s / 200.0).sqrt()
+    };
+    let before = rms(&g);
+    for _ in 0..20_000 {
+        let x = rng.random::<f32>();
+        g.view().evaluate(&[x], &mut basis, &mut y);
+        let err = [target(x) - y[0]];
+        g.view_mut().lms(&basis, &err, 0.5);
+    }
+    let after = rms(&g);
+    assert!(before > 0.6, "before {before}");
+    assert!(after < 0.06, "rms after LMS {after}");
+}
+
+#[test]
+fn lms_converges_on_a_6d_target() {
+    let target = |x: &[f32]| -> f32 { x.iter().map(|v| 0.3 * (1.5 * v).sin()).sum() };
+    let mut g = Gsbf::new(6, 1, 729);
+    g.view_mut()
+        .fill_grid(&[3; 6], &[-1.0; 6], &[1.0; 6])
+        .unwrap();
+    assert_eq!(g.count, 729);
+    let mut rng = StdRng::seed_from_u64(3);
+    let mut basis = vec![0.0; 729];
+    let mut y = [0.0];
+    let test: Vec<Vec<f32>> = (0..300)
+        .map(|_| (0..6).map(|_| uniform(&mut rng, -0.9, 0.9)).collect())
+        .collect();
+    let rms = |g: &Gsbf| {
+        let s: f32 = test
+            .iter()
+            .map(|x| (target(x) - g.view().output(x)[0]).powi(2))
+            .sum();
+        (s / test.len() as f32).sqrt()
+    };
+    let before = rms(&g);
+    for _ in 0..40_000 {
+        let x: Vec<f32> = (0..6).map(|_| uniform(&mut rng, -1.0, 1.0)).collect();
+        g.view().evaluate(&x, &mut basis, &mut y);
+        g.view_mut().lms(&basis, &[target(&x) - y[0]], 0.5);
+    }
+    let after = rms(&g);
+    assert!(before > 0.4, "before {before}");
+    assert!(after < 0.1 * before, "rms {before} -> {after}");
+}
+
+#[test]
+fn allocation_fires_exactly_when_both_conditions_hold() {
+    let (e_max, a_min) = (0.1, (-0.5f32).exp());
+    assert!(allocation_wanted(0.2, 0.5, e_max, a_min));
+    assert!(!allocation_wanted(0.05, 0.5, e_max, a_min)); // small error
+    assert!(!allocation_wanted(0.2, 0.7, e_max, a_min)); // covered input
+    assert!(!allocation_wanted(0.05, 0.7, e_max, a_min));
+    assert!(!allocation_wanted(0.1, 0.5, e_max, a_min)); // strict inequalities
+    assert!(!allocation_wanted(0.2, a_min, e_max, a_min));
+
+    // Grow a 1-D network along a sweep of inputs with a large error everywhere: a unit is
+    // added exactly where the raw activation of the nearest unit drops below a_min, i.e. at
+    // Mahalanobis distance > 1 (a_min = e^-1/2), never past capacity.
+    let cap = 5;
+    let mut g = Gsbf::new(1, 1, cap);
+    let mu = [2.0f32];
+    let mut basis = vec![0.0; cap];
+    let mut y = [0.0];
+    let mut refused = 0;
+    let mut added_at = vec![];
+    for i in 0..=600 {
+        // Step 0.007: no input lands on the boundary distance 0.5 itself.
+        let x = [i as f32 * 0.007];
+        let max_a = g.view().evaluate(&x, &mut basis, &mut y);
+        let nearest = (0..g.count as usize)
+            .map(|u| (x[0] - g.data[u]).abs())
+            .fold(f32::INFINITY, f32::min);
+        let expect = g.count == 0 || (mu[0] * nearest) > 1.0;
+        let want = allocation_wanted(1.0, max_a, e_max, a_min);
+        assert_eq!(want, expect, "x {} max_a {max_a}", x[0]);
+        if want {
+            if g.view_mut().add_unit(&x, &mu, &[0.0]) {
+                added_at.push(x[0]);
+            } else {
+                refused += 1;
+            }
+        }
+        assert!(g.count as usize <= cap);
+    }
+    assert_eq!(g.count as usize, cap);
+    assert_eq!(added_at.len(), cap);
+    // Spacing just over one radius (0.5): 0, 0.504, 1.008, ...
+    for w in added_at.windows(2) {
+        assert!((w[1] - w[0] - 0.504).abs() < 1e-4, "{added_at:?}");
+    }
+    assert!(refused > 0, "capacity was never reached");
+}
+
+/// A 1-D target with a sharp feature that fixed widths fit poorly.
+fn fit(shape_learning: bool) -> (f32, Vec<f32>) {
+    let target = |x: f32| (-((x - 0.3) / 0.05).powi(2)).exp();
+    let n = 6;
+    let mut g = Gsbf::new(1, 1, n);
+    g.view_mut().fill_grid(&[n], &[0.0], &[1.0]).unwrap();
+    let mut rng = StdRng::seed_from_u64(4);
+    let mut basis = vec![0.0; n];
+    let mut y = [0.0];
+    for _ in 0..60_000 {
+        let x = rng.random::<f32>();
+        g.view().evaluate(&[x], &mut basis, &mut y);
+        let err = [target(x) - y[0]];
+        let mut net = g.view_mut();
+        if shape_learning {
+            net.learn_shape(&[x], &basis, &y, &err, 0.002, 0.05);
+        }
+        net.lms(&basis, &err, 0.3);
+    }
+    let mut s = 0.0;
+    for i in 0..500 {
+        let x = (i as f32 + 0.5) / 500.0;
+        s += (target(x) - g.view().output(&[x])[0]).powi(2);
+    }
+    let mu = g.data[n..2 * n].to_vec();
+    ((s / 500.0).sqrt(), mu)
+}
+
+#[test]
+fn shape_learning_reduces_error_and_keeps_widths_positive() {
+    let (plain, mu_plain) = fit(false);
+    let (shaped, mu_shaped) = fit(true);
+    assert!(mu_plain.iter().all(|&m| (m - 12.0).abs() < 1e-4));
+    assert!(mu_shaped.iter().all(|&m| m > 0.0 && m.is_finite()));
+    assert!(mu_shaped.iter().any(|&m| (m - 12.0).abs() > 0.5));
+    assert!(shaped < 0.8 * plain, "rms: fixed {plain}, shape learning {shaped}");
+
+    // A huge width rate: the unguarded step would drive μ through zero.
+    let mut g = Gsbf::new(1, 1, 2);
+    g.view_mut().add_unit(&[0.0], &[1.0], &[1.0]);
+    g.view_mut().add_unit(&[1.0], &[1.0], &[-1.0]);
+    let mut basis = [0.0; 2];
+    let mut y = [0.0];
+    for i in 0..1000 {
+        let x = [(i % 7) as f32 * 0.3 - 0.5];
+        g.view().evaluate(&x, &mut basis, &mut y);
+        let err = [if i % 2 == 0 { 5.0 } else { -5.0 }];
+        g.view_mut().learn_shape(&x, &basis, &y, &err, 0.0, 1e4);
+        assert!(g.data[2..4].iter().all(|&m| m > 0.0), "mu {:?}", &g.data[2..4]);
+    }
+}
+
+#[test]
+fn preliminary_grid_has_13230_units_over_the_spec_ranges() {
+    let g = Gsbf::preliminary_grid(2);
+    assert_eq!(g.count, 13_230);
+    let v = g.view();
+    let pi = std::f32::consts::PI;
+    let expect_mu = [7.0 / pi, 3.0 / 16.7, 7.0 / pi, 3.0 / 16.7, 8.0, 0.5];
+    let hi = [pi, 16.7, pi, 16.7, 1.25, 6.0];
+    for u in 0..13_230 {
+        for i in 0..6 {
+            assert!((v.mu[u * 6 + i] - expect_mu[i]).abs() < 1e-4);
+            assert!(v.centres[u * 6 + i].abs() < hi[i]);
+        }
+    }
+    // SPEC §5: the grid's μ agree with the published (2.3, 0.18, 2.3, 0.18, 8.0, 0.5).
+    assert!((expect_mu[0] - 2.3).abs() < 0.1 && (expect_mu[1] - 0.18).abs() < 0.01);
+    // First and last centres: the grid corners, half a width inside the range.
+    assert!((v.centres[0] + pi * 6.0 / 7.0).abs() < 1e-5);
+    assert!((v.centres[13_229 * 6 + 4] - 1.125).abs() < 1e-5);
+    // Capacity is checked.
+    let mut small = Gsbf::new(2, 1, 8);
+    assert!(small
+        .view_mut()
+        .fill_grid(&[3, 3], &[0.0; 2], &[1.0; 2])
+        .is_err());
+}
