@@ -35,6 +35,12 @@ pub struct Shape {
     pub n_out: usize,
     /// K_max: the most units the network can hold.
     pub capacity: usize,
+    /// Bit i set: input i is an angle, and x_i − c_i is taken modulo 2π into [−π, π]
+    /// (see [`angle_diff`]). Departure from SPEC §4.3, where no input is periodic: the
+    /// pendulum's θ is, and its start (θ = π) sits on the wrap; without this the hanging
+    /// state is split between units at +π and −π and every crossing makes a spurious
+    /// δ ≈ ΔV/Δt. 0 for the robot tasks.
+    pub periodic: u32,
 }
 
 impl Shape {
@@ -111,12 +117,23 @@ pub struct GsbfMut<'a> {
     pub weights: &'a mut [f32],
 }
 
+/// x_i − c_i, taken modulo 2π into [−π, π] when bit i of `periodic` is set.
+#[inline]
+pub fn angle_diff(x: f32, c: f32, i: usize, periodic: u32) -> f32 {
+    let d = x - c;
+    if periodic & (1 << i) != 0 {
+        d - std::f32::consts::TAU * (d * (1.0 / std::f32::consts::TAU)).round()
+    } else {
+        d
+    }
+}
+
 /// log a_k(x) = −½ Σ_i (μ_i (x_i − c_i))² for one unit.
 #[inline]
-pub fn log_activation(x: &[f32], centre: &[f32], mu: &[f32]) -> f32 {
+pub fn log_activation(x: &[f32], centre: &[f32], mu: &[f32], periodic: u32) -> f32 {
     let mut s = 0.0f32;
     for i in 0..x.len() {
-        let z = mu[i] * (x[i] - centre[i]);
+        let z = mu[i] * angle_diff(x[i], centre[i], i, periodic);
         s += z * z;
     }
     -0.5 * s
@@ -144,7 +161,12 @@ impl<'a> GsbfView<'a> {
         let mut lmax = f32::NEG_INFINITY;
         for (u, l) in basis.iter_mut().enumerate() {
             let o = u * d;
-            *l = log_activation(x, &self.centres[o..o + d], &self.mu[o..o + d]);
+            *l = log_activation(
+                x,
+                &self.centres[o..o + d],
+                &self.mu[o..o + d],
+                self.shape.periodic,
+            );
             lmax = lmax.max(*l);
         }
         let mut sum = 0.0f32;
@@ -253,7 +275,7 @@ impl<'a> GsbfMut<'a> {
             let g = g * b;
             for i in 0..d {
                 let o = u * d + i;
-                let dx = x[i] - self.centres[o];
+                let dx = angle_diff(x[i], self.centres[o], i, self.shape.periodic);
                 let m = self.mu[o];
                 self.centres[o] += eta_c * g * m * m * dx;
                 let dm = -eta_m * g * m * dx * dx;
@@ -321,6 +343,7 @@ impl Gsbf {
             dim,
             n_out,
             capacity,
+            periodic: 0,
         };
         Gsbf {
             shape,

@@ -1,1 +1,876 @@
-//! (being built)
+//! Continuous-time TD actor–critic (Doya 2000; SPEC §4.1, §4.2, §11) over flat buffers.
+//!
+//! One learner is four slices of its population's buffers ([`LearnerMut`]):
+//!
+//! * `nets` (f32): per actor–critic pair, `[critic GSBF | critic trace e (K_max) | actor GSBF]`
+//!   (see [`crate::gsbf`] for a GSBF region);
+//! * `scratch` (f32): basis values `b(x_k)`, `b(x_{k+1})` of the critic and `b^A(x_k)`;
+//! * `state` (f32): the plant, the current input x_k, the noise n_k, and one pending
+//!   unit-allocation request (x, target) per network;
+//! * `ctr` ([`Counters`], u32): seed, trial and step counters, unit counts, status.
+//!
+//! Per control step, in this order (SPEC §11):
+//! 1. V_k = V(x_k), A_k = A(x_k) with the current weights; σ_k = σ0·clip((V1 − V_k)/(V1 − V0), 0, 1);
+//! 2. command u_j = m_j + h_j s(A_j + σ_k n_j), s(z) = (2/π) atan(πz/2); the plant advances Δt;
+//! 3. V_next = V_fail on failure, 0 on sub-task completion, else V(x_{k+1}) (current weights);
+//! 4. δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt (optionally clipped at ±δ_max);
+//! 5. critic w += η_V Δt δ e; actor w_j += η_A Δt δ n_j b^A(x_k);
+//! 6. allocation test at x_k (critic |δ|, actor ‖δ n‖, both with max a(x_k) < a_min): a request
+//!    (x_k, target) is stored; [`apply_allocations`] adds it after the weight update, at the
+//!    end of the chunk (every `chunk` steps; chunk = 1 is the paper's rule); its trace starts at 0;
+//! 7. e_{k+1} = (1 − Δt/κ) e_k + Δt b(x_{k+1}); n_{k+1} = a n_k + √(1 − a²) ξ, a = e^{−Δt/τ_n}.
+//!
+//! All noise is counter-based: ξ_j = `rng::normal(seed, trial, k + 1, ACTOR_NOISE + j)`, and
+//! n_0 = `rng::normal(seed, trial, 0, ACTOR_NOISE + j)`, so a learner's run depends only on its
+//! seed and parameters.
+
+use crate::gsbf::{allocation_wanted, Shape};
+use crate::rng;
+use crate::task::{StepEnd, Task};
+use serde::{Deserialize, Serialize};
+
+/// Largest input dimension a learner supports (the robot tasks use 6).
+pub const MAX_DIM: usize = 8;
+/// Largest action dimension.
+pub const MAX_ACT: usize = 4;
+/// Largest number of actor–critic pairs (the hierarchical task uses 3).
+pub const MAX_PAIRS: usize = 4;
+/// Networks per learner at most (critic 2p, actor 2p + 1).
+pub const MAX_NETS: usize = 2 * MAX_PAIRS;
+
+/// Weight of a newly allocated unit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NewWeight {
+    /// The target ŷ(x) (the paper): V(x) + Δt δ for the critic, A(x) + Δt δ n for the actor,
+    /// with the discrete TD error Δt δ (see [`step`] for why not δ).
+    Target,
+    /// 0, as in Morimoto's 2010 code.
+    Zero,
+}
+
+/// Learning hyperparameters of one learner (SPEC §4, defaults = SPEC §9). Every symbol keeps
+/// its SPEC name. Stored per learner, so one population can hold a sweep.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Hyper {
+    /// Δt, control and learning step (s).
+    pub dt: f32,
+    /// τ, discount time constant (s).
+    pub tau: f32,
+    /// κ, critic eligibility-trace time constant (s), 0 < κ ≤ τ.
+    pub kappa: f32,
+    /// η_V, critic learning rate (continuous form; the step is η_V Δt).
+    pub eta_v: f32,
+    /// η_A, actor learning rate.
+    pub eta_a: f32,
+    /// σ0, maximal exploration amplitude (pre-squash units).
+    pub sigma0: f32,
+    /// τ_n, time constant of the low-pass filtered exploration noise (s).
+    pub tau_n: f32,
+    /// V0, value at which the exploration reaches σ0. Absent: r_min·τ (SPEC: −τ).
+    pub v0: Option<f32>,
+    /// V1, value at which the exploration stops. Absent: r_max·τ (SPEC: 0).
+    pub v1: Option<f32>,
+    /// V_fail, terminal value of a failing step. Absent: the task's fail reward · τ (SPEC: −τ).
+    pub v_fail: Option<f32>,
+    /// δ_max: clip |δ| at this value; 0 = no clip (SPEC default).
+    pub delta_max: f32,
+    /// e_max, allocation error threshold.
+    pub e_max: f32,
+    /// a_min, allocation activation threshold (SPEC: e^{−0.5}).
+    pub a_min: f32,
+    /// μ, inverse widths of new units, one per input. Empty: the task's default.
+    pub mu: Vec<f32>,
+    /// K_max of each critic.
+    pub k_max_critic: u32,
+    /// K_max of each actor.
+    pub k_max_actor: u32,
+    /// Weight of a new unit.
+    pub new_weight: NewWeight,
+    /// η_c, centre learning rate (continuous form); 0 = off (SPEC default).
+    pub eta_c: f32,
+    /// η_M, width learning rate (continuous form); 0 = off (SPEC default).
+    pub eta_m: f32,
+}
+
+impl Default for Hyper {
+    fn default() -> Self {
+        Hyper {
+            dt: 0.01,
+            tau: 1.0,
+            kappa: 0.1,
+            eta_v: 1.0,
+            eta_a: 5.0,
+            sigma0: 0.5,
+            tau_n: 0.1,
+            v0: None,
+            v1: None,
+            v_fail: None,
+            delta_max: 0.0,
+            e_max: 0.1,
+            a_min: (-0.5f32).exp(),
+            mu: Vec::new(),
+            k_max_critic: 500,
+            k_max_actor: 500,
+            new_weight: NewWeight::Target,
+            eta_c: 0.0,
+            eta_m: 0.0,
+        }
+    }
+}
+
+impl Hyper {
+    /// Check the values and fill the task-dependent defaults (V0, V1, V_fail, μ).
+    pub fn resolve(&self, task: &dyn Task) -> crate::Result<Hyper> {
+        let bad = |name: &str, v: f32, allowed: &str| {
+            Err(crate::Error::bad(format!(
+                "learner.{name} = {v}: must be {allowed}"
+            )))
+        };
+        let pos = [
+            ("dt", self.dt),
+            ("tau", self.tau),
+            ("kappa", self.kappa),
+            ("tau_n", self.tau_n),
+        ];
+        for (n, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(n, v, "a positive number");
+            }
+        }
+        if self.dt >= self.kappa || self.dt >= self.tau {
+            return bad("dt", self.dt, "smaller than tau and kappa");
+        }
+        let nonneg = [
+            ("eta_v", self.eta_v),
+            ("eta_a", self.eta_a),
+            ("sigma0", self.sigma0),
+            ("delta_max", self.delta_max),
+            ("e_max", self.e_max),
+            ("eta_c", self.eta_c),
+            ("eta_m", self.eta_m),
+        ];
+        for (n, v) in nonneg {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(n, v, "a number ≥ 0");
+            }
+        }
+        if !(self.a_min > 0.0 && self.a_min <= 1.0) {
+            return bad("a_min", self.a_min, "in (0, 1]");
+        }
+        for (n, k) in [
+            ("k_max_critic", self.k_max_critic),
+            ("k_max_actor", self.k_max_actor),
+        ] {
+            if k == 0 || k > 1 << 20 {
+                return Err(crate::Error::bad(format!(
+                    "learner.{n} = {k}: must be in 1..=1048576"
+                )));
+            }
+        }
+        let mut h = self.clone();
+        let (r_min, r_max) = task.reward_range();
+        h.v0 = Some(self.v0.unwrap_or(r_min * self.tau));
+        h.v1 = Some(self.v1.unwrap_or(r_max * self.tau));
+        h.v_fail = Some(self.v_fail.unwrap_or(task.fail_reward() * self.tau));
+        if h.v1 <= h.v0 {
+            return Err(crate::Error::bad(format!(
+                "learner.v1 = {:?} must exceed learner.v0 = {:?}",
+                h.v1, h.v0
+            )));
+        }
+        if h.mu.is_empty() {
+            h.mu = task.default_mu();
+        }
+        let d = task.obs_dim();
+        if h.mu.len() != d {
+            return Err(crate::Error::bad(format!(
+                "learner.mu has {} values; the {} task has {d} inputs",
+                h.mu.len(),
+                task.name()
+            )));
+        }
+        if h.mu.iter().any(|m| !(m.is_finite() && *m > 0.0)) {
+            return Err(crate::Error::bad(format!(
+                "learner.mu = {:?}: every value must be positive",
+                h.mu
+            )));
+        }
+        Ok(h)
+    }
+}
+
+/// How a learner's run is scheduled (per learner, like [`Hyper`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Schedule {
+    /// Trial budget.
+    pub trials: u32,
+    /// End the run at the first successful trial (the trial ends when the criterion is met).
+    pub stop_at_success: bool,
+    /// T: unit-allocation requests are applied every T control steps (1 = the paper's rule).
+    pub chunk: u32,
+}
+
+impl Default for Schedule {
+    fn default() -> Self {
+        Schedule {
+            trials: 300,
+            stop_at_success: true,
+            chunk: 1,
+        }
+    }
+}
+
+/// Hot-path copy of a learner's resolved parameters: no heap, `Copy`, mirrors a GPU uniform.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// Δt.
+    pub dt: f32,
+    /// τ.
+    pub tau: f32,
+    /// κ.
+    pub kappa: f32,
+    /// η_V.
+    pub eta_v: f32,
+    /// η_A.
+    pub eta_a: f32,
+    /// σ0.
+    pub sigma0: f32,
+    /// a = e^{−Δt/τ_n}, the noise filter coefficient.
+    pub noise_a: f32,
+    /// V0.
+    pub v0: f32,
+    /// V1.
+    pub v1: f32,
+    /// V_fail.
+    pub v_fail: f32,
+    /// δ_max (0 = off).
+    pub delta_max: f32,
+    /// e_max.
+    pub e_max: f32,
+    /// a_min.
+    pub a_min: f32,
+    /// μ of new units.
+    pub mu: [f32; MAX_DIM],
+    /// New-unit weight is 0 instead of the target.
+    pub zero_new_weight: bool,
+    /// η_c.
+    pub eta_c: f32,
+    /// η_M.
+    pub eta_m: f32,
+    /// K_max of each critic (≤ the layout's capacity).
+    pub k_max_critic: u32,
+    /// K_max of each actor.
+    pub k_max_actor: u32,
+    /// Scheduling.
+    pub schedule: Schedule,
+}
+
+impl Params {
+    /// From resolved hyperparameters ([`Hyper::resolve`]).
+    pub fn new(h: &Hyper, schedule: Schedule) -> Params {
+        let mut mu = [1.0; MAX_DIM];
+        mu[..h.mu.len()].copy_from_slice(&h.mu);
+        Params {
+            dt: h.dt,
+            tau: h.tau,
+            kappa: h.kappa,
+            eta_v: h.eta_v,
+            eta_a: h.eta_a,
+            sigma0: h.sigma0,
+            noise_a: noise_coefficient(h.dt, h.tau_n),
+            v0: h.v0.expect("resolved"),
+            v1: h.v1.expect("resolved"),
+            v_fail: h.v_fail.expect("resolved"),
+            delta_max: h.delta_max,
+            e_max: h.e_max,
+            a_min: h.a_min,
+            mu,
+            zero_new_weight: h.new_weight == NewWeight::Zero,
+            eta_c: h.eta_c,
+            eta_m: h.eta_m,
+            k_max_critic: h.k_max_critic,
+            k_max_actor: h.k_max_actor,
+            schedule,
+        }
+    }
+}
+
+/// s(z) = (2/π) atan(π z / 2): Doya's saturating output, s(0) = 0, s'(0) = 1, |s| < 1.
+#[inline]
+pub fn squash(z: f32) -> f32 {
+    std::f32::consts::FRAC_2_PI * (std::f32::consts::FRAC_PI_2 * z).atan()
+}
+
+/// δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt (SPEC §4.1).
+#[inline]
+pub fn td_error(r: f32, v: f32, v_next: f32, dt: f32, tau: f32) -> f32 {
+    r + ((1.0 - dt / tau) * v_next - v) / dt
+}
+
+/// σ = σ0 · clip((V1 − V)/(V1 − V0), 0, 1) (SPEC §4.2).
+#[inline]
+pub fn exploration(v: f32, sigma0: f32, v0: f32, v1: f32) -> f32 {
+    sigma0 * ((v1 - v) / (v1 - v0)).clamp(0.0, 1.0)
+}
+
+/// a = e^{−Δt/τ_n}: the exact discretisation of τ_n ṅ = −n + N(t) (unit stationary variance).
+#[inline]
+pub fn noise_coefficient(dt: f32, tau_n: f32) -> f32 {
+    (-dt / tau_n).exp()
+}
+
+/// n_{k+1} = a n_k + √(1 − a²) ξ.
+#[inline]
+pub fn noise_next(n: f32, a: f32, xi: f32) -> f32 {
+    a * n + (1.0 - a * a).sqrt() * xi
+}
+
+/// Run status of a learner.
+pub mod status {
+    /// Still learning.
+    pub const RUNNING: u32 = 0;
+    /// Finished with at least one successful trial.
+    pub const SUCCEEDED: u32 = 1;
+    /// Finished its trial budget without success.
+    pub const BUDGET: u32 = 2;
+    /// A non-finite value appeared; stopped.
+    pub const DIVERGED: u32 = 3;
+}
+
+/// A learner's integer state (plain old data: one block per learner in the population).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Counters {
+    /// The learner's seed (the key of all its noise).
+    pub seed: u32,
+    /// Current trial index (0-based) = trials finished.
+    pub trial: u32,
+    /// Control step within the trial.
+    pub step: u32,
+    /// Control steps over the whole run.
+    pub total_steps: u32,
+    /// Active sub-task (actor–critic pair).
+    pub subtask: u32,
+    /// [`status`].
+    pub status: u32,
+    /// 1 once the current trial has been started.
+    pub trial_started: u32,
+    /// 1 once the success criterion was met in the current trial.
+    pub trial_success: u32,
+    /// 1-based index of the first successful trial (0: none yet).
+    pub first_success: u32,
+    /// 1-based index of the trial that completed the first 3 consecutive successes (0: none).
+    pub first_three: u32,
+    /// Current run of consecutive successful trials.
+    pub consecutive: u32,
+    /// Successful trials.
+    pub successes: u32,
+    /// Total steps at divergence (0 unless diverged).
+    pub diverged_at: u32,
+    /// Highest sub-task index reached in any trial.
+    pub best_subtask: u32,
+    /// Active units per network (critic 2p, actor 2p + 1).
+    pub units: [u32; MAX_NETS],
+    /// 1 where a network has a pending allocation request.
+    pub request: [u32; MAX_NETS],
+    /// Allocation requests seen while one was already pending (dropped, counted).
+    pub merged: [u32; MAX_NETS],
+    /// Allocation requests refused because the network was at capacity.
+    pub refused: [u32; MAX_NETS],
+}
+
+/// Where each part of a learner lives in its slices. The same for every learner of a
+/// population (capacities are the population's largest K_max).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Input dimension.
+    pub dim: usize,
+    /// Action dimension.
+    pub n_act: usize,
+    /// Actor–critic pairs.
+    pub n_pairs: usize,
+    /// Plant state length.
+    pub plant_len: usize,
+    /// Critic network sizes.
+    pub critic: Shape,
+    /// Actor network sizes.
+    pub actor: Shape,
+}
+
+impl Layout {
+    /// A layout for `task` with the given capacities.
+    pub fn new(task: &dyn Task, k_critic: usize, k_actor: usize) -> crate::Result<Layout> {
+        let dim = task.obs_dim();
+        let n_act = task.act_dim();
+        let n_pairs = task.n_subtasks();
+        if dim > MAX_DIM || n_act > MAX_ACT || n_pairs > MAX_PAIRS || n_act == 0 {
+            return Err(crate::Error::bad(format!(
+                "task {}: {dim} inputs, {n_act} actions, {n_pairs} sub-tasks exceed the \
+                 learner's limits ({MAX_DIM}, {MAX_ACT}, {MAX_PAIRS})",
+                task.name()
+            )));
+        }
+        Ok(Layout {
+            dim,
+            n_act,
+            n_pairs,
+            plant_len: task.state_len(),
+            critic: Shape {
+                dim,
+                n_out: 1,
+                capacity: k_critic,
+                periodic: task.periodic_inputs(),
+            },
+            actor: Shape {
+                dim,
+                n_out: n_act,
+                capacity: k_actor,
+                periodic: task.periodic_inputs(),
+            },
+        })
+    }
+
+    fn pair_len(&self) -> usize {
+        self.critic.len() + self.critic.capacity + self.actor.len()
+    }
+    /// f32s of networks and traces per learner.
+    pub fn nets_len(&self) -> usize {
+        self.n_pairs * self.pair_len()
+    }
+    /// f32s of scratch per learner.
+    pub fn scratch_len(&self) -> usize {
+        2 * self.critic.capacity + self.actor.capacity
+    }
+    fn req_len(&self) -> usize {
+        self.dim + self.n_act
+    }
+    /// f32s of state per learner.
+    pub fn state_len(&self) -> usize {
+        self.plant_len + self.dim + self.n_act + 2 * self.n_pairs * self.req_len()
+    }
+    /// Offsets in `nets` of pair p: (critic, trace, actor).
+    pub fn pair_offsets(&self, p: usize) -> (usize, usize, usize) {
+        let o = p * self.pair_len();
+        let t = o + self.critic.len();
+        (o, t, t + self.critic.capacity)
+    }
+    fn obs_offset(&self) -> usize {
+        self.plant_len
+    }
+    fn noise_offset(&self) -> usize {
+        self.plant_len + self.dim
+    }
+    fn req_offset(&self, net: usize) -> usize {
+        self.noise_offset() + self.n_act + net * self.req_len()
+    }
+}
+
+/// One learner's slices.
+#[derive(Debug)]
+pub struct LearnerMut<'a> {
+    /// Networks and traces.
+    pub nets: &'a mut [f32],
+    /// Basis scratch.
+    pub scratch: &'a mut [f32],
+    /// Plant, input, noise, requests.
+    pub state: &'a mut [f32],
+    /// Counters.
+    pub ctr: &'a mut Counters,
+}
+
+/// How a trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialEnd {
+    /// The plant failed (fell; the pendulum over-rotated).
+    Failed,
+    /// The trial's time ran out.
+    Timeout,
+    /// The success criterion was met and the run stops at success.
+    Succeeded,
+}
+
+/// What one step did, for tests, logs and the backend's events.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepInfo {
+    /// r_k.
+    pub reward: f32,
+    /// V(x_k).
+    pub v: f32,
+    /// The bootstrap value used (V(x_{k+1}), V_fail or 0).
+    pub v_next: f32,
+    /// δ_k after clipping.
+    pub delta: f32,
+    /// σ_k.
+    pub sigma: f32,
+    /// Set when the step ended a trial: how, and whether the trial was a success.
+    pub trial_end: Option<(TrialEnd, bool)>,
+    /// Set when the step completed a sub-task (the index of the sub-task now active).
+    pub subtask_reached: Option<u32>,
+}
+
+/// Zero a learner's slices and set its seed: no units, no trial started.
+pub fn init(l: &mut LearnerMut, seed: u32) {
+    l.nets.fill(0.0);
+    l.scratch.fill(0.0);
+    l.state.fill(0.0);
+    *l.ctr = Counters {
+        seed,
+        ..Counters::default()
+    };
+}
+
+/// Ensure the networks of pair p have a unit: SPEC §4.3 (Morimoto's code): a network starts
+/// with one unit at the first input it sees, with weight 0.
+fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f32]) {
+    let (c0, _, a0) = lay.pair_offsets(pair);
+    let zero = [0.0; MAX_ACT];
+    for (net, shape, off) in [(2 * pair, lay.critic, c0), (2 * pair + 1, lay.actor, a0)] {
+        if l.ctr.units[net] == 0 {
+            let mut g = shape.view_mut(&mut l.nets[off..], &mut l.ctr.units[net]);
+            g.add_unit(x, &p.mu[..lay.dim], &zero[..shape.n_out]);
+        }
+    }
+}
+
+/// Start a critic's trace at e = Δt b(x): all other entries 0.
+fn start_trace(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f32]) {
+    let (c0, t0, _) = lay.pair_offsets(pair);
+    let kc = lay.critic.capacity;
+    let (nets_c, nets_t) = l.nets.split_at_mut(t0);
+    let view = lay.critic.view(&nets_c[c0..], l.ctr.units[2 * pair]);
+    let basis = &mut l.scratch[kc..2 * kc];
+    let mut v = [0.0];
+    view.evaluate(x, basis, &mut v);
+    let trace = &mut nets_t[..kc];
+    trace.fill(0.0);
+    for (e, b) in trace.iter_mut().zip(&basis[..view.count]) {
+        *e = p.dt * b;
+    }
+}
+
+/// Begin the learner's next trial: plant reset, first sub-task, traces and noise restarted.
+pub fn start_trial<T: Task + ?Sized>(task: &T, lay: &Layout, p: &Params, l: &mut LearnerMut) {
+    let seed = l.ctr.seed;
+    let trial = l.ctr.trial;
+    task.reset(seed, trial, &mut l.state[..lay.plant_len]);
+    l.ctr.subtask = 0;
+    l.ctr.step = 0;
+    l.ctr.trial_success = 0;
+    l.ctr.trial_started = 1;
+    let mut x = [0.0; MAX_DIM];
+    task.observe(&l.state[..lay.plant_len], 0, &mut x[..lay.dim]);
+    let o = lay.obs_offset();
+    l.state[o..o + lay.dim].copy_from_slice(&x[..lay.dim]);
+    for pair in 0..lay.n_pairs {
+        let (_, t0, _) = lay.pair_offsets(pair);
+        l.nets[t0..t0 + lay.critic.capacity].fill(0.0);
+    }
+    seed_units(lay, p, l, 0, &x[..lay.dim]);
+    start_trace(lay, p, l, 0, &x[..lay.dim]);
+    let n0 = lay.noise_offset();
+    for j in 0..lay.n_act {
+        l.state[n0 + j] = rng::normal(seed, trial, 0, rng::stream::ACTOR_NOISE + j as u32);
+    }
+}
+
+fn request(
+    lay: &Layout,
+    state: &mut [f32],
+    ctr: &mut Counters,
+    net: usize,
+    x: &[f32],
+    target: &[f32],
+) {
+    if ctr.request[net] != 0 {
+        ctr.merged[net] += 1;
+        return;
+    }
+    let o = lay.req_offset(net);
+    state[o..o + lay.dim].copy_from_slice(x);
+    state[o + lay.dim..o + lay.dim + target.len()].copy_from_slice(target);
+    ctr.request[net] = 1;
+}
+
+/// One control step (module docs give the order). Does nothing for a finished learner.
+pub fn step<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+) -> Option<StepInfo> {
+    if l.ctr.status != status::RUNNING {
+        return None;
+    }
+    if l.ctr.trial_started == 0 {
+        start_trial(task, lay, p, l);
+    }
+    let d = lay.dim;
+    let na = lay.n_act;
+    let kc = lay.critic.capacity;
+    let pair = l.ctr.subtask as usize;
+    let (c0, t0, a0) = lay.pair_offsets(pair);
+    let seed = l.ctr.seed;
+    let trial = l.ctr.trial;
+
+    let mut x = [0.0f32; MAX_DIM];
+    let o = lay.obs_offset();
+    x[..d].copy_from_slice(&l.state[o..o + d]);
+    let x = &x[..d];
+    let mut noise = [0.0f32; MAX_ACT];
+    let no = lay.noise_offset();
+    noise[..na].copy_from_slice(&l.state[no..no + na]);
+
+    // 1. V(x_k), A(x_k) with the current weights.
+    let (basis_c, rest) = l.scratch.split_at_mut(kc);
+    let (basis_next, basis_a) = rest.split_at_mut(kc);
+    let mut v = [0.0f32];
+    let mut a = [0.0f32; MAX_ACT];
+    let (max_c, max_a) = {
+        let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
+        let actor = lay.actor.view(&l.nets[a0..], l.ctr.units[2 * pair + 1]);
+        (
+            critic.evaluate(x, basis_c, &mut v),
+            actor.evaluate(x, basis_a, &mut a[..na]),
+        )
+    };
+    let v = v[0];
+    let sigma = exploration(v, p.sigma0, p.v0, p.v1);
+
+    // 2. Command and plant step.
+    let mut u = [0.0f32; MAX_ACT];
+    for j in 0..na {
+        let (m, h) = task.action_map(j);
+        u[j] = m + h * squash(a[j] + sigma * noise[j]);
+    }
+    let tr = task.advance(&mut l.state[..lay.plant_len], &u[..na], pair, p.dt);
+    if tr.success {
+        l.ctr.trial_success = 1;
+    }
+    let mut x_next = [0.0f32; MAX_DIM];
+    task.observe(&l.state[..lay.plant_len], pair, &mut x_next[..d]);
+    let x_next = &x_next[..d];
+    l.state[o..o + d].copy_from_slice(x_next);
+
+    // 3–4. Bootstrap value and TD error.
+    let v_next = match tr.end {
+        StepEnd::Failed => p.v_fail,
+        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0.
+        StepEnd::SubtaskDone => 0.0,
+        StepEnd::Running | StepEnd::Timeout => {
+            let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
+            let mut vn = [0.0f32];
+            critic.evaluate(x_next, basis_next, &mut vn);
+            vn[0]
+        }
+    };
+    let mut delta = td_error(tr.reward, v, v_next, p.dt, p.tau);
+    if p.delta_max > 0.0 {
+        delta = delta.clamp(-p.delta_max, p.delta_max);
+    }
+    let finite = delta.is_finite()
+        && u[..na].iter().all(|z| z.is_finite())
+        && x_next.iter().all(|z| z.is_finite());
+    if !finite {
+        l.ctr.status = status::DIVERGED;
+        l.ctr.diverged_at = l.ctr.total_steps;
+        return Some(StepInfo {
+            reward: tr.reward,
+            v,
+            v_next,
+            delta,
+            sigma,
+            trial_end: None,
+            subtask_reached: None,
+        });
+    }
+
+    // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k).
+    {
+        let (nets_c, nets_t) = l.nets.split_at_mut(t0);
+        let trace = &nets_t[..kc];
+        let mut critic = lay
+            .critic
+            .view_mut(&mut nets_c[c0..], &mut l.ctr.units[2 * pair]);
+        critic.lms(trace, &[delta], p.eta_v * p.dt);
+        if p.eta_c > 0.0 || p.eta_m > 0.0 {
+            critic.learn_shape(x, basis_c, &[v], &[delta], p.eta_c * p.dt, p.eta_m * p.dt);
+        }
+    }
+    let mut err_a = [0.0f32; MAX_ACT];
+    for j in 0..na {
+        err_a[j] = delta * noise[j];
+    }
+    {
+        let mut actor = lay
+            .actor
+            .view_mut(&mut l.nets[a0..], &mut l.ctr.units[2 * pair + 1]);
+        actor.lms(basis_a, &err_a[..na], p.eta_a * p.dt);
+        if p.eta_c > 0.0 || p.eta_m > 0.0 {
+            actor.learn_shape(
+                x,
+                basis_a,
+                &a[..na],
+                &err_a[..na],
+                p.eta_c * p.dt,
+                p.eta_m * p.dt,
+            );
+        }
+    }
+
+    // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
+    if allocation_wanted(delta.abs(), max_c, p.e_max, p.a_min) {
+        // Departure: the target uses the discrete TD error Δt·δ (the error of the equivalent
+        // discrete TD, SPEC §4.1), not δ itself. With the continuous δ = ΔV/Δt + ..., a unit
+        // set to V + δ next to its neighbours makes the next δ about 1/Δt times larger, and
+        // the next unit larger still: on the pendulum the weights grew to 1e29 within 60
+        // trials. V + Δt δ = r Δt + (1 − Δt/τ) V(x_{k+1}) is the one-step TD target.
+        let w = if p.zero_new_weight { 0.0 } else { v + p.dt * delta };
+        request(lay, l.state, l.ctr, 2 * pair, x, &[w]);
+    }
+    let err_norm = err_a[..na].iter().map(|e| e * e).sum::<f32>().sqrt();
+    if allocation_wanted(err_norm, max_a, p.e_max, p.a_min) {
+        let mut w = [0.0f32; MAX_ACT];
+        if !p.zero_new_weight {
+            // Same departure as the critic's: A + Δt δ n.
+            for j in 0..na {
+                w[j] = a[j] + p.dt * err_a[j];
+            }
+        }
+        request(lay, l.state, l.ctr, 2 * pair + 1, x, &w[..na]);
+    }
+
+    // 7. Trace and noise.
+    let mut subtask_reached = None;
+    if tr.end == StepEnd::SubtaskDone && pair + 1 < lay.n_pairs {
+        // The next pair takes over from x_{k+1}; the noise process is kept (SPEC §11).
+        l.ctr.subtask += 1;
+        l.ctr.best_subtask = l.ctr.best_subtask.max(l.ctr.subtask);
+        seed_units(lay, p, l, pair + 1, x_next);
+        start_trace(lay, p, l, pair + 1, x_next);
+        subtask_reached = Some(l.ctr.subtask);
+    } else {
+        let decay = 1.0 - p.dt / p.kappa;
+        let count = l.ctr.units[2 * pair] as usize;
+        let trace = &mut l.nets[t0..t0 + count];
+        for (e, b) in trace.iter_mut().zip(&basis_next[..count]) {
+            *e = decay * *e + p.dt * b;
+        }
+    }
+    l.ctr.step += 1;
+    l.ctr.total_steps += 1;
+    let k1 = l.ctr.step;
+    for j in 0..na {
+        let xi = rng::normal(seed, trial, k1, rng::stream::ACTOR_NOISE + j as u32);
+        l.state[no + j] = noise_next(noise[j], p.noise_a, xi);
+    }
+
+    // Trial end.
+    let success = l.ctr.trial_success != 0;
+    let how = match tr.end {
+        StepEnd::Failed => Some(TrialEnd::Failed),
+        StepEnd::Timeout => Some(TrialEnd::Timeout),
+        // A last sub-task that reports completion ends the trial like a timeout.
+        StepEnd::SubtaskDone if subtask_reached.is_none() => Some(TrialEnd::Timeout),
+        _ if success && p.schedule.stop_at_success => Some(TrialEnd::Succeeded),
+        _ => None,
+    };
+    if how.is_some() {
+        end_trial(p, l, success);
+    }
+    Some(StepInfo {
+        reward: tr.reward,
+        v,
+        v_next,
+        delta,
+        sigma,
+        trial_end: how.map(|h| (h, success)),
+        subtask_reached,
+    })
+}
+
+fn end_trial(p: &Params, l: &mut LearnerMut, success: bool) {
+    let c = &mut *l.ctr;
+    c.trial += 1;
+    c.trial_started = 0;
+    if success {
+        c.successes += 1;
+        c.consecutive += 1;
+        if c.first_success == 0 {
+            c.first_success = c.trial;
+        }
+        if c.consecutive == 3 && c.first_three == 0 {
+            c.first_three = c.trial;
+        }
+    } else {
+        c.consecutive = 0;
+    }
+    if success && p.schedule.stop_at_success {
+        c.status = status::SUCCEEDED;
+    } else if c.trial >= p.schedule.trials {
+        c.status = if c.first_success > 0 {
+            status::SUCCEEDED
+        } else {
+            status::BUDGET
+        };
+    }
+}
+
+/// The scheduler's part (DESIGN "Chunks"): add the units requested since the last call, after
+/// the weight updates. A request refused at capacity is counted in `refused`.
+pub fn apply_allocations(lay: &Layout, p: &Params, l: &mut LearnerMut) {
+    for net in 0..2 * lay.n_pairs {
+        if l.ctr.request[net] == 0 {
+            continue;
+        }
+        l.ctr.request[net] = 0;
+        let pair = net / 2;
+        let (c0, t0, a0) = lay.pair_offsets(pair);
+        let (shape, off, k_max) = if net % 2 == 0 {
+            (lay.critic, c0, p.k_max_critic)
+        } else {
+            (lay.actor, a0, p.k_max_actor)
+        };
+        if l.ctr.units[net] >= k_max {
+            l.ctr.refused[net] += 1;
+            continue;
+        }
+        let k = l.ctr.units[net] as usize;
+        let ro = lay.req_offset(net);
+        let (x, w) = l.state[ro..ro + lay.dim + shape.n_out].split_at(lay.dim);
+        let mut g = shape.view_mut(&mut l.nets[off..], &mut l.ctr.units[net]);
+        if g.add_unit(x, &p.mu[..lay.dim], w) {
+            if net % 2 == 0 {
+                // The new unit's trace starts at 0 (SPEC §11).
+                l.nets[t0 + k] = 0.0;
+            }
+        } else {
+            l.ctr.refused[net] += 1;
+        }
+    }
+}
+
+/// Read-only access to one network of a learner, e.g. for tests and reports.
+pub fn network<'a>(
+    lay: &Layout,
+    nets: &'a [f32],
+    ctr: &Counters,
+    pair: usize,
+    actor: bool,
+) -> crate::gsbf::GsbfView<'a> {
+    let (c0, _, a0) = lay.pair_offsets(pair);
+    if actor {
+        lay.actor.view(&nets[a0..], ctr.units[2 * pair + 1])
+    } else {
+        lay.critic.view(&nets[c0..], ctr.units[2 * pair])
+    }
+}
+
+/// The critic trace of pair p (capacity entries).
+pub fn trace<'a>(lay: &Layout, nets: &'a [f32], pair: usize) -> &'a [f32] {
+    let (_, t0, _) = lay.pair_offsets(pair);
+    &nets[t0..t0 + lay.critic.capacity]
+}

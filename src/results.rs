@@ -1,1 +1,199 @@
-//! (being built)
+//! Run records: one JSON line per finished learner-run in `runs.jsonl` (CLI.md), appended and
+//! flushed line by line so that a killed run loses nothing that finished.
+
+use crate::learner::{status, Counters};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashSet};
+use std::io::Write;
+use std::path::Path;
+
+/// One finished learner-run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// Stable id: `{task}-{config_hash}-{seed}`.
+    pub run_id: String,
+    /// Task name.
+    pub task: String,
+    /// Seed.
+    pub seed: u32,
+    /// Hash of `params` (16 hex digits, FNV-1a 64 of its JSON).
+    pub config_hash: String,
+    /// Every parameter used (task, learner, schedule, plant).
+    pub params: serde_json::Value,
+    /// A successful trial happened within the budget.
+    pub success: bool,
+    /// 1-based index of the first successful trial.
+    pub trials_to_success: Option<u32>,
+    /// 1-based index of the trial completing the first 3 consecutive successes (SPEC §3.6).
+    pub trials_to_three: Option<u32>,
+    /// Trials run.
+    pub trials: u32,
+    /// Units per network at the end of the run.
+    pub units: BTreeMap<String, u32>,
+    /// Allocation requests refused because the network was at capacity (0 for most runs).
+    pub capacity_refusals: BTreeMap<String, u32>,
+    /// `succeeded`, `budget` or `diverged`.
+    pub outcome: String,
+    /// Control step at which the run diverged.
+    pub diverged_at_step: Option<u32>,
+    /// Simulated seconds over all trials.
+    pub sim_seconds: f64,
+    /// Wall-clock seconds from the population's start until this learner finished.
+    pub wall_seconds: f64,
+    /// `cpu` or `gpu`.
+    pub backend: String,
+    /// The adapter, e.g. `cpu: 2 threads`.
+    pub adapter: String,
+    /// Program version.
+    pub version: String,
+}
+
+/// FNV-1a 64 of a string, as 16 hex digits: a stable hash across builds and platforms.
+pub fn fnv1a_hex(s: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in s.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The hash of a parameter object.
+pub fn config_hash(params: &serde_json::Value) -> String {
+    fnv1a_hex(&params.to_string())
+}
+
+/// The run id of (task, config hash, seed).
+pub fn run_id(task: &str, config_hash: &str, seed: u32) -> String {
+    format!("{task}-{config_hash}-{seed}")
+}
+
+/// Network names of a learner with `n_pairs` actor–critic pairs, index 2p critic, 2p+1 actor.
+pub fn network_names(n_pairs: usize) -> Vec<String> {
+    if n_pairs == 1 {
+        return vec!["critic".into(), "actor".into()];
+    }
+    (1..=n_pairs)
+        .flat_map(|p| [format!("critic{p}"), format!("actor{p}")])
+        .collect()
+}
+
+/// Outcome string of a finished learner.
+pub fn outcome(c: &Counters) -> &'static str {
+    match c.status {
+        status::SUCCEEDED => "succeeded",
+        status::DIVERGED => "diverged",
+        _ => "budget",
+    }
+}
+
+/// The record fields that come from a learner's counters: (success, trials_to_success,
+/// trials_to_three, trials, units, refusals, outcome, diverged_at_step).
+#[allow(clippy::type_complexity)]
+pub fn from_counters(
+    c: &Counters,
+    n_pairs: usize,
+) -> (
+    bool,
+    Option<u32>,
+    Option<u32>,
+    u32,
+    BTreeMap<String, u32>,
+    BTreeMap<String, u32>,
+    &'static str,
+    Option<u32>,
+) {
+    let names = network_names(n_pairs);
+    let units = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.clone(), c.units[i]))
+        .collect();
+    let refused = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.clone(), c.refused[i]))
+        .collect();
+    let nz = |v: u32| (v > 0).then_some(v);
+    // A diverged trial counts as run.
+    let trials = if c.status == status::DIVERGED {
+        c.trial + 1
+    } else {
+        c.trial
+    };
+    (
+        c.first_success > 0,
+        nz(c.first_success),
+        nz(c.first_three),
+        trials,
+        units,
+        refused,
+        outcome(c),
+        (c.status == status::DIVERGED).then_some(c.diverged_at),
+    )
+}
+
+/// Run ids already in a `runs.jsonl` (empty when the file does not exist).
+pub fn read_ids(path: &Path) -> crate::Result<HashSet<String>> {
+    Ok(read_records(path)?.into_iter().map(|r| r.run_id).collect())
+}
+
+/// All records of a `runs.jsonl` (empty when the file does not exist). A torn last line (a
+/// killed writer) is skipped; any other bad line is an error.
+pub fn read_records(path: &Path) -> crate::Result<Vec<RunRecord>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e.into()),
+    };
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    let mut out = Vec::with_capacity(lines.len());
+    for (i, line) in lines.iter().enumerate() {
+        match serde_json::from_str::<RunRecord>(line) {
+            Ok(r) => out.push(r),
+            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {}
+            Err(e) => {
+                return Err(crate::Error::bad(format!(
+                    "{}: line {}: {e}",
+                    path.display(),
+                    i + 1
+                )))
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Appends records to a `runs.jsonl`, one flushed line each.
+#[derive(Debug)]
+pub struct Appender {
+    file: std::fs::File,
+}
+
+impl Appender {
+    /// Open (create) for appending.
+    pub fn open(path: &Path) -> crate::Result<Self> {
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        // Terminate a torn last line so that the next record starts on its own line.
+        let len = file.metadata()?.len();
+        if len > 0 {
+            let text = std::fs::read(path)?;
+            if text.last() != Some(&b'\n') {
+                file.write_all(b"\n")?;
+            }
+        }
+        Ok(Appender { file })
+    }
+
+    /// Append one record and flush it.
+    pub fn append(&mut self, r: &RunRecord) -> crate::Result<()> {
+        let mut line = serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?;
+        line.push('\n');
+        self.file.write_all(line.as_bytes())?;
+        self.file.flush()?;
+        Ok(())
+    }
+}

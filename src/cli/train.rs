@@ -1,11 +1,289 @@
-//! `standup train` (placeholder while the trainer is built).
+//! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
+//! `DIR/table.md` (CLI.md).
+
+use crate::learner::status;
+use crate::population::cpu::CpuBackend;
+use crate::population::experiment::{Experiment, TASKS};
+use crate::population::{Backend, LearnerSpec, Population};
+use crate::results::{self, Appender, RunRecord};
+use crate::task::Task;
 use clap::Args;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 /// Flags of `standup train`.
-#[derive(Debug, Args)]
-pub struct TrainArgs {}
+#[derive(Debug, Clone, Args)]
+pub struct TrainArgs {
+    /// Task: pendulum | plain | grid | hierarchical.
+    #[arg(long)]
+    pub task: String,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seeds as a half-open range A..B (default 0..16).
+    #[arg(long, conflicts_with = "learners")]
+    pub seeds: Option<String>,
+    /// Number of learners, seeds 0..N.
+    #[arg(long)]
+    pub learners: Option<u32>,
+    /// Trial budget per learner (overrides schedule.trials).
+    #[arg(long)]
+    pub trials: Option<u32>,
+    /// Backend: auto | cpu | gpu.
+    #[arg(long, default_value = "auto")]
+    pub backend: String,
+    /// CPU worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// TOML configuration file (sections learner, schedule, pendulum).
+    #[arg(long)]
+    pub config: Option<String>,
+    /// Override one configuration value, e.g. --set learner.eta_v=2 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Skip learner-runs already in DIR/runs.jsonl.
+    #[arg(long)]
+    pub resume: bool,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Also write every trial's end to DIR/trials.jsonl.
+    #[arg(long)]
+    pub log_trials: bool,
+}
+
+/// Parse `A..B` (half-open) into seeds.
+pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
+    let bad = || {
+        crate::Error::bad(format!(
+            "--seeds {s}: expected a half-open range A..B with A < B, e.g. 0..16"
+        ))
+    };
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    let a: u32 = a.trim().parse().map_err(|_| bad())?;
+    let b: u32 = b.trim().parse().map_err(|_| bad())?;
+    if a >= b {
+        return Err(bad());
+    }
+    Ok((a..b).collect())
+}
+
+/// Options of a training run that do not change its results.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Where to write runs.jsonl (and trials.jsonl, table.md); None: nowhere.
+    pub out: Option<PathBuf>,
+    /// CPU threads (0: one per core).
+    pub threads: usize,
+    /// Progress bar.
+    pub progress: bool,
+    /// Write trials.jsonl.
+    pub log_trials: bool,
+    /// Run ids to skip.
+    pub skip: std::collections::HashSet<String>,
+}
+
+/// The `params` object of an experiment's records: everything that determines a run.
+pub fn params_json(e: &Experiment, task: &dyn Task) -> crate::Result<serde_json::Value> {
+    let h = e.learner.resolve(task)?;
+    let mut p = serde_json::json!({
+        "task": e.task,
+        "learner": h,
+        "schedule": e.schedule,
+    });
+    if e.task == "pendulum" {
+        p["pendulum"] = serde_json::to_value(&e.pendulum).map_err(|e| anyhow::anyhow!(e))?;
+    }
+    Ok(p)
+}
+
+/// Train one learner per seed on `task` with the experiment's settings; returns the records
+/// in the order the learners finished (ties in seed order), and writes them when asked.
+pub fn train<T: Task>(
+    task: T,
+    e: &Experiment,
+    seeds: &[u32],
+    opts: &RunOptions,
+) -> crate::Result<Vec<RunRecord>> {
+    let params = params_json(e, &task)?;
+    let hash = results::config_hash(&params);
+    let name = task.name();
+    let todo: Vec<u32> = seeds
+        .iter()
+        .copied()
+        .filter(|&s| !opts.skip.contains(&results::run_id(name, &hash, s)))
+        .collect();
+    let specs: Vec<LearnerSpec> = todo
+        .iter()
+        .map(|&seed| LearnerSpec {
+            seed,
+            hyper: e.learner.clone(),
+            schedule: e.schedule,
+        })
+        .collect();
+    let mut pop = Population::new(task, &specs)?;
+    let mut backend = CpuBackend::new(opts.threads)?;
+    let adapter = <CpuBackend as Backend<T>>::adapter(&backend);
+    let mut appender = match &opts.out {
+        Some(dir) => Some(Appender::open(&dir.join("runs.jsonl"))?),
+        None => None,
+    };
+    let mut trial_log = match (&opts.out, opts.log_trials) {
+        (Some(dir), true) => Some(std::io::BufWriter::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(dir.join("trials.jsonl"))?,
+        )),
+        _ => None,
+    };
+    let bar = if opts.progress {
+        indicatif::ProgressBar::new(pop.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+            .expect("valid template"),
+    );
+    let start = Instant::now();
+    let steps_per_call = ((pop.task.trial_seconds() / e.learner.dt).ceil() as u32).max(1);
+    let mut recorded = vec![false; pop.len()];
+    let mut out = Vec::new();
+    let mut successes = 0;
+    while !pop.all_finished() {
+        backend.run(&mut pop, steps_per_call);
+        let events = pop.take_events();
+        if let Some(w) = trial_log.as_mut() {
+            for (i, ev) in &events {
+                let id = results::run_id(name, &hash, pop.counters[*i].seed);
+                let line = serde_json::json!({"run_id": id, "event": ev});
+                writeln!(w, "{line}")?;
+            }
+            w.flush()?;
+        }
+        for i in 0..pop.len() {
+            if recorded[i] || !pop.finished(i) {
+                continue;
+            }
+            recorded[i] = true;
+            let c = pop.counters[i];
+            let (success, tts, t3, trials, units, refusals, outcome, div) =
+                results::from_counters(&c, pop.layout.n_pairs);
+            successes += success as u32;
+            let rec = RunRecord {
+                run_id: results::run_id(name, &hash, c.seed),
+                task: name.to_string(),
+                seed: c.seed,
+                config_hash: hash.clone(),
+                params: params.clone(),
+                success,
+                trials_to_success: tts,
+                trials_to_three: t3,
+                trials,
+                units,
+                capacity_refusals: refusals,
+                outcome: outcome.to_string(),
+                diverged_at_step: div,
+                sim_seconds: c.total_steps as f64 * e.learner.dt as f64,
+                wall_seconds: start.elapsed().as_secs_f64(),
+                backend: "cpu".into(),
+                adapter: adapter.clone(),
+                version: env!("CARGO_PKG_VERSION").into(),
+            };
+            if let Some(a) = appender.as_mut() {
+                a.append(&rec)?;
+            }
+            out.push(rec);
+            bar.inc(1);
+            bar.set_message(format!("{successes} succeeded"));
+        }
+    }
+    bar.finish_and_clear();
+    debug_assert!(pop.counters.iter().all(|c| c.status != status::RUNNING));
+    if let Some(dir) = &opts.out {
+        crate::report::write_table(dir)?;
+    }
+    Ok(out)
+}
 
 /// Run `standup train`.
-pub fn run(_a: &TrainArgs) -> crate::Result<()> {
-    Err(crate::Error::bad("standup train: not available yet"))
+pub fn run(a: &TrainArgs) -> crate::Result<()> {
+    if !TASKS.contains(&a.task.as_str()) {
+        return Err(crate::Error::bad(format!(
+            "--task {}: unknown; one of {}",
+            a.task,
+            TASKS.join(", ")
+        )));
+    }
+    match a.backend.as_str() {
+        "auto" | "cpu" => {}
+        "gpu" => {
+            return Err(crate::Error::bad(
+                "--backend gpu: the GPU backend is not built yet; use --backend cpu (or auto)",
+            ))
+        }
+        b => {
+            return Err(crate::Error::bad(format!(
+                "--backend {b}: one of auto, cpu, gpu"
+            )))
+        }
+    }
+    if a.task != "pendulum" {
+        return Err(crate::Error::bad(format!(
+            "--task {}: not implemented yet (available: pendulum)",
+            a.task
+        )));
+    }
+    let seeds = match (&a.seeds, a.learners) {
+        (Some(s), _) => parse_seeds(s)?,
+        (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
+        (None, Some(n)) => (0..n).collect(),
+        (None, None) => (0..16).collect(),
+    };
+    let mut e = Experiment::load(&a.task, a.config.as_deref(), &a.sets)?;
+    if let Some(t) = a.trials {
+        if t == 0 {
+            return Err(crate::Error::bad("--trials 0: must be ≥ 1"));
+        }
+        e.schedule.trials = t;
+    }
+    let task = e.pendulum.clone();
+    // Validate everything before touching the output directory.
+    let params = params_json(&e, &task)?;
+    let dir = a.out.as_path();
+    let runs = dir.join("runs.jsonl");
+    if runs.exists() && !a.resume {
+        return Err(crate::Error::bad(format!(
+            "{} exists; pass --resume to skip the runs it holds, or choose another --out",
+            runs.display()
+        )));
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
+    let skip = if a.resume {
+        results::read_ids(&runs)?
+    } else {
+        Default::default()
+    };
+    let opts = RunOptions {
+        out: Some(dir.to_path_buf()),
+        threads: a.threads,
+        progress: !a.quiet,
+        log_trials: a.log_trials,
+        skip,
+    };
+    let recs = train(task, &e, &seeds, &opts)?;
+    if !a.quiet {
+        let k = recs.iter().filter(|r| r.success).count();
+        eprintln!(
+            "{}: {k}/{} new runs succeeded (config {}); table in {}",
+            a.task,
+            recs.len(),
+            results::config_hash(&params),
+            Path::new(dir).join("table.md").display()
+        );
+    }
+    Ok(())
 }

@@ -1,1 +1,218 @@
-//! Population.
+//! A population: many independent learners, stepped in lockstep over flat buffers.
+//!
+//! Every learner has the same [`Layout`], so its slices sit at a fixed stride in a few big
+//! buffers (`nets`, `scratch`, `state`: f32; `counters`: [`Counters`], plain old data). A
+//! backend advances every running learner a number of control steps per call; the CPU backend
+//! ([`cpu`]) does it with threads, a GPU backend will do the same step in WGSL over the same
+//! buffers. Hyperparameters are per learner ([`Params`]), so one population can hold a sweep.
+//!
+//! Results depend only on each learner's seed and parameters: noise is counter-based
+//! ([`crate::rng`]), learners share nothing, and the unit-allocation scheduler runs on each
+//! learner's own step count (every `chunk` steps), not on the call boundaries.
+
+pub mod cpu;
+pub mod experiment;
+
+use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};
+use crate::task::Task;
+use serde::Serialize;
+
+/// One learner to create: its seed, hyperparameters and schedule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnerSpec {
+    /// Seed (the key of the learner's noise).
+    pub seed: u32,
+    /// Hyperparameters (resolved against the task on creation).
+    pub hyper: Hyper,
+    /// Trial budget and scheduling.
+    pub schedule: Schedule,
+}
+
+/// Something that happened to a learner during a backend call.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case", tag = "event")]
+pub enum Event {
+    /// A trial ended.
+    TrialEnded {
+        /// 0-based trial index.
+        trial: u32,
+        /// How.
+        how: TrialEnd,
+        /// Whether the success criterion was met.
+        success: bool,
+        /// Control steps the trial lasted.
+        steps: u32,
+    },
+    /// A sub-task was completed; `subtask` is now active.
+    SubtaskReached {
+        /// 0-based trial index.
+        trial: u32,
+        /// The new active sub-task.
+        subtask: u32,
+    },
+    /// A non-finite value appeared at this run step; the learner stopped.
+    Diverged {
+        /// Total control steps at divergence.
+        step: u32,
+    },
+}
+
+/// The population's buffers and per-learner parameters.
+#[derive(Debug)]
+pub struct Population<T: Task> {
+    /// The task (parameters shared by all learners).
+    pub task: T,
+    /// Slice layout, the same for every learner.
+    pub layout: Layout,
+    /// Resolved hyperparameters per learner (for records).
+    pub hypers: Vec<Hyper>,
+    /// Hot-path parameters per learner.
+    pub params: Vec<Params>,
+    /// Networks and traces, `layout.nets_len()` per learner.
+    pub nets: Vec<f32>,
+    /// Basis scratch, `layout.scratch_len()` per learner.
+    pub scratch: Vec<f32>,
+    /// Plant, input, noise, allocation requests: `layout.state_len()` per learner.
+    pub state: Vec<f32>,
+    /// Counters, one block per learner.
+    pub counters: Vec<Counters>,
+    /// Events since the last [`Population::take_events`], per learner.
+    pub events: Vec<Vec<Event>>,
+}
+
+impl<T: Task> Population<T> {
+    /// Build a population: validates every learner's hyperparameters against the task.
+    pub fn new(task: T, learners: &[LearnerSpec]) -> crate::Result<Self> {
+        let mut hypers = Vec::with_capacity(learners.len());
+        let mut params = Vec::with_capacity(learners.len());
+        for s in learners {
+            let h = s.hyper.resolve(&task)?;
+            if s.schedule.chunk == 0 || s.schedule.trials == 0 {
+                return Err(crate::Error::bad(format!(
+                    "schedule: chunk = {} and trials = {} must be ≥ 1",
+                    s.schedule.chunk, s.schedule.trials
+                )));
+            }
+            params.push(Params::new(&h, s.schedule));
+            hypers.push(h);
+        }
+        let kc = hypers.iter().map(|h| h.k_max_critic).max().unwrap_or(1) as usize;
+        let ka = hypers.iter().map(|h| h.k_max_actor).max().unwrap_or(1) as usize;
+        let layout = Layout::new(&task, kc, ka)?;
+        let n = learners.len();
+        let mut pop = Population {
+            task,
+            layout,
+            hypers,
+            params,
+            nets: vec![0.0; n * layout.nets_len()],
+            scratch: vec![0.0; n * layout.scratch_len()],
+            state: vec![0.0; n * layout.state_len()],
+            counters: vec![Counters::default(); n],
+            events: (0..n).map(|_| Vec::with_capacity(16)).collect(),
+        };
+        for (i, s) in learners.iter().enumerate() {
+            learner::init(&mut pop.learner_mut(i), s.seed);
+        }
+        Ok(pop)
+    }
+
+    /// Number of learners.
+    pub fn len(&self) -> usize {
+        self.counters.len()
+    }
+
+    /// Whether the population is empty.
+    pub fn is_empty(&self) -> bool {
+        self.counters.is_empty()
+    }
+
+    /// Learner i's slices.
+    pub fn learner_mut(&mut self, i: usize) -> LearnerMut<'_> {
+        let l = &self.layout;
+        let (n, s, st) = (l.nets_len(), l.scratch_len(), l.state_len());
+        LearnerMut {
+            nets: &mut self.nets[i * n..(i + 1) * n],
+            scratch: &mut self.scratch[i * s..(i + 1) * s],
+            state: &mut self.state[i * st..(i + 1) * st],
+            ctr: &mut self.counters[i],
+        }
+    }
+
+    /// Learner i's networks and traces.
+    pub fn nets_of(&self, i: usize) -> &[f32] {
+        let n = self.layout.nets_len();
+        &self.nets[i * n..(i + 1) * n]
+    }
+
+    /// Whether learner i has finished (succeeded, budget spent or diverged).
+    pub fn finished(&self, i: usize) -> bool {
+        self.counters[i].status != learner::status::RUNNING
+    }
+
+    /// Whether every learner has finished.
+    pub fn all_finished(&self) -> bool {
+        (0..self.len()).all(|i| self.finished(i))
+    }
+
+    /// Take the events of every learner (the buffers keep their capacity).
+    pub fn take_events(&mut self) -> Vec<(usize, Event)> {
+        let mut out = Vec::new();
+        for (i, ev) in self.events.iter_mut().enumerate() {
+            out.extend(ev.drain(..).map(|e| (i, e)));
+        }
+        out
+    }
+}
+
+/// Something that advances a population.
+pub trait Backend<T: Task> {
+    /// `"cpu"` or `"gpu"`.
+    fn name(&self) -> &'static str;
+    /// What it runs on, e.g. `"cpu: 2 threads"`.
+    fn adapter(&self) -> String;
+    /// Advance every running learner by up to `steps` control steps.
+    fn run(&mut self, pop: &mut Population<T>, steps: u32);
+}
+
+/// Advance one learner by up to `steps` control steps, applying its allocation requests every
+/// `chunk` steps of its own step count and recording events. Shared by the CPU backend and
+/// single-learner tools; this is the reference for the GPU kernel's per-learner loop.
+pub fn run_learner<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+    events: &mut Vec<Event>,
+    steps: u32,
+) {
+    for _ in 0..steps {
+        let trial = l.ctr.trial;
+        let Some(info) = learner::step(task, lay, p, l) else {
+            break;
+        };
+        if l.ctr.status == learner::status::DIVERGED {
+            events.push(Event::Diverged {
+                step: l.ctr.diverged_at,
+            });
+            break;
+        }
+        if let Some(subtask) = info.subtask_reached {
+            events.push(Event::SubtaskReached { trial, subtask });
+        }
+        if let Some((how, success)) = info.trial_end {
+            events.push(Event::TrialEnded {
+                trial,
+                how,
+                success,
+                steps: l.ctr.total_steps,
+            });
+        }
+        if l.ctr.total_steps % p.schedule.chunk == 0 {
+            learner::apply_allocations(lay, p, l);
+        }
+        if l.ctr.status != learner::status::RUNNING {
+            break;
+        }
+    }
+}

@@ -1,1 +1,79 @@
-//! Tasks.
+//! Tasks: a plant plus what is rewarded, seen by a learner through one small interface.
+//!
+//! A task is *parameters* (the `Task` value, shared by a population) acting on a per-learner
+//! *state* (a slice of f32 in the population's state buffer), in the style of gymnax: nothing
+//! hidden, nothing global. Each learner's plant state lives at a fixed stride, so the same
+//! step can later run in a WGSL kernel over the same buffer.
+//!
+//! Implemented: [`pendulum`] (SPEC §10, the learner's proving ground). Planned on the same
+//! interface: `plain` (Exp. 1), `grid` (SPEC §7), `hierarchical` (Exp. 2, which uses
+//! [`StepEnd::SubtaskDone`] and [`Task::n_subtasks`]).
+
+pub mod pendulum;
+
+/// How a control step ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u32)]
+pub enum StepEnd {
+    /// The trial goes on.
+    Running = 0,
+    /// Failure: the trial ends with the terminal value V_fail (SPEC §4.1).
+    Failed = 1,
+    /// The trial's time is up: truncation, the critic bootstraps from V(x_{k+1}).
+    Timeout = 2,
+    /// The active sub-task is complete (hierarchical tasks): terminal value 0 for its critic,
+    /// the next sub-task's actor–critic takes over from this state (SPEC §6.3).
+    SubtaskDone = 3,
+}
+
+/// What one control step returned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition {
+    /// r_k, the reward of the step.
+    pub reward: f32,
+    /// How the step ended.
+    pub end: StepEnd,
+    /// The task's success criterion has been met in this trial (sticky within the trial).
+    pub success: bool,
+}
+
+/// A plant with its reward, termination and success rules.
+pub trait Task: Sync + Send {
+    /// Short name, used in run ids and records (`pendulum`, `plain`, ...).
+    fn name(&self) -> &'static str;
+    /// Observation (network input) dimension.
+    fn obs_dim(&self) -> usize;
+    /// Action dimension (actor outputs).
+    fn act_dim(&self) -> usize;
+    /// f32s of per-learner plant state.
+    fn state_len(&self) -> usize;
+    /// Number of sub-tasks, one actor–critic pair each (1 unless hierarchical).
+    fn n_subtasks(&self) -> usize {
+        1
+    }
+    /// The range [r_min, r_max] of the running reward. With τ it sets the default noise
+    /// schedule bounds V0 = r_min τ, V1 = r_max τ (SPEC §4.2: −τ and 0 for r ∈ [−1, 0]).
+    fn reward_range(&self) -> (f32, f32);
+    /// The reward assumed to last for ever after a failure: V_fail = fail_reward · τ
+    /// (SPEC §4.1: −1, i.e. V_fail = −τ).
+    fn fail_reward(&self) -> f32 {
+        -1.0
+    }
+    /// Bit i set: input i is an angle that wraps at ±π (the networks measure it modulo 2π).
+    fn periodic_inputs(&self) -> u32 {
+        0
+    }
+    /// Default inverse widths μ of new units, one per input.
+    fn default_mu(&self) -> Vec<f32>;
+    /// Output map of action j: command = m + h · s(A_j + σ n_j); returns (m, h).
+    fn action_map(&self, j: usize) -> (f32, f32);
+    /// Trial length in seconds (for reports).
+    fn trial_seconds(&self) -> f32;
+    /// Put the plant in its initial state for a trial.
+    fn reset(&self, seed: u32, trial: u32, state: &mut [f32]);
+    /// The network input for the active sub-task.
+    fn observe(&self, state: &[f32], subtask: usize, obs: &mut [f32]);
+    /// Advance one control step of `dt` seconds holding `action`.
+    fn advance(&self, state: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition;
+}

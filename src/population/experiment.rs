@@ -1,0 +1,203 @@
+//! An experiment: the task, its parameters and the learners' hyperparameters, read from a
+//! TOML file and `--set key=value` overrides, validated, and hashed into a stable id.
+//!
+//! ```toml
+//! task = "pendulum"
+//! [learner]            # crate::learner::Hyper
+//! eta_v = 1.0
+//! [schedule]           # crate::learner::Schedule
+//! trials = 300
+//! [pendulum]           # crate::task::pendulum::Pendulum
+//! u_max = 5.0
+//! ```
+//!
+//! `--set` keys are dotted paths (`learner.eta_v=2`); a bare key (`eta_v=2`) is accepted when
+//! exactly one section has it.
+
+use crate::learner::{Hyper, Schedule};
+use crate::task::pendulum::Pendulum;
+use serde::{Deserialize, Serialize};
+
+/// Tasks `standup train` knows, and whether they are built yet.
+pub const TASKS: &[&str] = &["pendulum", "plain", "grid", "hierarchical"];
+
+/// The whole configuration of one population (seeds aside).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Experiment {
+    /// Task name.
+    pub task: String,
+    /// Learning hyperparameters.
+    pub learner: Hyper,
+    /// Trial budget and scheduling.
+    pub schedule: Schedule,
+    /// Pendulum parameters (task `pendulum`).
+    pub pendulum: Pendulum,
+}
+
+impl Default for Experiment {
+    fn default() -> Self {
+        Experiment::for_task("pendulum")
+    }
+}
+
+impl Experiment {
+    /// The defaults for a task. For the pendulum these are SPEC §10's values with the changes
+    /// found by tuning on this implementation (measured with `standup train --task pendulum
+    /// --seeds 0..16 --trials 300`):
+    ///
+    /// * τ_n = 1.0 s (SPEC §10, Doya's pendulum value; the robot default 0.1 s is §9's);
+    /// * μ = (3, 1) for (θ, ω) (the task default): about 2 radii per 2π of angle and
+    ///   ±6 rad/s of velocity covered by 12 radii.
+    pub fn for_task(task: &str) -> Experiment {
+        let mut e = Experiment {
+            task: task.to_string(),
+            learner: Hyper::default(),
+            schedule: Schedule::default(),
+            pendulum: Pendulum::default(),
+        };
+        if task == "pendulum" {
+            e.learner.tau_n = 1.0;
+        }
+        e
+    }
+
+    /// Read a TOML file over the task's defaults, then apply `--set` overrides.
+    pub fn load(task: &str, file: Option<&str>, sets: &[String]) -> crate::Result<Experiment> {
+        let mut table = toml::Value::try_from(Experiment::for_task(task))
+            .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;
+        if let Some(path) = file {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| crate::Error::bad(format!("--config {path}: {e}")))?;
+            let file: toml::Value = toml::from_str(&text)
+                .map_err(|e| crate::Error::bad(format!("--config {path}: {e}")))?;
+            merge(&mut table, file, "")?;
+            if let Some(t) = table.get("task").and_then(|t| t.as_str()) {
+                if t != task {
+                    return Err(crate::Error::bad(format!(
+                        "--config {path}: task = \"{t}\" but --task {task}"
+                    )));
+                }
+            }
+        }
+        for s in sets {
+            apply_set(&mut table, s)?;
+        }
+        let e: Experiment = table
+            .try_into()
+            .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
+        e.pendulum.validate()?;
+        Ok(e)
+    }
+}
+
+/// Merge `src` into `dst`; keys must exist in `dst` (so typos are reported, not ignored).
+fn merge(dst: &mut toml::Value, src: toml::Value, path: &str) -> crate::Result<()> {
+    match (dst, src) {
+        (toml::Value::Table(d), toml::Value::Table(s)) => {
+            for (k, v) in s {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                match d.get_mut(&k) {
+                    Some(slot) if slot.is_table() => merge(slot, v, &p)?,
+                    Some(slot) => *slot = coerce(slot, v, &p)?,
+                    None if is_optional(&p) => {
+                        d.insert(k, v);
+                    }
+                    None => return Err(unknown(&p)),
+                }
+            }
+            Ok(())
+        }
+        (_, _) => Err(crate::Error::bad(format!("config: {path} must be a table"))),
+    }
+}
+
+/// Keys whose default is "absent" (derived from other values).
+fn is_optional(path: &str) -> bool {
+    matches!(path, "learner.v0" | "learner.v1" | "learner.v_fail")
+}
+
+fn unknown(path: &str) -> crate::Error {
+    crate::Error::bad(format!(
+        "unknown config key `{path}` (sections: learner, schedule, pendulum; see \
+         the Hyper, Schedule and Pendulum docs)"
+    ))
+}
+
+/// Integers given for float fields become floats.
+fn coerce(old: &toml::Value, new: toml::Value, path: &str) -> crate::Result<toml::Value> {
+    Ok(match (old, new) {
+        (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(i as f64),
+        (toml::Value::Array(_), toml::Value::Array(a)) => toml::Value::Array(
+            a.into_iter()
+                .map(|v| match v {
+                    toml::Value::Integer(i) => toml::Value::Float(i as f64),
+                    v => v,
+                })
+                .collect(),
+        ),
+        (o, n) if std::mem::discriminant(o) == std::mem::discriminant(&n) => n,
+        (o, n) => {
+            return Err(crate::Error::bad(format!(
+                "config key `{path}` = {n}: expected a {}",
+                o.type_str()
+            )))
+        }
+    })
+}
+
+fn apply_set(table: &mut toml::Value, s: &str) -> crate::Result<()> {
+    let Some((key, raw)) = s.split_once('=') else {
+        return Err(crate::Error::bad(format!(
+            "--set {s}: expected key=value, e.g. --set learner.eta_v=2"
+        )));
+    };
+    let key = key.trim();
+    let raw = raw.trim();
+    // Parse the value as TOML; anything that is not a TOML value is taken as a string.
+    let value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    let path = if key.contains('.') {
+        key.to_string()
+    } else {
+        let sections: Vec<String> = table
+            .as_table()
+            .map(|t| {
+                t.iter()
+                    .filter(|(_, v)| v.as_table().is_some_and(|s| s.contains_key(key)))
+                    .map(|(k, _)| format!("{k}.{key}"))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let optional = format!("learner.{key}");
+        match sections.len() {
+            1 => sections[0].clone(),
+            0 if is_optional(&optional) => optional,
+            0 if table.get(key).is_some() => key.to_string(),
+            0 => return Err(unknown(key)),
+            _ => {
+                return Err(crate::Error::bad(format!(
+                    "--set {key}: ambiguous, use one of {}",
+                    sections.join(", ")
+                )))
+            }
+        }
+    };
+    let mut nested = toml::Table::new();
+    let mut parts: Vec<&str> = path.split('.').collect();
+    let last = parts.pop().expect("non-empty key");
+    nested.insert(last.to_string(), value);
+    let mut v = toml::Value::Table(nested);
+    for p in parts.iter().rev() {
+        let mut t = toml::Table::new();
+        t.insert(p.to_string(), v);
+        v = toml::Value::Table(t);
+    }
+    merge(table, v, "").map_err(|e| crate::Error::bad(format!("--set {s}: {e}")))
+}

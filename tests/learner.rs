@@ -1,0 +1,372 @@
+//! Continuous-time TD actor–critic: noise process, TD error, critic convergence, allocation
+//! scheduling, divergence (SPEC §4.1, §4.2, §11).
+
+use standup::learner::{
+    self, noise_coefficient, noise_next, squash, status, td_error, Hyper, Schedule,
+};
+use standup::population::cpu::CpuBackend;
+use standup::population::{Backend, Event, LearnerSpec, Population};
+use standup::rng;
+use standup::task::{StepEnd, Task, Transition};
+
+/// A 1-D plant that drifts at constant speed whatever the action: x_k = x0 + c k Δt.
+/// Reward r = reward_slope · x + reward_offset; fails when x > x_fail; times out at `seconds`.
+/// Learner seed `nan_seed` gets a NaN reward at its 50th step.
+#[derive(Debug, Clone)]
+struct Drift {
+    speed: f32,
+    reward_slope: f32,
+    reward_offset: f32,
+    x_fail: f32,
+    seconds: f32,
+    nan_seed: u32,
+}
+
+impl Default for Drift {
+    fn default() -> Self {
+        Drift {
+            speed: 0.5,
+            reward_slope: 0.0,
+            reward_offset: -0.5,
+            x_fail: f32::INFINITY,
+            seconds: 2.0,
+            nan_seed: u32::MAX,
+        }
+    }
+}
+
+impl Task for Drift {
+    fn name(&self) -> &'static str {
+        "drift"
+    }
+    fn obs_dim(&self) -> usize {
+        1
+    }
+    fn act_dim(&self) -> usize {
+        1
+    }
+    fn state_len(&self) -> usize {
+        4 // x, t, steps, seed
+    }
+    fn reward_range(&self) -> (f32, f32) {
+        (-1.0, 0.0)
+    }
+    fn default_mu(&self) -> Vec<f32> {
+        vec![2.0]
+    }
+    fn action_map(&self, _j: usize) -> (f32, f32) {
+        (0.0, 1.0)
+    }
+    fn trial_seconds(&self) -> f32 {
+        self.seconds
+    }
+    fn reset(&self, seed: u32, _trial: u32, s: &mut [f32]) {
+        s[0] = 0.0;
+        s[1] = 0.0;
+        s[2] = 0.0;
+        s[3] = seed as f32;
+    }
+    fn observe(&self, s: &[f32], _sub: usize, obs: &mut [f32]) {
+        obs[0] = s[0];
+    }
+    fn advance(&self, s: &mut [f32], _a: &[f32], _sub: usize, dt: f32) -> Transition {
+        s[2] += 1.0;
+        s[0] = self.speed * s[2] * dt;
+        s[1] = s[2] * dt;
+        let mut reward = self.reward_slope * s[0] + self.reward_offset;
+        if s[3] as u32 == self.nan_seed && s[2] == 50.0 {
+            reward = f32::NAN;
+        }
+        let end = if s[0] > self.x_fail {
+            StepEnd::Failed
+        } else if s[1] >= self.seconds - 0.5 * dt {
+            StepEnd::Timeout
+        } else {
+            StepEnd::Running
+        };
+        Transition {
+            reward,
+            end,
+            success: false,
+        }
+    }
+}
+
+fn spec(seed: u32, hyper: Hyper, trials: u32) -> LearnerSpec {
+    LearnerSpec {
+        seed,
+        hyper,
+        schedule: Schedule {
+            trials,
+            stop_at_success: false,
+            chunk: 1,
+        },
+    }
+}
+
+#[test]
+fn exploration_noise_is_stationary_with_the_right_autocorrelation() {
+    let (dt, tau_n) = (0.01f32, 0.1f32);
+    let a = noise_coefficient(dt, tau_n);
+    assert!((a - (-0.1f32).exp()).abs() < 1e-7);
+    // The learner's recursion and keys: n_0 from step 0, ξ from steps 1, 2, ...
+    let (seed, trial) = (11, 4);
+    let stream = rng::stream::ACTOR_NOISE;
+    let n_steps = 400_000u32;
+    let mut n = rng::normal(seed, trial, 0, stream);
+    let (mut s1, mut s2, mut s11) = (0f64, 0f64, 0f64);
+    let mut prev = n as f64;
+    for k in 1..=n_steps {
+        n = noise_next(n, a, rng::normal(seed, trial, k, stream));
+        let z = n as f64;
+        s1 += z;
+        s2 += z * z;
+        s11 += z * prev;
+        prev = z;
+    }
+    let m = n_steps as f64;
+    let mean = s1 / m;
+    let var = s2 / m - mean * mean;
+    let rho = (s11 / m - mean * mean) / var;
+    // Effective sample size ≈ m (1 − a²)/(1 + a²) ≈ 40,000: standard error of the variance
+    // ≈ 0.007, of the mean ≈ 0.02 (over 4 correlation times each), of ρ ≈ 0.001.
+    assert!(mean.abs() < 0.06, "mean {mean}");
+    assert!((var - 1.0).abs() < 0.04, "stationary variance {var}");
+    assert!((rho - a as f64).abs() < 0.005, "lag-1 autocorrelation {rho}, expected {a}");
+
+    // The noise the learner starts each trial from is N(0, 1) across trials.
+    let (mut t1, mut t2) = (0f64, 0f64);
+    for trial in 0..20_000 {
+        let z = rng::normal(5, trial, 0, stream) as f64;
+        t1 += z;
+        t2 += z * z;
+    }
+    assert!((t1 / 20_000.0).abs() < 0.03);
+    assert!((t2 / 20_000.0 - 1.0).abs() < 0.04);
+}
+
+#[test]
+fn squash_and_exploration_schedule() {
+    assert_eq!(squash(0.0), 0.0);
+    assert!((squash(1e-3) - 1e-3).abs() < 1e-8);
+    assert!(squash(1e6) < 1.0 && squash(1e6) > 0.999);
+    assert!((squash(-2.0) + squash(2.0)).abs() < 1e-7);
+    assert_eq!(learner::exploration(-5.0, 0.5, -1.0, 0.0), 0.5);
+    assert_eq!(learner::exploration(0.5, 0.5, -1.0, 0.0), 0.0);
+    assert!((learner::exploration(-0.25, 0.5, -1.0, 0.0) - 0.125).abs() < 1e-7);
+}
+
+/// With learning off, a learner's δ on the drift trajectory equals the formula evaluated with
+/// an independent evaluation of the known value function.
+#[test]
+fn td_error_matches_the_formula_on_a_known_trajectory() {
+    let task = Drift {
+        reward_slope: -0.3,
+        reward_offset: 0.1,
+        x_fail: 0.62,
+        ..Drift::default()
+    };
+    let hyper = Hyper {
+        eta_v: 0.0,
+        eta_a: 0.0,
+        e_max: 1e9, // no allocation
+        tau: 0.8,
+        ..Hyper::default()
+    };
+    let mut pop = Population::new(task.clone(), &[spec(1, hyper.clone(), 1)]).unwrap();
+    let lay = pop.layout;
+    let p = pop.params[0];
+    assert!((p.v_fail + 0.8).abs() < 1e-7, "V_fail = −τ");
+    // A known critic: a 12-unit grid on [−0.5, 1.5] with V(c) = sin(3c) at the centres.
+    let mut critic = standup::gsbf::Gsbf::new(1, 1, 12);
+    critic
+        .view_mut()
+        .fill_grid(&[12], &[-0.5], &[1.5])
+        .unwrap();
+    for u in 0..12 {
+        critic.data[24 + u] = (3.0 * critic.data[u]).sin();
+    }
+    {
+        let l = pop.learner_mut(0);
+        let (c0, _, _) = lay.pair_offsets(0);
+        let region = lay.critic.len();
+        // Copy the grid into the learner's (larger) critic region, layout by layout.
+        let mut g = lay.critic.view_mut(&mut l.nets[c0..c0 + region], &mut l.ctr.units[0]);
+        let src = critic.view();
+        for u in 0..12 {
+            assert!(g.add_unit(&src.centres[u..u + 1], &src.mu[u..u + 1], &src.weights[u..u + 1]));
+        }
+    }
+    let v = |x: f32| critic.view().output(&[x])[0];
+    let dt = hyper.dt;
+    let mut failed = false;
+    for k in 0..200 {
+        let x = task.speed * k as f32 * dt;
+        let x1 = task.speed * (k + 1) as f32 * dt;
+        let r = task.reward_slope * x1 + task.reward_offset;
+        let info = {
+            let mut l = pop.learner_mut(0);
+            learner::step(&task, &lay, &p, &mut l)
+        };
+        let Some(info) = info else { break };
+        assert!((info.v - v(x)).abs() < 1e-5, "V(x_{k})");
+        let v_next = if x1 > task.x_fail { -0.8 } else { v(x1) };
+        let expect = td_error(r, v(x), v_next, dt, 0.8);
+        assert!(
+            (info.delta - expect).abs() < 2e-3 * (1.0 + expect.abs()),
+            "step {k}: δ {} expected {expect}",
+            info.delta
+        );
+        // Written out: r + ((1 − Δt/τ) V' − V)/Δt.
+        let by_hand = r + ((1.0 - dt / 0.8) * v_next - v(x)) / dt;
+        assert!((expect - by_hand).abs() < 1e-4);
+        if x1 > task.x_fail {
+            assert_eq!(info.v_next, -0.8);
+            assert_eq!(info.trial_end, Some((learner::TrialEnd::Failed, false)));
+            failed = true;
+            break;
+        }
+    }
+    assert!(failed, "the drift plant should fail at x > 0.62");
+    assert_eq!(pop.counters[0].status, status::BUDGET);
+}
+
+/// Constant reward r: the value of every state is r τ (with truncation at the timeout, the
+/// fixed point of the discrete TD error is exactly V = r τ). The slope mode of the two-unit
+/// critic converges slowly (its δ is partly cancelled by dV/dt), hence 300 short trials.
+#[test]
+fn critic_learns_the_value_of_a_constant_reward() {
+    let task = Drift::default();
+    let hyper = Hyper {
+        eta_v: 2.0,
+        eta_a: 0.0,
+        ..Hyper::default()
+    };
+    let mut pop = Population::new(task, &[spec(2, hyper, 300)]).unwrap();
+    let mut cpu = CpuBackend::new(1).unwrap();
+    while !pop.all_finished() {
+        cpu.run(&mut pop, 1000);
+    }
+    let c = pop.counters[0];
+    assert_eq!(c.trial, 300);
+    assert!(c.units[0] >= 1);
+    let critic = learner::network(&pop.layout, pop.nets_of(0), &c, 0, false);
+    for x in [0.0f32, 0.2, 0.5, 0.8, 0.95] {
+        let v = critic.output(&[x])[0];
+        assert!((v + 0.5).abs() < 0.02, "V({x}) = {v}, expected −0.5");
+    }
+}
+
+#[test]
+fn units_are_added_at_chunk_ends_with_zero_trace_and_capacity_is_reported() {
+    let task = Drift {
+        reward_slope: -1.0,
+        reward_offset: 0.3,
+        ..Drift::default()
+    };
+    let hyper = Hyper {
+        k_max_critic: 3,
+        mu: vec![8.0],
+        ..Hyper::default()
+    };
+    let mut pop = Population::new(task.clone(), &[spec(3, hyper.clone(), 3)]).unwrap();
+    let lay = pop.layout;
+    let p = pop.params[0];
+    // The first input gets a unit in each network at the trial start.
+    {
+        let mut l = pop.learner_mut(0);
+        learner::start_trial(&task, &lay, &p, &mut l);
+    }
+    assert_eq!(pop.counters[0].units[0], 1);
+    assert_eq!(pop.counters[0].units[1], 1);
+    let mut added_at = None;
+    for k in 0..400 {
+        let before = pop.counters[0].units[0];
+        {
+            let mut l = pop.learner_mut(0);
+            learner::step(&task, &lay, &p, &mut l).unwrap();
+            // A pending request is not yet a unit: it is applied by the scheduler.
+            assert_eq!(l.ctr.units[0], before);
+            learner::apply_allocations(&lay, &p, &mut l);
+        }
+        if pop.counters[0].units[0] > before {
+            let tr = learner::trace(&lay, pop.nets_of(0), 0);
+            assert_eq!(tr[before as usize], 0.0, "new unit's trace starts at 0");
+            added_at.get_or_insert(k);
+        }
+        if pop.counters[0].trial_started == 0 {
+            break;
+        }
+    }
+    assert!(added_at.is_some());
+    let c = pop.counters[0];
+    assert_eq!(c.units[0], 3, "capacity 3 reached");
+    assert!(c.refused[0] > 0, "requests at capacity are counted");
+
+    // With chunk T = 50, units appear only at multiples of 50 steps.
+    let mut s = spec(4, hyper, 1);
+    s.schedule.chunk = 50;
+    let mut pop = Population::new(task, &[s]).unwrap();
+    let mut cpu = CpuBackend::new(1).unwrap();
+    let mut last = 0;
+    for k in 1..=199u32 {
+        cpu.run(&mut pop, 1);
+        let u = pop.counters[0].units[0];
+        if u != last && k > 1 {
+            assert_eq!(k % 50, 0, "unit added at step {k}");
+        }
+        last = u;
+    }
+    assert!(last > 1);
+}
+
+#[test]
+fn a_diverging_learner_stops_and_the_others_go_on() {
+    let task = Drift {
+        nan_seed: 1,
+        ..Drift::default()
+    };
+    let specs: Vec<_> = (0..3).map(|s| spec(s, Hyper::default(), 2)).collect();
+    let mut pop = Population::new(task, &specs).unwrap();
+    let mut cpu = CpuBackend::new(2).unwrap();
+    let mut events = vec![];
+    while !pop.all_finished() {
+        cpu.run(&mut pop, 77);
+        events.extend(pop.take_events());
+    }
+    assert_eq!(pop.counters[1].status, status::DIVERGED);
+    assert_eq!(pop.counters[1].diverged_at, 49);
+    assert!(events.contains(&(1, Event::Diverged { step: 49 })));
+    for i in [0, 2] {
+        assert_eq!(pop.counters[i].status, status::BUDGET);
+        assert_eq!(pop.counters[i].trial, 2);
+    }
+    let ends = events
+        .iter()
+        .filter(|(i, e)| *i == 0 && matches!(e, Event::TrialEnded { .. }))
+        .count();
+    assert_eq!(ends, 2);
+}
+
+#[test]
+fn bad_hyperparameters_are_rejected_with_the_field_name() {
+    let bad = [
+        Hyper {
+            kappa: 0.0,
+            ..Hyper::default()
+        },
+        Hyper {
+            mu: vec![1.0, 2.0],
+            ..Hyper::default()
+        },
+        Hyper {
+            a_min: 1.5,
+            ..Hyper::default()
+        },
+    ];
+    for (h, name) in bad.into_iter().zip(["kappa", "mu", "a_min"]) {
+        let e = Population::new(Drift::default(), &[spec(0, h, 1)]).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        assert!(e.to_string().contains(name), "{e}");
+    }
+}
