@@ -12,6 +12,7 @@
 //! - [`results`], [`report`]: run records and tables.
 //! - [`cli`]: the command-line interface (thin; every command calls the library).
 
+pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod feasibility;

@@ -3,6 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod simulate;
 pub mod train;
 
@@ -17,6 +18,8 @@ pub struct Cli {
 /// The commands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Measure throughput (simulated robot-seconds per wall second).
+    Bench(bench::BenchArgs),
     /// Run the robot with no learning; CSV out.
     Simulate(simulate::SimulateArgs),
     /// Train one population of learners.
@@ -26,6 +29,7 @@ pub enum Command {
 /// Run a parsed command line.
 pub fn run(cli: Cli) -> crate::Result<()> {
     match cli.command {
+        Command::Bench(a) => bench::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Train(a) => train::run(&a),
     }

@@ -120,9 +120,11 @@ pub fn run(a: &SimulateArgs) -> crate::Result<()> {
         .unwrap_or([pose[0] as f32, pose[1] as f32]);
 
     let mut out: Box<dyn Write> = match &a.csv {
-        Some(path) => Box::new(std::io::BufWriter::new(std::fs::File::create(path).map_err(
-            |e| crate::Error::bad(format!("--csv {}: cannot create: {e}", path.display())),
-        )?)),
+        Some(path) => Box::new(std::io::BufWriter::new(
+            std::fs::File::create(path).map_err(|e| {
+                crate::Error::bad(format!("--csv {}: cannot create: {e}", path.display()))
+            })?,
+        )),
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
     };
     writeln!(

@@ -4,7 +4,7 @@
 //!
 //! Differences from the reference, all for speed and none in the equations: cos(φj − φk) and
 //! sin(φj − φk) come from the angle-sum identities on the three sin/cos pairs; the 5×5 system
-//! is solved by an unrolled Cholesky factorisation; contact anchors are stored as a value plus
+//! is solved through its 3×3 Schur complement (the base coordinates eliminated); contact anchors are stored as a value plus
 //! a bit in `touching` instead of an `Option`.
 //!
 //! ## Integrator (measured, `tests/robot_integrator.rs` and `benches/physics.rs`)
@@ -55,6 +55,13 @@ pub struct Plant {
     pub d_sh: f32,
     pub d_st: f32,
     pub d_ht: f32,
+    /// Schur-complement constants e_jk = D_jk − c_j c_k / M (see [`acceleration`]).
+    pub e_ss: f32,
+    pub e_hh: f32,
+    pub e_tt: f32,
+    pub e_sh: f32,
+    pub e_st: f32,
+    pub e_ht: f32,
     pub gravity: f32,
     pub dt_sim: f32,
     pub hip_kp: f32,
@@ -76,7 +83,7 @@ pub struct Plant {
     pub friction: f32,
     pub hip_lift_height: f32,
     pub flags: u32,
-    pub _pad: u32,
+    pub _pad: [u32; 3],
 }
 
 /// Per-learner robot state (f32).
@@ -122,6 +129,7 @@ impl Plant {
         if p.fail_on_knee {
             flags |= FLAG_FAIL_ON_KNEE;
         }
+        let schur = |j: usize, k: usize| (m.d[j][k] - m.c[j] * m.c[k] / m.total_mass) as f32;
         Plant {
             len_s: m.len[0] as f32,
             len_h: m.len[1] as f32,
@@ -137,6 +145,12 @@ impl Plant {
             d_sh: m.d[0][1] as f32,
             d_st: m.d[0][2] as f32,
             d_ht: m.d[1][2] as f32,
+            e_ss: schur(0, 0),
+            e_hh: schur(1, 1),
+            e_tt: schur(2, 2),
+            e_sh: schur(0, 1),
+            e_st: schur(0, 2),
+            e_ht: schur(1, 2),
             gravity: p.gravity as f32,
             dt_sim: p.dt_sim as f32,
             hip_kp: p.hip_kp as f32,
@@ -158,7 +172,7 @@ impl Plant {
             friction: p.friction as f32,
             hip_lift_height: p.hip_lift_height as f32,
             flags,
-            _pad: 0,
+            _pad: [0; 3],
         }
     }
 }
@@ -193,6 +207,20 @@ struct PointKin {
     vy: f32,
     jx: [f32; 3],
     jy: [f32; 3],
+}
+
+/// Heights of the five contact points (heel, toe, knee, hip, head), cheaply.
+#[inline(always)]
+fn point_heights(pl: &Plant, q: &[f32; 5], tr: &Trig) -> [f32; N_POINTS] {
+    let knee = q[1] + pl.len_s * tr.c[0];
+    let hip = knee + pl.len_h * tr.c[1];
+    [
+        q[1] + pl.half_width * tr.s[0],
+        q[1] - pl.half_width * tr.s[0],
+        knee,
+        hip,
+        hip + pl.len_t * tr.c[2],
+    ]
 }
 
 #[inline(always)]
@@ -245,7 +273,12 @@ fn point_kinematics(pl: &Plant, q: &[f32; 5], qd: &[f32; 5], tr: &Trig, i: usize
 
 /// Servo torque with saturation (SPEC §3.3).
 #[inline(always)]
-pub fn servo_torque(pl: &Plant, theta: [f32; 2], theta_dot: [f32; 2], target: [f32; 2]) -> [f32; 2] {
+pub fn servo_torque(
+    pl: &Plant,
+    theta: [f32; 2],
+    theta_dot: [f32; 2],
+    target: [f32; 2],
+) -> [f32; 2] {
     let t1 = (pl.hip_kp * (target[0] - theta[0]) - pl.hip_kd * theta_dot[0])
         .clamp(-pl.hip_torque_max, pl.hip_torque_max);
     let t2 = (pl.knee_kp * (target[1] - theta[1]) - pl.knee_kd * theta_dot[1])
@@ -265,40 +298,22 @@ fn stop_torque(pl: &Plant, theta: f32, theta_dot: f32, lo: f32, hi: f32) -> f32 
     }
 }
 
-/// Solve M x = f for a symmetric positive definite 5×5 M (lower triangle used), by Cholesky.
+/// Solve S x = r for a symmetric positive definite 3×3 S (upper triangle given), by the
+/// adjugate: one division.
 #[inline(always)]
-fn solve_spd5(m: &[[f32; 5]; 5], f: &[f32; 5]) -> [f32; 5] {
-    let mut l = [[0.0f32; 5]; 5];
-    for i in 0..5 {
-        for j in 0..=i {
-            let mut s = m[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                l[i][i] = s.sqrt();
-            } else {
-                l[i][j] = s / l[j][j];
-            }
-        }
-    }
-    let mut y = [0.0f32; 5];
-    for i in 0..5 {
-        let mut s = f[i];
-        for k in 0..i {
-            s -= l[i][k] * y[k];
-        }
-        y[i] = s / l[i][i];
-    }
-    let mut x = [0.0f32; 5];
-    for i in (0..5).rev() {
-        let mut s = y[i];
-        for k in i + 1..5 {
-            s -= l[k][i] * x[k];
-        }
-        x[i] = s / l[i][i];
-    }
-    x
+fn solve_spd3(s: &[[f32; 3]; 3], r: &[f32; 3]) -> [f32; 3] {
+    let a00 = s[1][1] * s[2][2] - s[1][2] * s[1][2];
+    let a01 = s[0][2] * s[1][2] - s[0][1] * s[2][2];
+    let a02 = s[0][1] * s[1][2] - s[0][2] * s[1][1];
+    let a11 = s[0][0] * s[2][2] - s[0][2] * s[0][2];
+    let a12 = s[0][2] * s[0][1] - s[0][0] * s[1][2];
+    let a22 = s[0][0] * s[1][1] - s[0][1] * s[0][1];
+    let inv_det = 1.0 / (s[0][0] * a00 + s[0][1] * a01 + s[0][2] * a02);
+    [
+        (a00 * r[0] + a01 * r[1] + a02 * r[2]) * inv_det,
+        (a01 * r[0] + a11 * r[1] + a12 * r[2]) * inv_det,
+        (a02 * r[0] + a12 * r[1] + a22 * r[2]) * inv_det,
+    ]
 }
 
 /// q̈ at (q, q̇). `anchor`/`touching` are the contact anchors at the start of the sub-step;
@@ -313,7 +328,11 @@ pub fn acceleration(
     target: [f32; 2],
 ) -> ([f32; 5], [f32; 2]) {
     let tr = Trig::of(q);
-    let g = if pl.flags & FLAG_GRAVITY != 0 { pl.gravity } else { 0.0 };
+    let g = if pl.flags & FLAG_GRAVITY != 0 {
+        pl.gravity
+    } else {
+        0.0
+    };
     let theta = [q[4] - q[3], q[3] - q[2]];
     let theta_dot = [qd[4] - qd[3], qd[3] - qd[2]];
     let servo = if pl.flags & FLAG_SERVO != 0 {
@@ -330,35 +349,43 @@ pub fn acceleration(
         [pl.d_sh, pl.d_hh, pl.d_ht],
         [pl.d_st, pl.d_ht, pl.d_tt],
     ];
+    let e = [
+        [pl.e_ss, pl.e_sh, pl.e_st],
+        [pl.e_sh, pl.e_hh, pl.e_ht],
+        [pl.e_st, pl.e_ht, pl.e_tt],
+    ];
     let mut f = [0.0, 0.0, -tau2, tau2 - tau1, tau1];
-    let mut m = [[0.0f32; 5]; 5];
-    m[0][0] = pl.total_mass;
-    m[1][1] = pl.total_mass;
+    // The angular block of M is S_jk = D_jk cos(φj − φk); with the base eliminated (Schur
+    // complement) it becomes e_jk cos(φj − φk), e_jk = D_jk − c_j c_k / M.
+    let mut schur = [[0.0f32; 3]; 3];
     for j in 0..3 {
         let w2 = qd[2 + j] * qd[2 + j];
         f[0] += c[j] * tr.s[j] * w2;
         f[1] += c[j] * tr.c[j] * w2;
         f[2 + j] += g * c[j] * tr.s[j];
-        m[2 + j][0] = c[j] * tr.c[j];
-        m[2 + j][1] = -c[j] * tr.s[j];
         for k in 0..3 {
             // cos(φj − φk) and sin(φj − φk) by the angle-sum identities.
             let cos_jk = tr.c[j] * tr.c[k] + tr.s[j] * tr.s[k];
             let sin_jk = tr.s[j] * tr.c[k] - tr.c[j] * tr.s[k];
             f[2 + j] -= d[j][k] * sin_jk * qd[2 + k] * qd[2 + k];
-            m[2 + j][2 + k] = d[j][k] * cos_jk;
+            schur[j][k] = e[j][k] * cos_jk;
         }
     }
     f[1] -= pl.total_mass * g;
 
     if pl.flags & FLAG_CONTACT != 0 {
+        let heights = point_heights(pl, q, &tr);
         for i in 0..N_POINTS {
-            let k = point_kinematics(pl, q, qd, &tr, i);
-            if k.py >= 0.0 {
+            if heights[i] >= 0.0 {
                 continue;
             }
+            let k = point_kinematics(pl, q, qd, &tr, i);
             let f_n = (-pl.contact_stiffness * k.py - pl.contact_damping * k.vy).max(0.0);
-            let a = if touching & (1 << i) != 0 { anchor[i] } else { k.px };
+            let a = if touching & (1 << i) != 0 {
+                anchor[i]
+            } else {
+                k.px
+            };
             let limit = pl.friction * f_n;
             let f_t = (-pl.friction_stiffness * (k.px - a) - pl.friction_damping * k.vx)
                 .clamp(-limit, limit);
@@ -369,7 +396,21 @@ pub fn acceleration(
             }
         }
     }
-    (solve_spd5(&m, &f), servo)
+    // M q̈ = f with M = [[M·I, B], [Bᵀ, S]], B = [c_j cos φj; −c_j sin φj]:
+    // (S − BᵀB/M) φ̈ = f_φ − Bᵀ f_xy / M, then (ẍ, ÿ) = (f_xy − B φ̈) / M.
+    let inv_m = 1.0 / pl.total_mass;
+    let mut r = [0.0f32; 3];
+    for j in 0..3 {
+        r[j] = f[2 + j] - c[j] * inv_m * (tr.c[j] * f[0] - tr.s[j] * f[1]);
+    }
+    let a = solve_spd3(&schur, &r);
+    let mut ax = f[0];
+    let mut ay = f[1];
+    for j in 0..3 {
+        ax -= c[j] * tr.c[j] * a[j];
+        ay += c[j] * tr.s[j] * a[j];
+    }
+    ([ax * inv_m, ay * inv_m, a[0], a[1], a[2]], servo)
 }
 
 /// Stick–slip anchor update after a sub-step (see `reference::Model::update_anchors`), and the
@@ -379,11 +420,12 @@ fn after_substep(pl: &Plant, st: &mut RobotState) {
     let tr = Trig::of(&st.q);
     let mut touching = 0u32;
     if pl.flags & FLAG_CONTACT != 0 {
+        let heights = point_heights(pl, &st.q, &tr);
         for i in 0..N_POINTS {
-            let k = point_kinematics(pl, &st.q, &st.qd, &tr, i);
-            if k.py >= 0.0 {
+            if heights[i] >= 0.0 {
                 continue;
             }
+            let k = point_kinematics(pl, &st.q, &st.qd, &tr, i);
             let bit = 1u32 << i;
             touching |= bit;
             if st.touching & bit == 0 {
@@ -523,7 +565,11 @@ pub fn observe(pl: &Plant, st: &RobotState) -> Observation {
 /// Kinetic + potential energy (J), as in `reference::Model::energy`.
 pub fn energy(pl: &Plant, st: &RobotState) -> f32 {
     let tr = Trig::of(&st.q);
-    let g = if pl.flags & FLAG_GRAVITY != 0 { pl.gravity } else { 0.0 };
+    let g = if pl.flags & FLAG_GRAVITY != 0 {
+        pl.gravity
+    } else {
+        0.0
+    };
     let (q, qd) = (&st.q, &st.qd);
     let c = [pl.c_s, pl.c_h, pl.c_t];
     let d = [
@@ -547,8 +593,8 @@ pub fn energy(pl: &Plant, st: &RobotState) -> f32 {
 /// Lowest point of the robot among the contact points (m).
 pub fn lowest_point(pl: &Plant, st: &RobotState) -> f32 {
     let tr = Trig::of(&st.q);
-    (0..N_POINTS)
-        .map(|i| point_kinematics(pl, &st.q, &st.qd, &tr, i).py)
+    point_heights(pl, &st.q, &tr)
+        .into_iter()
         .fold(f32::INFINITY, f32::min)
 }
 

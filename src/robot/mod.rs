@@ -23,7 +23,13 @@ pub enum Point {
 }
 
 /// All contact points in mask order.
-pub const POINTS: [Point; 5] = [Point::Heel, Point::Toe, Point::Knee, Point::Hip, Point::Head];
+pub const POINTS: [Point; 5] = [
+    Point::Heel,
+    Point::Toe,
+    Point::Knee,
+    Point::Hip,
+    Point::Head,
+];
 
 impl Point {
     /// One-letter name used in CSV logs: h heel, t toe, k knee, p hip, d head.

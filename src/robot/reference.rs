@@ -275,7 +275,8 @@ impl Model {
             let ft = -self.p.friction_stiffness * (p.x - a) - self.p.friction_damping * vx;
             if ft.abs() > limit {
                 let fc = ft.signum() * limit;
-                s.anchor[i] = Some(p.x + (fc + self.p.friction_damping * vx) / self.p.friction_stiffness);
+                s.anchor[i] =
+                    Some(p.x + (fc + self.p.friction_damping * vx) / self.p.friction_stiffness);
             }
         }
     }

@@ -1,0 +1,96 @@
+//! Throughput measurement behind `standup bench` (CLI.md "Speed"): simulated robot-seconds
+//! advanced per wall second, summed over all learners.
+
+use crate::robot::{self, batch, Plant, RobotParams, RobotState, Switches};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::time::Instant;
+
+/// One line of `standup bench --json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchResult {
+    pub mode: String,
+    pub backend: String,
+    pub adapter: String,
+    pub learners: usize,
+    pub threads: usize,
+    pub sim_seconds_per_second: f64,
+    pub wall_seconds: f64,
+}
+
+/// A rayon pool of exactly `threads` threads (built once per measurement, not per step).
+pub fn thread_pool(threads: usize) -> crate::Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| crate::Error::Other(anyhow::anyhow!("cannot start {threads} threads: {e}")))
+}
+
+/// Advance every robot `substeps` physics sub-steps with its own plant and set-points, on the
+/// threads of `pool`. Learners are split into contiguous chunks, a few per thread; each chunk
+/// advances its robots one after the other, so a robot's state stays in cache.
+pub fn advance_all(
+    pool: &rayon::ThreadPool,
+    plants: &[Plant],
+    states: &mut [RobotState],
+    targets: &[[f32; 2]],
+    substeps: u32,
+) {
+    let chunk = states.len().div_ceil(4 * pool.current_num_threads()).max(1);
+    pool.install(|| {
+        states
+            .par_chunks_mut(chunk)
+            .zip(plants.par_chunks(chunk))
+            .zip(targets.par_chunks(chunk))
+            .for_each(|((st, pl), tg)| {
+                for ((s, p), t) in st.iter_mut().zip(pl).zip(tg) {
+                    batch::advance(p, s, *t, substeps);
+                }
+            })
+    });
+}
+
+/// Mode `physics` on the CPU: the servo holds the seated initial state, no learning.
+pub fn physics_cpu(learners: usize, threads: usize, seconds: f64) -> crate::Result<BenchResult> {
+    let p = RobotParams::default();
+    let plant = Plant::new(&p, Switches::default());
+    let start = robot::initial_state(&p, &plant);
+    let plants = vec![plant; learners];
+    let mut states = vec![start; learners];
+    let targets = vec![robot::initial_target(&p); learners];
+    let pool = thread_pool(threads)?;
+    // One call advances every robot 0.1 s, so per-call overhead is negligible at any size.
+    let per_call = robot::substeps_per_control(0.1, p.dt_sim);
+    advance_all(&pool, &plants, &mut states, &targets, per_call); // warm-up
+    let t0 = Instant::now();
+    let mut calls = 0u64;
+    while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+        advance_all(&pool, &plants, &mut states, &targets, per_call);
+        calls += 1;
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let sim = calls as f64 * per_call as f64 * p.dt_sim * learners as f64;
+    Ok(BenchResult {
+        mode: "physics".into(),
+        backend: "cpu".into(),
+        adapter: cpu_adapter_name(threads),
+        learners,
+        threads,
+        sim_seconds_per_second: sim / wall,
+        wall_seconds: wall,
+    })
+}
+
+/// How the CPU backend names itself in records: the processor model and the thread count.
+pub fn cpu_adapter_name(threads: usize) -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    format!("{model} ({threads} threads)")
+}

@@ -1,0 +1,111 @@
+//! `standup bench`: throughput of the backends (CLI.md "Speed").
+
+use crate::bench::{self, BenchResult};
+use clap::Args;
+
+/// Flags of `standup bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// One JSON object per line instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// auto | cpu | gpu (default: every backend this machine has).
+    #[arg(long)]
+    pub backend: Option<String>,
+    /// Comma-separated modes: physics (default: every mode).
+    #[arg(long, value_delimiter = ',')]
+    pub mode: Vec<String>,
+    /// Comma-separated population sizes.
+    #[arg(long, value_delimiter = ',', default_values_t = [1usize, 64, 1024, 4096])]
+    pub learners: Vec<usize>,
+    /// Comma-separated CPU thread counts (default: 1 and all cores).
+    #[arg(long, value_delimiter = ',')]
+    pub threads: Vec<usize>,
+    /// Wall seconds per measurement.
+    #[arg(long, default_value_t = 2.0, value_parser = crate::cli::simulate::parse_positive)]
+    pub seconds: f64,
+}
+
+/// Modes that exist.
+pub const MODES: [&str; 1] = ["physics"];
+
+/// Run `standup bench`.
+pub fn run(a: &BenchArgs) -> crate::Result<()> {
+    let modes: Vec<String> = if a.mode.is_empty() {
+        MODES.iter().map(|s| s.to_string()).collect()
+    } else {
+        a.mode.clone()
+    };
+    for m in &modes {
+        if !MODES.contains(&m.as_str()) {
+            return Err(crate::Error::bad(format!(
+                "--mode {m}: unknown mode; allowed: {}",
+                MODES.join(", ")
+            )));
+        }
+    }
+    match a.backend.as_deref() {
+        None | Some("auto") | Some("cpu") => {}
+        Some("gpu") => {
+            return Err(crate::Error::Other(anyhow::anyhow!(
+                "--backend gpu: this build has no GPU backend yet"
+            )))
+        }
+        Some(other) => {
+            return Err(crate::Error::bad(format!(
+                "--backend {other}: allowed: auto, cpu, gpu"
+            )))
+        }
+    }
+    if let Some(&n) = a.learners.iter().find(|&&n| n == 0) {
+        return Err(crate::Error::bad(format!("--learners {n}: must be >= 1")));
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = if a.threads.is_empty() {
+        let mut t = vec![1, cores];
+        t.dedup();
+        t
+    } else {
+        a.threads.clone()
+    };
+    if let Some(&t) = threads.iter().find(|&&t| t == 0) {
+        return Err(crate::Error::bad(format!("--threads {t}: must be >= 1")));
+    }
+    if !a.json {
+        println!(
+            "{:<8} {:<4} {:>8} {:>7} {:>14} {:>7}  adapter",
+            "mode", "bk", "learners", "threads", "sim-s/s", "wall-s"
+        );
+    }
+    for mode in &modes {
+        for &n in &a.learners {
+            for &t in &threads {
+                let r = match mode.as_str() {
+                    _ => bench::physics_cpu(n, t, a.seconds)?,
+                };
+                print_result(&r, a.json);
+            }
+        }
+    }
+    Ok(())
+}
+
+fn print_result(r: &BenchResult, json: bool) {
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string(r).expect("bench result serialises")
+        );
+    } else {
+        println!(
+            "{:<8} {:<4} {:>8} {:>7} {:>14.1} {:>7.2}  {}",
+            r.mode,
+            r.backend,
+            r.learners,
+            r.threads,
+            r.sim_seconds_per_second,
+            r.wall_seconds,
+            r.adapter
+        );
+    }
+}
