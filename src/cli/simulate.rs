@@ -16,16 +16,16 @@ pub struct SimulateArgs {
     #[arg(long, value_parser = parse_list::<5>, allow_hyphen_values = true)]
     pub velocity: Option<[f64; 5]>,
     /// Put the lowest point of the robot H metres above the ground (default: resting on it).
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, allow_hyphen_values = true)]
     pub height: Option<f64>,
     /// Constant servo set-points θd1,θd2 in degrees (default: hold the initial pose).
     #[arg(long, value_parser = parse_list::<2>, allow_hyphen_values = true)]
     pub target: Option<[f64; 2]>,
     /// Simulated seconds.
-    #[arg(long, default_value_t = 10.0, value_parser = parse_positive)]
+    #[arg(long, default_value_t = 10.0, value_parser = parse_positive, allow_hyphen_values = true)]
     pub duration: f64,
     /// Sample period of the CSV (s).
-    #[arg(long, default_value_t = 0.01, value_parser = parse_positive)]
+    #[arg(long, default_value_t = 0.01, value_parser = parse_positive, allow_hyphen_values = true)]
     pub dt_out: f64,
     /// Switch gravity off.
     #[arg(long)]
