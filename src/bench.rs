@@ -94,3 +94,45 @@ pub fn cpu_adapter_name(threads: usize) -> String {
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     format!("{model} ({threads} threads)")
 }
+
+/// Mode `physics` on the GPU: the same work as [`physics_cpu`], one dispatch per 0.1 s.
+pub fn physics_gpu(
+    ctx: crate::gpu::GpuContext,
+    learners: usize,
+    seconds: f64,
+) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
+    let p = RobotParams::default();
+    let plant = Plant::new(&p, Switches::default());
+    let start = robot::initial_state(&p, &plant);
+    let adapter = ctx.adapter_name();
+    let gpu = crate::gpu::GpuPhysics::new(
+        ctx,
+        &vec![plant; learners],
+        &vec![start; learners],
+        &vec![robot::initial_target(&p); learners],
+    )?;
+    let per_call = robot::substeps_per_control(0.1, p.dt_sim);
+    gpu.advance(per_call); // warm-up: compiles the pipeline
+    gpu.wait();
+    let t0 = Instant::now();
+    let mut calls = 0u64;
+    while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+        gpu.advance(per_call);
+        gpu.wait();
+        calls += 1;
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let sim = calls as f64 * per_call as f64 * p.dt_sim * learners as f64;
+    Ok((
+        BenchResult {
+            mode: "physics".into(),
+            backend: "gpu".into(),
+            adapter,
+            learners,
+            threads: 0,
+            sim_seconds_per_second: sim / wall,
+            wall_seconds: wall,
+        },
+        gpu.ctx,
+    ))
+}

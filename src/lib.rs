@@ -12,10 +12,14 @@
 //! - [`results`], [`report`]: run records and tables.
 //! - [`cli`]: the command-line interface (thin; every command calls the library).
 
+// Index loops over small fixed arrays are kept: the Rust kernels mirror the WGSL line by line.
+#![allow(clippy::needless_range_loop)]
+
 pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod feasibility;
+pub mod gpu;
 pub mod gsbf;
 pub mod learner;
 pub mod population;

@@ -19,11 +19,26 @@ fn assert_bad_input(args: &[&str], needle: &str) {
 
 #[test]
 fn bad_flags_give_a_clear_message_and_exit_code_2() {
-    assert_bad_input(&["simulate", "--pose", "1,2"], "expected 3 comma-separated numbers");
-    assert_bad_input(&["simulate", "--pose", "1,x,3"], "'x' is not a finite number");
-    assert_bad_input(&["simulate", "--duration", "-1"], "must be a finite number > 0");
-    assert_bad_input(&["simulate", "--height", "-0.5"], "must be a finite number >= 0");
-    assert_bad_input(&["simulate", "--dt-out", "0"], "must be a finite number > 0");
+    assert_bad_input(
+        &["simulate", "--pose", "1,2"],
+        "expected 3 comma-separated numbers",
+    );
+    assert_bad_input(
+        &["simulate", "--pose", "1,x,3"],
+        "'x' is not a finite number",
+    );
+    assert_bad_input(
+        &["simulate", "--duration", "-1"],
+        "must be a finite number > 0",
+    );
+    assert_bad_input(
+        &["simulate", "--height", "-0.5"],
+        "must be a finite number >= 0",
+    );
+    assert_bad_input(
+        &["simulate", "--dt-out", "0"],
+        "must be a finite number > 0",
+    );
     assert_bad_input(&["simulate", "--frobnicate"], "--frobnicate");
     assert_bad_input(&["simulate", "--velocity", "1,2,3"], "expected 5");
     assert_bad_input(&["bench", "--mode", "walking"], "unknown mode");
@@ -32,7 +47,13 @@ fn bad_flags_give_a_clear_message_and_exit_code_2() {
 
 #[test]
 fn bad_output_path_is_reported_and_nothing_is_written() {
-    let out = standup(&["simulate", "--duration", "0.1", "--csv", "/nonexistent/dir/out.csv"]);
+    let out = standup(&[
+        "simulate",
+        "--duration",
+        "0.1",
+        "--csv",
+        "/nonexistent/dir/out.csv",
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/dir/out.csv"));
 }
@@ -59,7 +80,11 @@ fn default_simulation_writes_the_contract_columns_and_stays_seated() {
         "--csv",
         path.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let (header, rows) = parse_csv(&std::fs::read_to_string(&path).unwrap());
     let expected = "t,x,y,pitch,theta1,theta2,dx,dy,dpitch,dtheta1,dtheta2,head_height,com_x,com_y,com_offset,energy,tau1,tau2,contacts";
     assert_eq!(header.join(","), expected);
@@ -81,8 +106,17 @@ fn default_simulation_writes_the_contract_columns_and_stays_seated() {
 fn a_dropped_robot_lands_and_free_flight_keeps_energy() {
     // Dropped from 0.5 m, upright, servo holding: contact appears and the energy falls.
     let out = standup(&[
-        "simulate", "--pose", "0,0,0", "--height", "0.5", "--target", "0,0", "--duration", "1",
-        "--dt-out", "0.1",
+        "simulate",
+        "--pose",
+        "0,0,0",
+        "--height",
+        "0.5",
+        "--target",
+        "0,0",
+        "--duration",
+        "1",
+        "--dt-out",
+        "0.1",
     ]);
     assert!(out.status.success());
     let (header, rows) = parse_csv(&String::from_utf8_lossy(&out.stdout));
@@ -91,15 +125,34 @@ fn a_dropped_robot_lands_and_free_flight_keeps_energy() {
     assert!(rows.last().unwrap()[col("contacts")].contains('h'));
     // Free flight (no contact), no servo: energy stays put while the robot falls 1 s.
     let out = standup(&[
-        "simulate", "--pose", "20,-30,5", "--height", "1", "--velocity", "0,2,10,30,-20",
-        "--no-contact", "--no-servo", "--duration", "1", "--dt-out", "0.1",
+        "simulate",
+        "--pose",
+        "20,-30,5",
+        "--height",
+        "1",
+        "--velocity",
+        "0,2,10,30,-20",
+        "--no-contact",
+        "--no-servo",
+        "--duration",
+        "1",
+        "--dt-out",
+        "0.1",
     ]);
     assert!(out.status.success());
     let (header, rows) = parse_csv(&String::from_utf8_lossy(&out.stdout));
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
-    let e: Vec<f64> = rows.iter().map(|r| r[col("energy")].parse().unwrap()).collect();
-    let spread = e.iter().cloned().fold(f64::MIN, f64::max) - e.iter().cloned().fold(f64::MAX, f64::min);
-    assert!(spread < 1e-4 * e[0].abs(), "energy spread {spread} of {}", e[0]);
+    let e: Vec<f64> = rows
+        .iter()
+        .map(|r| r[col("energy")].parse().unwrap())
+        .collect();
+    let spread =
+        e.iter().cloned().fold(f64::MIN, f64::max) - e.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(
+        spread < 1e-4 * e[0].abs(),
+        "energy spread {spread} of {}",
+        e[0]
+    );
     let y0: f64 = rows[0][col("y")].parse().unwrap();
     let y1: f64 = rows.last().unwrap()[col("y")].parse().unwrap();
     assert!(y1 < y0 - 1.0, "it fell: {y0} -> {y1}");
@@ -108,10 +161,22 @@ fn a_dropped_robot_lands_and_free_flight_keeps_energy() {
 #[test]
 fn bench_json_lines_follow_the_contract() {
     let out = standup(&[
-        "bench", "--json", "--mode", "physics", "--learners", "2", "--threads", "1", "--seconds",
+        "bench",
+        "--json",
+        "--mode",
+        "physics",
+        "--learners",
+        "2",
+        "--threads",
+        "1",
+        "--seconds",
         "0.05",
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 1);

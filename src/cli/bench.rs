@@ -44,19 +44,17 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
             )));
         }
     }
-    match a.backend.as_deref() {
-        None | Some("auto") | Some("cpu") => {}
-        Some("gpu") => {
-            return Err(crate::Error::Other(anyhow::anyhow!(
-                "--backend gpu: this build has no GPU backend yet"
-            )))
-        }
+    let (want_cpu, want_gpu, gpu_required) = match a.backend.as_deref() {
+        None => (true, true, false),
+        Some("auto") => (true, true, false),
+        Some("cpu") => (true, false, false),
+        Some("gpu") => (false, true, true),
         Some(other) => {
             return Err(crate::Error::bad(format!(
                 "--backend {other}: allowed: auto, cpu, gpu"
             )))
         }
-    }
+    };
     if let Some(&n) = a.learners.iter().find(|&&n| n == 0) {
         return Err(crate::Error::bad(format!("--learners {n}: must be >= 1")));
     }
@@ -77,15 +75,35 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
             "mode", "bk", "learners", "threads", "sim-s/s", "wall-s"
         );
     }
-    for mode in &modes {
-        for &n in &a.learners {
-            for &t in &threads {
-                let r = match mode.as_str() {
-                    _ => bench::physics_cpu(n, t, a.seconds)?,
-                };
-                print_result(&r, a.json);
+    let mut gpu = if want_gpu {
+        match crate::gpu::GpuContext::new() {
+            Ok(ctx) => {
+                eprintln!("standup: GPU adapter {}", ctx.adapter_name());
+                Some(ctx)
+            }
+            Err(e) if gpu_required => return Err(e),
+            Err(e) => {
+                eprintln!("standup: {e}; benchmarking the CPU backend only");
+                None
             }
         }
+    } else {
+        None
+    };
+    for mode in &modes {
+        for &n in &a.learners {
+            if want_cpu {
+                for &t in &threads {
+                    print_result(&bench::physics_cpu(n, t, a.seconds)?, a.json);
+                }
+            }
+            if let Some(ctx) = gpu.take() {
+                let (r, ctx) = bench::physics_gpu(ctx, n, a.seconds)?;
+                print_result(&r, a.json);
+                gpu = Some(ctx);
+            }
+        }
+        debug_assert_eq!(mode, "physics");
     }
     Ok(())
 }

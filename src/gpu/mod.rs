@@ -1,0 +1,273 @@
+//! wgpu plumbing: the adapter and device, the WGSL sources, offline validation, and the
+//! physics-only pipeline (learning off) that the parity tests and `standup bench` use.
+//!
+//! Shaders live in `shaders/`, one file per concept, mirroring `src/`; a pipeline's module is
+//! the concatenation of the files it needs, in dependency order.
+
+use crate::robot::{Plant, RobotState};
+use bytemuck::{Pod, Zeroable};
+use wgpu::util::DeviceExt;
+
+/// `shaders/robot.wgsl`: the plant (mirrors `src/robot/batch.rs`).
+pub const ROBOT_WGSL: &str = include_str!("../../shaders/robot.wgsl");
+/// `shaders/physics.wgsl`: the physics-only entry point.
+pub const PHYSICS_WGSL: &str = include_str!("../../shaders/physics.wgsl");
+
+/// Every shader file with the files it depends on prepended: (file name, full source).
+pub fn shader_sources() -> Vec<(&'static str, String)> {
+    vec![
+        ("robot.wgsl", ROBOT_WGSL.to_string()),
+        ("physics.wgsl", format!("{ROBOT_WGSL}\n{PHYSICS_WGSL}")),
+    ]
+}
+
+/// Parse and validate WGSL with naga, with no device (device limits are checked later, when
+/// a pipeline is created).
+pub fn validate_wgsl(src: &str) -> Result<wgpu::naga::valid::ModuleInfo, String> {
+    use wgpu::naga::{front::wgsl, valid};
+    let module = wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
+    valid::Validator::new(
+        valid::ValidationFlags::all(),
+        valid::Capabilities::default(),
+    )
+    .validate(&module)
+    .map_err(|e| e.emit_to_string(src))
+}
+
+/// An adapter and its device.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+}
+
+impl GpuContext {
+    /// Open the best adapter (`WGPU_BACKEND` and friends are honoured). Errors name the reason.
+    pub fn new() -> crate::Result<GpuContext> {
+        pollster::block_on(Self::open())
+    }
+
+    async fn open() -> crate::Result<GpuContext> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = instance
+            .request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                ..Default::default()
+            })
+            .await
+            .map_err(|e| crate::Error::Other(anyhow::anyhow!("no GPU adapter: {e}")))?;
+        let info = adapter.get_info();
+        // Ask for what the adapter offers: storage-buffer counts and sizes matter here.
+        let limits = adapter.limits();
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("standup"),
+                required_features: wgpu::Features::empty(),
+                required_limits: limits.clone(),
+                ..Default::default()
+            })
+            .await
+            .map_err(|e| crate::Error::Other(anyhow::anyhow!("cannot open {}: {e}", info.name)))?;
+        Ok(GpuContext {
+            device,
+            queue,
+            info,
+            limits,
+        })
+    }
+
+    /// "name (backend, device type)", as printed at start and recorded in runs.jsonl.
+    pub fn adapter_name(&self) -> String {
+        format!(
+            "{} ({:?}, {:?})",
+            self.info.name, self.info.backend, self.info.device_type
+        )
+    }
+
+    /// Fail with a clear message when one binding of `bytes` would exceed the adapter's limits.
+    pub fn check_binding(&self, what: &str, bytes: u64) -> crate::Result<()> {
+        let max = self
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size);
+        if bytes > max {
+            return Err(crate::Error::bad(format!(
+                "{what} needs a {bytes}-byte buffer, more than this adapter's limit of {max} bytes ({}); use fewer learners per population",
+                self.info.name
+            )));
+        }
+        Ok(())
+    }
+
+    /// A compute pipeline from WGSL, with its bind-group layout inferred from the shader.
+    pub fn pipeline(&self, label: &str, src: &str, entry: &str) -> wgpu::ComputePipeline {
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+        self.device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: None,
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+    }
+
+    /// Read a whole storage buffer back (blocking).
+    pub fn read_back<T: Pod>(&self, buffer: &wgpu::Buffer, count: usize) -> Vec<T> {
+        let bytes = (count * std::mem::size_of::<T>()) as u64;
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("read back"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
+        self.queue.submit([enc.finish()]);
+        let slice = staging.slice(..);
+        slice.map_async(wgpu::MapMode::Read, |r| r.expect("map for reading"));
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .expect("device poll");
+        let view = slice.get_mapped_range().expect("mapped range");
+        let out = bytemuck::cast_slice::<u8, T>(&view).to_vec();
+        drop(view);
+        staging.unmap();
+        out
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct PhysicsParams {
+    n_learners: u32,
+    substeps: u32,
+    _pad: [u32; 2],
+}
+
+/// Robots on the GPU with learning off: each holds its own set-points.
+pub struct GpuPhysics {
+    pub ctx: GpuContext,
+    pipeline: wgpu::ComputePipeline,
+    params: wgpu::Buffer,
+    states: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    n: usize,
+}
+
+impl GpuPhysics {
+    /// Upload plants, states and set-points (one each per learner).
+    pub fn new(
+        ctx: GpuContext,
+        plants: &[Plant],
+        states: &[RobotState],
+        set_points: &[[f32; 2]],
+    ) -> crate::Result<GpuPhysics> {
+        let n = states.len();
+        assert!(plants.len() == n && set_points.len() == n);
+        ctx.check_binding("robot states", std::mem::size_of_val(states) as u64)?;
+        ctx.check_binding("plants", std::mem::size_of_val(plants) as u64)?;
+        let src = format!("{ROBOT_WGSL}\n{PHYSICS_WGSL}");
+        let pipeline = ctx.pipeline("physics", &src, "physics_main");
+        let storage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC;
+        let make = |label: &str, bytes: &[u8], usage| {
+            ctx.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents: bytes,
+                    usage,
+                })
+        };
+        let params = make(
+            "physics params",
+            bytemuck::bytes_of(&PhysicsParams {
+                n_learners: n as u32,
+                substeps: 0,
+                _pad: [0; 2],
+            }),
+            wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        );
+        let plants_buf = make("plants", bytemuck::cast_slice(plants), storage);
+        let states_buf = make("states", bytemuck::cast_slice(states), storage);
+        let set_points_buf = make("set points", bytemuck::cast_slice(set_points), storage);
+        let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("physics"),
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: params.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: plants_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: states_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: set_points_buf.as_entire_binding(),
+                },
+            ],
+        });
+        Ok(GpuPhysics {
+            ctx,
+            pipeline,
+            params,
+            states: states_buf,
+            bind_group,
+            n,
+        })
+    }
+
+    /// Advance every robot `substeps` sub-steps in one dispatch (no read-back).
+    pub fn advance(&self, substeps: u32) {
+        let p = PhysicsParams {
+            n_learners: self.n as u32,
+            substeps,
+            _pad: [0; 2],
+        };
+        self.ctx
+            .queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &self.bind_group, &[]);
+            pass.dispatch_workgroups((self.n as u32).div_ceil(64), 1, 1);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
+    /// Wait for the queue to drain.
+    pub fn wait(&self) {
+        self.ctx
+            .device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .expect("device poll");
+    }
+
+    /// The robots' states.
+    pub fn states(&self) -> Vec<RobotState> {
+        self.ctx.read_back(&self.states, self.n)
+    }
+}
