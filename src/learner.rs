@@ -728,11 +728,7 @@ pub fn step<T: Task + ?Sized>(
         // set to V + δ next to its neighbours makes the next δ about 1/Δt times larger, and
         // the next unit larger still: on the pendulum the weights grew to 1e29 within 60
         // trials. V + Δt δ = r Δt + (1 − Δt/τ) V(x_{k+1}) is the one-step TD target.
-        let w = if p.zero_new_weight {
-            0.0
-        } else {
-            v + p.dt * delta
-        };
+        let w = if p.zero_new_weight { 0.0 } else { v + p.dt * delta };
         request(lay, l.state, l.ctr, 2 * pair, x, &[w]);
     }
     let err_norm = err_a[..na].iter().map(|e| e * e).sum::<f32>().sqrt();
