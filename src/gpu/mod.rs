@@ -10,12 +10,15 @@ use wgpu::util::DeviceExt;
 
 /// `shaders/robot.wgsl`: the plant (mirrors `src/robot/batch.rs`).
 pub const ROBOT_WGSL: &str = include_str!("../../shaders/robot.wgsl");
+/// `shaders/rng.wgsl`: counter-based randomness (mirrors `src/rng.rs`).
+pub const RNG_WGSL: &str = include_str!("../../shaders/rng.wgsl");
 /// `shaders/physics.wgsl`: the physics-only entry point.
 pub const PHYSICS_WGSL: &str = include_str!("../../shaders/physics.wgsl");
 
 /// Every shader file with the files it depends on prepended: (file name, full source).
 pub fn shader_sources() -> Vec<(&'static str, String)> {
     vec![
+        ("rng.wgsl", RNG_WGSL.to_string()),
         ("robot.wgsl", ROBOT_WGSL.to_string()),
         ("physics.wgsl", format!("{ROBOT_WGSL}\n{PHYSICS_WGSL}")),
     ]
