@@ -10,6 +10,7 @@
 //! [`StepEnd::SubtaskDone`] and [`Task::n_subtasks`]).
 
 pub mod pendulum;
+pub mod plain;
 
 /// How a control step ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -1,0 +1,285 @@
+//! Experiment 1, "plain" (SPEC §5): one actor–critic on (θ1, θ̇1, θ2, θ̇2, d, ḋ), reward
+//! (y/l)² − 1 with y the head height, −1 and the end of the trial on a fall, 10-s trials from
+//! the settled seated state x(0).
+//!
+//! Success (SPEC §3.6, (c)): the trial reaches its end without a fall, and the head stayed at
+//! or above 0.9 l during the final second.
+//!
+//! Plant state (per learner): a [`PlainState`] — the robot's f32 state plus the step count
+//! and the time the head has continuously been high.
+
+use crate::robot::{self, batch, Plant, RobotParams, RobotState, Switches};
+use crate::task::{StepEnd, Task, Transition};
+use bytemuck::{Pod, Zeroable};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the plain task: the robot and what is rewarded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlainParams {
+    /// Trial length (s), (a).
+    pub trial_seconds: f32,
+    /// Head height counted as standing, as a fraction of the total length l (c).
+    pub stand_fraction: f32,
+    /// How long the head must stay that high at the end of a trial (s) (c).
+    pub stand_seconds: f32,
+    /// Hip set-point range: θd1 = hip_mid + hip_half_range · s(·) (rad), SPEC §4.2 (c).
+    pub hip_mid: f32,
+    pub hip_half_range: f32,
+    /// Knee set-point range: θd2 = knee_mid + knee_half_range · s(·) (rad), SPEC §4.2 (c).
+    pub knee_mid: f32,
+    pub knee_half_range: f32,
+    /// Initial inverse widths μ of new units for (θ1, θ̇1, θ2, θ̇2, d, ḋ), SPEC §5 (a).
+    pub mu: [f32; 6],
+}
+
+impl Default for PlainParams {
+    fn default() -> Self {
+        let deg = std::f32::consts::PI / 180.0;
+        PlainParams {
+            trial_seconds: 10.0,
+            stand_fraction: 0.9,
+            stand_seconds: 1.0,
+            hip_mid: 65.0 * deg,
+            hip_half_range: 95.0 * deg,
+            knee_mid: -75.0 * deg,
+            knee_half_range: 80.0 * deg,
+            mu: [2.3, 0.18, 2.3, 0.18, 8.0, 0.5],
+        }
+    }
+}
+
+impl PlainParams {
+    /// Check the values; messages name the field.
+    pub fn validate(&self) -> crate::Result<()> {
+        for (name, v) in [
+            ("trial_seconds", self.trial_seconds),
+            ("stand_fraction", self.stand_fraction),
+            ("hip_half_range", self.hip_half_range),
+            ("knee_half_range", self.knee_half_range),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(crate::Error::bad(format!(
+                    "plain.{name} = {v}: must be a finite number > 0"
+                )));
+            }
+        }
+        if !(self.stand_seconds >= 0.0 && self.stand_seconds <= self.trial_seconds) {
+            return Err(crate::Error::bad(format!(
+                "plain.stand_seconds = {}: must be in [0, trial_seconds = {}]",
+                self.stand_seconds, self.trial_seconds
+            )));
+        }
+        if let Some(m) = self.mu.iter().find(|m| !(m.is_finite() && **m > 0.0)) {
+            return Err(crate::Error::bad(format!(
+                "plain.mu contains {m}: every inverse width must be a finite number > 0"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Per-learner plant state of the robot tasks.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PlainState {
+    pub robot: RobotState,
+    /// Control steps taken in this trial.
+    pub steps: u32,
+    /// Control steps for which the head has continuously been at or above the standing height.
+    pub high_steps: u32,
+}
+
+/// f32 words of a [`PlainState`].
+pub const PLAIN_STATE_LEN: usize = std::mem::size_of::<PlainState>() / 4;
+
+/// The plain task, ready to run: parameters plus what is derived from them once.
+#[derive(Debug, Clone)]
+pub struct Plain {
+    pub params: PlainParams,
+    pub robot: RobotParams,
+    pub plant: Plant,
+    /// x(0): the settled seated state (SPEC §3.5).
+    pub start: RobotState,
+    /// Sub-steps per control step.
+    substeps: u32,
+    /// Standing height 0.9 l (m) and 1/l.
+    stand_height: f32,
+    inv_length: f32,
+}
+
+impl Plain {
+    /// Derive the plant and x(0). `dt` is the control step of the learner.
+    pub fn new(params: PlainParams, robot: RobotParams, dt: f64) -> crate::Result<Plain> {
+        params.validate()?;
+        robot.validate()?;
+        let plant = Plant::new(&robot, Switches::default());
+        let start = robot::initial_state(&robot, &plant);
+        let l = robot.total_length() as f32;
+        Ok(Plain {
+            substeps: robot::substeps_per_control(dt, robot.dt_sim),
+            stand_height: params.stand_fraction * l,
+            inv_length: 1.0 / l,
+            params,
+            robot,
+            plant,
+            start,
+        })
+    }
+
+    fn state<'a>(&self, s: &'a [f32]) -> &'a PlainState {
+        bytemuck::from_bytes(bytemuck::cast_slice(&s[..PLAIN_STATE_LEN]))
+    }
+
+    fn state_mut<'a>(&self, s: &'a mut [f32]) -> &'a mut PlainState {
+        bytemuck::from_bytes_mut(bytemuck::cast_slice_mut(&mut s[..PLAIN_STATE_LEN]))
+    }
+
+    /// The robot's observables in a plant state slice.
+    pub fn observation(&self, s: &[f32]) -> batch::Observation {
+        batch::observe(&self.plant, &self.state(s).robot)
+    }
+}
+
+impl Task for Plain {
+    fn name(&self) -> &'static str {
+        "plain"
+    }
+    fn obs_dim(&self) -> usize {
+        6
+    }
+    fn act_dim(&self) -> usize {
+        2
+    }
+    fn state_len(&self) -> usize {
+        PLAIN_STATE_LEN
+    }
+    fn reward_range(&self) -> (f32, f32) {
+        (-1.0, 0.0)
+    }
+    fn default_mu(&self) -> Vec<f32> {
+        self.params.mu.to_vec()
+    }
+    fn action_map(&self, j: usize) -> (f32, f32) {
+        if j == 0 {
+            (self.params.hip_mid, self.params.hip_half_range)
+        } else {
+            (self.params.knee_mid, self.params.knee_half_range)
+        }
+    }
+    fn trial_seconds(&self) -> f32 {
+        self.params.trial_seconds
+    }
+    fn reset(&self, _seed: u32, _trial: u32, s: &mut [f32]) {
+        *self.state_mut(s) = PlainState {
+            robot: self.start,
+            ..Default::default()
+        };
+    }
+    fn observe(&self, s: &[f32], _subtask: usize, obs: &mut [f32]) {
+        let o = self.observation(s);
+        obs[..6].copy_from_slice(&[
+            o.theta1,
+            o.dtheta1,
+            o.theta2,
+            o.dtheta2,
+            o.com_offset,
+            o.com_offset_rate,
+        ]);
+    }
+    fn advance(&self, s: &mut [f32], action: &[f32], _subtask: usize, dt: f32) -> Transition {
+        let st = self.state_mut(s);
+        batch::advance(
+            &self.plant,
+            &mut st.robot,
+            [action[0], action[1]],
+            self.substeps,
+        );
+        st.steps += 1;
+        let o = batch::observe(&self.plant, &st.robot);
+        if o.head_height >= self.stand_height {
+            st.high_steps += 1;
+        } else {
+            st.high_steps = 0;
+        }
+        if st.robot.failure != 0 {
+            return Transition {
+                reward: -1.0,
+                end: StepEnd::Failed,
+                success: false,
+            };
+        }
+        let y = o.head_height.max(0.0) * self.inv_length;
+        let total = (self.params.trial_seconds / dt).round() as u32;
+        let timeout = st.steps >= total;
+        let hold = (self.params.stand_seconds / dt).round() as u32;
+        Transition {
+            reward: y * y - 1.0,
+            end: if timeout {
+                StepEnd::Timeout
+            } else {
+                StepEnd::Running
+            },
+            success: timeout && st.high_steps >= hold,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plain() -> Plain {
+        Plain::new(PlainParams::default(), RobotParams::default(), 0.01).unwrap()
+    }
+
+    #[test]
+    fn reward_at_the_start_and_upright() {
+        let t = plain();
+        let mut s = vec![0.0f32; t.state_len()];
+        t.reset(0, 0, &mut s);
+        let hold = crate::robot::initial_target(&t.robot);
+        let tr = t.advance(&mut s, &hold, 0, 0.01);
+        // Seated, head at ≈0.47 m of l = 1.5 m: r ≈ (0.47/1.5)² − 1 ≈ −0.90.
+        assert!((tr.reward + 0.90).abs() < 0.01, "reward {}", tr.reward);
+        assert_eq!(tr.end, StepEnd::Running);
+        // Upright and held for the whole trial: reward ≈ 0, success at the timeout.
+        let mut st = PlainState {
+            robot: crate::robot::place(&t.plant, 0.0, 0.0, 0.0, 0.0),
+            ..Default::default()
+        };
+        let s = bytemuck::cast_slice_mut::<PlainState, f32>(std::slice::from_mut(&mut st));
+        let mut last = None;
+        for _ in 0..1000 {
+            last = Some(t.advance(s, &[0.0, 0.0], 0, 0.01));
+        }
+        let last = last.unwrap();
+        assert_eq!(last.end, StepEnd::Timeout);
+        assert!(last.success);
+        assert!(last.reward > -0.01);
+    }
+
+    #[test]
+    fn a_fall_ends_the_trial_with_minus_one() {
+        let t = plain();
+        let mut st = PlainState {
+            robot: crate::robot::place(&t.plant, 0.0, 0.0, 0.0, 0.0),
+            ..Default::default()
+        };
+        let s = bytemuck::cast_slice_mut::<PlainState, f32>(std::slice::from_mut(&mut st));
+        // Hip flexed hard while upright: the trunk throws the robot over.
+        let mut end = None;
+        for k in 0..1000 {
+            let tr = t.advance(s, &[2.5, -2.5], 0, 0.01);
+            if tr.end != StepEnd::Running {
+                end = Some((k, tr));
+                break;
+            }
+        }
+        let (k, tr) = end.expect("it fell");
+        assert_eq!(tr.end, StepEnd::Failed);
+        assert_eq!(tr.reward, -1.0);
+        assert!(!tr.success);
+        assert!(k < 500);
+    }
+}
