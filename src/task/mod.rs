@@ -9,6 +9,7 @@
 //! interface: `plain` (Exp. 1), `grid` (SPEC §7), `hierarchical` (Exp. 2, which uses
 //! [`StepEnd::SubtaskDone`] and [`Task::n_subtasks`]).
 
+pub mod hierarchical;
 pub mod pendulum;
 pub mod plain;
 

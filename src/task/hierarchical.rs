@@ -1,0 +1,254 @@
+//! Experiment 2, "hierarchical" (SPEC §6): a fixed sequence of sub-goal postures splits the
+//! stand-up into three sub-tasks, each with its own actor–critic pair on
+//! (θ1, θ̇1, θ2, θ̇2, θp, θ̇p).
+//!
+//! * Reward of sub-task k: F = exp(−‖Θ − Θs_k‖² / σ_s²) − 1, Θ = (θ1, θ2, θp) in rad (SPEC §6.3,
+//!   form (c)); −1 and the end of the trial on a fall, charged to the active sub-task.
+//! * Sub-tasks 1 and 2 complete the step their reward exceeds −0.1 (a): the step ends with
+//!   [`StepEnd::SubtaskDone`], and the next sub-task's pair takes over from that state.
+//! * Sub-task 3 (upright) runs until the trial's 10 s are up.
+//! * Success: sub-task 3 is active at the end, no fall, and its reward stayed above −0.1
+//!   during the final second (SPEC §3.6).
+//!
+//! The sub-goal sequence is data in each learner's plant state, written at every trial start
+//! from the task's parameters, so a scheduler may give each learner its own sequence.
+
+use crate::robot::RobotParams;
+use crate::task::plain::{Plain, PlainParams, PlainState};
+use crate::task::{StepEnd, Task, Transition};
+use bytemuck::{Pod, Zeroable};
+use serde::{Deserialize, Serialize};
+
+/// Number of sub-tasks (the final one is the upright posture).
+pub const N_SUBTASKS: usize = 3;
+
+/// Parameters of the hierarchical task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HierarchicalParams {
+    /// Sub-goal postures (θs1, θs2, θsp) in rad, in order; the last is the final posture.
+    /// Table 2 lost sub-goals 1 and 2; defaults (c) from SPEC §6.2: a balanced crouch
+    /// (120°, −120°, 30°), a half-rise (60°, −60°, 20°), upright (0, 0, 0).
+    pub subgoals: [[f32; 3]; N_SUBTASKS],
+    /// σ_s, the width of the sub-goal reward (rad) (c).
+    pub sigma_s: f32,
+    /// Completion threshold on the reward (a): r > −0.1.
+    pub completion_reward: f32,
+    /// Initial inverse widths μ for (θ1, θ̇1, θ2, θ̇2, θp, θ̇p): the joints' values of SPEC §5
+    /// (a), and for (θp, θ̇p) the same as the joint angles (c, SPEC §6.1).
+    pub mu: [f32; 6],
+}
+
+impl Default for HierarchicalParams {
+    fn default() -> Self {
+        let deg = std::f32::consts::PI / 180.0;
+        HierarchicalParams {
+            subgoals: [
+                [120.0 * deg, -120.0 * deg, 30.0 * deg],
+                [60.0 * deg, -60.0 * deg, 20.0 * deg],
+                [0.0, 0.0, 0.0],
+            ],
+            sigma_s: 1.0,
+            completion_reward: -0.1,
+            mu: [2.3, 0.18, 2.3, 0.18, 2.3, 0.18],
+        }
+    }
+}
+
+impl HierarchicalParams {
+    /// Check the values; messages name the field.
+    pub fn validate(&self) -> crate::Result<()> {
+        if !(self.sigma_s.is_finite() && self.sigma_s > 0.0) {
+            return Err(crate::Error::bad(format!(
+                "hierarchical.sigma_s = {}: must be a finite number > 0",
+                self.sigma_s
+            )));
+        }
+        if !(self.completion_reward > -1.0 && self.completion_reward < 0.0) {
+            return Err(crate::Error::bad(format!(
+                "hierarchical.completion_reward = {}: must lie in (−1, 0)",
+                self.completion_reward
+            )));
+        }
+        if self.subgoals.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(crate::Error::bad(
+                "hierarchical.subgoals: every angle must be a finite number (rad)",
+            ));
+        }
+        if let Some(m) = self.mu.iter().find(|m| !(m.is_finite() && **m > 0.0)) {
+            return Err(crate::Error::bad(format!(
+                "hierarchical.mu contains {m}: every inverse width must be a finite number > 0"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Per-learner plant state of the hierarchical task.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct HierState {
+    pub base: PlainState,
+    /// The learner's sub-goal sequence, (θs1, θs2, θsp) per sub-task.
+    pub subgoals: [[f32; 3]; N_SUBTASKS],
+    /// Consecutive steps of the final sub-task with its reward above the completion level.
+    pub final_steps: u32,
+}
+
+/// f32 words of a [`HierState`].
+pub const HIER_STATE_LEN: usize = std::mem::size_of::<HierState>() / 4;
+
+/// The sub-goal reward F(Θ; Θs) = exp(−‖Θ − Θs‖² / σ_s²) − 1.
+#[inline]
+pub fn subgoal_reward(posture: [f32; 3], subgoal: [f32; 3], sigma_s: f32) -> f32 {
+    let mut d2 = 0.0;
+    for i in 0..3 {
+        let d = posture[i] - subgoal[i];
+        d2 += d * d;
+    }
+    (-d2 / (sigma_s * sigma_s)).exp() - 1.0
+}
+
+/// The hierarchical task, ready to run.
+#[derive(Debug, Clone)]
+pub struct Hierarchical {
+    pub params: HierarchicalParams,
+    /// The plant, x(0), the set-point map and the trial clock are those of the plain task.
+    pub base: Plain,
+}
+
+impl Hierarchical {
+    /// Derive the plant and x(0). `dt` is the control step of the learners.
+    pub fn new(
+        params: HierarchicalParams,
+        plain: PlainParams,
+        robot: RobotParams,
+        dt: f64,
+    ) -> crate::Result<Hierarchical> {
+        params.validate()?;
+        Ok(Hierarchical {
+            params,
+            base: Plain::new(plain, robot, dt)?,
+        })
+    }
+
+    fn state_mut<'a>(&self, s: &'a mut [f32]) -> &'a mut HierState {
+        bytemuck::from_bytes_mut(bytemuck::cast_slice_mut(&mut s[..HIER_STATE_LEN]))
+    }
+}
+
+impl Task for Hierarchical {
+    fn name(&self) -> &'static str {
+        "hierarchical"
+    }
+    fn obs_dim(&self) -> usize {
+        6
+    }
+    fn act_dim(&self) -> usize {
+        2
+    }
+    fn state_len(&self) -> usize {
+        HIER_STATE_LEN
+    }
+    fn n_subtasks(&self) -> usize {
+        N_SUBTASKS
+    }
+    fn reward_range(&self) -> (f32, f32) {
+        (-1.0, 0.0)
+    }
+    fn default_mu(&self) -> Vec<f32> {
+        self.params.mu.to_vec()
+    }
+    fn action_map(&self, j: usize) -> (f32, f32) {
+        self.base.action_map(j)
+    }
+    fn trial_seconds(&self) -> f32 {
+        self.base.trial_seconds()
+    }
+    fn reset(&self, seed: u32, trial: u32, s: &mut [f32]) {
+        self.base.reset(seed, trial, s);
+        let st = self.state_mut(s);
+        st.subgoals = self.params.subgoals;
+        st.final_steps = 0;
+    }
+    fn observe(&self, s: &[f32], _subtask: usize, obs: &mut [f32]) {
+        let o = self.base.observation(s);
+        obs[..6].copy_from_slice(&[o.theta1, o.dtheta1, o.theta2, o.dtheta2, o.pitch, o.dpitch]);
+    }
+    fn advance(&self, s: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition {
+        // The plain step moves the robot, counts steps and detects falls and the timeout.
+        let base = self.base.advance(s, action, subtask, dt);
+        let completion = self.params.completion_reward;
+        let sigma_s = self.params.sigma_s;
+        let o = self.base.observation(s);
+        let st = self.state_mut(s);
+        if base.end == StepEnd::Failed {
+            return base;
+        }
+        let reward = subgoal_reward(
+            [o.theta1, o.theta2, o.pitch],
+            st.subgoals[subtask.min(N_SUBTASKS - 1)],
+            sigma_s,
+        );
+        let last = subtask + 1 >= N_SUBTASKS;
+        if last && reward > completion {
+            st.final_steps += 1;
+        } else {
+            st.final_steps = 0;
+        }
+        let end = match base.end {
+            StepEnd::Timeout => StepEnd::Timeout,
+            _ if !last && reward > completion => StepEnd::SubtaskDone,
+            _ => StepEnd::Running,
+        };
+        let hold = (self.base.params.stand_seconds / dt).round() as u32;
+        Transition {
+            reward,
+            end,
+            success: last && end == StepEnd::Timeout && st.final_steps >= hold,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn task() -> Hierarchical {
+        Hierarchical::new(
+            HierarchicalParams::default(),
+            PlainParams::default(),
+            RobotParams::default(),
+            0.01,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn reward_is_a_bell_on_the_subgoal() {
+        let g = [1.0, -1.0, 0.5];
+        assert_eq!(subgoal_reward(g, g, 1.0), 0.0);
+        let r = subgoal_reward([1.0 + 0.325, -1.0, 0.5], g, 1.0);
+        assert!(
+            (r + 0.1).abs() < 2e-3,
+            "tube radius 0.325 σ_s gives r = −0.1: {r}"
+        );
+        assert!(subgoal_reward([4.0, 2.0, -3.0], g, 1.0) < -0.999);
+    }
+
+    #[test]
+    fn holding_the_start_scores_low_and_never_completes() {
+        let t = task();
+        let mut s = vec![0.0f32; t.state_len()];
+        t.reset(0, 0, &mut s);
+        let hold = crate::robot::initial_target(&t.base.robot);
+        for _ in 0..999 {
+            let tr = t.advance(&mut s, &hold, 0, 0.01);
+            assert_eq!(tr.end, StepEnd::Running);
+            assert!(tr.reward < -0.5);
+        }
+        let tr = t.advance(&mut s, &hold, 0, 0.01);
+        assert_eq!(tr.end, StepEnd::Timeout);
+        assert!(!tr.success);
+    }
+}
