@@ -136,3 +136,88 @@ pub fn physics_gpu(
         gpu.ctx,
     ))
 }
+
+/// Modes `plain` and `hierarchical` on the CPU: full learning steps (physics sub-steps, both
+/// networks, TD updates, unit allocation) with the default hyperparameters; learners restart
+/// trials as they fall and never stop (an unlimited budget).
+pub fn learning_cpu(
+    mode: &str,
+    learners: usize,
+    threads: usize,
+    seconds: f64,
+) -> crate::Result<BenchResult> {
+    use crate::population::{cpu::CpuBackend, Backend, LearnerSpec, Population};
+    use crate::task::{hierarchical, plain};
+    let hyper = crate::learner::Hyper::default();
+    let schedule = crate::learner::Schedule {
+        trials: u32::MAX,
+        stop_at_success: false,
+        chunk: 1,
+    };
+    let specs: Vec<LearnerSpec> = (0..learners as u32)
+        .map(|seed| LearnerSpec {
+            seed,
+            hyper: hyper.clone(),
+            schedule,
+        })
+        .collect();
+    let dt = hyper.dt as f64;
+    let mut backend = CpuBackend::new(threads)?;
+    fn measure<T: crate::task::Task>(
+        backend: &mut CpuBackend,
+        pop: &mut Population<T>,
+        seconds: f64,
+        dt: f64,
+    ) -> (f64, f64) {
+        let per_call = 100u32;
+        backend.run(pop, per_call); // warm-up
+        pop.take_events();
+        let t0 = Instant::now();
+        let mut calls = 0u64;
+        while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+            backend.run(pop, per_call);
+            pop.take_events();
+            calls += 1;
+        }
+        let wall = t0.elapsed().as_secs_f64();
+        (
+            calls as f64 * per_call as f64 * dt * pop.len() as f64 / wall,
+            wall,
+        )
+    }
+    let robot = RobotParams::default();
+    let (rate, wall) = match mode {
+        "plain" => {
+            let task = plain::Plain::new(plain::PlainParams::default(), robot, dt)?;
+            measure(
+                &mut backend,
+                &mut Population::new(task, &specs)?,
+                seconds,
+                dt,
+            )
+        }
+        _ => {
+            let task = hierarchical::Hierarchical::new(
+                hierarchical::HierarchicalParams::default(),
+                plain::PlainParams::default(),
+                robot,
+                dt,
+            )?;
+            measure(
+                &mut backend,
+                &mut Population::new(task, &specs)?,
+                seconds,
+                dt,
+            )
+        }
+    };
+    Ok(BenchResult {
+        mode: mode.into(),
+        backend: "cpu".into(),
+        adapter: cpu_adapter_name(threads),
+        learners,
+        threads,
+        sim_seconds_per_second: rate,
+        wall_seconds: wall,
+    })
+}

@@ -12,7 +12,7 @@ pub struct BenchArgs {
     /// auto | cpu | gpu (default: every backend this machine has).
     #[arg(long)]
     pub backend: Option<String>,
-    /// Comma-separated modes: physics (default: every mode).
+    /// Comma-separated modes: physics, plain, hierarchical (default: every mode).
     #[arg(long, value_delimiter = ',')]
     pub mode: Vec<String>,
     /// Comma-separated population sizes.
@@ -27,7 +27,7 @@ pub struct BenchArgs {
 }
 
 /// Modes that exist.
-pub const MODES: [&str; 1] = ["physics"];
+pub const MODES: [&str; 3] = ["physics", "plain", "hierarchical"];
 
 /// Run `standup bench`.
 pub fn run(a: &BenchArgs) -> crate::Result<()> {
@@ -94,8 +94,16 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
         for &n in &a.learners {
             if want_cpu {
                 for &t in &threads {
-                    print_result(&bench::physics_cpu(n, t, a.seconds)?, a.json);
+                    let r = match mode.as_str() {
+                        "physics" => bench::physics_cpu(n, t, a.seconds)?,
+                        m => bench::learning_cpu(m, n, t, a.seconds)?,
+                    };
+                    print_result(&r, a.json);
                 }
+            }
+            if mode != "physics" {
+                // The GPU learner is not built yet: only the physics pipeline exists.
+                continue;
             }
             if let Some(ctx) = gpu.take() {
                 let (r, ctx) = bench::physics_gpu(ctx, n, a.seconds)?;
@@ -103,7 +111,6 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
                 gpu = Some(ctx);
             }
         }
-        debug_assert_eq!(mode, "physics");
     }
     Ok(())
 }
