@@ -3,6 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod feasibility;
 pub mod simulate;
 pub mod train;
 
@@ -19,6 +20,8 @@ pub struct Cli {
 pub enum Command {
     /// Run the robot with no learning; CSV out.
     Simulate(simulate::SimulateArgs),
+    /// Search for a controller that stands the robot up (SPEC §3.7).
+    Feasibility(feasibility::FeasibilityArgs),
     /// Train one population of learners.
     Train(train::TrainArgs),
 }
@@ -27,6 +30,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> crate::Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate::run(&a),
+        Command::Feasibility(a) => feasibility::run(&a),
         Command::Train(a) => train::run(&a),
     }
 }

@@ -1,0 +1,197 @@
+//! `standup feasibility`: search for a controller that stands the robot up (SPEC §3.7).
+
+use crate::feasibility::{self, CommandRange, Family, SearchConfig, SearchSpace, Start};
+use crate::robot::{Plant, RobotParams, Switches};
+use clap::Args;
+
+/// Flags of `standup feasibility`. Angles on the command line are in degrees.
+#[derive(Debug, Args)]
+pub struct FeasibilityArgs {
+    /// Start state: the settled seated x(0) or the balanced crouch of sub-goal 1.
+    #[arg(long, value_enum, default_value_t = Start::Seated)]
+    pub start: Start,
+    /// Controller family.
+    #[arg(long, value_enum, default_value_t = Family::Feedback)]
+    pub family: Family,
+    /// Number of trial evaluations.
+    #[arg(long, default_value_t = 4000)]
+    pub evals: usize,
+    /// Candidates per generation.
+    #[arg(long, default_value_t = 80)]
+    pub population: usize,
+    /// Elite candidates refit per generation.
+    #[arg(long, default_value_t = 10)]
+    pub elite: usize,
+    /// Seed of the search.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Number of set-point keyframes.
+    #[arg(long, default_value_t = 4)]
+    pub keyframes: usize,
+    /// Interpolate linearly between keyframes (default: step changes).
+    #[arg(long)]
+    pub interpolate: bool,
+    /// The feedback rule acts from this keyframe on.
+    #[arg(long, default_value_t = 1)]
+    pub feedback_from: usize,
+    /// Hip command range lo,hi (deg; default the actor's range of SPEC §4.2, −30,160).
+    #[arg(long, value_parser = super::simulate::parse_list::<2>, allow_hyphen_values = true)]
+    pub hip_range: Option<[f64; 2]>,
+    /// Knee command range lo,hi (deg; default −155,5).
+    #[arg(long, value_parser = super::simulate::parse_list::<2>, allow_hyphen_values = true)]
+    pub knee_range: Option<[f64; 2]>,
+    /// Override a robot parameter: `robot.FIELD=VALUE` (file units: rad, SI; or `VALUEdeg`).
+    #[arg(long = "set")]
+    pub set: Vec<String>,
+    /// Write the best controller and its outcome here (JSON).
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
+    /// Replay this controller file instead of searching.
+    #[arg(long)]
+    pub replay: Option<std::path::PathBuf>,
+    /// Score each candidate over its nominal and ±DEG set-point shifts (0: nominal only).
+    #[arg(long, default_value_t = 0.0)]
+    pub robust_deg: f64,
+    /// With --replay: write the trajectory here (CSV, radians and SI).
+    #[arg(long)]
+    pub trace: Option<std::path::PathBuf>,
+    /// Start the search around the controller in this file (same --keyframes/--family).
+    #[arg(long)]
+    pub init: Option<std::path::PathBuf>,
+    /// With --init: scale of the initial spreads.
+    #[arg(long, default_value_t = 0.3)]
+    pub init_spread: f64,
+    /// Print progress every N generations (0: none).
+    #[arg(long, default_value_t = 5)]
+    pub progress_every: usize,
+}
+
+/// Apply `--set robot.FIELD=VALUE` overrides.
+pub fn apply_sets(p: &mut RobotParams, sets: &[String]) -> crate::Result<()> {
+    for s in sets {
+        let (k, v) = s
+            .split_once('=')
+            .ok_or_else(|| crate::Error::bad(format!("--set {s}: expected robot.FIELD=VALUE")))?;
+        let field = k.trim().strip_prefix("robot.").ok_or_else(|| {
+            crate::Error::bad(format!(
+                "--set {s}: only robot.FIELD keys are searched here"
+            ))
+        })?;
+        feasibility::set_param(p, field, v.trim())?;
+    }
+    Ok(())
+}
+
+/// Run `standup feasibility`.
+pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
+    let deg = std::f64::consts::PI / 180.0;
+    let mut params = RobotParams::default();
+    apply_sets(&mut params, &a.set)?;
+    if a.keyframes == 0 {
+        return Err(crate::Error::bad("--keyframes 0: need at least 1"));
+    }
+    let plant = Plant::new(&params, Switches::default());
+    let start = feasibility::start_state(&params, &plant, a.start);
+    if let Some(path) = &a.replay {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| crate::Error::bad(format!("--replay {}: {e}", path.display())))?;
+        let f: feasibility::Fixture = serde_json::from_str(&text)
+            .map_err(|e| crate::Error::bad(format!("--replay {}: {e}", path.display())))?;
+        if a.set.is_empty() {
+            apply_sets(&mut params, &f.overrides)?;
+        }
+        let plant = Plant::new(&params, Switches::default());
+        let start = feasibility::start_state(&params, &plant, f.start);
+        let o = feasibility::replay(&plant, &start, &f.controller);
+        println!(
+            "{}",
+            serde_json::to_string(&o).map_err(anyhow::Error::from)?
+        );
+        let (ok, n) = feasibility::margin(&params, f.start, &f.controller, 2.0 * deg, 8, a.seed);
+        println!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
+        if let Some(tp) = &a.trace {
+            let mut out = String::from(
+                "t,theta1,theta2,pitch,dtheta1,dtheta2,dpitch,d,dd,head,hip,target1,target2,contacts\n",
+            );
+            for (t, o, g, c) in feasibility::trace(&plant, &start, &f.controller) {
+                out += &format!(
+                    "{t:.2},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}\n",
+                    o.theta1, o.theta2, o.pitch, o.dtheta1, o.dtheta2, o.dpitch, o.com_offset,
+                    o.com_offset_rate, o.head_height, o.hip_height, g[0], g[1],
+                    crate::robot::contact_letters(c)
+                );
+            }
+            std::fs::write(tp, out)
+                .map_err(|e| crate::Error::bad(format!("--trace {}: {e}", tp.display())))?;
+        }
+        return Ok(());
+    }
+    let mut range = CommandRange::actor_default();
+    if let Some(r) = a.hip_range {
+        range.hip = [r[0] * deg, r[1] * deg];
+    }
+    if let Some(r) = a.knee_range {
+        range.knee = [r[0] * deg, r[1] * deg];
+    }
+    let space = SearchSpace {
+        family: a.family,
+        keyframes: a.keyframes,
+        interpolate: a.interpolate,
+        range,
+        feedback_from: a.feedback_from,
+    };
+    let init = match &a.init {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| crate::Error::bad(format!("--init {}: {e}", path.display())))?;
+            let f: feasibility::Fixture = serde_json::from_str(&text)
+                .map_err(|e| crate::Error::bad(format!("--init {}: {e}", path.display())))?;
+            Some(f.controller)
+        }
+        None => None,
+    };
+    let cfg = SearchConfig {
+        init,
+        init_spread: a.init_spread,
+        evals: a.evals,
+        population: a.population,
+        elite: a.elite,
+        seed: a.seed,
+        robust_shift: a.robust_deg * deg,
+        ..SearchConfig::default()
+    };
+    let mut gen = 0;
+    let every = a.progress_every;
+    let r = feasibility::search(&plant, &start, &space, &cfg, |n, best, g| {
+        gen += 1;
+        if every > 0 && gen % every == 0 {
+            eprintln!(
+                "evals {n:6}  gen best {g:.3}  best {:.3} stood {} fall {:?} max hip {:.2} min head(final 1 s) {:.2}",
+                best.score, best.stood, best.fall_time, best.max_hip, best.min_head_final
+            );
+        }
+    });
+    let o = &r.outcome;
+    println!(
+        "start {:?} family {:?} evals {} best score {:.3} stood {} failure {} fall {:?} max hip {:.3} m min head(final 1 s) {:.3} m first stood at {:?}",
+        a.start, a.family, r.evals, o.score, o.stood, o.failure, o.fall_time, o.max_hip, o.min_head_final, r.first_stood_at
+    );
+    if o.stood {
+        let (ok, n) = feasibility::margin(&params, a.start, &r.best, 2.0 * deg, 8, a.seed);
+        println!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
+    }
+    if let Some(path) = &a.out {
+        let f = feasibility::Fixture {
+            start: a.start,
+            overrides: a.set.clone(),
+            controller: r.best.clone(),
+            outcome: r.outcome,
+            evals: r.evals,
+            first_stood_at: r.first_stood_at,
+        };
+        let text = serde_json::to_string_pretty(&f).map_err(anyhow::Error::from)?;
+        std::fs::write(path, text)
+            .map_err(|e| crate::Error::bad(format!("--out {}: {e}", path.display())))?;
+    }
+    Ok(())
+}
