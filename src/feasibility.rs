@@ -57,8 +57,11 @@ pub struct Feedback {
     pub hip: [f64; 4],
     /// Added to the knee set-point.
     pub knee: [f64; 4],
-    /// The rule acts from this keyframe on (and only once the hip has lifted off).
+    /// The rule acts from this keyframe on (and only once the hip has lifted off) ...
     pub from_keyframe: usize,
+    /// ... up to, not including, this keyframe (none: to the end).
+    #[serde(default)]
+    pub to_keyframe: Option<usize>,
 }
 
 /// Range the set-points are clipped to (rad), per joint `[lo, hi]`.
@@ -119,7 +122,8 @@ impl Controller {
             knee += w * (nx.knee - k.knee);
         }
         if let Some(fb) = &self.feedback {
-            if hip_lifted && i >= fb.from_keyframe {
+            let active = i >= fb.from_keyframe && fb.to_keyframe.map(|e| i < e).unwrap_or(true);
+            if hip_lifted && active {
                 let x = [
                     o.com_offset as f64,
                     o.com_offset_rate as f64,
@@ -324,8 +328,10 @@ pub struct SearchSpace {
     pub keyframes: usize,
     pub interpolate: bool,
     pub range: CommandRange,
-    /// Feedback acts from this keyframe on.
+    /// Feedback acts from this keyframe on ...
     pub feedback_from: usize,
+    /// ... up to, not including, this one (none: to the end).
+    pub feedback_to: Option<usize>,
 }
 
 /// Lower/upper bound, initial mean and initial spread of each searched parameter.
@@ -394,6 +400,7 @@ impl SearchSpace {
                 hip: [0.0; 4],
                 knee: [0.0; 4],
                 from_keyframe: self.feedback_from,
+                to_keyframe: self.feedback_to,
             });
             x.extend(fb.hip);
             x.extend(fb.knee);
@@ -417,6 +424,7 @@ impl SearchSpace {
                 hip: [g[0], g[1], g[2], g[3]],
                 knee: [g[4], g[5], g[6], g[7]],
                 from_keyframe: self.feedback_from,
+                to_keyframe: self.feedback_to,
             }
         });
         Controller {

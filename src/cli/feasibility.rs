@@ -34,6 +34,9 @@ pub struct FeasibilityArgs {
     /// The feedback rule acts from this keyframe on.
     #[arg(long, default_value_t = 1)]
     pub feedback_from: usize,
+    /// ... and stops at this keyframe (default: acts to the end).
+    #[arg(long)]
+    pub feedback_to: Option<usize>,
     /// Hip command range lo,hi (deg; default the actor's range of SPEC §4.2, −30,160).
     #[arg(long, value_parser = super::simulate::parse_list::<2>, allow_hyphen_values = true)]
     pub hip_range: Option<[f64; 2]>,
@@ -139,6 +142,7 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         interpolate: a.interpolate,
         range,
         feedback_from: a.feedback_from,
+        feedback_to: a.feedback_to,
     };
     let init = match &a.init {
         Some(path) => {

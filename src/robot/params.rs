@@ -55,7 +55,21 @@ pub struct RobotParams {
 
     /// Soft stop: lowest hip angle θ1 (rad) (c).
     pub hip_min: f64,
-    /// Soft stop: highest hip angle θ1 (rad) (c).
+    /// Soft stop: highest hip angle θ1 (rad) (c). SPEC §3.4 proposes 170°; default **210°**
+    /// (the trunk may swing past the thigh, as planar links built side by side can), the
+    /// first relaxation of SPEC §3.7 under which a rise from the seated x(0) was found
+    /// (`standup feasibility`, cross-entropy search over 6 set-point keyframes plus feedback
+    /// on d, ḋ, θp, θ̇p; 10-s trial, head ≥ 0.9 l over the final 1 s, no failure):
+    /// * 170° (hip command range [−30°, 160°]): 4,000–8,000 evaluations per search, open loop
+    ///   and feedback, seeds 1–2: none stood; the best lifted the hip to 0.13 m and fell on
+    ///   the head (d never came nearer than −0.15 m to the foot centre with the hip down);
+    /// * 180° (command ≤ 175°): 10,000 evaluations: none stood (hip to 0.40 m, head fall);
+    /// * 200° (command ≤ 195°): 4 searches, 4,000–10,000 evaluations each, plus an 8,000
+    ///   refinement: the hip reached 1.0–1.2 m but none held 0.9 l for the final second;
+    /// * 210° (command ≤ 205°): a 4,000 + 8,000 + 6,000 evaluation chain of searches stood
+    ///   (fixture `tests/fixtures/standup_controller.json`, replayed by `tests/feasibility.rs`).
+    ///
+    /// The actor's hip command range of SPEC §4.2 must then reach 205°: m = 87.5°, h = 117.5°.
     pub hip_max: f64,
     /// Soft stop: lowest knee angle θ2 (rad) (c).
     pub knee_min: f64,
@@ -120,7 +134,7 @@ impl Default for RobotParams {
             hip_kd: 10.0,
             knee_kd: 30.0,
             hip_min: -40.0 * deg,
-            hip_max: 170.0 * deg,
+            hip_max: 210.0 * deg,
             knee_min: -160.0 * deg,
             knee_max: 5.0 * deg,
             stop_stiffness: 2000.0,

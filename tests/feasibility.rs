@@ -1,0 +1,98 @@
+//! SPEC §3.7: the kept controllers stand the robot up under the committed defaults.
+
+use standup::feasibility::{self, Fixture, Start};
+use standup::robot::{batch, standing_height, Plant, RobotParams, Switches};
+
+fn load(name: &str) -> Fixture {
+    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+/// Replay a fixture under the committed defaults from its start and check it stands.
+fn assert_stands(name: &str, start: Start) {
+    let f = load(name);
+    assert_eq!(f.start, start);
+    assert!(
+        f.overrides.is_empty(),
+        "{name} was found under overrides {:?}, not the defaults",
+        f.overrides
+    );
+    let p = RobotParams::default();
+    let pl = Plant::new(&p, Switches::default());
+    let st = feasibility::start_state(&p, &pl, start);
+    let o = feasibility::replay(&pl, &st, &f.controller);
+    assert_eq!(o.failure, 0, "{name}: fell at {:?}", o.fall_time);
+    assert!(o.fall_time.is_none());
+    assert!(
+        o.min_head_final >= standing_height(&p),
+        "{name}: head {:.3} m in the final 1 s, need {:.3} m",
+        o.min_head_final,
+        standing_height(&p)
+    );
+    assert!(o.stood);
+
+    // The trace agrees, step by step, with the success test of SPEC §3.6.
+    let rows = feasibility::trace(&pl, &st, &f.controller);
+    assert_eq!(rows.len(), 1000);
+    let last = &rows[900..];
+    assert!(last
+        .iter()
+        .all(|(_, o, _, _)| o.head_height as f64 >= 0.9 * p.total_length()));
+    let (_, end, _, contacts) = rows[rows.len() - 1];
+    assert_eq!(contacts & (batch::HEAD | batch::HIP | batch::KNEE), 0);
+    assert!(end.hip_height > 0.9, "hip at {:.3} m", end.hip_height);
+}
+
+#[test]
+fn crouch_controller_stands() {
+    assert_stands("crouch_controller.json", Start::Crouch);
+}
+
+#[test]
+fn seated_controller_stands_under_the_defaults() {
+    assert_stands("standup_controller.json", Start::Seated);
+}
+
+#[test]
+fn seated_controller_has_margin() {
+    let f = load("standup_controller.json");
+    let p = RobotParams::default();
+    let deg = std::f64::consts::PI / 180.0;
+    let (stood, total) = feasibility::margin(&p, Start::Seated, &f.controller, 2.0 * deg, 4, 7);
+    assert_eq!(total, 8);
+    assert!(stood >= 6, "only {stood}/{total} perturbed replays stood");
+}
+
+#[test]
+fn sitting_still_does_not_stand() {
+    let p = RobotParams::default();
+    let pl = Plant::new(&p, Switches::default());
+    let st = feasibility::start_state(&p, &pl, Start::Seated);
+    let hold = feasibility::Controller {
+        keyframes: vec![feasibility::Keyframe {
+            duration: 10.0,
+            hip: p.initial_hip,
+            knee: p.initial_knee,
+        }],
+        interpolate: false,
+        feedback: None,
+        range: feasibility::CommandRange::actor_default(),
+    };
+    let o = feasibility::replay(&pl, &st, &hold);
+    assert!(!o.stood);
+    assert_eq!(o.failure, 0);
+    assert!(o.min_head_final < 0.6, "head {:.3}", o.min_head_final);
+    assert!(o.score < 0.1, "score {:.3}", o.score);
+}
+
+#[test]
+fn set_param_accepts_degrees_and_rejects_unknown_fields() {
+    let mut p = RobotParams::default();
+    feasibility::set_param(&mut p, "friction", "1.5").unwrap();
+    assert_eq!(p.friction, 1.5);
+    feasibility::set_param(&mut p, "knee_min", "-170deg").unwrap();
+    assert!((p.knee_min + 170f64.to_radians()).abs() < 1e-12);
+    assert!(feasibility::set_param(&mut p, "no_such_field", "1").is_err());
+    assert!(feasibility::set_param(&mut p, "friction", "-1").is_err());
+}
