@@ -64,10 +64,16 @@ pub struct RobotParams {
     ///   and feedback, seeds 1–2: none stood; the best lifted the hip to 0.13 m and fell on
     ///   the head (d never came nearer than −0.15 m to the foot centre with the hip down);
     /// * 180° (command ≤ 175°): 10,000 evaluations: none stood (hip to 0.40 m, head fall);
-    /// * 200° (command ≤ 195°): 4 searches, 4,000–10,000 evaluations each, plus an 8,000
-    ///   refinement: the hip reached 1.0–1.2 m but none held 0.9 l for the final second;
-    /// * 210° (command ≤ 205°): a 4,000 + 8,000 + 6,000 evaluation chain of searches stood
-    ///   (fixture `tests/fixtures/standup_controller.json`, replayed by `tests/feasibility.rs`).
+    /// * 200° (command ≤ 195°): 5 searches of 4,000–10,000 evaluations plus refinements of
+    ///   8,000, 6,000 and 6,000 around the best: the hip reached 1.0–1.2 m, but every best
+    ///   fell (hip or head contact at 4.4–6.4 s) or knelt with the head at 0.92–0.93 m;
+    /// * 210° (command ≤ 205°): a chain of 8,000 + 8,000 + 6,000 evaluations stood (first at
+    ///   evaluation 738 of the third), and 2,500 more, each scored over its nominal replay and
+    ///   its four ±2° set-point shifts, gave the kept controller
+    ///   (`tests/fixtures/standup_controller.json`, replayed by `tests/feasibility.rs`): it
+    ///   stands under all four ±2° shifts and from 7 of 8 starts perturbed by up to ±2°. The
+    ///   rise is dynamic: the trunk swings to the stop, the legs extend and the robot hops
+    ///   twice (0.78 s airborne in all) before it settles on its foot, head at 1.41 m.
     ///
     /// The actor's hip command range of SPEC §4.2 must then reach 205°: m = 87.5°, h = 117.5°.
     pub hip_max: f64,
