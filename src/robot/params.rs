@@ -71,9 +71,10 @@ pub struct RobotParams {
     ///   evaluation 738 of the third), and 2,500 more, each scored over its nominal replay and
     ///   its four ±2° set-point shifts, gave the kept controller
     ///   (`tests/fixtures/standup_controller.json`, replayed by `tests/feasibility.rs`): it
-    ///   stands under all four ±2° shifts and from 7 of 8 starts perturbed by up to ±2°. The
-    ///   rise is dynamic: the trunk swings to the stop, the legs extend and the robot hops
-    ///   twice (0.78 s airborne in all) before it settles on its foot, head at 1.41 m.
+    ///   stands under all four ±2° shifts and from 6–7 of 8 starts perturbed by up to ±2°
+    ///   (two noise seeds). The rise is dynamic: the trunk swings to the stop, the legs
+    ///   extend and the robot hops twice (0.78 s airborne in all) before it settles on its
+    ///   foot, head at 1.41 m.
     ///
     /// The actor's hip command range of SPEC §4.2 must then reach 205°: m = 87.5°, h = 117.5°.
     pub hip_max: f64,
