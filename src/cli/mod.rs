@@ -4,6 +4,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod feasibility;
 pub mod simulate;
 pub mod train;
 
@@ -22,6 +23,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Run the robot with no learning; CSV out.
     Simulate(simulate::SimulateArgs),
+    /// Search for a controller that stands the robot up (SPEC §3.7).
+    Feasibility(feasibility::FeasibilityArgs),
     /// Train one population of learners.
     Train(train::TrainArgs),
 }
@@ -31,6 +34,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
     match cli.command {
         Command::Bench(a) => bench::run(&a),
         Command::Simulate(a) => simulate::run(&a),
+        Command::Feasibility(a) => feasibility::run(&a),
         Command::Train(a) => train::run(&a),
     }
 }
