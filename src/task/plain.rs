@@ -24,6 +24,10 @@ pub struct PlainParams {
     /// How long the head must stay that high at the end of a trial (s) (c).
     pub stand_seconds: f32,
     /// Hip set-point range: θd1 = hip_mid + hip_half_range · s(·) (rad), SPEC §4.2 (c).
+    /// SPEC proposes 65° ± 95° ([−30°, 160°]); the feasibility study (`robot.hip_max`, and
+    /// `tests/fixtures/standup_controller.json`) found a rise from the seated start only with
+    /// the hip stop at 210° and set-points up to 205°: the trunk must be thrown forward past
+    /// the thigh. Default 87.5° ± 117.5° = [−30°, 205°].
     pub hip_mid: f32,
     pub hip_half_range: f32,
     /// Knee set-point range: θd2 = knee_mid + knee_half_range · s(·) (rad), SPEC §4.2 (c).
@@ -40,8 +44,8 @@ impl Default for PlainParams {
             trial_seconds: 10.0,
             stand_fraction: 0.9,
             stand_seconds: 1.0,
-            hip_mid: 65.0 * deg,
-            hip_half_range: 95.0 * deg,
+            hip_mid: 87.5 * deg,
+            hip_half_range: 117.5 * deg,
             knee_mid: -75.0 * deg,
             knee_half_range: 80.0 * deg,
             mu: [2.3, 0.18, 2.3, 0.18, 8.0, 0.5],
