@@ -304,7 +304,9 @@ impl<'a> GsbfMut<'a> {
                 self.shape.capacity
             )));
         }
-        let width: Vec<f32> = (0..d).map(|i| (hi[i] - lo[i]) / (2 * n[i]) as f32).collect();
+        let width: Vec<f32> = (0..d)
+            .map(|i| (hi[i] - lo[i]) / (2 * n[i]) as f32)
+            .collect();
         let mut idx = vec![0usize; d];
         for u in 0..total {
             let mut r = u;

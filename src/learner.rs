@@ -92,6 +92,8 @@ pub struct Hyper {
     pub eta_c: f32,
     /// η_M, width learning rate (continuous form); 0 = off (SPEC default).
     pub eta_m: f32,
+    /// Weight of a critic's first unit, i.e. the initial value estimate (SPEC §4.3: 0).
+    pub v_init: f32,
 }
 
 impl Default for Hyper {
@@ -116,6 +118,7 @@ impl Default for Hyper {
             new_weight: NewWeight::Target,
             eta_c: 0.0,
             eta_m: 0.0,
+            v_init: 0.0,
         }
     }
 }
@@ -260,6 +263,8 @@ pub struct Params {
     pub eta_c: f32,
     /// η_M.
     pub eta_m: f32,
+    /// Weight of a critic's first unit.
+    pub v_init: f32,
     /// K_max of each critic (≤ the layout's capacity).
     pub k_max_critic: u32,
     /// K_max of each actor.
@@ -291,6 +296,7 @@ impl Params {
             zero_new_weight: h.new_weight == NewWeight::Zero,
             eta_c: h.eta_c,
             eta_m: h.eta_m,
+            v_init: h.v_init,
             k_max_critic: h.k_max_critic,
             k_max_actor: h.k_max_actor,
             schedule,
@@ -528,10 +534,14 @@ pub fn init(l: &mut LearnerMut, seed: u32) {
 fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f32]) {
     let (c0, _, a0) = lay.pair_offsets(pair);
     let zero = [0.0; MAX_ACT];
-    for (net, shape, off) in [(2 * pair, lay.critic, c0), (2 * pair + 1, lay.actor, a0)] {
+    let v_init = [p.v_init];
+    for (net, shape, off, w) in [
+        (2 * pair, lay.critic, c0, &v_init[..]),
+        (2 * pair + 1, lay.actor, a0, &zero[..lay.n_act]),
+    ] {
         if l.ctr.units[net] == 0 {
             let mut g = shape.view_mut(&mut l.nets[off..], &mut l.ctr.units[net]);
-            g.add_unit(x, &p.mu[..lay.dim], &zero[..shape.n_out]);
+            g.add_unit(x, &p.mu[..lay.dim], w);
         }
     }
 }
@@ -728,7 +738,11 @@ pub fn step<T: Task + ?Sized>(
         // set to V + δ next to its neighbours makes the next δ about 1/Δt times larger, and
         // the next unit larger still: on the pendulum the weights grew to 1e29 within 60
         // trials. V + Δt δ = r Δt + (1 − Δt/τ) V(x_{k+1}) is the one-step TD target.
-        let w = if p.zero_new_weight { 0.0 } else { v + p.dt * delta };
+        let w = if p.zero_new_weight {
+            0.0
+        } else {
+            v + p.dt * delta
+        };
         request(lay, l.state, l.ctr, 2 * pair, x, &[w]);
     }
     let err_norm = err_a[..na].iter().map(|e| e * e).sum::<f32>().sqrt();

@@ -29,7 +29,10 @@ fn basis_sums_to_one_up_to_the_cutoff() {
         let sum: f32 = b.iter().sum();
         let cut = b.iter().filter(|&&v| v == 0.0).count() as f32;
         assert!(sum <= 1.0 + 1e-5, "sum {sum}");
-        assert!(sum >= 1.0 - cut * BASIS_CUTOFF - 1e-5, "sum {sum}, {cut} cut");
+        assert!(
+            sum >= 1.0 - cut * BASIS_CUTOFF - 1e-5,
+            "sum {sum}, {cut} cut"
+        );
         if cut == 0.0 {
             assert!((sum - 1.0).abs() < 1e-5);
         }
@@ -196,7 +199,10 @@ fn shape_learning_reduces_error_and_keeps_widths_positive() {
     assert!(mu_plain.iter().all(|&m| (m - 12.0).abs() < 1e-4));
     assert!(mu_shaped.iter().all(|&m| m > 0.0 && m.is_finite()));
     assert!(mu_shaped.iter().any(|&m| (m - 12.0).abs() > 0.5));
-    assert!(shaped < 0.8 * plain, "rms: fixed {plain}, shape learning {shaped}");
+    assert!(
+        shaped < 0.8 * plain,
+        "rms: fixed {plain}, shape learning {shaped}"
+    );
 
     // A huge width rate: the unguarded step would drive μ through zero.
     let mut g = Gsbf::new(1, 1, 2);
@@ -209,7 +215,11 @@ fn shape_learning_reduces_error_and_keeps_widths_positive() {
         g.view().evaluate(&x, &mut basis, &mut y);
         let err = [if i % 2 == 0 { 5.0 } else { -5.0 }];
         g.view_mut().learn_shape(&x, &basis, &y, &err, 0.0, 1e4);
-        assert!(g.data[2..4].iter().all(|&m| m > 0.0), "mu {:?}", &g.data[2..4]);
+        assert!(
+            g.data[2..4].iter().all(|&m| m > 0.0),
+            "mu {:?}",
+            &g.data[2..4]
+        );
     }
 }
 

@@ -132,7 +132,10 @@ fn exploration_noise_is_stationary_with_the_right_autocorrelation() {
     // ≈ 0.007, of the mean ≈ 0.02 (over 4 correlation times each), of ρ ≈ 0.001.
     assert!(mean.abs() < 0.06, "mean {mean}");
     assert!((var - 1.0).abs() < 0.04, "stationary variance {var}");
-    assert!((rho - a as f64).abs() < 0.005, "lag-1 autocorrelation {rho}, expected {a}");
+    assert!(
+        (rho - a as f64).abs() < 0.005,
+        "lag-1 autocorrelation {rho}, expected {a}"
+    );
 
     // The noise the learner starts each trial from is N(0, 1) across trials.
     let (mut t1, mut t2) = (0f64, 0f64);
@@ -179,10 +182,7 @@ fn td_error_matches_the_formula_on_a_known_trajectory() {
     assert!((p.v_fail + 0.8).abs() < 1e-7, "V_fail = −τ");
     // A known critic: a 12-unit grid on [−0.5, 1.5] with V(c) = sin(3c) at the centres.
     let mut critic = standup::gsbf::Gsbf::new(1, 1, 12);
-    critic
-        .view_mut()
-        .fill_grid(&[12], &[-0.5], &[1.5])
-        .unwrap();
+    critic.view_mut().fill_grid(&[12], &[-0.5], &[1.5]).unwrap();
     for u in 0..12 {
         critic.data[24 + u] = (3.0 * critic.data[u]).sin();
     }
@@ -191,10 +191,16 @@ fn td_error_matches_the_formula_on_a_known_trajectory() {
         let (c0, _, _) = lay.pair_offsets(0);
         let region = lay.critic.len();
         // Copy the grid into the learner's (larger) critic region, layout by layout.
-        let mut g = lay.critic.view_mut(&mut l.nets[c0..c0 + region], &mut l.ctr.units[0]);
+        let mut g = lay
+            .critic
+            .view_mut(&mut l.nets[c0..c0 + region], &mut l.ctr.units[0]);
         let src = critic.view();
         for u in 0..12 {
-            assert!(g.add_unit(&src.centres[u..u + 1], &src.mu[u..u + 1], &src.weights[u..u + 1]));
+            assert!(g.add_unit(
+                &src.centres[u..u + 1],
+                &src.mu[u..u + 1],
+                &src.weights[u..u + 1]
+            ));
         }
     }
     let v = |x: f32| critic.view().output(&[x])[0];

@@ -42,13 +42,19 @@ impl Default for Experiment {
 }
 
 impl Experiment {
-    /// The defaults for a task. For the pendulum these are SPEC §10's values with the changes
-    /// found by tuning on this implementation (measured with `standup train --task pendulum
-    /// --seeds 0..16 --trials 300`):
+    /// The defaults for a task: SPEC §9, and for the pendulum SPEC §10 with the changes found
+    /// by tuning on this implementation. Measured with `standup train --task pendulum` from the
+    /// hanging start, 300 trials, seeds 0..8 (successes out of 8):
     ///
-    /// * τ_n = 1.0 s (SPEC §10, Doya's pendulum value; the robot default 0.1 s is §9's);
-    /// * μ = (3, 1) for (θ, ω) (the task default): about 2 radii per 2π of angle and
-    ///   ±6 rad/s of velocity covered by 12 radii.
+    /// | change from SPEC | alone or with the rest | why |
+    /// |---|---|---|
+    /// | none (τ_n = 1.0, σ0 = 0.5, η_V = 1, η_A = 5) | 0/8 | the pendulum stays near the bottom |
+    /// | σ0 = 3 | 0–2/8 | swings up but spins (over-rotation failures) |
+    /// | v_init = −1 (first critic unit; SPEC 0) | stuck runs mostly gone | a critic starting at 0 gives δ ≈ −1 for the first trials, which drives the actor into saturation, where exploration dies |
+    /// | δ_max = 5 (SPEC: no clip) | needed with larger η_A | each failure step has δ ≈ −100 and kicks the actor into saturation |
+    /// | all of: η_V = 5, η_A = 20, δ_max = 5, v_init = −1, σ0 = 1, τ_n = 0.3 | 3/8 | the defaults below |
+    ///
+    /// μ = (3, 1) for (θ, ω) is the task default (radii 0.33 rad and 1 rad/s).
     pub fn for_task(task: &str) -> Experiment {
         let mut e = Experiment {
             task: task.to_string(),
@@ -57,7 +63,13 @@ impl Experiment {
             pendulum: Pendulum::default(),
         };
         if task == "pendulum" {
-            e.learner.tau_n = 1.0;
+            let l = &mut e.learner;
+            l.eta_v = 5.0;
+            l.eta_a = 20.0;
+            l.delta_max = 5.0;
+            l.v_init = -1.0;
+            l.sigma0 = 1.0;
+            l.tau_n = 0.3;
         }
         e
     }

@@ -48,6 +48,9 @@ pub struct Pendulum {
     pub hold_seconds: f32,
     /// Initial angle from upright (rad).
     pub theta0: f32,
+    /// Start each trial at θ ~ U[−π, π) instead of `theta0` (Doya 2000's protocol, SPEC §10),
+    /// drawn from the counter-based generator (stream `INITIAL_STATE`).
+    pub random_start: bool,
 }
 
 impl Default for Pendulum {
@@ -64,6 +67,7 @@ impl Default for Pendulum {
             upright: 0.25 * PI,
             hold_seconds: 10.0,
             theta0: PI,
+            random_start: false,
         }
     }
 }
@@ -163,7 +167,7 @@ impl Task for Pendulum {
         0b01
     }
     fn default_mu(&self) -> Vec<f32> {
-        // Tuned, see `crate::cli::train` (pendulum defaults).
+        // Radii 0.33 rad and 1 rad/s; see `population::experiment::Experiment::for_task`.
         vec![3.0, 1.0]
     }
     fn action_map(&self, _j: usize) -> (f32, f32) {
@@ -172,10 +176,16 @@ impl Task for Pendulum {
     fn trial_seconds(&self) -> f32 {
         self.trial_seconds
     }
-    fn reset(&self, _seed: u32, _trial: u32, s: &mut [f32]) {
+    fn reset(&self, seed: u32, trial: u32, s: &mut [f32]) {
         s[..ix::LEN].fill(0.0);
-        s[ix::THETA] = self.theta0;
-        s[ix::THETA_START] = self.theta0;
+        let theta0 = if self.random_start {
+            let h = crate::rng::key(seed, trial, 0, crate::rng::stream::INITIAL_STATE);
+            PI * (2.0 * crate::rng::unit_open(h) - 1.0)
+        } else {
+            self.theta0
+        };
+        s[ix::THETA] = theta0;
+        s[ix::THETA_START] = theta0;
     }
     fn observe(&self, s: &[f32], _subtask: usize, obs: &mut [f32]) {
         obs[0] = wrap(s[ix::THETA]);

@@ -1,0 +1,120 @@
+//! One learner step (critic and 2-output actor evaluation, TD update, allocation test) on a
+//! 6-D input, with K = 32, 128, 512 units per network.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use standup::learner::{self, Hyper, Schedule};
+use standup::population::{LearnerSpec, Population};
+use standup::task::{StepEnd, Task, Transition};
+
+/// A cheap 6-D plant (a damped linear oscillator per coordinate pair, driven by the two
+/// actions), so that the measurement is the learner's cost, not the plant's.
+#[derive(Debug, Clone)]
+struct Oscillator6;
+
+impl Task for Oscillator6 {
+    fn name(&self) -> &'static str {
+        "oscillator6"
+    }
+    fn obs_dim(&self) -> usize {
+        6
+    }
+    fn act_dim(&self) -> usize {
+        2
+    }
+    fn state_len(&self) -> usize {
+        6
+    }
+    fn reward_range(&self) -> (f32, f32) {
+        (-1.0, 0.0)
+    }
+    fn default_mu(&self) -> Vec<f32> {
+        vec![2.3, 0.18, 2.3, 0.18, 8.0, 0.5]
+    }
+    fn action_map(&self, _j: usize) -> (f32, f32) {
+        (0.0, 1.0)
+    }
+    fn trial_seconds(&self) -> f32 {
+        1e9
+    }
+    fn reset(&self, _seed: u32, _trial: u32, s: &mut [f32]) {
+        s.copy_from_slice(&[0.5, 0.0, -0.5, 0.0, 0.1, 0.0]);
+    }
+    fn observe(&self, s: &[f32], _sub: usize, obs: &mut [f32]) {
+        obs.copy_from_slice(&s[..6]);
+    }
+    fn advance(&self, s: &mut [f32], a: &[f32], _sub: usize, dt: f32) -> Transition {
+        for p in 0..3 {
+            let (x, v) = (s[2 * p], s[2 * p + 1]);
+            let acc = -4.0 * x - 0.1 * v + a[p % 2];
+            s[2 * p + 1] = v + dt * acc;
+            s[2 * p] = x + dt * s[2 * p + 1];
+        }
+        Transition {
+            reward: -(s[0] * s[0]).min(1.0),
+            end: StepEnd::Running,
+            success: false,
+        }
+    }
+}
+
+fn bench_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("learner_step_6d");
+    for k in [32u32, 128, 512] {
+        let hyper = Hyper {
+            k_max_critic: k,
+            k_max_actor: k,
+            // Units spread over the visited region so that every unit is evaluated.
+            mu: vec![8.0; 6],
+            ..Hyper::default()
+        };
+        let spec = LearnerSpec {
+            seed: 1,
+            hyper,
+            schedule: Schedule {
+                trials: u32::MAX,
+                stop_at_success: false,
+                chunk: 1,
+            },
+        };
+        let mut pop = Population::new(Oscillator6, &[spec]).unwrap();
+        let lay = pop.layout;
+        let p = pop.params[0];
+        // Fill both networks to K units with centres along the trajectory region.
+        {
+            let mut l = pop.learner_mut(0);
+            learner::start_trial(&Oscillator6, &lay, &p, &mut l);
+            let (c0, _, a0) = lay.pair_offsets(0);
+            for u in l.ctr.units[0]..k {
+                let f = u as f32 / k as f32;
+                let x = [
+                    f - 0.5,
+                    (7.0 * f).sin(),
+                    0.5 - f,
+                    (5.0 * f).cos(),
+                    0.1 * f,
+                    0.0,
+                ];
+                lay.critic
+                    .view_mut(&mut l.nets[c0..], &mut l.ctr.units[0])
+                    .add_unit(&x, &[2.3, 0.18, 2.3, 0.18, 8.0, 0.5], &[-0.5]);
+                lay.actor
+                    .view_mut(&mut l.nets[a0..], &mut l.ctr.units[1])
+                    .add_unit(&x, &[2.3, 0.18, 2.3, 0.18, 8.0, 0.5], &[0.1, -0.1]);
+            }
+            assert_eq!(l.ctr.units[0], k);
+        }
+        g.bench_with_input(BenchmarkId::from_parameter(k), &k, |b, _| {
+            b.iter(|| {
+                let mut l = pop.learner_mut(0);
+                let info = learner::step(&Oscillator6, &lay, &p, &mut l);
+                // The allocation test runs; requests beyond capacity are refused, so K stays.
+                learner::apply_allocations(&lay, &p, &mut l);
+                info
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_step);
+criterion_main!(benches);
