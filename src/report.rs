@@ -1,7 +1,16 @@
-//! Tables from run records: success rate with a Wilson 95 % interval, trials to success
-//! (median and interquartile range), units per network.
+//! Tables from run records (`standup table`, and `table.md` after every `standup train`):
+//! per group of runs, the success rate with its Wilson 95 % interval, trials to first success,
+//! units per network, simulated and wall seconds; Markdown, CSV or JSON.
+//!
+//! Trials to success are summarised two ways. Over the successful runs: median and
+//! interquartile range. Over all runs, with the runs that never succeeded *censored* at their
+//! budget rather than dropped: the success-by-trial curve F(t) = (runs succeeded by trial t) /
+//! (all runs), and its median, the first t with F(t) ≥ 1/2 ("> budget" when fewer than half
+//! succeeded). Every run of a group has the same budget in practice; with mixed budgets the
+//! curve is the plain fraction, which is exact up to the smallest budget.
 
 use crate::results::RunRecord;
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;
@@ -31,66 +40,351 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[lo] + (pos - lo as f64) * (sorted[hi] - sorted[lo])
 }
 
-/// A Markdown table, one row per (task, config hash).
-pub fn table_md(records: &[RunRecord]) -> String {
-    let mut groups: BTreeMap<(String, String), Vec<&RunRecord>> = BTreeMap::new();
-    for r in records {
-        groups
-            .entry((r.task.clone(), r.config_hash.clone()))
-            .or_default()
-            .push(r);
+/// Units of one network over the runs of a group.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct UnitStats {
+    pub mean: f64,
+    pub min: u32,
+    pub max: u32,
+}
+
+/// The summary of one group of runs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Group {
+    /// The grouping key values, in `--group-by` order.
+    #[serde(serialize_with = "ordered_map")]
+    pub key: Vec<(String, String)>,
+    pub runs: usize,
+    pub successes: usize,
+    pub rate: f64,
+    pub rate_low: f64,
+    pub rate_high: f64,
+    /// Over successful runs.
+    pub trials_median: Option<f64>,
+    pub trials_q1: Option<f64>,
+    pub trials_q3: Option<f64>,
+    /// Over all runs, failures censored at the budget: first t with F(t) ≥ 1/2.
+    pub trials_median_censored: Option<u32>,
+    /// The largest budget among the runs (trials run by a run that never succeeded).
+    pub budget: u32,
+    pub units: BTreeMap<String, UnitStats>,
+    pub diverged: usize,
+    /// Simulated seconds per run (mean) and over all runs.
+    pub sim_seconds_mean: f64,
+    pub sim_seconds_total: f64,
+    /// The longest wall time of a run of the group (populations run their learners together).
+    pub wall_seconds_max: f64,
+}
+
+fn ordered_map<S: serde::Serializer>(kv: &[(String, String)], s: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(kv.len()))?;
+    for (k, v) in kv {
+        m.serialize_entry(k, v)?;
     }
-    let mut s = String::new();
-    s.push_str(
-        "| task | config | runs | successes | rate (95% CI) | trials to success: median [IQR] \
-         | units (mean over runs) | diverged |\n",
-    );
-    s.push_str("|---|---|---|---|---|---|---|---|\n");
-    for ((task, hash), rs) in &groups {
-        let n = rs.len();
-        let k = rs.iter().filter(|r| r.success).count();
-        let (lo, hi) = wilson(k, n);
-        let mut t: Vec<f64> = rs
-            .iter()
-            .filter_map(|r| r.trials_to_success.map(f64::from))
-            .collect();
-        t.sort_by(f64::total_cmp);
-        let trials = if t.is_empty() {
-            "–".to_string()
-        } else {
-            format!(
-                "{:.0} [{:.0}, {:.0}]",
-                quantile(&t, 0.5),
-                quantile(&t, 0.25),
-                quantile(&t, 0.75)
-            )
-        };
-        let mut units: BTreeMap<&str, f64> = BTreeMap::new();
-        for r in rs {
-            for (name, c) in &r.units {
-                *units.entry(name).or_default() += *c as f64 / n as f64;
-            }
+    m.end()
+}
+
+/// The value of a grouping key in a record: a record field (`task`, `config_hash`, `seed`,
+/// `backend`, ...) or a dotted path into `params` (`learner.eta_a`, `robot.trunk_length`).
+pub fn key_value(r: &RunRecord, key: &str) -> Option<String> {
+    let fields = serde_json::to_value(r).ok()?;
+    let from = |v: &serde_json::Value| match v {
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    };
+    if let Some(v) = fields.get(key) {
+        if key != "params" {
+            return Some(from(v));
         }
-        let units = units
-            .iter()
-            .map(|(k, v)| format!("{k} {v:.0}"))
-            .collect::<Vec<_>>()
-            .join(", ");
-        let diverged = rs.iter().filter(|r| r.outcome == "diverged").count();
+    }
+    let mut v = &r.params;
+    for part in key.split('.') {
+        v = v.get(part)?;
+    }
+    Some(from(v))
+}
+
+/// Group records by `keys` (default: task and config hash) and summarise each group.
+/// Unknown keys are an error naming the key.
+pub fn summarise(records: &[RunRecord], keys: &[String]) -> crate::Result<Vec<Group>> {
+    let keys: Vec<String> = if keys.is_empty() {
+        vec!["task".into(), "config_hash".into()]
+    } else {
+        keys.to_vec()
+    };
+    let mut groups: BTreeMap<Vec<String>, Vec<&RunRecord>> = BTreeMap::new();
+    for r in records {
+        let mut k = Vec::with_capacity(keys.len());
+        for key in &keys {
+            let v = key_value(r, key).ok_or_else(|| {
+                crate::Error::bad(format!(
+                    "--group-by {key}: no such field in run {} (use a record field such as \
+                     task or seed, or a parameter path such as learner.eta_a)",
+                    r.run_id
+                ))
+            })?;
+            k.push(v);
+        }
+        groups.entry(k).or_default().push(r);
+    }
+    Ok(groups
+        .into_iter()
+        .map(|(k, rs)| summarise_group(keys.iter().cloned().zip(k).collect(), &rs))
+        .collect())
+}
+
+fn summarise_group(key: Vec<(String, String)>, rs: &[&RunRecord]) -> Group {
+    let n = rs.len();
+    let k = rs.iter().filter(|r| r.success).count();
+    let (lo, hi) = wilson(k, n);
+    let mut t: Vec<f64> = rs
+        .iter()
+        .filter_map(|r| r.trials_to_success.map(f64::from))
+        .collect();
+    t.sort_by(f64::total_cmp);
+    let q = |p: f64| (!t.is_empty()).then(|| quantile(&t, p));
+    let budget = rs.iter().map(|r| r.trials).max().unwrap_or(0);
+    let censored = success_curve(rs.iter().copied())
+        .into_iter()
+        .find(|&(_, f)| 2.0 * f >= 1.0)
+        .map(|(t, _)| t);
+    let mut units: BTreeMap<String, UnitStats> = BTreeMap::new();
+    for r in rs {
+        for (name, &c) in &r.units {
+            let e = units.entry(name.clone()).or_insert(UnitStats {
+                mean: 0.0,
+                min: u32::MAX,
+                max: 0,
+            });
+            e.mean += c as f64 / n as f64;
+            e.min = e.min.min(c);
+            e.max = e.max.max(c);
+        }
+    }
+    let sim_total: f64 = rs.iter().map(|r| r.sim_seconds).sum();
+    Group {
+        key,
+        runs: n,
+        successes: k,
+        rate: k as f64 / n as f64,
+        rate_low: lo,
+        rate_high: hi,
+        trials_median: q(0.5),
+        trials_q1: q(0.25),
+        trials_q3: q(0.75),
+        trials_median_censored: censored,
+        budget,
+        units,
+        diverged: rs.iter().filter(|r| r.outcome == "diverged").count(),
+        sim_seconds_mean: sim_total / n as f64,
+        sim_seconds_total: sim_total,
+        wall_seconds_max: rs.iter().map(|r| r.wall_seconds).fold(0.0, f64::max),
+    }
+}
+
+/// The success-by-trial curve of a set of runs: (t, fraction of all runs that succeeded at or
+/// before trial t), at each trial where the fraction rises. Runs that never succeeded stay in
+/// the denominator (censored at their budget).
+pub fn success_curve<'a>(rs: impl Iterator<Item = &'a RunRecord>) -> Vec<(u32, f64)> {
+    let mut n = 0usize;
+    let mut t: Vec<u32> = Vec::new();
+    for r in rs {
+        n += 1;
+        if let Some(s) = r.trials_to_success {
+            t.push(s);
+        }
+    }
+    t.sort_unstable();
+    let mut out: Vec<(u32, f64)> = Vec::new();
+    for (i, &s) in t.iter().enumerate() {
+        let f = (i + 1) as f64 / n as f64;
+        match out.last_mut() {
+            Some(last) if last.0 == s => last.1 = f,
+            _ => out.push((s, f)),
+        }
+    }
+    out
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or("–".into(), |v| format!("{v:.0}"))
+}
+
+fn units_text(u: &BTreeMap<String, UnitStats>) -> String {
+    u.iter()
+        .map(|(k, s)| format!("{k} {:.0} ({}–{})", s.mean, s.min, s.max))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn censored_text(g: &Group) -> String {
+    match g.trials_median_censored {
+        Some(t) => t.to_string(),
+        None => format!("> {}", g.budget),
+    }
+}
+
+/// Markdown.
+pub fn to_markdown(groups: &[Group]) -> String {
+    let keys: Vec<String> = groups
+        .first()
+        .map(|g| g.key.iter().map(|(k, _)| k.clone()).collect())
+        .unwrap_or_default();
+    let mut s = String::new();
+    for k in &keys {
+        let _ = write!(s, "| {k} ");
+    }
+    s.push_str(
+        "| runs | successes | rate (95% CI) | trials to success: median [IQR] | median, all runs \
+         (censored) | units: mean (min–max) | diverged | sim s / run | wall s |\n",
+    );
+    s.push_str(&"|---".repeat(keys.len() + 9));
+    s.push_str("|\n");
+    for g in groups {
+        for (_, v) in &g.key {
+            let _ = write!(s, "| {v} ");
+        }
         let _ = writeln!(
             s,
-            "| {task} | {hash} | {n} | {k} | {:.2} ({lo:.2}–{hi:.2}) | {trials} | {units} | {diverged} |",
-            k as f64 / n as f64
+            "| {} | {} | {:.2} ({:.2}–{:.2}) | {} [{}, {}] | {} | {} | {} | {:.0} | {:.1} |",
+            g.runs,
+            g.successes,
+            g.rate,
+            g.rate_low,
+            g.rate_high,
+            opt(g.trials_median),
+            opt(g.trials_q1),
+            opt(g.trials_q3),
+            censored_text(g),
+            units_text(&g.units),
+            g.diverged,
+            g.sim_seconds_mean,
+            g.wall_seconds_max
         );
     }
     s
 }
 
-/// Write `table.md` for the records of `dir/runs.jsonl`, through a temporary file and a rename.
+fn csv_field(v: &str) -> String {
+    if v.contains([',', '"', '\n']) {
+        format!("\"{}\"", v.replace('"', "\"\""))
+    } else {
+        v.to_string()
+    }
+}
+
+/// CSV, one row per group; units as one column per network (mean).
+pub fn to_csv(groups: &[Group]) -> String {
+    let keys: Vec<String> = groups
+        .first()
+        .map(|g| g.key.iter().map(|(k, _)| k.clone()).collect())
+        .unwrap_or_default();
+    let nets: std::collections::BTreeSet<String> = groups
+        .iter()
+        .flat_map(|g| g.units.keys().cloned())
+        .collect();
+    let mut s = String::new();
+    let mut header: Vec<String> = keys.clone();
+    header.extend(
+        [
+            "runs",
+            "successes",
+            "rate",
+            "rate_low",
+            "rate_high",
+            "trials_median",
+            "trials_q1",
+            "trials_q3",
+            "trials_median_censored",
+            "budget",
+            "diverged",
+            "sim_seconds_mean",
+            "wall_seconds_max",
+        ]
+        .map(String::from),
+    );
+    header.extend(nets.iter().map(|n| format!("units_{n}")));
+    s.push_str(&header.join(","));
+    s.push('\n');
+    let o = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v}"));
+    for g in groups {
+        let mut row: Vec<String> = g.key.iter().map(|(_, v)| csv_field(v)).collect();
+        row.extend([
+            g.runs.to_string(),
+            g.successes.to_string(),
+            format!("{:.6}", g.rate),
+            format!("{:.6}", g.rate_low),
+            format!("{:.6}", g.rate_high),
+            o(g.trials_median),
+            o(g.trials_q1),
+            o(g.trials_q3),
+            g.trials_median_censored
+                .map_or(String::new(), |t| t.to_string()),
+            g.budget.to_string(),
+            g.diverged.to_string(),
+            format!("{:.3}", g.sim_seconds_mean),
+            format!("{:.3}", g.wall_seconds_max),
+        ]);
+        row.extend(nets.iter().map(|n| {
+            g.units
+                .get(n)
+                .map_or(String::new(), |u| format!("{:.2}", u.mean))
+        }));
+        s.push_str(&row.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+/// JSON: an array of groups.
+pub fn to_json(groups: &[Group]) -> String {
+    serde_json::to_string_pretty(groups).expect("groups serialise") + "\n"
+}
+
+/// The Markdown table of records grouped by task and config hash.
+pub fn table_md(records: &[RunRecord]) -> String {
+    to_markdown(&summarise(records, &[]).expect("default keys exist in every record"))
+}
+
+/// Write `path` through a temporary file and a rename, so a reader never sees half a file.
+pub fn write_atomic(path: &Path, text: &str) -> crate::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)?;
+    Ok(())
+}
+
+/// Write `table.md` for the records of `dir/runs.jsonl`.
 pub fn write_table(dir: &Path) -> crate::Result<()> {
     let records = crate::results::read_records(&dir.join("runs.jsonl"))?;
-    let tmp = dir.join("table.md.tmp");
-    std::fs::write(&tmp, table_md(&records))?;
-    std::fs::rename(&tmp, dir.join("table.md"))?;
-    Ok(())
+    write_atomic(&dir.join("table.md"), &table_md(&records))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_known_cases() {
+        // 5 of 15 (the paper's Exp. 1): 0.152–0.583.
+        let (lo, hi) = wilson(5, 15);
+        assert!(
+            (lo - 0.1518).abs() < 5e-4 && (hi - 0.5827).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        // 5 of 13 (Exp. 2): 0.177–0.645.
+        let (lo, hi) = wilson(5, 13);
+        assert!(
+            (lo - 0.1771).abs() < 5e-4 && (hi - 0.6448).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        // 0 of 10: 0–0.278; 10 of 10: 0.722–1.
+        let (lo, hi) = wilson(0, 10);
+        assert!(lo == 0.0 && (hi - 0.2775).abs() < 5e-4);
+        let (lo, hi) = wilson(10, 10);
+        assert!((lo - 0.7225).abs() < 5e-4 && (hi - 1.0).abs() < 1e-12);
+    }
 }

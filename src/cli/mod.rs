@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 pub mod bench;
 pub mod feasibility;
 pub mod simulate;
+pub mod table;
 pub mod train;
 
 /// `standup`: learning to stand up (Morimoto & Doya, IROS 1998), as a population trainer.
@@ -27,6 +28,8 @@ pub enum Command {
     Feasibility(feasibility::FeasibilityArgs),
     /// Train one population of learners.
     Train(train::TrainArgs),
+    /// Success-rate tables from a directory's runs.jsonl.
+    Table(table::TableArgs),
 }
 
 /// Run a parsed command line.
@@ -36,5 +39,6 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Simulate(a) => simulate::run(&a),
         Command::Feasibility(a) => feasibility::run(&a),
         Command::Train(a) => train::run(&a),
+        Command::Table(a) => table::run(&a),
     }
 }

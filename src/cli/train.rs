@@ -6,6 +6,8 @@ use crate::population::cpu::CpuBackend;
 use crate::population::experiment::{Experiment, TASKS};
 use crate::population::{Backend, LearnerSpec, Population};
 use crate::results::{self, Appender, RunRecord};
+use crate::task::hierarchical::Hierarchical;
+use crate::task::plain::Plain;
 use crate::task::Task;
 use clap::Args;
 use std::io::Write;
@@ -92,10 +94,24 @@ pub fn params_json(e: &Experiment, task: &dyn Task) -> crate::Result<serde_json:
         "learner": h,
         "schedule": e.schedule,
     });
-    if e.task == "pendulum" {
-        p["pendulum"] = serde_json::to_value(&e.pendulum).map_err(|e| anyhow::anyhow!(e))?;
+    match e.task.as_str() {
+        "pendulum" => p["pendulum"] = section(&e.pendulum)?,
+        "hierarchical" => {
+            p["robot"] = section(&e.robot)?;
+            p["plain"] = section(&e.plain)?;
+            p["hierarchical"] = section(&e.hierarchical)?;
+        }
+        _ => {
+            p["robot"] = section(&e.robot)?;
+            p["plain"] = section(&e.plain)?;
+        }
     }
     Ok(p)
+}
+
+/// A config section as JSON.
+fn section<T: serde::Serialize>(v: &T) -> crate::Result<serde_json::Value> {
+    serde_json::to_value(v).map_err(|e| crate::Error::Other(anyhow::anyhow!(e)))
 }
 
 /// Train one learner per seed on `task` with the experiment's settings; returns the records
@@ -144,8 +160,10 @@ pub fn train<T: Task>(
         indicatif::ProgressBar::hidden()
     };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
-            .expect("valid template"),
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} learners finished, {msg}, ETA {eta}",
+        )
+        .expect("valid template"),
     );
     let start = Instant::now();
     let steps_per_call = ((pop.task.trial_seconds() / e.learner.dt).ceil() as u32).max(1);
@@ -154,6 +172,16 @@ pub fn train<T: Task>(
     let mut successes = 0;
     while !pop.all_finished() {
         backend.run(&mut pop, steps_per_call);
+        let sim: f64 = pop
+            .counters
+            .iter()
+            .map(|c| c.total_steps as f64)
+            .sum::<f64>()
+            * e.learner.dt as f64;
+        bar.set_message(format!(
+            "{successes} succeeded, {:.0} sim-s/s",
+            sim / start.elapsed().as_secs_f64().max(1e-9)
+        ));
         let events = pop.take_events();
         if let Some(w) = trial_log.as_mut() {
             for (i, ev) in &events {
@@ -197,7 +225,6 @@ pub fn train<T: Task>(
             }
             out.push(rec);
             bar.inc(1);
-            bar.set_message(format!("{successes} succeeded"));
         }
     }
     bar.finish_and_clear();
@@ -206,6 +233,31 @@ pub fn train<T: Task>(
         crate::report::write_table(dir)?;
     }
     Ok(out)
+}
+
+/// A task of any kind, for the command's dispatch (the population itself is generic).
+trait AnyTask {
+    fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value>;
+    fn train(
+        self: Box<Self>,
+        e: &Experiment,
+        seeds: &[u32],
+        opts: &RunOptions,
+    ) -> crate::Result<Vec<RunRecord>>;
+}
+
+impl<T: Task + 'static> AnyTask for T {
+    fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value> {
+        params_json(e, self)
+    }
+    fn train(
+        self: Box<Self>,
+        e: &Experiment,
+        seeds: &[u32],
+        opts: &RunOptions,
+    ) -> crate::Result<Vec<RunRecord>> {
+        train(*self, e, seeds, opts)
+    }
 }
 
 /// Run `standup train`.
@@ -230,11 +282,10 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
             )))
         }
     }
-    if a.task != "pendulum" {
-        return Err(crate::Error::bad(format!(
-            "--task {}: not implemented yet (available: pendulum)",
-            a.task
-        )));
+    if a.task == "grid" {
+        return Err(crate::Error::bad(
+            "--task grid: not implemented yet (available: pendulum, plain, hierarchical)",
+        ));
     }
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
@@ -249,9 +300,20 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
         }
         e.schedule.trials = t;
     }
-    let task = e.pendulum.clone();
-    // Validate everything before touching the output directory.
-    let params = params_json(&e, &task)?;
+    // Validate everything (the task's plant and x(0) included) before touching the output
+    // directory.
+    let dt = e.learner.dt as f64;
+    let task: Box<dyn AnyTask> = match a.task.as_str() {
+        "pendulum" => Box::new(e.pendulum.clone()),
+        "plain" => Box::new(Plain::new(e.plain.clone(), e.robot.clone(), dt)?),
+        _ => Box::new(Hierarchical::new(
+            e.hierarchical.clone(),
+            e.plain.clone(),
+            e.robot.clone(),
+            dt,
+        )?),
+    };
+    let params = task.params(&e)?;
     let dir = a.out.as_path();
     let runs = dir.join("runs.jsonl");
     if runs.exists() && !a.resume {
@@ -274,7 +336,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
         log_trials: a.log_trials,
         skip,
     };
-    let recs = train(task, &e, &seeds, &opts)?;
+    let recs = task.train(&e, &seeds, &opts)?;
     if !a.quiet {
         let k = recs.iter().filter(|r| r.success).count();
         eprintln!(

@@ -9,13 +9,22 @@
 //! trials = 300
 //! [pendulum]           # crate::task::pendulum::Pendulum
 //! u_max = 5.0
+//! [robot]              # crate::robot::RobotParams (radians, SI)
+//! trunk_length = 0.5
+//! [plain]              # crate::task::plain::PlainParams
+//! stand_fraction = 0.9
+//! [hierarchical]       # crate::task::hierarchical::HierarchicalParams
+//! sigma_s = 1.0
 //! ```
 //!
 //! `--set` keys are dotted paths (`learner.eta_v=2`); a bare key (`eta_v=2`) is accepted when
 //! exactly one section has it.
 
 use crate::learner::{Hyper, Schedule};
+use crate::robot::RobotParams;
+use crate::task::hierarchical::HierarchicalParams;
 use crate::task::pendulum::Pendulum;
+use crate::task::plain::PlainParams;
 use serde::{Deserialize, Serialize};
 
 /// Tasks `standup train` knows, and whether they are built yet.
@@ -33,6 +42,13 @@ pub struct Experiment {
     pub schedule: Schedule,
     /// Pendulum parameters (task `pendulum`).
     pub pendulum: Pendulum,
+    /// The robot (tasks `plain`, `grid`, `hierarchical`): Table 1 and the simulation, SI units.
+    pub robot: RobotParams,
+    /// What the robot tasks reward and how set-points are mapped (tasks `plain`, `grid`,
+    /// `hierarchical`).
+    pub plain: PlainParams,
+    /// Sub-goals and their reward (task `hierarchical`).
+    pub hierarchical: HierarchicalParams,
 }
 
 impl Default for Experiment {
@@ -61,6 +77,9 @@ impl Experiment {
             learner: Hyper::default(),
             schedule: Schedule::default(),
             pendulum: Pendulum::default(),
+            robot: RobotParams::default(),
+            plain: PlainParams::default(),
+            hierarchical: HierarchicalParams::default(),
         };
         if task == "pendulum" {
             let l = &mut e.learner;
@@ -99,6 +118,9 @@ impl Experiment {
             .try_into()
             .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
         e.pendulum.validate()?;
+        e.robot.validate()?;
+        e.plain.validate()?;
+        e.hierarchical.validate()?;
         Ok(e)
     }
 }
@@ -135,8 +157,9 @@ fn is_optional(path: &str) -> bool {
 
 fn unknown(path: &str) -> crate::Error {
     crate::Error::bad(format!(
-        "unknown config key `{path}` (sections: learner, schedule, pendulum; see \
-         the Hyper, Schedule and Pendulum docs)"
+        "unknown config key `{path}` (sections: learner, schedule, pendulum, robot, plain, \
+         hierarchical; see the Hyper, Schedule, Pendulum, RobotParams, PlainParams and \
+         HierarchicalParams docs)"
     ))
 }
 
