@@ -171,19 +171,18 @@ pub struct Appender {
 }
 
 impl Appender {
-    /// Open (create) for appending.
+    /// Open (create) for appending. A torn last line (a writer killed mid-line) is cut off
+    /// first: it is not a record, and its run, absent from the complete lines, runs again. No
+    /// complete line is ever touched.
     pub fn open(path: &Path) -> crate::Result<Self> {
-        let mut file = std::fs::OpenOptions::new()
+        let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)?;
-        // Terminate a torn last line so that the next record starts on its own line.
-        let len = file.metadata()?.len();
-        if len > 0 {
-            let text = std::fs::read(path)?;
-            if text.last() != Some(&b'\n') {
-                file.write_all(b"\n")?;
-            }
+        let text = std::fs::read(path)?;
+        if !text.is_empty() && text.last() != Some(&b'\n') {
+            let keep = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+            file.set_len(keep as u64)?;
         }
         Ok(Appender { file })
     }

@@ -1,0 +1,219 @@
+//! Experiment 1 (task `plain`) through the trainer and the command line: determinism, run
+//! records, tables, resume, bad configuration.
+
+use standup::cli::train::{train, RunOptions};
+use standup::population::experiment::Experiment;
+use standup::results::{read_records, RunRecord};
+use standup::task::plain::Plain;
+use std::process::Command;
+
+fn strip(r: &RunRecord) -> serde_json::Value {
+    let mut v = serde_json::to_value(r).unwrap();
+    v["wall_seconds"] = serde_json::Value::Null;
+    v["adapter"] = serde_json::Value::Null;
+    v
+}
+
+fn experiment(trials: u32) -> Experiment {
+    let mut e = Experiment::for_task("plain");
+    e.schedule.trials = trials;
+    e.schedule.stop_at_success = false;
+    e
+}
+
+fn task(e: &Experiment) -> Plain {
+    Plain::new(e.plain.clone(), e.robot.clone(), e.learner.dt as f64).unwrap()
+}
+
+#[test]
+fn same_seed_same_record_alone_or_among_64_on_1_or_2_threads() {
+    let e = experiment(6);
+    let run = |seeds: &[u32], threads| {
+        let opts = RunOptions {
+            threads,
+            ..RunOptions::default()
+        };
+        train(task(&e), &e, seeds, &opts).unwrap()
+    };
+    let alone = run(&[11], 1);
+    let seeds: Vec<u32> = (0..64).collect();
+    let crowd2 = run(&seeds, 2);
+    let crowd1 = run(&seeds, 1);
+    let in_crowd = crowd2.iter().find(|r| r.seed == 11).unwrap();
+    assert_eq!(strip(&alone[0]), strip(in_crowd));
+    let by_seed = |v: &[RunRecord]| {
+        let mut v: Vec<serde_json::Value> = v.iter().map(strip).collect();
+        v.sort_by_key(|r| r["seed"].as_u64());
+        v
+    };
+    assert_eq!(by_seed(&crowd1), by_seed(&crowd2));
+    // The runs did something, and seeds differ.
+    assert!(alone[0].sim_seconds > 0.5 && alone[0].units["critic"] > 1);
+    assert!(crowd2.iter().any(|r| r.units != crowd2[0].units));
+}
+
+fn standup(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_standup"))
+        .args(args)
+        .output()
+        .expect("run standup")
+}
+
+#[test]
+fn train_writes_records_and_the_table_reads_them_in_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp1");
+    let o = standup(&[
+        "train",
+        "--task",
+        "plain",
+        "--out",
+        out.to_str().unwrap(),
+        "--learners",
+        "3",
+        "--trials",
+        "4",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let recs = read_records(&out.join("runs.jsonl")).unwrap();
+    assert_eq!(recs.len(), 3);
+    let line = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
+    for field in [
+        "run_id",
+        "task",
+        "seed",
+        "config_hash",
+        "params",
+        "success",
+        "trials_to_success",
+        "trials",
+        "units",
+        "outcome",
+        "sim_seconds",
+        "wall_seconds",
+        "backend",
+        "adapter",
+        "version",
+    ] {
+        assert!(v.get(field).is_some(), "runs.jsonl lacks {field}");
+    }
+    assert_eq!(v["task"], "plain");
+    assert_eq!(v["trials"], 4);
+    // The full robot and reward parameters are recorded, in SI units.
+    assert_eq!(v["params"]["robot"]["thigh_length"], 0.5);
+    assert!(v["params"]["plain"]["hip_mid"].as_f64().unwrap() > 1.5);
+    assert!(std::fs::read_to_string(out.join("table.md"))
+        .unwrap()
+        .contains("| plain |"));
+
+    let csv = standup(&["table", out.to_str().unwrap(), "--format", "csv"]);
+    let csv = String::from_utf8(csv.stdout).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| row[header.iter().position(|h| *h == n).unwrap()];
+    assert_eq!(col("runs"), "3");
+    let k = recs.iter().filter(|r| r.success).count();
+    assert_eq!(col("successes"), k.to_string());
+
+    let json = standup(&[
+        "table",
+        out.to_str().unwrap(),
+        "--format",
+        "json",
+        "--group-by",
+        "seed",
+    ]);
+    let groups: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert_eq!(groups.as_array().unwrap().len(), 3, "one group per seed");
+    assert_eq!(groups[0]["runs"], 1);
+}
+
+#[test]
+fn resume_completes_exactly_the_missing_runs_of_an_interrupted_train() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "train",
+            "--task",
+            "plain",
+            "--out",
+            out.to_str().unwrap(),
+            "--learners",
+            "4",
+            "--trials",
+            "2",
+            "--quiet",
+        ];
+        a.extend_from_slice(extra);
+        standup(&a)
+    };
+    assert!(args(&[]).status.success());
+    let full = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
+    let lines: Vec<&str> = full.lines().collect();
+    assert_eq!(lines.len(), 4);
+    // An interrupted run: two whole lines and half of a third.
+    let torn = format!(
+        "{}\n{}\n{}",
+        lines[0],
+        lines[1],
+        &lines[2][..lines[2].len() / 2]
+    );
+    std::fs::write(out.join("runs.jsonl"), &torn).unwrap();
+    // Without --resume it refuses and leaves the file alone.
+    let o = args(&[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        std::fs::read_to_string(out.join("runs.jsonl")).unwrap(),
+        torn
+    );
+    assert!(args(&["--resume"]).status.success());
+    let recs = read_records(&out.join("runs.jsonl")).unwrap();
+    let mut ids: Vec<&str> = recs.iter().map(|r| r.run_id.as_str()).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), 4, "each run exactly once");
+    assert_eq!(recs.len(), 4);
+    // The two surviving lines are untouched, and the rerun runs equal the originals.
+    let again = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
+    assert!(again.starts_with(&format!("{}\n{}\n", lines[0], lines[1])));
+    let orig: Vec<serde_json::Value> = lines
+        .iter()
+        .map(|l| strip(&serde_json::from_str(l).unwrap()))
+        .collect();
+    for r in &recs {
+        assert!(
+            orig.contains(&strip(r)),
+            "run {} differs after resume",
+            r.run_id
+        );
+    }
+}
+
+#[test]
+fn bad_configuration_names_the_key_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never");
+    let cases: [(&[&str], &str); 5] = [
+        (&["--set", "robot.trunk_lenght=0.6"], "robot.trunk_lenght"),
+        (&["--set", "robot.trunk_length=-1"], "robot.trunk_length"),
+        (
+            &["--set", "plain.stand_fraction=true"],
+            "plain.stand_fraction",
+        ),
+        (&["--set", "robot.integrator=euler"], "integrator"),
+        (&["--set", "hierarchical.sigma_s=0"], "hierarchical.sigma_s"),
+    ];
+    for (extra, needle) in cases {
+        let mut a = vec!["train", "--task", "plain", "--out", out.to_str().unwrap()];
+        a.extend_from_slice(extra);
+        let o = standup(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains(needle), "{extra:?}: '{needle}' not in {err}");
+        assert!(!out.exists(), "{extra:?} wrote {}", out.display());
+    }
+}
