@@ -241,7 +241,7 @@ mod tests {
         let t = task();
         let mut s = vec![0.0f32; t.state_len()];
         t.reset(0, 0, &mut s);
-        let hold = crate::robot::initial_target(&t.base.robot);
+        let hold = [0.0, 0.0]; // s = 0: the seated pose
         for _ in 0..999 {
             let tr = t.advance(&mut s, &hold, 0, 0.01);
             assert_eq!(tr.end, StepEnd::Running);

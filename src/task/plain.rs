@@ -23,16 +23,24 @@ pub struct PlainParams {
     pub stand_fraction: f32,
     /// How long the head must stay that high at the end of a trial (s) (c).
     pub stand_seconds: f32,
-    /// Hip set-point range: θd1 = hip_mid + hip_half_range · s(·) (rad), SPEC §4.2 (c).
-    /// SPEC proposes 65° ± 95° ([−30°, 160°]); the feasibility study (`robot.hip_max`, and
+    /// Set-point map of the hip: the actor's squashed output s ∈ (−1, 1) becomes
+    /// θd1 = hip_mid + s · (hip_up if s > 0 else hip_down) (rad).
+    ///
+    /// Departures from SPEC §4.2 (c), measured: (1) the range. SPEC proposes 65° ± 95°
+    /// ([−30°, 160°]); the feasibility study (`robot.hip_max`,
     /// `tests/fixtures/standup_controller.json`) found a rise from the seated start only with
-    /// the hip stop at 210° and set-points up to 205°: the trunk must be thrown forward past
-    /// the thigh. Default 87.5° ± 117.5° = [−30°, 205°].
+    /// set-points up to 205°, the trunk thrown forward past the thigh. (2) The centre. With a
+    /// symmetric map over [−30°, 205°] an untrained actor (A = 0) commands 87.5°, 54° behind the
+    /// seated hip: every early trial is a fall backwards within 0.2 s and no learner ever
+    /// leaned forward (8 seeds × 100 trials: peak head height 0.50 m, seated 0.47 m). Here
+    /// s = 0 commands the seated pose of Table 2, so exploration starts from rest.
     pub hip_mid: f32,
-    pub hip_half_range: f32,
-    /// Knee set-point range: θd2 = knee_mid + knee_half_range · s(·) (rad), SPEC §4.2 (c).
+    pub hip_up: f32,
+    pub hip_down: f32,
+    /// Set-point map of the knee, as for the hip: seated −120°, range [−155°, 5°].
     pub knee_mid: f32,
-    pub knee_half_range: f32,
+    pub knee_up: f32,
+    pub knee_down: f32,
     /// Initial inverse widths μ of new units for (θ1, θ̇1, θ2, θ̇2, d, ḋ), SPEC §5 (a).
     pub mu: [f32; 6],
 }
@@ -44,10 +52,12 @@ impl Default for PlainParams {
             trial_seconds: 10.0,
             stand_fraction: 0.9,
             stand_seconds: 1.0,
-            hip_mid: 87.5 * deg,
-            hip_half_range: 117.5 * deg,
-            knee_mid: -75.0 * deg,
-            knee_half_range: 80.0 * deg,
+            hip_mid: 150.0 * deg,
+            hip_up: 55.0 * deg,
+            hip_down: 180.0 * deg,
+            knee_mid: -120.0 * deg,
+            knee_up: 125.0 * deg,
+            knee_down: 35.0 * deg,
             mu: [2.3, 0.18, 2.3, 0.18, 8.0, 0.5],
         }
     }
@@ -59,8 +69,10 @@ impl PlainParams {
         for (name, v) in [
             ("trial_seconds", self.trial_seconds),
             ("stand_fraction", self.stand_fraction),
-            ("hip_half_range", self.hip_half_range),
-            ("knee_half_range", self.knee_half_range),
+            ("hip_up", self.hip_up),
+            ("hip_down", self.hip_down),
+            ("knee_up", self.knee_up),
+            ("knee_down", self.knee_down),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(crate::Error::bad(format!(
@@ -92,6 +104,9 @@ pub struct PlainState {
     pub steps: u32,
     /// Control steps for which the head has continuously been at or above the standing height.
     pub high_steps: u32,
+    /// Highest head and hip heights in this trial (m): progress measures for logs.
+    pub peak_head: f32,
+    pub peak_hip: f32,
 }
 
 /// f32 words of a [`PlainState`].
@@ -139,6 +154,16 @@ impl Plain {
         bytemuck::from_bytes_mut(bytemuck::cast_slice_mut(&mut s[..PLAIN_STATE_LEN]))
     }
 
+    /// Servo set-points (θd1, θd2) of squashed actor outputs s ∈ (−1, 1).
+    pub fn set_points(&self, s: [f32; 2]) -> [f32; 2] {
+        let p = &self.params;
+        let map = |s: f32, mid: f32, up: f32, down: f32| mid + s * if s > 0.0 { up } else { down };
+        [
+            map(s[0], p.hip_mid, p.hip_up, p.hip_down),
+            map(s[1], p.knee_mid, p.knee_up, p.knee_down),
+        ]
+    }
+
     /// The robot's observables in a plant state slice.
     pub fn observation(&self, s: &[f32]) -> batch::Observation {
         batch::observe(&self.plant, &self.state(s).robot)
@@ -164,12 +189,9 @@ impl Task for Plain {
     fn default_mu(&self) -> Vec<f32> {
         self.params.mu.to_vec()
     }
-    fn action_map(&self, j: usize) -> (f32, f32) {
-        if j == 0 {
-            (self.params.hip_mid, self.params.hip_half_range)
-        } else {
-            (self.params.knee_mid, self.params.knee_half_range)
-        }
+    /// The learner's command is the squashed output s itself; [`Plain::set_points`] maps it.
+    fn action_map(&self, _j: usize) -> (f32, f32) {
+        (0.0, 1.0)
     }
     fn trial_seconds(&self) -> f32 {
         self.params.trial_seconds
@@ -192,15 +214,13 @@ impl Task for Plain {
         ]);
     }
     fn advance(&self, s: &mut [f32], action: &[f32], _subtask: usize, dt: f32) -> Transition {
+        let set_points = self.set_points([action[0], action[1]]);
         let st = self.state_mut(s);
-        batch::advance(
-            &self.plant,
-            &mut st.robot,
-            [action[0], action[1]],
-            self.substeps,
-        );
+        batch::advance(&self.plant, &mut st.robot, set_points, self.substeps);
         st.steps += 1;
         let o = batch::observe(&self.plant, &st.robot);
+        st.peak_head = st.peak_head.max(o.head_height);
+        st.peak_hip = st.peak_hip.max(o.hip_height);
         if o.head_height >= self.stand_height {
             st.high_steps += 1;
         } else {
@@ -242,8 +262,12 @@ mod tests {
         let t = plain();
         let mut s = vec![0.0f32; t.state_len()];
         t.reset(0, 0, &mut s);
-        let hold = crate::robot::initial_target(&t.robot);
-        let tr = t.advance(&mut s, &hold, 0, 0.01);
+        // s = 0 commands the seated pose.
+        assert_eq!(
+            t.set_points([0.0, 0.0]),
+            crate::robot::initial_target(&t.robot)
+        );
+        let tr = t.advance(&mut s, &[0.0, 0.0], 0, 0.01);
         // Seated, head at ≈0.47 m of l = 1.5 m: r ≈ (0.47/1.5)² − 1 ≈ −0.90.
         assert!((tr.reward + 0.90).abs() < 0.01, "reward {}", tr.reward);
         assert_eq!(tr.end, StepEnd::Running);
@@ -254,13 +278,15 @@ mod tests {
         };
         let s = bytemuck::cast_slice_mut::<PlainState, f32>(std::slice::from_mut(&mut st));
         let mut last = None;
+        // Upright set-points (0, 0): s = −150/180 for the hip, 120/125 for the knee.
+        let up = [-150.0 / 180.0, 120.0 / 125.0];
         for _ in 0..1000 {
-            last = Some(t.advance(s, &[0.0, 0.0], 0, 0.01));
+            last = Some(t.advance(s, &up, 0, 0.01));
         }
         let last = last.unwrap();
         assert_eq!(last.end, StepEnd::Timeout);
         assert!(last.success);
-        assert!(last.reward > -0.01);
+        assert!(last.reward > -0.01, "reward {}", last.reward);
     }
 
     #[test]
@@ -274,7 +300,7 @@ mod tests {
         // Hip flexed hard while upright: the trunk throws the robot over.
         let mut end = None;
         for k in 0..1000 {
-            let tr = t.advance(s, &[2.5, -2.5], 0, 0.01);
+            let tr = t.advance(s, &[0.9, -0.9], 0, 0.01);
             if tr.end != StepEnd::Running {
                 end = Some((k, tr));
                 break;
