@@ -7,15 +7,22 @@
 //! is solved through its 3×3 Schur complement (the base coordinates eliminated); contact anchors are stored as a value plus
 //! a bit in `touching` instead of an `Option`.
 //!
-//! ## Integrator (measured, `tests/robot_integrator.rs` and `benches/physics.rs`)
-//! RK4 at dt_sim = 1 ms is the default. Measured on the default model:
-//! * free flight with gravity, 2 s, f64: RK4 relative energy drift ~1e-11, semi-implicit Euler
-//!   ~1e-4 (energy oscillates with the step; it does not drift away, but is 7 orders worse);
-//! * seated start, settle and 2 s of a servo swing with contacts, f64, against RK4 at 0.1 ms:
-//!   RK4 1 ms angle error ~1e-6 rad, semi-implicit Euler 1 ms ~1e-2 rad;
-//! * cost: semi-implicit Euler is about 3.5× faster per sub-step (1 force evaluation vs 4).
-//!   The learners' reward depends on fast transients through contact, so accuracy wins; a
-//!   population that wants speed over accuracy can set `robot.integrator = "semi_implicit_euler"`.
+//! ## Integrator (measured: `cargo test --release --test robot_integrator -- --nocapture`,
+//! `cargo bench --bench physics`)
+//! RK4 at dt_sim = 1 ms is the default. Measured on the default model, in f64:
+//! * free flight with gravity, 2 s: relative energy drift RK4 1.1e-14, semi-implicit Euler
+//!   3.5e-3;
+//! * seated start, 0.5 s settle and 2 s of a fast servo swing with contacts, stick and slip,
+//!   against RK4 at 0.1 ms: largest joint/pitch angle error RK4 1 ms 6.3e-4 rad (0.5 ms:
+//!   2.4e-4), semi-implicit Euler 1 ms 1.8e-3 rad (0.25 ms, the same cost as RK4 at 1 ms:
+//!   4.6e-4). Contact switching limits both methods to low order, so with contacts the two
+//!   are close at equal cost; in the smooth phases RK4 is far better;
+//! * cost (criterion, 1024 robots, one thread, busy 2-core machine, medians): RK4 1.29 µs and
+//!   semi-implicit Euler 0.48 µs per robot-sub-step, a ratio of 2.7.
+//!
+//! The learners' reward depends on fast transients through contact and on long smooth
+//! swings; RK4 keeps energy and is accurate to 1e-3 rad through both. A population that
+//! wants speed over accuracy can set `robot.integrator = "semi_implicit_euler"`.
 
 use super::params::{Integrator, RobotParams};
 use super::Switches;
