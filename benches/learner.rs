@@ -1,7 +1,9 @@
 //! One learner step (critic and 2-output actor evaluation, TD update, allocation test) on a
-//! 6-D input, with K = 32, 128, 512 units per network.
+//! 6-D input, with K = 32, 128, 512 units per network; and one evaluation of the 13,230-unit
+//! fixed grid, generic against separable.
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
+use standup::gsbf::Gsbf;
 use standup::learner::{self, Hyper, Schedule};
 use standup::population::{LearnerSpec, Population};
 use standup::task::{StepEnd, Task, Transition};
@@ -116,5 +118,30 @@ fn bench_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_step);
+/// One evaluation of the SPEC §7 grid, (7, 3, 7, 3, 10, 3) = 13,230 units, 2 outputs: the
+/// generic path (every unit) against the separable one (1-D bases, kept products only).
+fn bench_grid(c: &mut Criterion) {
+    let mut g = c.benchmark_group("gsbf_evaluate_13230");
+    let mut net = Gsbf::preliminary_grid(2);
+    let w0 = 2 * 13_230 * 6;
+    for (u, w) in net.data[w0..].iter_mut().enumerate() {
+        *w = ((u * 7919) % 101) as f32 / 50.0 - 1.0;
+    }
+    let n = [7usize, 3, 7, 3, 10, 3];
+    let x = [0.3f32, -2.0, -1.0, 4.0, 0.2, -1.0];
+    let mut basis = vec![0.0f32; 13_230];
+    let mut y = [0.0f32; 2];
+    g.bench_function("generic", |b| {
+        b.iter(|| net.view().evaluate(black_box(&x), &mut basis, &mut y))
+    });
+    g.bench_function("separable", |b| {
+        b.iter(|| {
+            net.view()
+                .evaluate_grid(&n, black_box(&x), &mut basis, &mut y)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_step, bench_grid);
 criterion_main!(benches);

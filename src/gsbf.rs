@@ -26,6 +26,11 @@
 /// values are not renormalised, as in the code, so Σ b_k ≥ 1 − (number cut) × 0.001.
 pub const BASIS_CUTOFF: f32 = 0.001;
 
+/// Most inputs [`GsbfView::evaluate_grid`] handles.
+pub const GRID_MAX_DIM: usize = 8;
+/// Most grid units along one input that [`GsbfView::evaluate_grid`] handles.
+pub const GRID_MAX_AXIS: usize = 64;
+
 /// Sizes of one network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shape {
@@ -186,6 +191,105 @@ impl<'a> GsbfView<'a> {
             }
         }
         lmax.exp()
+    }
+
+    /// [`GsbfView::evaluate`] for a network filled by [`GsbfMut::fill_grid`] with `n[i]` units
+    /// along input i (and centres and widths not changed since), in far fewer operations.
+    ///
+    /// A regular grid is separable: log a_k = Σ_i l_i(j_i), so the softmax over the grid is the
+    /// product over inputs of 1-D softmaxes, b_k = Π_i β_i(j_i), β_i(j) = e^{l_i(j)} / Σ_j'
+    /// e^{l_i(j')}. Every factor is ≤ 1, so b_k ≥ [`BASIS_CUTOFF`] needs β_i(j_i) ≥ the cut-off
+    /// on every input: only those 1-D entries are kept, the products over the kept index sets
+    /// are formed, and the cut-off is applied to each product. This is the generic evaluation's
+    /// cut-off exactly; the values differ from it only by float rounding (~1e-7 relative). The
+    /// 1-D centres and widths are read from the network itself (unit j·stride_i), so any
+    /// lo/hi give the same result as the generic path. The whole `basis[..count]` is written
+    /// (zeros outside the kept products), as the trace and LMS updates expect.
+    ///
+    /// Falls back to [`GsbfView::evaluate`] when `n` does not describe the network (wrong
+    /// length, product ≠ count, or more than [`GRID_MAX_AXIS`] units on an input).
+    pub fn evaluate_grid(&self, n: &[usize], x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
+        let d = self.shape.dim;
+        let no = self.shape.n_out;
+        if n.len() != d
+            || d > GRID_MAX_DIM
+            || n.iter().any(|&m| m == 0 || m > GRID_MAX_AXIS)
+            || n.iter().product::<usize>() != self.count
+        {
+            return self.evaluate(x, basis, y);
+        }
+        y[..no].fill(0.0);
+        // Strides: input 0 varies slowest (fill_grid's order).
+        let mut stride = [0usize; GRID_MAX_DIM];
+        let mut s = 1;
+        for i in (0..d).rev() {
+            stride[i] = s;
+            s *= n[i];
+        }
+        // Kept 1-D entries per input: (unit offset j·stride_i, β_i(j)).
+        let mut kept_off = [[0usize; GRID_MAX_AXIS]; GRID_MAX_DIM];
+        let mut kept_b = [[0.0f32; GRID_MAX_AXIS]; GRID_MAX_DIM];
+        let mut kept_n = [0usize; GRID_MAX_DIM];
+        let mut lmax_total = 0.0f32;
+        for i in 0..d {
+            let mut l = [0.0f32; GRID_MAX_AXIS];
+            let mut lmax = f32::NEG_INFINITY;
+            for (j, lj) in l.iter_mut().enumerate().take(n[i]) {
+                let o = j * stride[i] * d + i;
+                let z = self.mu[o] * angle_diff(x[i], self.centres[o], i, self.shape.periodic);
+                *lj = -0.5 * z * z;
+                lmax = lmax.max(*lj);
+            }
+            lmax_total += lmax;
+            let mut sum = 0.0f32;
+            for lj in l.iter_mut().take(n[i]) {
+                *lj = (*lj - lmax).exp();
+                sum += *lj;
+            }
+            let inv = 1.0 / sum;
+            let mut m = 0;
+            for (j, &e) in l.iter().enumerate().take(n[i]) {
+                let b = e * inv;
+                if b >= BASIS_CUTOFF {
+                    kept_off[i][m] = j * stride[i];
+                    kept_b[i][m] = b;
+                    m += 1;
+                }
+            }
+            kept_n[i] = m;
+        }
+        let basis = &mut basis[..self.count];
+        basis.fill(0.0);
+        // Odometer over the kept index sets; input d−1 turns fastest.
+        let mut pos = [0usize; GRID_MAX_DIM];
+        'combos: loop {
+            let mut b = 1.0f32;
+            let mut u = 0usize;
+            for i in 0..d {
+                b *= kept_b[i][pos[i]];
+                u += kept_off[i][pos[i]];
+            }
+            if b >= BASIS_CUTOFF {
+                basis[u] = b;
+                let w = &self.weights[u * no..u * no + no];
+                for j in 0..no {
+                    y[j] += w[j] * b;
+                }
+            }
+            let mut i = d;
+            loop {
+                if i == 0 {
+                    break 'combos;
+                }
+                i -= 1;
+                pos[i] += 1;
+                if pos[i] < kept_n[i] {
+                    break;
+                }
+                pos[i] = 0;
+            }
+        }
+        lmax_total.exp()
     }
 
     /// y(x) only, for callers without a scratch buffer at hand (tests, reports). Allocates.

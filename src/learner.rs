@@ -49,6 +49,18 @@ pub enum NewWeight {
     Zero,
 }
 
+/// How a learner's networks get their units.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Basis {
+    /// Adaptive allocation (SPEC §4.3): one unit at the first input, more by the allocation rule.
+    Adaptive,
+    /// A fixed grid (SPEC §7): every network is filled with [`Hyper::grid_n`] units over
+    /// [`Hyper::grid_lo`]..[`Hyper::grid_hi`] at its first use (weights 0, the critic's
+    /// [`Hyper::v_init`]), and never allocates.
+    Grid,
+}
+
 /// Learning hyperparameters of one learner (SPEC §4, defaults = SPEC §9). Every symbol keeps
 /// its SPEC name. Stored per learner, so one population can hold a sweep.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -92,8 +104,19 @@ pub struct Hyper {
     pub eta_c: f32,
     /// η_M, width learning rate (continuous form); 0 = off (SPEC default).
     pub eta_m: f32,
-    /// Weight of a critic's first unit, i.e. the initial value estimate (SPEC §4.3: 0).
+    /// Weight of a critic's first unit, i.e. the initial value estimate (SPEC §4.3: 0). With
+    /// a grid, the weight of every critic unit.
     pub v_init: f32,
+    /// Adaptive networks (SPEC §5) or fixed grids (SPEC §7).
+    pub basis: Basis,
+    /// Grid units per input (`basis = "grid"`), e.g. (7, 3, 7, 3, 10, 3) for SPEC §7. Each
+    /// network holds their product; `k_max_critic`/`k_max_actor` are raised to it if smaller.
+    pub grid_n: Vec<u32>,
+    /// Lower end of each input's grid range: centres lo + w(2j + 1), w = (hi − lo)/(2n),
+    /// μ = 1/w (SPEC §7). For a periodic input, [−π, π) spaces the units evenly round the circle.
+    pub grid_lo: Vec<f32>,
+    /// Upper end of each input's grid range.
+    pub grid_hi: Vec<f32>,
 }
 
 impl Default for Hyper {
@@ -119,6 +142,10 @@ impl Default for Hyper {
             eta_c: 0.0,
             eta_m: 0.0,
             v_init: 0.0,
+            basis: Basis::Adaptive,
+            grid_n: Vec::new(),
+            grid_lo: Vec::new(),
+            grid_hi: Vec::new(),
         }
     }
 }
@@ -200,7 +227,57 @@ impl Hyper {
                 h.mu
             )));
         }
+        if h.basis == Basis::Grid {
+            let units = h.check_grid(d, task.name())?;
+            h.k_max_critic = h.k_max_critic.max(units);
+            h.k_max_actor = h.k_max_actor.max(units);
+        }
         Ok(h)
+    }
+
+    /// Validate the grid fields for `d` inputs; returns the number of units.
+    fn check_grid(&self, d: usize, task: &str) -> crate::Result<u32> {
+        let err = |m: String| Err(crate::Error::bad(m));
+        for (name, len) in [
+            ("grid_n", self.grid_n.len()),
+            ("grid_lo", self.grid_lo.len()),
+            ("grid_hi", self.grid_hi.len()),
+        ] {
+            if len != d {
+                return err(format!(
+                    "learner.{name} has {len} values; basis = \"grid\" on the {task} task \
+                     needs one per input ({d})"
+                ));
+            }
+        }
+        if let Some(n) = self
+            .grid_n
+            .iter()
+            .find(|&&n| n == 0 || n as usize > crate::gsbf::GRID_MAX_AXIS)
+        {
+            return err(format!(
+                "learner.grid_n = {:?}: every count must be in 1..={} (found {n})",
+                self.grid_n,
+                crate::gsbf::GRID_MAX_AXIS
+            ));
+        }
+        for i in 0..d {
+            let (lo, hi) = (self.grid_lo[i], self.grid_hi[i]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return err(format!(
+                    "learner.grid_lo[{i}] = {lo}, learner.grid_hi[{i}] = {hi}: need finite \
+                     lo < hi"
+                ));
+            }
+        }
+        let units: u64 = self.grid_n.iter().map(|&n| n as u64).product();
+        if units > 1 << 20 {
+            return err(format!(
+                "learner.grid_n = {:?}: {units} units exceed 1048576",
+                self.grid_n
+            ));
+        }
+        Ok(units as u32)
     }
 }
 
@@ -271,6 +348,17 @@ pub struct Params {
     pub k_max_actor: u32,
     /// Scheduling.
     pub schedule: Schedule,
+    /// Fixed-grid networks ([`Basis::Grid`]): filled at first use, no allocation.
+    pub grid: bool,
+    /// Grid units per input (0 past the input dimension).
+    pub grid_n: [u32; MAX_DIM],
+    /// Grid range lower ends.
+    pub grid_lo: [f32; MAX_DIM],
+    /// Grid range upper ends.
+    pub grid_hi: [f32; MAX_DIM],
+    /// Evaluate grids with [`crate::gsbf::GsbfView::evaluate_grid`]: set for grids without
+    /// centre/shape learning (which would break the grid's regularity).
+    pub separable: bool,
 }
 
 impl Params {
@@ -278,6 +366,13 @@ impl Params {
     pub fn new(h: &Hyper, schedule: Schedule) -> Params {
         let mut mu = [1.0; MAX_DIM];
         mu[..h.mu.len()].copy_from_slice(&h.mu);
+        let grid = h.basis == Basis::Grid;
+        let (mut grid_n, mut grid_lo, mut grid_hi) = ([0; MAX_DIM], [0.0; MAX_DIM], [0.0; MAX_DIM]);
+        if grid {
+            grid_n[..h.grid_n.len()].copy_from_slice(&h.grid_n);
+            grid_lo[..h.grid_lo.len()].copy_from_slice(&h.grid_lo);
+            grid_hi[..h.grid_hi.len()].copy_from_slice(&h.grid_hi);
+        }
         Params {
             dt: h.dt,
             tau: h.tau,
@@ -300,6 +395,11 @@ impl Params {
             k_max_critic: h.k_max_critic,
             k_max_actor: h.k_max_actor,
             schedule,
+            grid,
+            grid_n,
+            grid_lo,
+            grid_hi,
+            separable: grid && h.eta_c == 0.0 && h.eta_m == 0.0,
         }
     }
 }
@@ -541,8 +641,38 @@ fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f3
     ] {
         if l.ctr.units[net] == 0 {
             let mut g = shape.view_mut(&mut l.nets[off..], &mut l.ctr.units[net]);
-            g.add_unit(x, &p.mu[..lay.dim], w);
+            if p.grid {
+                let d = lay.dim;
+                let n: [usize; MAX_DIM] = p.grid_n.map(|n| n as usize);
+                g.fill_grid(&n[..d], &p.grid_lo[..d], &p.grid_hi[..d])
+                    .expect("grid validated against the capacity");
+                let count = g.count();
+                let no = shape.n_out;
+                for u in 0..count {
+                    g.weights[u * no..u * no + no].copy_from_slice(w);
+                }
+            } else {
+                g.add_unit(x, &p.mu[..lay.dim], w);
+            }
         }
+    }
+}
+
+/// Evaluate a learner's network: the separable grid path when [`Params::separable`], else the
+/// generic [`crate::gsbf::GsbfView::evaluate`] (the same values; see `evaluate_grid`).
+#[inline]
+fn eval(
+    p: &Params,
+    view: &crate::gsbf::GsbfView,
+    x: &[f32],
+    basis: &mut [f32],
+    y: &mut [f32],
+) -> f32 {
+    if p.separable {
+        let n: [usize; MAX_DIM] = p.grid_n.map(|n| n as usize);
+        view.evaluate_grid(&n[..view.shape.dim], x, basis, y)
+    } else {
+        view.evaluate(x, basis, y)
     }
 }
 
@@ -554,7 +684,7 @@ fn start_trace(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f
     let view = lay.critic.view(&nets_c[c0..], l.ctr.units[2 * pair]);
     let basis = &mut l.scratch[kc..2 * kc];
     let mut v = [0.0];
-    view.evaluate(x, basis, &mut v);
+    eval(p, &view, x, basis, &mut v);
     let trace = &mut nets_t[..kc];
     trace.fill(0.0);
     for (e, b) in trace.iter_mut().zip(&basis[..view.count]) {
@@ -643,8 +773,8 @@ pub fn step<T: Task + ?Sized>(
         let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
         let actor = lay.actor.view(&l.nets[a0..], l.ctr.units[2 * pair + 1]);
         (
-            critic.evaluate(x, basis_c, &mut v),
-            actor.evaluate(x, basis_a, &mut a[..na]),
+            eval(p, &critic, x, basis_c, &mut v),
+            eval(p, &actor, x, basis_a, &mut a[..na]),
         )
     };
     let v = v[0];
@@ -673,7 +803,7 @@ pub fn step<T: Task + ?Sized>(
         StepEnd::Running | StepEnd::Timeout => {
             let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
             let mut vn = [0.0f32];
-            critic.evaluate(x_next, basis_next, &mut vn);
+            eval(p, &critic, x_next, basis_next, &mut vn);
             vn[0]
         }
     };
@@ -732,7 +862,7 @@ pub fn step<T: Task + ?Sized>(
     }
 
     // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
-    if allocation_wanted(delta.abs(), max_c, p.e_max, p.a_min) {
+    if !p.grid && allocation_wanted(delta.abs(), max_c, p.e_max, p.a_min) {
         // Departure: the target uses the discrete TD error Δt·δ (the error of the equivalent
         // discrete TD, SPEC §4.1), not δ itself. With the continuous δ = ΔV/Δt + ..., a unit
         // set to V + δ next to its neighbours makes the next δ about 1/Δt times larger, and
@@ -746,7 +876,7 @@ pub fn step<T: Task + ?Sized>(
         request(lay, l.state, l.ctr, 2 * pair, x, &[w]);
     }
     let err_norm = err_a[..na].iter().map(|e| e * e).sum::<f32>().sqrt();
-    if allocation_wanted(err_norm, max_a, p.e_max, p.a_min) {
+    if !p.grid && allocation_wanted(err_norm, max_a, p.e_max, p.a_min) {
         let mut w = [0.0f32; MAX_ACT];
         if !p.zero_new_weight {
             // Same departure as the critic's: A + Δt δ n.

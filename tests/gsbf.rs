@@ -249,3 +249,118 @@ fn preliminary_grid_has_13230_units_over_the_spec_ranges() {
         .fill_grid(&[3, 3], &[0.0; 2], &[1.0; 2])
         .is_err());
 }
+
+/// Random weights, then the separable grid evaluation against the generic one at `points`
+/// random inputs drawn over `lo − margin .. hi + margin`. Returns the largest |Δy| and |Δb|.
+fn separable_vs_generic(
+    n: &[usize],
+    lo: &[f32],
+    hi: &[f32],
+    periodic: u32,
+    n_out: usize,
+    points: usize,
+) -> (f32, f32, usize) {
+    let mut rng = StdRng::seed_from_u64(7);
+    let d = n.len();
+    let units: usize = n.iter().product();
+    let mut g = Gsbf::new(d, n_out, units);
+    g.shape.periodic = periodic;
+    g.view_mut().fill_grid(n, lo, hi).unwrap();
+    let w0 = 2 * units * d;
+    for w in &mut g.data[w0..] {
+        *w = uniform(&mut rng, -1.0, 1.0);
+    }
+    let mut b1 = vec![0.0; units];
+    let mut b2 = vec![0.0; units];
+    let mut y1 = vec![0.0; n_out];
+    let mut y2 = vec![0.0; n_out];
+    let (mut dy, mut db, mut kept) = (0.0f32, 0.0f32, 0);
+    for _ in 0..points {
+        let x: Vec<f32> = (0..d)
+            .map(|i| {
+                let m = 0.2 * (hi[i] - lo[i]);
+                uniform(&mut rng, lo[i] - m, hi[i] + m)
+            })
+            .collect();
+        // Stale values in the scratch must not leak into the result.
+        b2.fill(0.5);
+        let a1 = g.view().evaluate(&x, &mut b1, &mut y1);
+        let a2 = g.view().evaluate_grid(n, &x, &mut b2, &mut y2);
+        assert!(
+            (a1 - a2).abs() <= 1e-5 * a1.max(1e-30),
+            "max a {a1} vs {a2}"
+        );
+        for j in 0..n_out {
+            dy = dy.max((y1[j] - y2[j]).abs());
+        }
+        for u in 0..units {
+            db = db.max((b1[u] - b2[u]).abs());
+            // The cut-off is the same: exactly the same units are non-zero.
+            assert_eq!(
+                b1[u] == 0.0,
+                b2[u] == 0.0,
+                "unit {u}: {} vs {}",
+                b1[u],
+                b2[u]
+            );
+        }
+        kept += b2.iter().filter(|&&b| b != 0.0).count();
+    }
+    (dy, db, kept / points)
+}
+
+#[test]
+fn separable_grid_evaluation_equals_the_generic_one_on_the_pendulum_grid() {
+    let pi = std::f32::consts::PI;
+    let tau = 2.0 * pi;
+    // 15 × 15 over θ ∈ [−π, π) (periodic) and ω ∈ [−2π, 2π], 1 output.
+    let (dy, db, kept) = separable_vs_generic(&[15, 15], &[-pi, -tau], &[pi, tau], 0b01, 1, 2000);
+    assert!(dy < 1e-5 && db < 1e-5, "Δy {dy}, Δb {db}");
+    assert!((4..=25).contains(&kept), "{kept} units above the cut-off");
+}
+
+#[test]
+fn separable_grid_evaluation_equals_the_generic_one_on_the_preliminary_grid() {
+    let pi = std::f32::consts::PI;
+    let n = [7, 3, 7, 3, 10, 3];
+    let hi = [pi, 16.7, pi, 16.7, 1.25, 6.0];
+    let lo = hi.map(|h| -h);
+    let (dy, db, kept) = separable_vs_generic(&n, &lo, &hi, 0, 2, 300);
+    assert!(dy < 1e-5 && db < 1e-5, "Δy {dy}, Δb {db}");
+    // A few dozen of the 13,230 units carry the output.
+    assert!((8..=729).contains(&kept), "{kept} units above the cut-off");
+    // The SPEC grid itself (capacity = units).
+    let g = Gsbf::preliminary_grid(2);
+    let x = [0.3, -2.0, -1.0, 4.0, 0.2, -1.0];
+    let mut b1 = vec![0.0; 13_230];
+    let mut b2 = vec![0.0; 13_230];
+    let (mut y1, mut y2) = ([0.0; 2], [0.0; 2]);
+    let a1 = g.view().evaluate(&x, &mut b1, &mut y1);
+    let a2 = g.view().evaluate_grid(&n, &x, &mut b2, &mut y2);
+    assert!((a1 - a2).abs() < 1e-6);
+    let s1: f32 = b1.iter().sum();
+    let s2: f32 = b2.iter().sum();
+    assert!((s1 - s2).abs() < 1e-5 && s1 > 0.9, "Σb {s1} vs {s2}");
+}
+
+#[test]
+fn separable_grid_evaluation_falls_back_when_the_counts_do_not_describe_the_net() {
+    let mut g = Gsbf::new(2, 1, 12);
+    g.view_mut()
+        .fill_grid(&[3, 4], &[0.0, 0.0], &[1.0, 2.0])
+        .unwrap();
+    let x = [0.4, 1.1];
+    let (mut b1, mut b2) = (vec![0.0; 12], vec![0.0; 12]);
+    let (mut y1, mut y2) = ([0.0], [0.0]);
+    let wi = 2 * 12 * 2;
+    for (u, w) in g.data[wi..].iter_mut().enumerate() {
+        *w = u as f32;
+    }
+    g.view().evaluate(&x, &mut b1, &mut y1);
+    // Wrong counts (same product): the generic path, so still the right answer.
+    g.view().evaluate_grid(&[2, 6, 1], &x, &mut b2, &mut y2);
+    assert_eq!(b1, b2);
+    assert_eq!(y1, y2);
+    g.view().evaluate_grid(&[3, 4], &x, &mut b2, &mut y2);
+    assert!((y1[0] - y2[0]).abs() < 1e-5, "{} vs {}", y1[0], y2[0]);
+}

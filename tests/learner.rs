@@ -2,7 +2,7 @@
 //! scheduling, divergence (SPEC §4.1, §4.2, §11).
 
 use standup::learner::{
-    self, noise_coefficient, noise_next, squash, status, td_error, Hyper, Schedule,
+    self, noise_coefficient, noise_next, squash, status, td_error, Basis, Hyper, Params, Schedule,
 };
 use standup::population::cpu::CpuBackend;
 use standup::population::{Backend, Event, LearnerSpec, Population};
@@ -375,4 +375,151 @@ fn bad_hyperparameters_are_rejected_with_the_field_name() {
         assert_eq!(e.exit_code(), 2);
         assert!(e.to_string().contains(name), "{e}");
     }
+}
+
+fn grid_hyper(v_init: f32) -> Hyper {
+    Hyper {
+        basis: Basis::Grid,
+        grid_n: vec![4],
+        grid_lo: vec![0.0],
+        grid_hi: vec![2.0],
+        eta_v: 5.0,
+        eta_a: 1.0,
+        v_init,
+        ..Hyper::default()
+    }
+}
+
+#[test]
+fn grid_networks_are_filled_at_the_start_and_never_allocate() {
+    let task = Drift::default();
+    let mut pop = Population::new(task.clone(), &[spec(5, grid_hyper(-0.25), 300)]).unwrap();
+    // The capacity is raised to the grid (the default K_max 500 is larger, so it stays).
+    assert_eq!(pop.hypers[0].k_max_critic, 500);
+    let lay = pop.layout;
+    let p = pop.params[0];
+    assert!(p.grid && p.separable);
+    {
+        let mut l = pop.learner_mut(0);
+        learner::start_trial(&task, &lay, &p, &mut l);
+    }
+    let c = pop.counters[0];
+    assert_eq!((c.units[0], c.units[1]), (4, 4));
+    let critic = learner::network(&lay, pop.nets_of(0), &c, 0, false);
+    // Centres 0.25, 0.75, 1.25, 1.75; μ = 1/0.25; every critic weight is v_init.
+    assert!((critic.centres[0] - 0.25).abs() < 1e-6);
+    assert!((critic.centres[3] - 1.75).abs() < 1e-6);
+    assert!((critic.mu[3] - 4.0).abs() < 1e-5);
+    assert!(critic.weights[..4].iter().all(|&w| w == -0.25));
+    assert!((critic.output(&[0.7])[0] + 0.25).abs() < 1e-3);
+    let mut cpu = CpuBackend::new(1).unwrap();
+    while !pop.all_finished() {
+        cpu.run(&mut pop, 500);
+    }
+    let c = pop.counters[0];
+    assert_eq!(c.trial, 300);
+    assert_eq!((c.units[0], c.units[1]), (4, 4));
+    assert_eq!(c.refused[..2], [0, 0]);
+    assert_eq!(c.merged[..2], [0, 0]);
+    // The critic moved from −0.25 towards the value of the constant reward, r τ = −0.5 (the
+    // slope modes converge slowly, see `critic_learns_the_value_of_a_constant_reward`).
+    let critic = learner::network(&pop.layout, pop.nets_of(0), &c, 0, false);
+    for x in [0.1f32, 0.5] {
+        let v = critic.output(&[x])[0];
+        assert!((v + 0.5).abs() < 0.07, "V({x}) = {v}, expected −0.5");
+    }
+    // Near the trial's end (x = 1) the units are seen mostly through the bootstrap and lag.
+    let v = critic.output(&[0.9])[0];
+    assert!((-0.5..-0.3).contains(&v), "V(0.9) = {v}");
+
+    // A grid larger than K_max raises the capacity to the grid.
+    let big = Hyper {
+        grid_n: vec![60],
+        k_max_critic: 10,
+        k_max_actor: 20,
+        ..grid_hyper(0.0)
+    };
+    let pop = Population::new(task, &[spec(0, big, 1)]).unwrap();
+    assert_eq!(pop.layout.critic.capacity, 60);
+    assert_eq!(pop.layout.actor.capacity, 60);
+}
+
+#[test]
+fn separable_and_generic_grid_evaluation_give_the_same_run() {
+    let task = Drift {
+        reward_slope: -1.0,
+        reward_offset: 0.3,
+        x_fail: 1.5,
+        ..Drift::default()
+    };
+    let h = grid_hyper(0.0);
+    let mut a = Population::new(task.clone(), &[spec(9, h.clone(), 20)]).unwrap();
+    let mut b = Population::new(task.clone(), &[spec(9, h, 20)]).unwrap();
+    let lay = a.layout;
+    let pa = a.params[0];
+    let pb = Params {
+        separable: false,
+        ..pa
+    };
+    let mut max_dv = 0.0f32;
+    for _ in 0..4000 {
+        let ia = learner::step(&task, &lay, &pa, &mut a.learner_mut(0));
+        let ib = learner::step(&task, &lay, &pb, &mut b.learner_mut(0));
+        let (Some(ia), Some(ib)) = (ia, ib) else {
+            assert_eq!(ia.is_none(), ib.is_none());
+            break;
+        };
+        max_dv = max_dv
+            .max((ia.v - ib.v).abs())
+            .max((ia.delta - ib.delta).abs() * pa.dt);
+        assert_eq!(ia.trial_end, ib.trial_end);
+    }
+    assert_eq!(a.counters[0].trial, b.counters[0].trial);
+    assert!(a.counters[0].trial >= 10);
+    assert!(max_dv < 1e-4, "largest difference {max_dv}");
+}
+
+#[test]
+fn bad_grids_are_rejected_with_the_key() {
+    let cases = [
+        (
+            Hyper {
+                grid_n: vec![],
+                ..grid_hyper(0.0)
+            },
+            "learner.grid_n",
+        ),
+        (
+            Hyper {
+                grid_n: vec![0],
+                ..grid_hyper(0.0)
+            },
+            "learner.grid_n",
+        ),
+        (
+            Hyper {
+                grid_hi: vec![-1.0],
+                ..grid_hyper(0.0)
+            },
+            "learner.grid_lo[0]",
+        ),
+        (
+            Hyper {
+                grid_lo: vec![0.0, 1.0],
+                ..grid_hyper(0.0)
+            },
+            "learner.grid_lo",
+        ),
+    ];
+    for (h, key) in cases {
+        let e = Population::new(Drift::default(), &[spec(0, h, 1)]).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        assert!(e.to_string().contains(key), "{e}");
+    }
+    // Adaptive networks ignore the grid fields.
+    let h = Hyper {
+        basis: Basis::Adaptive,
+        ..grid_hyper(0.0)
+    };
+    assert!(Population::new(Drift::default(), &[spec(0, h, 1)]).is_ok());
 }

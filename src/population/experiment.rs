@@ -144,14 +144,16 @@ fn unknown(path: &str) -> crate::Error {
 fn coerce(old: &toml::Value, new: toml::Value, path: &str) -> crate::Result<toml::Value> {
     Ok(match (old, new) {
         (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(i as f64),
-        (toml::Value::Array(_), toml::Value::Array(a)) => toml::Value::Array(
-            a.into_iter()
-                .map(|v| match v {
-                    toml::Value::Integer(i) => toml::Value::Float(i as f64),
-                    v => v,
-                })
-                .collect(),
-        ),
+        (toml::Value::Array(_), toml::Value::Array(a)) if path != "learner.grid_n" => {
+            toml::Value::Array(
+                a.into_iter()
+                    .map(|v| match v {
+                        toml::Value::Integer(i) => toml::Value::Float(i as f64),
+                        v => v,
+                    })
+                    .collect(),
+            )
+        }
         (o, n) if std::mem::discriminant(o) == std::mem::discriminant(&n) => n,
         (o, n) => {
             return Err(crate::Error::bad(format!(
