@@ -1,7 +1,7 @@
 //! Doya's pendulum swing-up (SPEC §10): plant, learning, determinism, `standup train`.
 
 use standup::cli::train::{train, RunOptions};
-use standup::learner::status;
+use standup::learner::{status, Basis};
 use standup::population::cpu::CpuBackend;
 use standup::population::experiment::Experiment;
 use standup::population::{Backend, LearnerSpec, Population};
@@ -101,12 +101,10 @@ fn same_seed_same_result_alone_or_in_a_population_on_1_or_2_threads() {
     let crowd1 = run(&[0, 1, 2, 3, 4, 5, 6, 7, 8], 1);
     let five = crowd.iter().find(|r| r.seed == 5).unwrap();
     assert_eq!(strip(&alone[0]), strip(five));
-    assert!(alone[0].units["critic"] > 1);
+    assert_eq!(alone[0].units["critic"], 225);
     for (a, b) in crowd.iter().zip(&crowd1) {
         assert_eq!(strip(a), strip(b));
     }
-    // Different seeds differ.
-    assert_ne!(crowd[0].units, crowd[1].units);
 
     // Bit-identical network buffers, alone vs in a population, 1 vs 2 threads.
     let nets = |seeds: &[u32], threads: usize, want: u32| {
@@ -131,13 +129,16 @@ fn same_seed_same_result_alone_or_in_a_population_on_1_or_2_threads() {
     let (n2, c2) = nets(&[3, 9, 7, 1], 2, 7);
     assert_eq!(c1, c2);
     assert!(n1.iter().zip(&n2).all(|(a, b)| a.to_bits() == b.to_bits()));
+    // Different seeds differ.
+    let (n3, _) = nets(&[3, 9, 7, 1], 2, 3);
+    assert_ne!(n1, n3);
 }
 
 /// The learner's proof: learners swing up from hanging and hold (|θ| < π/4 for 10 s) within
-/// 300 trials. Each learner stops at its first success. The target is 12 of 16; with
-/// the tuned defaults (see `Experiment::for_task`) this implementation reaches 5 of 16
-/// (seeds 5, 6, 7, 8, 9 at trials 229, 28, 137, 228, 260), so the bound asserted here is 4,
-/// one run of margin for floating-point differences between platforms.
+/// 300 trials. Each learner stops at its first success. The target is at least 12 of 16; with
+/// the defaults (15 × 15 grid, see `Experiment::for_task`) all 16 succeed, trials to success
+/// median 46 [IQR 38, 64], all within 158, so the bounds (12 of 16, median ≤ 150) leave room
+/// for floating-point differences between platforms without hiding a regression.
 #[test]
 fn pendulum_learns_to_swing_up_and_hold() {
     let e = Experiment::for_task("pendulum");
@@ -160,7 +161,15 @@ fn pendulum_learns_to_swing_up_and_hold() {
         .iter()
         .map(|r| (r.seed, r.trials_to_success, r.units.clone()))
         .collect();
-    assert!(ok.len() >= 4, "{} of 16 succeeded: {summary:?}", ok.len());
+    assert!(ok.len() >= 12, "{} of 16 succeeded: {summary:?}", ok.len());
+    assert!(recs.iter().all(|r| r.units == recs[0].units));
+    let mut sorted = ok.clone();
+    sorted.sort_unstable();
+    let median = sorted[sorted.len() / 2];
+    assert!(
+        median <= 150,
+        "median trials to success {median}: {summary:?}"
+    );
     assert!(recs.iter().all(|r| r.outcome != "diverged"));
     assert!(ok.iter().all(|&t| (1..=300).contains(&t)));
 }
@@ -334,6 +343,7 @@ fn train_cli_rejects_bad_input_with_exit_2() {
 #[test]
 fn capacity_is_reported_not_silently_capped() {
     let mut e = Experiment::for_task("pendulum");
+    e.learner.basis = Basis::Adaptive;
     e.learner.k_max_critic = 4;
     e.schedule.trials = 2;
     e.schedule.stop_at_success = false;

@@ -14,7 +14,7 @@
 //! `--set` keys are dotted paths (`learner.eta_v=2`); a bare key (`eta_v=2`) is accepted when
 //! exactly one section has it.
 
-use crate::learner::{Hyper, Schedule};
+use crate::learner::{Basis, Hyper, Schedule};
 use crate::task::pendulum::Pendulum;
 use serde::{Deserialize, Serialize};
 
@@ -43,18 +43,42 @@ impl Default for Experiment {
 
 impl Experiment {
     /// The defaults for a task: SPEC §9, and for the pendulum SPEC §10 with the changes found
-    /// by tuning on this implementation. Measured with `standup train --task pendulum` from the
-    /// hanging start, 300 trials, seeds 0..8 (successes out of 8):
+    /// by tuning on this implementation.
     ///
-    /// | change from SPEC | alone or with the rest | why |
-    /// |---|---|---|
-    /// | none (τ_n = 1.0, σ0 = 0.5, η_V = 1, η_A = 5) | 0/8 | the pendulum stays near the bottom |
-    /// | σ0 = 3 | 0–2/8 | swings up but spins (over-rotation failures) |
-    /// | v_init = −1 (first critic unit; SPEC 0) | stuck runs mostly gone | a critic starting at 0 gives δ ≈ −1 for the first trials, which drives the actor into saturation, where exploration dies |
-    /// | δ_max = 5 (SPEC: no clip) | needed with larger η_A | each failure step has δ ≈ −100 and kicks the actor into saturation |
-    /// | all of: η_V = 5, η_A = 20, δ_max = 5, v_init = −1, σ0 = 1, τ_n = 0.3 | 3/8 | the defaults below |
+    /// Pendulum: Doya's 15 × 15 grid on (θ, ω) (`basis = "grid"`, θ periodic over [−π, π),
+    /// ω over [−3π, 3π] rad/s) with τ = 1, κ = 0.1, η_A = 5 (SPEC §10) and three changes:
+    /// η_V = 5 (SPEC 1), σ0 = 1 (SPEC 0.5), τ_n = 0.3 s (SPEC 1). V0/V1 = −τ/+τ (r ∈ [−1, 1]),
+    /// no δ clip, V_init = 0. Measured with `standup train --task pendulum --seeds A..B`
+    /// (hanging start, 300 trials, a learner stops at its first success; units 225 + 225):
     ///
-    /// μ = (3, 1) for (θ, ω) is the task default (radii 0.33 rad and 1 rad/s).
+    /// | grid ω range, settings | seeds | successes | trials to success: median [IQR] |
+    /// |---|---|---|---|
+    /// | ±2π, SPEC §10 (η_V 1, σ0 0.5, τ_n 1) | 0..16 | 6/16 | 174 [130, 193] |
+    /// | ±5π/4, SPEC §10 | 0..16 | 4/16 | 178 [119, 231] |
+    /// | ±3π, SPEC §10 | 0..16 | 9/16 | 196 [159, 258] |
+    /// | ±4π, SPEC §10 | 0..16 | 8/16 | 178 [72, 196] |
+    /// | ±3π, σ0 = 1 | 0..16 | 14/16 | 196 [152, 223] |
+    /// | ±3π, τ_n = 0.3 | 0..16 | 14/16 | 135 [120, 162] |
+    /// | ±3π, η_V = 5 | 0..16 | 13/16 | 90 [58, 135] |
+    /// | ±3π, η_A = 10 / 20 | 0..16 | 6/16 / 4/16 | 245 / 116 |
+    /// | ±3π, V_init = −1 | 0..16 | 3/16 | 159 [146, 216] |
+    /// | ±3π, η_V = 5, η_A = 20, σ0 = 1, τ_n = 0.3, δ_max = 5, V_init = −1 (the earlier adaptive-net defaults) | 0..16 | 7/16 | 109 [45, 113] |
+    /// | ±3π, η_V = 5, σ0 = 1 | 0..16 | 16/16 | 102 [76, 117] |
+    /// | ±3π, η_V = 5, τ_n = 0.3 | 0..16 | 16/16 | 58 [44, 94] |
+    /// | ±3π, η_V = 5, τ_n = 0.3 | 16..32 | 15/16 | 37 [25, 60] |
+    /// | ±3π, η_V = 5, σ0 = 1, τ_n = 0.3 | 0..16 | 16/16 | 51 [38, 65] |
+    /// | **the defaults** (the same, ω bound 3π in f32 rather than 9.42477) | 0..16 | **16/16** | 46 [38, 64], max 158 |
+    /// | **the defaults** | 16..32 | **16/16** | 39 [33, 76], max 204 |
+    ///
+    /// (The two rows with the same settings differ because a swing-up is sensitive to the last
+    /// bits of the grid's centres; each row is one exact, reproducible run.)
+    ///
+    /// 16/16 has a Wilson 95% interval of 0.81–1.00 (32/32: 0.89–1.00). The adaptive networks
+    /// (`basis = "adaptive"`, μ = (3, 1) for (θ, ω), the task default) reached 5/16 at best with
+    /// η_V = 5, η_A = 20, δ_max = 5, V_init = −1, σ0 = 1, τ_n = 0.3 (about 40 settings tried),
+    /// and 4/16 (median 172, about 140 units per net) with the grid's learning settings above.
+    /// Wider ω ranges than ±2π help because a swing-up from hanging passes |ω| ≈ 6.3 rad/s at
+    /// the bottom (energy 2mgl), where a ±2π grid has its last units.
     pub fn for_task(task: &str) -> Experiment {
         let mut e = Experiment {
             task: task.to_string(),
@@ -63,11 +87,15 @@ impl Experiment {
             pendulum: Pendulum::default(),
         };
         if task == "pendulum" {
+            let pi = std::f32::consts::PI;
             let l = &mut e.learner;
+            l.basis = Basis::Grid;
+            l.grid_n = vec![15, 15];
+            l.grid_lo = vec![-pi, -3.0 * pi];
+            l.grid_hi = vec![pi, 3.0 * pi];
+            l.k_max_critic = 225;
+            l.k_max_actor = 225;
             l.eta_v = 5.0;
-            l.eta_a = 20.0;
-            l.delta_max = 5.0;
-            l.v_init = -1.0;
             l.sigma0 = 1.0;
             l.tau_n = 0.3;
         }
