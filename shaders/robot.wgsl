@@ -347,3 +347,48 @@ fn advance(pl: Plant, st: ptr<function, RobotState>, set_point: vec2<f32>, n: u3
         substep(pl, st, set_point);
     }
 }
+
+// What the learners and logs read off the state (SPEC §3.1).
+struct Observation {
+    theta1: f32,
+    dtheta1: f32,
+    theta2: f32,
+    dtheta2: f32,
+    pitch: f32,
+    dpitch: f32,
+    com_offset: f32,
+    com_offset_rate: f32,
+    com_x: f32,
+    com_y: f32,
+    head_height: f32,
+    hip_height: f32,
+}
+
+fn observe(pl: Plant, st: RobotState) -> Observation {
+    let tr = trig_of(st.q);
+    let c = array<f32, 3>(pl.c_s, pl.c_h, pl.c_t);
+    var sx = 0.0;
+    var sy = 0.0;
+    var sv = 0.0;
+    for (var j = 0u; j < 3u; j++) {
+        sx += c[j] * tr.s[j];
+        sy += c[j] * tr.c[j];
+        sv += c[j] * tr.c[j] * st.qd[2u + j];
+    }
+    let d = sx / pl.total_mass;
+    let hip_height = st.q[1] + pl.len_s * tr.c[0] + pl.len_h * tr.c[1];
+    var o: Observation;
+    o.theta1 = st.q[4] - st.q[3];
+    o.dtheta1 = st.qd[4] - st.qd[3];
+    o.theta2 = st.q[3] - st.q[2];
+    o.dtheta2 = st.qd[3] - st.qd[2];
+    o.pitch = st.q[2];
+    o.dpitch = st.qd[2];
+    o.com_offset = d;
+    o.com_offset_rate = sv / pl.total_mass;
+    o.com_x = st.q[0] + d;
+    o.com_y = st.q[1] + sy / pl.total_mass;
+    o.head_height = hip_height + pl.len_t * tr.c[2];
+    o.hip_height = hip_height;
+    return o;
+}

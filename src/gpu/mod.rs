@@ -14,6 +14,50 @@ pub const ROBOT_WGSL: &str = include_str!("../../shaders/robot.wgsl");
 pub const RNG_WGSL: &str = include_str!("../../shaders/rng.wgsl");
 /// `shaders/physics.wgsl`: the physics-only entry point.
 pub const PHYSICS_WGSL: &str = include_str!("../../shaders/physics.wgsl");
+/// `shaders/buffers.wgsl`: the learner pipeline's types and bindings.
+pub const BUFFERS_WGSL: &str = include_str!("../../shaders/buffers.wgsl");
+/// `shaders/gsbf.wgsl`: GSBF networks (mirrors `src/gsbf.rs`).
+pub const GSBF_WGSL: &str = include_str!("../../shaders/gsbf.wgsl");
+/// `shaders/pendulum.wgsl`: the pendulum task (mirrors `src/task/pendulum.rs`).
+pub const PENDULUM_WGSL: &str = include_str!("../../shaders/pendulum.wgsl");
+/// `shaders/plain.wgsl`: the plain task (mirrors `src/task/plain.rs`).
+pub const PLAIN_WGSL: &str = include_str!("../../shaders/plain.wgsl");
+/// `shaders/hierarchical.wgsl`: the hierarchical task (mirrors `src/task/hierarchical.rs`).
+pub const HIERARCHICAL_WGSL: &str = include_str!("../../shaders/hierarchical.wgsl");
+/// `shaders/task.wgsl`: the task interface, dispatching on the task kind.
+pub const TASK_WGSL: &str = include_str!("../../shaders/task.wgsl");
+/// `shaders/learner.wgsl`: the actor–critic step (mirrors `src/learner.rs`).
+pub const LEARNER_WGSL: &str = include_str!("../../shaders/learner.wgsl");
+/// `shaders/step.wgsl`: the learner pipeline's entry point (mirrors `run_learner`).
+pub const STEP_WGSL: &str = include_str!("../../shaders/step.wgsl");
+/// `shaders/probe.wgsl`: network evaluation only, for tests.
+pub const PROBE_WGSL: &str = include_str!("../../shaders/probe.wgsl");
+
+/// Everything the learner entry points need, in dependency order (no entry point).
+pub fn learner_module() -> String {
+    [
+        RNG_WGSL,
+        ROBOT_WGSL,
+        BUFFERS_WGSL,
+        GSBF_WGSL,
+        PENDULUM_WGSL,
+        PLAIN_WGSL,
+        HIERARCHICAL_WGSL,
+        TASK_WGSL,
+        LEARNER_WGSL,
+    ]
+    .join("\n")
+}
+
+/// The source of the learner pipeline (`step_main`).
+pub fn step_source() -> String {
+    format!("{}\n{STEP_WGSL}", learner_module())
+}
+
+/// The source of the probe pipeline (`probe_main`).
+pub fn probe_source() -> String {
+    format!("{}\n{PROBE_WGSL}", learner_module())
+}
 
 /// Every shader file with the files it depends on prepended: (file name, full source).
 pub fn shader_sources() -> Vec<(&'static str, String)> {
@@ -21,6 +65,20 @@ pub fn shader_sources() -> Vec<(&'static str, String)> {
         ("rng.wgsl", RNG_WGSL.to_string()),
         ("robot.wgsl", ROBOT_WGSL.to_string()),
         ("physics.wgsl", format!("{ROBOT_WGSL}\n{PHYSICS_WGSL}")),
+        ("buffers.wgsl", format!("{ROBOT_WGSL}\n{BUFFERS_WGSL}")),
+        (
+            "gsbf.wgsl",
+            format!("{ROBOT_WGSL}\n{BUFFERS_WGSL}\n{GSBF_WGSL}"),
+        ),
+        // The tasks and the learner call one another (task.wgsl dispatches to every task),
+        // so each validates as part of the whole learner module.
+        ("pendulum.wgsl", learner_module()),
+        ("plain.wgsl", learner_module()),
+        ("hierarchical.wgsl", learner_module()),
+        ("task.wgsl", learner_module()),
+        ("learner.wgsl", learner_module()),
+        ("step.wgsl", step_source()),
+        ("probe.wgsl", probe_source()),
     ]
 }
 

@@ -12,6 +12,7 @@
 
 pub mod cpu;
 pub mod experiment;
+pub mod gpu;
 
 use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};
 use crate::task::Task;

@@ -139,6 +139,11 @@ impl Plain {
         bytemuck::from_bytes_mut(bytemuck::cast_slice_mut(&mut s[..PLAIN_STATE_LEN]))
     }
 
+    /// Physics sub-steps per control step.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
     /// The robot's observables in a plant state slice.
     pub fn observation(&self, s: &[f32]) -> batch::Observation {
         batch::observe(&self.plant, &self.state(s).robot)

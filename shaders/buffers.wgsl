@@ -1,0 +1,128 @@
+// The learner pipeline's types and bindings: the population's flat buffers (mirroring
+// src/population/mod.rs), per-learner hyperparameters (src/learner.rs `Params`) and the task
+// constants (src/population/gpu.rs `TaskConsts`). Prepended at load time: rng.wgsl, robot.wgsl.
+
+const MAX_DIM: u32 = 8u;
+const MAX_ACT: u32 = 4u;
+const MAX_NETS: u32 = 8u;
+
+// Mirrors src/learner.rs `Counters` field by field.
+struct Counters {
+    seed: u32,
+    trial: u32,
+    step: u32,
+    total_steps: u32,
+    subtask: u32,
+    status: u32,
+    trial_started: u32,
+    trial_success: u32,
+    first_success: u32,
+    first_three: u32,
+    consecutive: u32,
+    successes: u32,
+    diverged_at: u32,
+    best_subtask: u32,
+    units: array<u32, 8>,
+    request: array<u32, 8>,
+    merged: array<u32, 8>,
+    refused: array<u32, 8>,
+}
+
+// Mirrors src/learner.rs `Params` (flags and the schedule as u32).
+struct LearnerParams {
+    dt: f32,
+    tau: f32,
+    kappa: f32,
+    eta_v: f32,
+    eta_a: f32,
+    sigma0: f32,
+    noise_a: f32,
+    v0: f32,
+    v1: f32,
+    v_fail: f32,
+    delta_max: f32,
+    e_max: f32,
+    a_min: f32,
+    zero_new_weight: u32,
+    k_max_critic: u32,
+    k_max_actor: u32,
+    trials: u32,
+    stop_at_success: u32,
+    chunk: u32,
+    _pad: u32,
+    mu: array<f32, 8>,
+}
+
+// What every learner of the population shares: the task and the buffer layout.
+struct TaskConsts {
+    plant: Plant,
+    // x(0) of the robot tasks, RobotState words (22 used).
+    start: array<vec4<u32>, 6>,
+    // Sub-goal postures (θs1, θs2, θsp, unused) per sub-task.
+    subgoals: array<vec4<f32>, 3>,
+    // Action map: command_j = action_mid[j] + action_half[j] s(·).
+    action_mid: vec4<f32>,
+    action_half: vec4<f32>,
+    kind: u32,
+    n_pairs: u32,
+    dim: u32,
+    n_act: u32,
+    plant_len: u32,
+    substeps: u32,
+    periodic: u32,
+    steps: u32,
+    critic_cap: u32,
+    actor_cap: u32,
+    critic_len: u32,
+    actor_len: u32,
+    pair_len: u32,
+    nets_len: u32,
+    scratch_len: u32,
+    state_len: u32,
+    mass: f32,
+    length: f32,
+    gravity: f32,
+    friction: f32,
+    u_max: f32,
+    trial_seconds: f32,
+    over_rotation: f32,
+    upright: f32,
+    hold_seconds: f32,
+    theta0: f32,
+    stand_height: f32,
+    inv_length: f32,
+    stand_seconds: f32,
+    sigma_s: f32,
+    completion_reward: f32,
+    n_learners: u32,
+}
+
+// Per learner: word 0 the number of events of the last dispatch, then EVENT_CAPACITY events
+// of 4 words (kind, a, b, c); see src/population/gpu.rs for the encoding.
+const EVENT_CAPACITY: u32 = 15u;
+const EVENT_STRIDE: u32 = 61u;
+
+@group(0) @binding(0) var<uniform> tc: TaskConsts;
+@group(0) @binding(1) var<storage, read> params: array<LearnerParams>;
+@group(0) @binding(2) var<storage, read_write> nets: array<f32>;
+@group(0) @binding(3) var<storage, read_write> scratch: array<f32>;
+// The plant state holds u32 fields too, so it is kept as raw words: floats go through bitcast,
+// which moves the bits unchanged (an f32 load or store might flush a small integer's bits).
+@group(0) @binding(4) var<storage, read_write> state: array<u32>;
+@group(0) @binding(5) var<storage, read_write> counters: array<Counters>;
+@group(0) @binding(6) var<storage, read_write> events: array<u32>;
+
+fn state_f32(i: u32) -> f32 {
+    return bitcast<f32>(state[i]);
+}
+
+fn set_state_f32(i: u32, v: f32) {
+    state[i] = bitcast<u32>(v);
+}
+
+// Rust's f32::round: half-way cases away from zero (WGSL's round goes to even).
+fn round_half_away(x: f32) -> f32 {
+    let a = abs(x);
+    let r = floor(a);
+    return sign(x) * select(r, r + 1.0, a - r >= 0.5);
+}

@@ -1,0 +1,137 @@
+// Gaussian softmax basis function networks over the flat `nets` buffer. Mirrors src/gsbf.rs.
+//
+// A network is the region [centres: K_max × dim | mu: K_max × dim | weights: K_max × n_out]
+// starting at word `off` of `nets`; its active count lives in the learner's Counters.
+// Basis values are written to `scratch` at word `basis` (the caller's region).
+// Prepended at load time: rng.wgsl, robot.wgsl, buffers.wgsl.
+
+const BASIS_CUTOFF: f32 = 0.001;
+// std::f32::consts::TAU and 1.0 / TAU as Rust rounds them.
+const TAU_F32: f32 = 6.2831855;
+const INV_TAU_F32: f32 = 0.15915494;
+
+struct Shape {
+    dim: u32,
+    n_out: u32,
+    capacity: u32,
+    periodic: u32,
+}
+
+fn shape_len(s: Shape) -> u32 {
+    return s.capacity * (2u * s.dim + s.n_out);
+}
+
+fn mu_offset(s: Shape) -> u32 {
+    return s.capacity * s.dim;
+}
+
+fn weights_offset(s: Shape) -> u32 {
+    return 2u * s.capacity * s.dim;
+}
+
+// x_i − c_i, taken modulo 2π into [−π, π] when bit i of `periodic` is set.
+fn angle_diff(x: f32, c: f32, i: u32, periodic: u32) -> f32 {
+    let d = x - c;
+    if (periodic & (1u << i)) != 0u {
+        return d - TAU_F32 * round_half_away(d * INV_TAU_F32);
+    }
+    return d;
+}
+
+// log a_k(x) = −½ Σ_i (μ_i (x_i − c_i))² for unit u.
+fn log_activation(s: Shape, off: u32, u: u32, x: array<f32, MAX_DIM>) -> f32 {
+    let c0 = off + u * s.dim;
+    let m0 = off + mu_offset(s) + u * s.dim;
+    var acc = 0.0;
+    for (var i = 0u; i < s.dim; i++) {
+        let z = nets[m0 + i] * angle_diff(x[i], nets[c0 + i], i, s.periodic);
+        acc += z * z;
+    }
+    return -0.5 * acc;
+}
+
+// The allocation rule (SPEC §4.3).
+fn allocation_wanted(error: f32, max_activation: f32, e_max: f32, a_min: f32) -> bool {
+    return error > e_max && max_activation < a_min;
+}
+
+struct Evaluation {
+    y: array<f32, MAX_ACT>,
+    // The raw max_k a_k(x) (0 for a network with no units).
+    max_activation: f32,
+}
+
+// b_k(x) into scratch[basis..basis + count], y(x), and max_k a_k(x); max-shifted softmax.
+fn gsbf_evaluate(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: u32) -> Evaluation {
+    var out: Evaluation;
+    if count == 0u {
+        return out;
+    }
+    var lmax = log_activation(s, off, 0u, x);
+    scratch[basis] = lmax;
+    for (var u = 1u; u < count; u++) {
+        let l = log_activation(s, off, u, x);
+        scratch[basis + u] = l;
+        lmax = max(lmax, l);
+    }
+    var sum = 0.0;
+    for (var u = 0u; u < count; u++) {
+        let e = exp(scratch[basis + u] - lmax);
+        scratch[basis + u] = e;
+        sum += e;
+    }
+    let inv = 1.0 / sum;
+    let w0 = off + weights_offset(s);
+    for (var u = 0u; u < count; u++) {
+        let v = scratch[basis + u] * inv;
+        let b = select(v, 0.0, v < BASIS_CUTOFF);
+        scratch[basis + u] = b;
+        if b != 0.0 {
+            for (var j = 0u; j < s.n_out; j++) {
+                out.y[j] += nets[w0 + u * s.n_out + j] * b;
+            }
+        }
+    }
+    out.max_activation = exp(lmax);
+    return out;
+}
+
+// LMS step w_kj += eta · err_j · b_k, with b from scratch[basis..] or, when `basis_in_nets`,
+// from nets[basis..] (a critic's eligibility trace).
+fn gsbf_lms(s: Shape, off: u32, count: u32, basis: u32, basis_in_nets: bool,
+            err: array<f32, MAX_ACT>, eta: f32) {
+    let w0 = off + weights_offset(s);
+    for (var u = 0u; u < count; u++) {
+        var b: f32;
+        if basis_in_nets {
+            b = nets[basis + u];
+        } else {
+            b = scratch[basis + u];
+        }
+        if b != 0.0 {
+            for (var j = 0u; j < s.n_out; j++) {
+                nets[w0 + u * s.n_out + j] += eta * err[j] * b;
+            }
+        }
+    }
+}
+
+// Write unit `count` (centre x, inverse widths mu, weights w). False, changing nothing, at
+// capacity; the caller increments its count on true.
+fn gsbf_add_unit(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>,
+                 mu: array<f32, MAX_DIM>, w: array<f32, MAX_ACT>) -> bool {
+    if count >= s.capacity {
+        return false;
+    }
+    let c0 = off + count * s.dim;
+    let m0 = off + mu_offset(s) + count * s.dim;
+    for (var i = 0u; i < s.dim; i++) {
+        nets[c0 + i] = x[i];
+        nets[m0 + i] = mu[i];
+    }
+    let w0 = off + weights_offset(s) + count * s.n_out;
+    for (var j = 0u; j < s.n_out; j++) {
+        nets[w0 + j] = w[j];
+    }
+    return true;
+}

@@ -1,0 +1,414 @@
+// Continuous-time TD actor–critic over the population's buffers. Mirrors src/learner.rs
+// (same names, same order of operations); shape learning (η_c, η_M) is not on the GPU, and
+// the backend refuses learners that use it.
+// Prepended at load time: rng.wgsl, robot.wgsl, buffers.wgsl, gsbf.wgsl, the tasks, task.wgsl.
+
+// std::f32::consts::FRAC_2_PI and FRAC_PI_2 as Rust rounds them.
+const FRAC_2_PI_F32: f32 = 0.63661975;
+const FRAC_PI_2_F32: f32 = 1.5707964;
+
+// learner::status.
+const STATUS_RUNNING: u32 = 0u;
+const STATUS_SUCCEEDED: u32 = 1u;
+const STATUS_BUDGET: u32 = 2u;
+const STATUS_DIVERGED: u32 = 3u;
+
+// learner::TrialEnd, in declaration order.
+const TRIAL_FAILED: u32 = 0u;
+const TRIAL_TIMEOUT: u32 = 1u;
+const TRIAL_SUCCEEDED: u32 = 2u;
+
+// Where learner i's slices start in nets, scratch and state.
+struct Learner {
+    nets: u32,
+    scratch: u32,
+    state: u32,
+}
+
+fn learner_at(i: u32) -> Learner {
+    return Learner(i * tc.nets_len, i * tc.scratch_len, i * tc.state_len);
+}
+
+fn critic_shape() -> Shape {
+    return Shape(tc.dim, 1u, tc.critic_cap, tc.periodic);
+}
+
+fn actor_shape() -> Shape {
+    return Shape(tc.dim, tc.n_act, tc.actor_cap, tc.periodic);
+}
+
+// Layout::pair_offsets, split in three.
+fn critic_offset(l: Learner, pair: u32) -> u32 {
+    return l.nets + pair * tc.pair_len;
+}
+
+fn trace_offset(l: Learner, pair: u32) -> u32 {
+    return critic_offset(l, pair) + tc.critic_len;
+}
+
+fn actor_offset(l: Learner, pair: u32) -> u32 {
+    return trace_offset(l, pair) + tc.critic_cap;
+}
+
+fn obs_offset(l: Learner) -> u32 {
+    return l.state + tc.plant_len;
+}
+
+fn noise_offset(l: Learner) -> u32 {
+    return obs_offset(l) + tc.dim;
+}
+
+fn req_offset(l: Learner, net: u32) -> u32 {
+    return noise_offset(l) + tc.n_act + net * (tc.dim + tc.n_act);
+}
+
+// s(z) = (2/π) atan(π z / 2).
+fn squash(z: f32) -> f32 {
+    return FRAC_2_PI_F32 * atan(FRAC_PI_2_F32 * z);
+}
+
+// δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt.
+fn td_error(r: f32, v: f32, v_next: f32, dt: f32, tau: f32) -> f32 {
+    return r + ((1.0 - dt / tau) * v_next - v) / dt;
+}
+
+// σ = σ0 · clip((V1 − V)/(V1 − V0), 0, 1).
+fn exploration(v: f32, sigma0: f32, v0: f32, v1: f32) -> f32 {
+    return sigma0 * clamp((v1 - v) / (v1 - v0), 0.0, 1.0);
+}
+
+// n_{k+1} = a n_k + √(1 − a²) ξ.
+fn noise_next(n: f32, a: f32, xi: f32) -> f32 {
+    return a * n + sqrt(1.0 - a * a) * xi;
+}
+
+// f32::is_finite on the bits (a fast-math compiler may fold x == x away).
+fn is_finite(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
+}
+
+fn load_obs(l: Learner) -> array<f32, MAX_DIM> {
+    var x: array<f32, MAX_DIM>;
+    let o = obs_offset(l);
+    for (var i = 0u; i < tc.dim; i++) {
+        x[i] = state_f32(o + i);
+    }
+    return x;
+}
+
+fn store_obs(l: Learner, x: array<f32, MAX_DIM>) {
+    let o = obs_offset(l);
+    for (var i = 0u; i < tc.dim; i++) {
+        set_state_f32(o + i, x[i]);
+    }
+}
+
+// Ensure the networks of pair p have a unit: one at the first input they see, weight 0.
+fn seed_units(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair: u32,
+              x: array<f32, MAX_DIM>) {
+    var zero: array<f32, MAX_ACT>;
+    if (*ctr).units[2u * pair] == 0u {
+        if gsbf_add_unit(critic_shape(), critic_offset(l, pair), 0u, x, p.mu, zero) {
+            (*ctr).units[2u * pair] += 1u;
+        }
+    }
+    if (*ctr).units[2u * pair + 1u] == 0u {
+        if gsbf_add_unit(actor_shape(), actor_offset(l, pair), 0u, x, p.mu, zero) {
+            (*ctr).units[2u * pair + 1u] += 1u;
+        }
+    }
+}
+
+// Start a critic's trace at e = Δt b(x): all other entries 0.
+fn start_trace(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair: u32,
+               x: array<f32, MAX_DIM>) {
+    let kc = tc.critic_cap;
+    let basis = l.scratch + kc;
+    let count = (*ctr).units[2u * pair];
+    _ = gsbf_evaluate(critic_shape(), critic_offset(l, pair), count, x, basis);
+    let t0 = trace_offset(l, pair);
+    for (var u = 0u; u < kc; u++) {
+        nets[t0 + u] = 0.0;
+    }
+    for (var u = 0u; u < count; u++) {
+        nets[t0 + u] = p.dt * scratch[basis + u];
+    }
+}
+
+// Begin the learner's next trial: plant reset, first sub-task, traces and noise restarted.
+fn start_trial(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
+    let seed = (*ctr).seed;
+    let trial = (*ctr).trial;
+    task_reset(l.state);
+    (*ctr).subtask = 0u;
+    (*ctr).step = 0u;
+    (*ctr).trial_success = 0u;
+    (*ctr).trial_started = 1u;
+    let x = task_observe(l.state);
+    store_obs(l, x);
+    for (var pair = 0u; pair < tc.n_pairs; pair++) {
+        let t0 = trace_offset(l, pair);
+        for (var u = 0u; u < tc.critic_cap; u++) {
+            nets[t0 + u] = 0.0;
+        }
+    }
+    seed_units(l, p, ctr, 0u, x);
+    start_trace(l, p, ctr, 0u, x);
+    let n0 = noise_offset(l);
+    for (var j = 0u; j < tc.n_act; j++) {
+        set_state_f32(n0 + j, normal(seed, trial, 0u, STREAM_ACTOR_NOISE + j));
+    }
+}
+
+fn request(l: Learner, ctr: ptr<function, Counters>, net: u32, x: array<f32, MAX_DIM>,
+           goal: array<f32, MAX_ACT>, n_goal: u32) {
+    if (*ctr).request[net] != 0u {
+        (*ctr).merged[net] += 1u;
+        return;
+    }
+    let o = req_offset(l, net);
+    for (var i = 0u; i < tc.dim; i++) {
+        set_state_f32(o + i, x[i]);
+    }
+    for (var j = 0u; j < n_goal; j++) {
+        set_state_f32(o + tc.dim + j, goal[j]);
+    }
+    (*ctr).request[net] = 1u;
+}
+
+// What one step did (learner::StepInfo, the parts the backend's events need).
+struct StepInfo {
+    ran: bool,
+    trial_ended: bool,
+    how: u32,
+    success: bool,
+    subtask_reached: bool,
+}
+
+// One control step (src/learner.rs module docs give the order). Does nothing for a finished
+// learner.
+fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo {
+    var info: StepInfo;
+    if (*ctr).status != STATUS_RUNNING {
+        return info;
+    }
+    info.ran = true;
+    if (*ctr).trial_started == 0u {
+        start_trial(l, p, ctr);
+    }
+    let na = tc.n_act;
+    let kc = tc.critic_cap;
+    let pair = (*ctr).subtask;
+    let c0 = critic_offset(l, pair);
+    let t0 = trace_offset(l, pair);
+    let a0 = actor_offset(l, pair);
+    let seed = (*ctr).seed;
+    let trial = (*ctr).trial;
+
+    let x = load_obs(l);
+    var noise: array<f32, MAX_ACT>;
+    let no = noise_offset(l);
+    for (var j = 0u; j < na; j++) {
+        noise[j] = state_f32(no + j);
+    }
+
+    // 1. V(x_k), A(x_k) with the current weights.
+    let basis_c = l.scratch;
+    let basis_next = l.scratch + kc;
+    let basis_a = l.scratch + 2u * kc;
+    let ev_c = gsbf_evaluate(critic_shape(), c0, (*ctr).units[2u * pair], x, basis_c);
+    let ev_a = gsbf_evaluate(actor_shape(), a0, (*ctr).units[2u * pair + 1u], x, basis_a);
+    let max_c = ev_c.max_activation;
+    let max_a = ev_a.max_activation;
+    let v = ev_c.y[0];
+    let a = ev_a.y;
+    let sigma = exploration(v, p.sigma0, p.v0, p.v1);
+
+    // 2. Command and plant step.
+    var u: array<f32, MAX_ACT>;
+    for (var j = 0u; j < na; j++) {
+        u[j] = tc.action_mid[j] + tc.action_half[j] * squash(a[j] + sigma * noise[j]);
+    }
+    let tr = task_advance(l.state, u, pair, p.dt);
+    if tr.success {
+        (*ctr).trial_success = 1u;
+    }
+    let x_next = task_observe(l.state);
+    store_obs(l, x_next);
+
+    // 3–4. Bootstrap value and TD error.
+    var v_next: f32;
+    if tr.end == END_FAILED {
+        v_next = p.v_fail;
+    } else if tr.end == END_SUBTASK_DONE {
+        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0.
+        v_next = 0.0;
+    } else {
+        v_next = gsbf_evaluate(critic_shape(), c0, (*ctr).units[2u * pair], x_next, basis_next).y[0];
+    }
+    var delta = td_error(tr.reward, v, v_next, p.dt, p.tau);
+    if p.delta_max > 0.0 {
+        delta = clamp(delta, -p.delta_max, p.delta_max);
+    }
+    var finite = is_finite(delta);
+    for (var j = 0u; j < na; j++) {
+        finite = finite && is_finite(u[j]);
+    }
+    for (var i = 0u; i < tc.dim; i++) {
+        finite = finite && is_finite(x_next[i]);
+    }
+    if !finite {
+        (*ctr).status = STATUS_DIVERGED;
+        (*ctr).diverged_at = (*ctr).total_steps;
+        return info;
+    }
+
+    // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k).
+    var err_c: array<f32, MAX_ACT>;
+    err_c[0] = delta;
+    gsbf_lms(critic_shape(), c0, (*ctr).units[2u * pair], t0, true, err_c, p.eta_v * p.dt);
+    var err_a: array<f32, MAX_ACT>;
+    for (var j = 0u; j < na; j++) {
+        err_a[j] = delta * noise[j];
+    }
+    gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, err_a,
+             p.eta_a * p.dt);
+
+    // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
+    if allocation_wanted(abs(delta), max_c, p.e_max, p.a_min) {
+        // The one-step TD target V + Δt δ (src/learner.rs explains the departure).
+        var w: array<f32, MAX_ACT>;
+        if p.zero_new_weight == 0u {
+            w[0] = v + p.dt * delta;
+        }
+        request(l, ctr, 2u * pair, x, w, 1u);
+    }
+    var err_sq = 0.0;
+    for (var j = 0u; j < na; j++) {
+        err_sq += err_a[j] * err_a[j];
+    }
+    let err_norm = sqrt(err_sq);
+    if allocation_wanted(err_norm, max_a, p.e_max, p.a_min) {
+        var w: array<f32, MAX_ACT>;
+        if p.zero_new_weight == 0u {
+            // Same departure as the critic's: A + Δt δ n.
+            for (var j = 0u; j < na; j++) {
+                w[j] = a[j] + p.dt * err_a[j];
+            }
+        }
+        request(l, ctr, 2u * pair + 1u, x, w, na);
+    }
+
+    // 7. Trace and noise.
+    if tr.end == END_SUBTASK_DONE && pair + 1u < tc.n_pairs {
+        // The next pair takes over from x_{k+1}; the noise process is kept (SPEC §11).
+        (*ctr).subtask += 1u;
+        (*ctr).best_subtask = max((*ctr).best_subtask, (*ctr).subtask);
+        seed_units(l, p, ctr, pair + 1u, x_next);
+        start_trace(l, p, ctr, pair + 1u, x_next);
+        info.subtask_reached = true;
+    } else {
+        let decay = 1.0 - p.dt / p.kappa;
+        let count = (*ctr).units[2u * pair];
+        for (var k = 0u; k < count; k++) {
+            nets[t0 + k] = decay * nets[t0 + k] + p.dt * scratch[basis_next + k];
+        }
+    }
+    (*ctr).step += 1u;
+    (*ctr).total_steps += 1u;
+    let k1 = (*ctr).step;
+    for (var j = 0u; j < na; j++) {
+        let xi = normal(seed, trial, k1, STREAM_ACTOR_NOISE + j);
+        set_state_f32(no + j, noise_next(noise[j], p.noise_a, xi));
+    }
+
+    // Trial end.
+    let success = (*ctr).trial_success != 0u;
+    var ended = true;
+    var how = TRIAL_TIMEOUT;
+    if tr.end == END_FAILED {
+        how = TRIAL_FAILED;
+    } else if tr.end == END_TIMEOUT {
+        how = TRIAL_TIMEOUT;
+    } else if tr.end == END_SUBTASK_DONE && !info.subtask_reached {
+        // A last sub-task that reports completion ends the trial like a timeout.
+        how = TRIAL_TIMEOUT;
+    } else if success && p.stop_at_success != 0u {
+        how = TRIAL_SUCCEEDED;
+    } else {
+        ended = false;
+    }
+    if ended {
+        end_trial(p, ctr, success);
+    }
+    info.trial_ended = ended;
+    info.how = how;
+    info.success = success;
+    return info;
+}
+
+fn end_trial(p: LearnerParams, ctr: ptr<function, Counters>, success: bool) {
+    (*ctr).trial += 1u;
+    (*ctr).trial_started = 0u;
+    if success {
+        (*ctr).successes += 1u;
+        (*ctr).consecutive += 1u;
+        if (*ctr).first_success == 0u {
+            (*ctr).first_success = (*ctr).trial;
+        }
+        if (*ctr).consecutive == 3u && (*ctr).first_three == 0u {
+            (*ctr).first_three = (*ctr).trial;
+        }
+    } else {
+        (*ctr).consecutive = 0u;
+    }
+    if success && p.stop_at_success != 0u {
+        (*ctr).status = STATUS_SUCCEEDED;
+    } else if (*ctr).trial >= p.trials {
+        (*ctr).status = select(STATUS_BUDGET, STATUS_SUCCEEDED, (*ctr).first_success > 0u);
+    }
+}
+
+// The scheduler's part: add the units requested since the last call, after the weight
+// updates. A request refused at capacity is counted in `refused`.
+fn apply_allocations(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
+    for (var net = 0u; net < 2u * tc.n_pairs; net++) {
+        if (*ctr).request[net] == 0u {
+            continue;
+        }
+        (*ctr).request[net] = 0u;
+        let pair = net / 2u;
+        let is_critic = net % 2u == 0u;
+        var shape = actor_shape();
+        var off = actor_offset(l, pair);
+        var k_max = p.k_max_actor;
+        if is_critic {
+            shape = critic_shape();
+            off = critic_offset(l, pair);
+            k_max = p.k_max_critic;
+        }
+        if (*ctr).units[net] >= k_max {
+            (*ctr).refused[net] += 1u;
+            continue;
+        }
+        let k = (*ctr).units[net];
+        let ro = req_offset(l, net);
+        var x: array<f32, MAX_DIM>;
+        for (var i = 0u; i < tc.dim; i++) {
+            x[i] = state_f32(ro + i);
+        }
+        var w: array<f32, MAX_ACT>;
+        for (var j = 0u; j < shape.n_out; j++) {
+            w[j] = state_f32(ro + tc.dim + j);
+        }
+        if gsbf_add_unit(shape, off, k, x, p.mu, w) {
+            (*ctr).units[net] += 1u;
+            if is_critic {
+                // The new unit's trace starts at 0 (SPEC §11).
+                nets[trace_offset(l, pair) + k] = 0.0;
+            }
+        } else {
+            (*ctr).refused[net] += 1u;
+        }
+    }
+}

@@ -1,0 +1,62 @@
+// Entry point of the learner pipeline: every learner advances up to `tc.steps` control steps
+// per dispatch, one invocation per learner. Mirrors `run_learner` in src/population/mod.rs:
+// allocation requests are applied every `chunk` steps of the learner's own step count, and
+// events are recorded for the host (encoding in src/population/gpu.rs).
+// Prepended at load time: rng, robot, buffers, gsbf, pendulum, plain, hierarchical, task, learner.
+
+const EVENT_TRIAL_ENDED: u32 = 1u;
+const EVENT_SUBTASK_REACHED: u32 = 2u;
+const EVENT_DIVERGED: u32 = 3u;
+
+fn push_event(base: u32, n: ptr<function, u32>, kind: u32, a: u32, b: u32, c: u32) {
+    let o = base + 1u + 4u * (*n);
+    events[o] = kind;
+    events[o + 1u] = a;
+    events[o + 2u] = b;
+    events[o + 3u] = c;
+    *n += 1u;
+}
+
+@compute @workgroup_size(64)
+fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= tc.n_learners {
+        return;
+    }
+    let l = learner_at(i);
+    let p = params[i];
+    var ctr = counters[i];
+    let ev = i * EVENT_STRIDE;
+    var n_events = 0u;
+    for (var s = 0u; s < tc.steps; s++) {
+        let trial = ctr.trial;
+        let info = step(l, p, &ctr);
+        if !info.ran {
+            break;
+        }
+        if ctr.status == STATUS_DIVERGED {
+            push_event(ev, &n_events, EVENT_DIVERGED, ctr.diverged_at, 0u, 0u);
+            break;
+        }
+        if info.subtask_reached {
+            push_event(ev, &n_events, EVENT_SUBTASK_REACHED, trial, ctr.subtask, 0u);
+        }
+        if info.trial_ended {
+            push_event(ev, &n_events, EVENT_TRIAL_ENDED, trial,
+                       info.how | (select(0u, 1u, info.success) << 8u), ctr.total_steps);
+        }
+        if ctr.total_steps % p.chunk == 0u {
+            apply_allocations(l, p, &ctr);
+        }
+        if ctr.status != STATUS_RUNNING {
+            break;
+        }
+        // A step records at most two events: stop early rather than lose one. The host's
+        // next call goes on from here (results do not depend on call boundaries).
+        if n_events + 2u > EVENT_CAPACITY {
+            break;
+        }
+    }
+    events[ev] = n_events;
+    counters[i] = ctr;
+}
