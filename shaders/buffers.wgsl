@@ -95,12 +95,17 @@ struct TaskConsts {
     sigma_s: f32,
     completion_reward: f32,
     n_learners: u32,
+    call_steps: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
-// Per learner: word 0 the number of events of the last dispatch, then EVENT_CAPACITY events
-// of 4 words (kind, a, b, c); see src/population/gpu.rs for the encoding.
+// Per learner: a header (the number of events and the steps done in the current host call),
+// then EVENT_CAPACITY events of 4 words (kind, a, b, c); src/population/gpu.rs decodes them.
 const EVENT_CAPACITY: u32 = 15u;
-const EVENT_STRIDE: u32 = 61u;
+const EVENT_HEADER: u32 = 2u;
+const EVENT_STRIDE: u32 = 62u;
 
 @group(0) @binding(0) var<uniform> tc: TaskConsts;
 @group(0) @binding(1) var<storage, read> params: array<LearnerParams>;

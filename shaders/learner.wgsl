@@ -373,25 +373,27 @@ fn end_trial(p: LearnerParams, ctr: ptr<function, Counters>, success: bool) {
 // updates. A request refused at capacity is counted in `refused`.
 fn apply_allocations(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
     for (var net = 0u; net < 2u * tc.n_pairs; net++) {
-        if (*ctr).request[net] == 0u {
-            continue;
+        if (*ctr).request[net] != 0u {
+            (*ctr).request[net] = 0u;
+            apply_request(l, p, ctr, net);
         }
-        (*ctr).request[net] = 0u;
-        let pair = net / 2u;
-        let is_critic = net % 2u == 0u;
-        var shape = actor_shape();
-        var off = actor_offset(l, pair);
-        var k_max = p.k_max_actor;
-        if is_critic {
-            shape = critic_shape();
-            off = critic_offset(l, pair);
-            k_max = p.k_max_critic;
-        }
-        if (*ctr).units[net] >= k_max {
-            (*ctr).refused[net] += 1u;
-            continue;
-        }
-        let k = (*ctr).units[net];
+    }
+}
+
+fn apply_request(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, net: u32) {
+    let pair = net / 2u;
+    let is_critic = net % 2u == 0u;
+    var shape = actor_shape();
+    var off = actor_offset(l, pair);
+    var k_max = p.k_max_actor;
+    if is_critic {
+        shape = critic_shape();
+        off = critic_offset(l, pair);
+        k_max = p.k_max_critic;
+    }
+    let k = (*ctr).units[net];
+    var added = false;
+    if k < k_max {
         let ro = req_offset(l, net);
         var x: array<f32, MAX_DIM>;
         for (var i = 0u; i < tc.dim; i++) {
@@ -401,14 +403,15 @@ fn apply_allocations(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>)
         for (var j = 0u; j < shape.n_out; j++) {
             w[j] = state_f32(ro + tc.dim + j);
         }
-        if gsbf_add_unit(shape, off, k, x, p.mu, w) {
-            (*ctr).units[net] += 1u;
-            if is_critic {
-                // The new unit's trace starts at 0 (SPEC §11).
-                nets[trace_offset(l, pair) + k] = 0.0;
-            }
-        } else {
-            (*ctr).refused[net] += 1u;
+        added = gsbf_add_unit(shape, off, k, x, p.mu, w);
+    }
+    if added {
+        (*ctr).units[net] += 1u;
+        if is_critic {
+            // The new unit's trace starts at 0 (SPEC §11).
+            nets[trace_offset(l, pair) + k] = 0.0;
         }
+    } else {
+        (*ctr).refused[net] += 1u;
     }
 }

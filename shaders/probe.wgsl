@@ -1,7 +1,7 @@
 // Diagnostic entry point (tests): evaluate the active pair's critic and actor of every learner
 // at its stored input x_k, as step 1 of `step` does. Writes basis values where `step` does
 // (scratch), and V, A_0..A_3, max a (critic), max a (actor) as f32 bits into the learner's
-// event words 1..8. Prepended at load time: the learner pipeline's files, step.wgsl excluded.
+// event words 2..9. Prepended at load time: the learner pipeline's files, step.wgsl excluded.
 
 @compute @workgroup_size(64)
 fn probe_main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -19,10 +19,10 @@ fn probe_main(@builtin(global_invocation_id) gid: vec3<u32>) {
                              l.scratch + 2u * tc.critic_cap);
     let ev = i * EVENT_STRIDE;
     events[ev] = 0u;
-    events[ev + 1u] = bitcast<u32>(ev_c.y[0]);
+    events[ev + 2u] = bitcast<u32>(ev_c.y[0]);
     for (var j = 0u; j < MAX_ACT; j++) {
-        events[ev + 2u + j] = bitcast<u32>(ev_a.y[j]);
+        events[ev + 3u + j] = bitcast<u32>(ev_a.y[j]);
     }
-    events[ev + 6u] = bitcast<u32>(ev_c.max_activation);
-    events[ev + 7u] = bitcast<u32>(ev_a.max_activation);
+    events[ev + 7u] = bitcast<u32>(ev_c.max_activation);
+    events[ev + 8u] = bitcast<u32>(ev_a.max_activation);
 }

@@ -1,5 +1,7 @@
 // Entry point of the learner pipeline: every learner advances up to `tc.steps` control steps
-// per dispatch, one invocation per learner. Mirrors `run_learner` in src/population/mod.rs:
+// per dispatch, one invocation per learner, and a host call of `tc.call_steps` steps is a
+// sequence of such dispatches (the event list and the steps done so far persist between them
+// in the learner's event header; the host clears it at the start of a call). Mirrors `run_learner` in src/population/mod.rs:
 // allocation requests are applied every `chunk` steps of the learner's own step count, and
 // events are recorded for the host (encoding in src/population/gpu.rs).
 // Prepended at load time: rng, robot, buffers, gsbf, pendulum, plain, hierarchical, task, learner.
@@ -9,7 +11,7 @@ const EVENT_SUBTASK_REACHED: u32 = 2u;
 const EVENT_DIVERGED: u32 = 3u;
 
 fn push_event(base: u32, n: ptr<function, u32>, kind: u32, a: u32, b: u32, c: u32) {
-    let o = base + 1u + 4u * (*n);
+    let o = base + EVENT_HEADER + 4u * (*n);
     events[o] = kind;
     events[o + 1u] = a;
     events[o + 2u] = b;
@@ -27,8 +29,15 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let p = params[i];
     var ctr = counters[i];
     let ev = i * EVENT_STRIDE;
-    var n_events = 0u;
-    for (var s = 0u; s < tc.steps; s++) {
+    var n_events = events[ev];
+    var done = events[ev + 1u];
+    let budget = min(tc.steps, tc.call_steps - min(done, tc.call_steps));
+    for (var s = 0u; s < budget; s++) {
+        // A step records at most two events: stop early rather than lose one. The host's
+        // next call goes on from here (results do not depend on call boundaries).
+        if n_events + 2u > EVENT_CAPACITY {
+            break;
+        }
         let trial = ctr.trial;
         let info = step(l, p, &ctr);
         if !info.ran {
@@ -48,15 +57,12 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if ctr.total_steps % p.chunk == 0u {
             apply_allocations(l, p, &ctr);
         }
+        done += 1u;
         if ctr.status != STATUS_RUNNING {
-            break;
-        }
-        // A step records at most two events: stop early rather than lose one. The host's
-        // next call goes on from here (results do not depend on call boundaries).
-        if n_events + 2u > EVENT_CAPACITY {
             break;
         }
     }
     events[ev] = n_events;
+    events[ev + 1u] = done;
     counters[i] = ctr;
 }

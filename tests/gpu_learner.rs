@@ -54,7 +54,10 @@ fn norm_rel(a: &[f32], b: &[f32]) -> f32 {
 /// Largest |a − b|.
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 /// Largest |a − b| / max(|a|, |b|, floor) over two slices.
@@ -69,7 +72,13 @@ fn max_rel(a: &[f32], b: &[f32], floor: f32) -> f32 {
 #[test]
 fn learner_shaders_validate_offline() {
     let names: Vec<&str> = gpu::shader_sources().iter().map(|s| s.0).collect();
-    for f in ["gsbf.wgsl", "learner.wgsl", "task.wgsl", "step.wgsl", "probe.wgsl"] {
+    for f in [
+        "gsbf.wgsl",
+        "learner.wgsl",
+        "task.wgsl",
+        "step.wgsl",
+        "probe.wgsl",
+    ] {
         assert!(names.contains(&f), "{f} missing from shader_sources()");
     }
     for (name, src) in gpu::shader_sources() {
@@ -94,7 +103,7 @@ fn grown<T: Task + Clone>(task: &T, n: u32, warm: u32) -> (Population<T>, Popula
 
 /// Network evaluation at each learner's current input: V, A, max a and every basis value.
 fn evaluation_agrees<T: GpuTask + Clone>(task: &T, warm: u32) -> (f32, f32) {
-    let (mut cpu_pop, mut gpu_pop) = grown(task, 64, warm);
+    let (cpu_pop, mut gpu_pop) = grown(task, 64, warm);
     let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
     let out = g.evaluate_networks(&mut gpu_pop);
     g.sync_to_host(&mut gpu_pop);
@@ -139,7 +148,9 @@ fn evaluation_agrees<T: GpuTask + Clone>(task: &T, warm: u32) -> (f32, f32) {
 fn network_evaluation_agrees_with_the_cpu() {
     let (p_out, p_basis) = evaluation_agrees(&Pendulum::default(), 3000);
     let (r_out, r_basis) = evaluation_agrees(&plain(), 300);
-    println!("pendulum: outputs {p_out:.2e}, basis {p_basis:.2e}; plain: {r_out:.2e}, {r_basis:.2e}");
+    println!(
+        "pendulum: outputs {p_out:.2e}, basis {p_basis:.2e}; plain: {r_out:.2e}, {r_basis:.2e}"
+    );
     for (what, e) in [
         ("pendulum outputs", p_out),
         ("pendulum basis", p_basis),
@@ -166,7 +177,12 @@ fn one_update_agrees<T: GpuTask + Clone>(task: &T, warm: u32) -> (f32, f32) {
     let lay = cpu_pop.layout;
     let nl = lay.nets_len();
     let nets = (0..cpu_pop.len())
-        .map(|i| norm_rel(&cpu_pop.nets[i * nl..(i + 1) * nl], &gpu_pop.nets[i * nl..(i + 1) * nl]))
+        .map(|i| {
+            norm_rel(
+                &cpu_pop.nets[i * nl..(i + 1) * nl],
+                &gpu_pop.nets[i * nl..(i + 1) * nl],
+            )
+        })
         .fold(0.0, f32::max);
     let mut state = 0.0f32;
     for i in 0..cpu_pop.len() {
@@ -207,4 +223,168 @@ fn one_learning_step_agrees_with_the_cpu() {
     ] {
         assert!(e < 1e-5, "{what}: absolute error {e:e}");
     }
+}
+
+/// Learning off (no exploration, no weight change, no allocation): the commands are the
+/// action map's mid-points, and the trajectories of both backends must stay close.
+fn learning_off_agrees<T: GpuTask + Clone>(task: &T, steps: u32) -> f32 {
+    let hyper = Hyper {
+        sigma0: 0.0,
+        eta_v: 0.0,
+        eta_a: 0.0,
+        e_max: 1e30,
+        ..Hyper::default()
+    };
+    let s = specs(64, &hyper, 1000, 1);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    CpuBackend::new(2).unwrap().run(&mut cpu_pop, steps);
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    g.run(&mut gpu_pop, steps);
+    g.sync_to_host(&mut gpu_pop);
+    assert_eq!(cpu_pop.counters, gpu_pop.counters);
+    assert_eq!(cpu_pop.take_events(), gpu_pop.take_events());
+    let lay = cpu_pop.layout;
+    let coords = if lay.plant_len == 6 { 2 } else { 10 };
+    (0..cpu_pop.len())
+        .map(|i| {
+            let o = i * lay.state_len();
+            max_abs(&cpu_pop.state[o..o + coords], &gpu_pop.state[o..o + coords])
+        })
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn learning_off_trajectories_agree() {
+    // Released from 2 rad, the pendulum swings freely for 5 s.
+    let pendulum = Pendulum {
+        theta0: 2.0,
+        ..Pendulum::default()
+    };
+    let p = learning_off_agrees(&pendulum, 500);
+    // The robot rises from the seated start towards the mid set-points for 3 s.
+    let r = learning_off_agrees(&plain(), 300);
+    let h = learning_off_agrees(&hierarchical(), 300);
+    println!(
+        "learning off, largest |Δq|, |Δq̇|: pendulum {p:.2e}, plain {r:.2e}, hierarchical {h:.2e}"
+    );
+    assert!(p < 1e-4, "pendulum: {p:e}");
+    assert!(r < 1e-3, "plain: {r:e}");
+    assert!(h < 1e-3, "hierarchical: {h:e}");
+}
+
+/// Per-trial outcomes of a finished population: (trials, failed, succeeded).
+fn outcomes<T: Task>(pop: &mut Population<T>) -> (usize, usize, usize) {
+    let ev = pop.take_events();
+    let mut t = (0, 0, 0);
+    for (_, e) in ev {
+        if let Event::TrialEnded { how, success, .. } = e {
+            t.0 += 1;
+            t.1 += (how == TrialEnd::Failed) as usize;
+            t.2 += success as usize;
+        }
+    }
+    t
+}
+
+fn run_to_end<T: Task, B: Backend<T>>(b: &mut B, pop: &mut Population<T>, per_call: u32) {
+    let mut calls = 0;
+    while !pop.all_finished() {
+        b.run(pop, per_call);
+        calls += 1;
+        assert!(calls < 100_000, "the population finishes");
+    }
+}
+
+fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {
+    a.0 <= b.1 && b.0 <= a.1
+}
+
+/// Learning on, fixed seeds, small budgets: the two backends' trajectories part (f32
+/// rounding, then chaos), so their outcome rates are compared with Wilson 95 % intervals.
+fn rates_agree<T: GpuTask + Clone>(task: &T, n: u32, trials: u32) -> String {
+    let s = specs(n, &Hyper::default(), trials, 1);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    run_to_end(&mut CpuBackend::new(2).unwrap(), &mut cpu_pop, 1000);
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    run_to_end(&mut g, &mut gpu_pop, 1000);
+    let (c, g) = (outcomes(&mut cpu_pop), outcomes(&mut gpu_pop));
+    let units = |p: &Population<T>| {
+        p.counters.iter().map(|c| c.units[0] as f64).sum::<f64>() / p.len() as f64
+    };
+    let line = format!(
+        "{}: trials cpu {} gpu {}; failed {} / {}; succeeded {} / {}; mean critic units {:.1} / {:.1}",
+        task.name(),
+        c.0,
+        g.0,
+        c.1,
+        g.1,
+        c.2,
+        g.2,
+        units(&cpu_pop),
+        units(&gpu_pop)
+    );
+    assert!(c.0 > 0 && g.0 > 0, "{line}");
+    for (what, k_c, k_g) in [("failed", c.1, g.1), ("succeeded", c.2, g.2)] {
+        let (wc, wg) = (wilson(k_c, c.0), wilson(k_g, g.0));
+        assert!(
+            overlap(wc, wg),
+            "{what}: cpu {wc:?}, gpu {wg:?} do not overlap; {line}"
+        );
+    }
+    // Trials per learner: every learner spends its budget or stops at a success, on both.
+    let (wc, wg) = (
+        wilson(c.0 - c.2, (n * trials) as usize),
+        wilson(g.0 - g.2, (n * trials) as usize),
+    );
+    assert!(overlap(wc, wg), "trial counts: {line}");
+    line
+}
+
+#[test]
+fn learning_outcomes_agree_with_the_cpu_within_their_confidence_intervals() {
+    let pendulum = Pendulum {
+        trial_seconds: 10.0,
+        ..Pendulum::default()
+    };
+    let p = rates_agree(&pendulum, 128, 10);
+    let r = rates_agree(&plain(), 128, 3);
+    println!("{p}\n{r}");
+}
+
+#[test]
+fn the_same_seeds_give_identical_runs_on_one_device() {
+    let s = specs(64, &Hyper::default(), 1000, 1);
+    let run = || {
+        let mut pop = Population::new(plain(), &s).unwrap();
+        let mut g = GpuBackend::new(ctx(), &pop).unwrap();
+        // Uneven calls: results do not depend on where the calls split the run.
+        for steps in [1, 37, 162] {
+            g.run(&mut pop, steps);
+        }
+        g.sync_to_host(&mut pop);
+        let ev = pop.take_events();
+        (pop.counters, pop.nets, ev)
+    };
+    let (c1, n1, e1) = run();
+    let (c2, n2, e2) = run();
+    assert!(c1.iter().all(|c| c.total_steps == 200 || c.status != 0));
+    assert_eq!(c1, c2);
+    assert_eq!(e1, e2);
+    assert!(n1.iter().zip(&n2).all(|(a, b)| a.to_bits() == b.to_bits()));
+    let units: u32 = c1.iter().map(|c| c.units[0] + c.units[1]).sum();
+    assert!(units > 2 * 64, "networks grew: {units} units");
+}
+
+#[test]
+fn shape_learning_is_refused_and_names_the_learner() {
+    let mut s = specs(4, &Hyper::default(), 10, 1);
+    s[2].hyper.eta_c = 0.1;
+    let pop = Population::new(Pendulum::default(), &s).unwrap();
+    let err = GpuBackend::new(ctx(), &pop)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("learner 2") && err.contains("eta_c"), "{err}");
 }

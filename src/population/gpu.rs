@@ -2,7 +2,8 @@
 //! over the population's own buffers, one invocation per learner.
 //!
 //! [`GpuBackend::new`] uploads a population's buffers once; each [`Backend::run`] is one
-//! dispatch that advances every learner up to `steps` control steps with the same per-learner
+//! submission that advances every learner up to `steps` control steps (a few dispatches of
+//! [`GpuBackend::set_steps_per_dispatch`] steps each) with the same per-learner
 //! loop as [`super::run_learner`] (allocations every `chunk` steps of the learner's own step
 //! count), then reads back only the counters and a short per-learner event list, which it
 //! appends to `pop.events` as the CPU backend does. Networks, traces and plant states stay on
@@ -13,7 +14,8 @@
 //! pipeline, built once, serves a whole sweep. Shape learning (η_c, η_M > 0) is CPU-only: such
 //! learners are refused with an error naming them.
 //!
-//! Event encoding (per learner: word 0 = count, then 4 words per event): kind 1 = trial ended
+//! Event encoding (per learner: a header of the event count and the steps done in the call,
+//! then 4 words per event): kind 1 = trial ended
 //! (trial, how | success << 8, total steps), 2 = sub-task reached (trial, sub-task), 3 =
 //! diverged (total steps). A learner stops early within a call when its event list is nearly
 //! full (at most [`EVENT_CAPACITY`] per call); the next call goes on from there.
@@ -31,8 +33,12 @@ use wgpu::util::DeviceExt;
 
 /// Events one learner can record per call (`EVENT_CAPACITY` in `shaders/buffers.wgsl`).
 pub const EVENT_CAPACITY: usize = 15;
+/// u32 words of one learner's event header: event count, steps done in the current call.
+const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
-const EVENT_STRIDE: usize = 1 + 4 * EVENT_CAPACITY;
+const EVENT_STRIDE: usize = EVENT_HEADER + 4 * EVENT_CAPACITY;
+/// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
+pub const STEPS_PER_DISPATCH: u32 = 10;
 const WORKGROUP: u32 = 64;
 
 /// Which task the shader runs (`TASK_*` in `shaders/task.wgsl`).
@@ -88,6 +94,8 @@ pub struct TaskConsts {
     pub sigma_s: f32,
     pub completion_reward: f32,
     pub n_learners: u32,
+    pub call_steps: u32,
+    pub _pad: [u32; 3],
 }
 
 /// A learner's [`Params`] as the shader reads them (`LearnerParams` in `shaders/buffers.wgsl`).
@@ -213,7 +221,10 @@ pub fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskConsts {
     } else {
         lay.nets_len()
     };
-    debug_assert_eq!((c0, t0 - c0, a0 - t0), (0, lay.critic.len(), lay.critic.capacity));
+    debug_assert_eq!(
+        (c0, t0 - c0, a0 - t0),
+        (0, lay.critic.len(), lay.critic.capacity)
+    );
     c.n_pairs = lay.n_pairs as u32;
     c.dim = lay.dim as u32;
     c.n_act = lay.n_act as u32;
@@ -252,6 +263,7 @@ pub struct GpuBackend {
     event_words: Vec<u32>,
     n: usize,
     layout: Layout,
+    steps_per_dispatch: u32,
 }
 
 fn storage_usage() -> wgpu::BufferUsages {
@@ -314,12 +326,19 @@ impl GpuBackend {
                 immediate_size: 0,
             });
         let pipeline = |label: &str, src: String, entry: &str| {
-            let module = ctx
-                .device
-                .create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some(label),
-                    source: wgpu::ShaderSource::Wgsl(src.into()),
-                });
+            let checks = wgpu::ShaderRuntimeChecks {
+                force_loop_bounding: false,
+                ..wgpu::ShaderRuntimeChecks::checked()
+            };
+            let module = unsafe {
+                ctx.device.create_shader_module_trusted(
+                    wgpu::ShaderModuleDescriptor {
+                        label: Some(label),
+                        source: wgpu::ShaderSource::Wgsl(src.into()),
+                    },
+                    checks,
+                )
+            };
             ctx.device
                 .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(label),
@@ -352,7 +371,11 @@ impl GpuBackend {
         let gp: Vec<GpuParams> = pop.params.iter().map(GpuParams::new).collect();
         let params = make("params", bytemuck::cast_slice(&gp), storage_usage());
         let nets = make("nets", bytemuck::cast_slice(&pop.nets), storage_usage());
-        let scratch = make("scratch", bytemuck::cast_slice(&pop.scratch), storage_usage());
+        let scratch = make(
+            "scratch",
+            bytemuck::cast_slice(&pop.scratch),
+            storage_usage(),
+        );
         let state = make("state", bytemuck::cast_slice(&pop.state), storage_usage());
         let counters = make(
             "counters",
@@ -401,6 +424,7 @@ impl GpuBackend {
             event_words: vec![0; n * EVENT_STRIDE],
             n,
             layout: lay,
+            steps_per_dispatch: STEPS_PER_DISPATCH,
         })
     }
 
@@ -423,19 +447,38 @@ impl GpuBackend {
         );
     }
 
-    fn dispatch(&mut self, probe: bool, steps: u32) {
-        if self.consts.steps != steps {
-            self.consts.steps = steps;
+    /// Control steps per dispatch: a call of `steps` steps is recorded as ⌈steps / T⌉
+    /// dispatches in one submission (results do not depend on T). Short dispatches keep each
+    /// one well inside a driver's time limits; 0 is taken as 1.
+    pub fn set_steps_per_dispatch(&mut self, t: u32) {
+        self.steps_per_dispatch = t.max(1);
+    }
+
+    /// Record `call_steps` steps (or one probe) and the read-back copies; submit.
+    fn dispatch(&mut self, probe: bool, call_steps: u32) {
+        let per = self.steps_per_dispatch.min(call_steps.max(1));
+        if self.consts.steps != per || self.consts.call_steps != call_steps {
+            self.consts.steps = per;
+            self.consts.call_steps = call_steps;
             self.ctx
                 .queue
                 .write_buffer(&self.consts_buf, 0, bytemuck::bytes_of(&self.consts));
         }
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+        enc.clear_buffer(&self.events, 0, None);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(if probe { &self.probe } else { &self.step });
             pass.set_bind_group(0, &self.bind_group, &[]);
-            pass.dispatch_workgroups((self.n as u32).div_ceil(WORKGROUP), 1, 1);
+            let groups = (self.n as u32).div_ceil(WORKGROUP);
+            if probe {
+                pass.set_pipeline(&self.probe);
+                pass.dispatch_workgroups(groups, 1, 1);
+            } else {
+                pass.set_pipeline(&self.step);
+                for _ in 0..call_steps.div_ceil(per) {
+                    pass.dispatch_workgroups(groups, 1, 1);
+                }
+            }
         }
         enc.copy_buffer_to_buffer(&self.counters, 0, &self.staging, 0, self.counters_bytes);
         enc.copy_buffer_to_buffer(
@@ -451,7 +494,9 @@ impl GpuBackend {
     /// Map the staging buffer and copy counters and event words out of it.
     fn read_staging(&mut self, counters: &mut [Counters]) {
         let slice = self.staging.slice(..);
-        slice.map_async(wgpu::MapMode::Read, |r| r.expect("map the read-back buffer"));
+        slice.map_async(wgpu::MapMode::Read, |r| {
+            r.expect("map the read-back buffer")
+        });
         self.ctx
             .device
             .poll(wgpu::PollType::Wait {
@@ -503,11 +548,12 @@ impl GpuBackend {
         if self.n == 0 {
             return Vec::new();
         }
-        self.dispatch(true, self.consts.steps);
+        self.dispatch(true, 1);
         self.read_staging(&mut pop.counters);
         (0..self.n)
             .map(|i| {
-                let w = &self.event_words[i * EVENT_STRIDE + 1..i * EVENT_STRIDE + 8];
+                let o = i * EVENT_STRIDE + EVENT_HEADER;
+                let w = &self.event_words[o..o + 7];
                 std::array::from_fn(|k| f32::from_bits(w[k]))
             })
             .collect()
@@ -574,7 +620,7 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         for (i, events) in pop.events.iter_mut().enumerate() {
             let w = &self.event_words[i * EVENT_STRIDE..(i + 1) * EVENT_STRIDE];
             let count = (w[0] as usize).min(EVENT_CAPACITY);
-            for e in w[1..1 + 4 * count].chunks_exact(4) {
+            for e in w[EVENT_HEADER..EVENT_HEADER + 4 * count].chunks_exact(4) {
                 events.push(match e[0] {
                     1 => Event::TrialEnded {
                         trial: e[1],
@@ -593,7 +639,7 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
     }
 }
 
-// The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 480 bytes.
-const _: () = assert!(std::mem::size_of::<TaskConsts>() == 480);
+// The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 496 bytes.
+const _: () = assert!(std::mem::size_of::<TaskConsts>() == 496);
 const _: () = assert!(std::mem::size_of::<GpuParams>() == 112);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);
