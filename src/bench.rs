@@ -221,3 +221,82 @@ pub fn learning_cpu(
         wall_seconds: wall,
     })
 }
+
+/// Modes `plain` and `hierarchical` on the GPU: the same work as [`learning_cpu`] (full
+/// learning steps, unlimited budget), 10 control steps (one dispatch) per call, counters and
+/// events read back after each call as a training run does. (Fewer steps per call than the
+/// CPU's 100, so that one call stays short on a software adapter.)
+pub fn learning_gpu(
+    ctx: crate::gpu::GpuContext,
+    mode: &str,
+    learners: usize,
+    seconds: f64,
+) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
+    use crate::population::gpu::{GpuBackend, GpuTask};
+    use crate::population::{Backend, LearnerSpec, Population};
+    use crate::task::{hierarchical, plain};
+    let hyper = crate::learner::Hyper::default();
+    let schedule = crate::learner::Schedule {
+        trials: u32::MAX,
+        stop_at_success: false,
+        chunk: 1,
+    };
+    let specs: Vec<LearnerSpec> = (0..learners as u32)
+        .map(|seed| LearnerSpec {
+            seed,
+            hyper: hyper.clone(),
+            schedule,
+        })
+        .collect();
+    let dt = hyper.dt as f64;
+    let adapter = ctx.adapter_name();
+    fn measure<T: GpuTask>(
+        ctx: crate::gpu::GpuContext,
+        pop: &mut Population<T>,
+        seconds: f64,
+        dt: f64,
+    ) -> crate::Result<(f64, f64, crate::gpu::GpuContext)> {
+        let mut backend = GpuBackend::new(ctx, pop)?;
+        let per_call = 10u32;
+        backend.run(pop, per_call); // warm-up: compiles the pipeline
+        pop.take_events();
+        let t0 = Instant::now();
+        let mut calls = 0u64;
+        while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+            backend.run(pop, per_call);
+            pop.take_events();
+            calls += 1;
+        }
+        let wall = t0.elapsed().as_secs_f64();
+        let rate = calls as f64 * per_call as f64 * dt * pop.len() as f64 / wall;
+        Ok((rate, wall, backend.into_context()))
+    }
+    let robot = RobotParams::default();
+    let (rate, wall, ctx) = match mode {
+        "plain" => {
+            let task = plain::Plain::new(plain::PlainParams::default(), robot, dt)?;
+            measure(ctx, &mut Population::new(task, &specs)?, seconds, dt)?
+        }
+        _ => {
+            let task = hierarchical::Hierarchical::new(
+                hierarchical::HierarchicalParams::default(),
+                plain::PlainParams::default(),
+                robot,
+                dt,
+            )?;
+            measure(ctx, &mut Population::new(task, &specs)?, seconds, dt)?
+        }
+    };
+    Ok((
+        BenchResult {
+            mode: mode.into(),
+            backend: "gpu".into(),
+            adapter,
+            learners,
+            threads: 0,
+            sim_seconds_per_second: rate,
+            wall_seconds: wall,
+        },
+        ctx,
+    ))
+}

@@ -163,6 +163,8 @@ fn bench_json_lines_follow_the_contract() {
     let out = standup(&[
         "bench",
         "--json",
+        "--backend",
+        "cpu",
         "--mode",
         "physics",
         "--learners",

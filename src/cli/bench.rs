@@ -101,14 +101,25 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
                     print_result(&r, a.json);
                 }
             }
-            if mode != "physics" {
-                // The GPU learner is not built yet: only the physics pipeline exists.
-                continue;
-            }
             if let Some(ctx) = gpu.take() {
-                let (r, ctx) = bench::physics_gpu(ctx, n, a.seconds)?;
-                print_result(&r, a.json);
-                gpu = Some(ctx);
+                if mode == "physics" {
+                    let (r, ctx) = bench::physics_gpu(ctx, n, a.seconds)?;
+                    print_result(&r, a.json);
+                    gpu = Some(ctx);
+                    continue;
+                }
+                // A population too large for the adapter's buffers is reported and skipped
+                // (the context is opened again for the next size).
+                match bench::learning_gpu(ctx, mode, n, a.seconds) {
+                    Ok((r, ctx)) => {
+                        print_result(&r, a.json);
+                        gpu = Some(ctx);
+                    }
+                    Err(e) => {
+                        eprintln!("standup: {mode} on the GPU with {n} learners: {e}");
+                        gpu = Some(crate::gpu::GpuContext::new()?);
+                    }
+                }
             }
         }
     }
