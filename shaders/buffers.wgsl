@@ -49,7 +49,7 @@ struct LearnerParams {
     trials: u32,
     stop_at_success: u32,
     chunk: u32,
-    _pad: u32,
+    v_init: f32,
     mu: array<f32, 8>,
 }
 
@@ -63,6 +63,10 @@ struct TaskConsts {
     // Action map: command_j = action_mid[j] + action_half[j] s(·).
     action_mid: vec4<f32>,
     action_half: vec4<f32>,
+    // Robot tasks: set-point map θd = mid + s·(s > 0 ? up : down), (hip, knee, unused, unused).
+    set_point_mid: vec4<f32>,
+    set_point_up: vec4<f32>,
+    set_point_down: vec4<f32>,
     kind: u32,
     n_pairs: u32,
     dim: u32,

@@ -1,9 +1,9 @@
 // Experiment 2, "hierarchical". Mirrors src/task/hierarchical.rs.
-// Plant state words at `b`: a HierState = PlainState (24 words) + sub-goals (3 × 3) + final_steps.
+// Plant state words at `b`: a HierState = PlainState (26 words) + sub-goals (3 × 3) + final_steps.
 
 const N_SUBTASKS: u32 = 3u;
-const HIER_SUBGOALS: u32 = 24u;
-const HIER_FINAL_STEPS: u32 = 33u;
+const HIER_SUBGOALS: u32 = 26u;
+const HIER_FINAL_STEPS: u32 = 35u;
 
 fn subgoal_reward(posture: vec3<f32>, subgoal: vec3<f32>, sigma_s: f32) -> f32 {
     var d2 = 0.0;

@@ -103,12 +103,15 @@ fn store_obs(l: Learner, x: array<f32, MAX_DIM>) {
     }
 }
 
-// Ensure the networks of pair p have a unit: one at the first input they see, weight 0.
+// Ensure the networks of pair p have a unit: one at the first input they see, with weight
+// v_init (critic) and 0 (actor).
 fn seed_units(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair: u32,
               x: array<f32, MAX_DIM>) {
     var zero: array<f32, MAX_ACT>;
+    var v_init: array<f32, MAX_ACT>;
+    v_init[0] = p.v_init;
     if (*ctr).units[2u * pair] == 0u {
-        if gsbf_add_unit(critic_shape(), critic_offset(l, pair), 0u, x, p.mu, zero) {
+        if gsbf_add_unit(critic_shape(), critic_offset(l, pair), 0u, x, p.mu, v_init) {
             (*ctr).units[2u * pair] += 1u;
         }
     }

@@ -1,9 +1,23 @@
 // Experiment 1, "plain". Mirrors src/task/plain.rs.
-// Plant state words at `b`: a PlainState = RobotState (22 words) + steps + high_steps.
+// Plant state words at `b`: a PlainState = RobotState (22 words) + steps + high_steps +
+// peak_head + peak_hip.
 
 const ROBOT_WORDS: u32 = 22u;
 const PLAIN_STEPS: u32 = 22u;
 const PLAIN_HIGH_STEPS: u32 = 23u;
+const PLAIN_PEAK_HEAD: u32 = 24u;
+const PLAIN_PEAK_HIP: u32 = 25u;
+
+// Servo set-points (θd1, θd2) of squashed actor outputs s ∈ (−1, 1) (Plain::set_points).
+fn set_points(s: vec2<f32>) -> vec2<f32> {
+    let mid = tc.set_point_mid;
+    let up = tc.set_point_up;
+    let down = tc.set_point_down;
+    return vec2<f32>(
+        mid[0] + s[0] * select(down[0], up[0], s[0] > 0.0),
+        mid[1] + s[1] * select(down[1], up[1], s[1] > 0.0),
+    );
+}
 
 fn load_robot(b: u32) -> RobotState {
     var st: RobotState;
@@ -43,6 +57,8 @@ fn plain_reset(b: u32) {
     }
     state[b + PLAIN_STEPS] = 0u;
     state[b + PLAIN_HIGH_STEPS] = 0u;
+    state[b + PLAIN_PEAK_HEAD] = 0u;
+    state[b + PLAIN_PEAK_HIP] = 0u;
 }
 
 fn plain_observe(b: u32) -> array<f32, MAX_DIM> {
@@ -58,12 +74,15 @@ fn plain_observe(b: u32) -> array<f32, MAX_DIM> {
 }
 
 fn plain_advance(b: u32, action: array<f32, MAX_ACT>, dt: f32) -> Transition {
+    let set_point = set_points(vec2<f32>(action[0], action[1]));
     var st = load_robot(b);
-    advance(tc.plant, &st, vec2<f32>(action[0], action[1]), tc.substeps);
+    advance(tc.plant, &st, set_point, tc.substeps);
     store_robot(b, st);
     let steps = state[b + PLAIN_STEPS] + 1u;
     state[b + PLAIN_STEPS] = steps;
     let o = observe(tc.plant, st);
+    set_state_f32(b + PLAIN_PEAK_HEAD, max(state_f32(b + PLAIN_PEAK_HEAD), o.head_height));
+    set_state_f32(b + PLAIN_PEAK_HIP, max(state_f32(b + PLAIN_PEAK_HIP), o.hip_height));
     var high_steps = state[b + PLAIN_HIGH_STEPS];
     if o.head_height >= tc.stand_height {
         high_steps += 1u;

@@ -62,6 +62,10 @@ pub struct TaskConsts {
     pub subgoals: [[f32; 4]; 3],
     pub action_mid: [f32; 4],
     pub action_half: [f32; 4],
+    /// Robot tasks: set-point map (hip, knee, unused, unused).
+    pub set_point_mid: [f32; 4],
+    pub set_point_up: [f32; 4],
+    pub set_point_down: [f32; 4],
     pub kind: u32,
     pub n_pairs: u32,
     pub dim: u32,
@@ -121,7 +125,7 @@ pub struct GpuParams {
     pub trials: u32,
     pub stop_at_success: u32,
     pub chunk: u32,
-    pub _pad: u32,
+    pub v_init: f32,
     pub mu: [f32; MAX_DIM],
 }
 
@@ -148,7 +152,7 @@ impl GpuParams {
             trials: p.schedule.trials,
             stop_at_success: p.schedule.stop_at_success as u32,
             chunk: p.schedule.chunk,
-            _pad: 0,
+            v_init: p.v_init,
             mu: p.mu,
         }
     }
@@ -185,6 +189,10 @@ impl GpuTask for Plain {
         let words: &[u32] = bytemuck::cast_slice(std::slice::from_ref(&self.start));
         c.start[..words.len()].copy_from_slice(words);
         c.substeps = self.substeps();
+        let p = &self.params;
+        c.set_point_mid[..2].copy_from_slice(&[p.hip_mid, p.knee_mid]);
+        c.set_point_up[..2].copy_from_slice(&[p.hip_up, p.knee_up]);
+        c.set_point_down[..2].copy_from_slice(&[p.hip_down, p.knee_down]);
         c.trial_seconds = self.params.trial_seconds;
         c.stand_seconds = self.params.stand_seconds;
         // The same f32 operations as `Plain::new`.
@@ -639,7 +647,7 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
     }
 }
 
-// The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 496 bytes.
-const _: () = assert!(std::mem::size_of::<TaskConsts>() == 496);
+// The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 544 bytes.
+const _: () = assert!(std::mem::size_of::<TaskConsts>() == 544);
 const _: () = assert!(std::mem::size_of::<GpuParams>() == 112);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);
