@@ -154,6 +154,11 @@ impl Plain {
         bytemuck::from_bytes_mut(bytemuck::cast_slice_mut(&mut s[..PLAIN_STATE_LEN]))
     }
 
+    /// Physics sub-steps per control step.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
     /// Servo set-points (θd1, θd2) of squashed actor outputs s ∈ (−1, 1).
     pub fn set_points(&self, s: [f32; 2]) -> [f32; 2] {
         let p = &self.params;

@@ -1,0 +1,390 @@
+//! The WGSL learner against the CPU learner, on whatever adapter wgpu finds (lavapipe in CI).
+//! These tests fail, not skip, when no adapter exists.
+
+use standup::gpu::{self, GpuContext};
+use standup::learner::{self, Hyper, Schedule, TrialEnd};
+use standup::population::{
+    cpu::CpuBackend, gpu::GpuBackend, gpu::GpuTask, Backend, Event, LearnerSpec, Population,
+};
+use standup::report::wilson;
+use standup::robot::RobotParams;
+use standup::task::hierarchical::{Hierarchical, HierarchicalParams};
+use standup::task::pendulum::Pendulum;
+use standup::task::plain::{Plain, PlainParams};
+use standup::task::Task;
+
+fn ctx() -> GpuContext {
+    GpuContext::new().expect("a GPU adapter (lavapipe in CI)")
+}
+
+fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
+    (0..n)
+        .map(|seed| LearnerSpec {
+            seed: 1000 + seed,
+            hyper: hyper.clone(),
+            schedule: Schedule {
+                trials,
+                stop_at_success: true,
+                chunk,
+            },
+        })
+        .collect()
+}
+
+fn plain() -> Plain {
+    Plain::new(PlainParams::default(), RobotParams::default(), 0.01).unwrap()
+}
+
+fn hierarchical() -> Hierarchical {
+    Hierarchical::new(
+        HierarchicalParams::default(),
+        PlainParams::default(),
+        RobotParams::default(),
+        0.01,
+    )
+    .unwrap()
+}
+
+/// Normwise relative difference ‖a − b‖∞ / ‖a‖∞.
+fn norm_rel(a: &[f32], b: &[f32]) -> f32 {
+    let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    max_abs(a, b) / scale.max(f32::MIN_POSITIVE)
+}
+
+/// Largest |a − b|.
+fn max_abs(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// Largest |a − b| / max(|a|, |b|, floor) over two slices.
+fn max_rel(a: &[f32], b: &[f32], floor: f32) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / x.abs().max(y.abs()).max(floor))
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn learner_shaders_validate_offline() {
+    let names: Vec<&str> = gpu::shader_sources().iter().map(|s| s.0).collect();
+    for f in [
+        "gsbf.wgsl",
+        "learner.wgsl",
+        "task.wgsl",
+        "step.wgsl",
+        "probe.wgsl",
+    ] {
+        assert!(names.contains(&f), "{f} missing from shader_sources()");
+    }
+    for (name, src) in gpu::shader_sources() {
+        if let Err(e) = gpu::validate_wgsl(&src) {
+            panic!("{name} does not validate:\n{e}");
+        }
+    }
+}
+
+/// Two identical populations, grown on the CPU for `warm` steps (networks with many units).
+fn grown<T: Task + Clone>(task: &T, n: u32, warm: u32) -> (Population<T>, Population<T>) {
+    let hyper = Hyper::default();
+    let s = specs(n, &hyper, 1000, 1);
+    let mut a = Population::new(task.clone(), &s).unwrap();
+    let mut b = Population::new(task.clone(), &s).unwrap();
+    let mut cpu = CpuBackend::new(2).unwrap();
+    cpu.run(&mut a, warm);
+    cpu.run(&mut b, warm);
+    assert_eq!(a.counters, b.counters);
+    (a, b)
+}
+
+/// Network evaluation at each learner's current input: V, A, max a and every basis value.
+fn evaluation_agrees<T: GpuTask + Clone>(task: &T, warm: u32) -> (f32, f32) {
+    let (cpu_pop, mut gpu_pop) = grown(task, 64, warm);
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    let out = g.evaluate_networks(&mut gpu_pop);
+    g.sync_to_host(&mut gpu_pop);
+    let lay = cpu_pop.layout;
+    let kc = lay.critic.capacity;
+    let (mut worst_out, mut worst_basis) = (0.0f32, 0.0f32);
+    let mut units = 0;
+    for (i, o) in out.iter().enumerate() {
+        let ctr = cpu_pop.counters[i];
+        let pair = ctr.subtask as usize;
+        let x: Vec<f32> = {
+            let st = &cpu_pop.state[i * lay.state_len()..(i + 1) * lay.state_len()];
+            st[lay.plant_len..lay.plant_len + lay.dim].to_vec()
+        };
+        let nets = cpu_pop.nets_of(i);
+        let critic = learner::network(&lay, nets, &ctr, pair, false);
+        let actor = learner::network(&lay, nets, &ctr, pair, true);
+        let mut bc = vec![0.0; kc];
+        let mut ba = vec![0.0; lay.actor.capacity];
+        let mut v = [0.0];
+        let mut a = vec![0.0; lay.n_act];
+        let mc = critic.evaluate(&x, &mut bc, &mut v);
+        let ma = actor.evaluate(&x, &mut ba, &mut a);
+        units += critic.count + actor.count;
+        let mut cpu_out = vec![v[0]];
+        cpu_out.extend(&a);
+        cpu_out.extend([mc, ma]);
+        let mut gpu_out = vec![o[0]];
+        gpu_out.extend(&o[1..1 + lay.n_act]);
+        gpu_out.extend([o[5], o[6]]);
+        worst_out = worst_out.max(max_rel(&cpu_out, &gpu_out, 1e-3));
+        let sc = &gpu_pop.scratch[i * lay.scratch_len()..];
+        worst_basis = worst_basis.max(max_rel(&bc[..critic.count], &sc[..critic.count], 1e-3));
+        let sa = &sc[2 * kc..2 * kc + actor.count];
+        worst_basis = worst_basis.max(max_rel(&ba[..actor.count], sa, 1e-3));
+    }
+    assert!(units > 64 * 4, "the networks grew: {units} units");
+    (worst_out, worst_basis)
+}
+
+#[test]
+fn network_evaluation_agrees_with_the_cpu() {
+    let (p_out, p_basis) = evaluation_agrees(&Pendulum::default(), 3000);
+    let (r_out, r_basis) = evaluation_agrees(&plain(), 300);
+    println!(
+        "pendulum: outputs {p_out:.2e}, basis {p_basis:.2e}; plain: {r_out:.2e}, {r_basis:.2e}"
+    );
+    for (what, e) in [
+        ("pendulum outputs", p_out),
+        ("pendulum basis", p_basis),
+        ("plain outputs", r_out),
+        ("plain basis", r_basis),
+    ] {
+        assert!(e < 1e-5, "{what}: relative error {e:e}");
+    }
+}
+
+/// One step (learning on) from grown networks: weights, traces, plant and counters. Returns
+/// the largest normwise relative difference of a learner's networks and traces, and the
+/// largest absolute difference of a plant coordinate.
+fn one_update_agrees<T: GpuTask + Clone>(task: &T, warm: u32) -> (f32, f32) {
+    let (mut cpu_pop, mut gpu_pop) = grown(task, 64, warm);
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    CpuBackend::new(1).unwrap().run(&mut cpu_pop, 1);
+    g.run(&mut gpu_pop, 1);
+    let counters = gpu_pop.counters.clone();
+    g.sync_to_host(&mut gpu_pop);
+    assert_eq!(counters, gpu_pop.counters);
+    assert_eq!(cpu_pop.counters, gpu_pop.counters);
+    assert_eq!(cpu_pop.take_events(), gpu_pop.take_events());
+    let lay = cpu_pop.layout;
+    let nl = lay.nets_len();
+    let nets = (0..cpu_pop.len())
+        .map(|i| {
+            norm_rel(
+                &cpu_pop.nets[i * nl..(i + 1) * nl],
+                &gpu_pop.nets[i * nl..(i + 1) * nl],
+            )
+        })
+        .fold(0.0, f32::max);
+    let mut state = 0.0f32;
+    for i in 0..cpu_pop.len() {
+        let r = i * lay.state_len()..i * lay.state_len() + lay.plant_len;
+        let (a, b) = (&cpu_pop.state[r.clone()], &gpu_pop.state[r]);
+        if lay.plant_len == 6 {
+            state = state.max(max_abs(a, b));
+        } else {
+            // The robot's q, q̇ (words 0..10); the other words hold integers and anchors.
+            state = state.max(max_abs(&a[..10], &b[..10]));
+            assert_eq!(a[15..19], b[15..19], "contact masks of learner {i}");
+            assert_eq!(a[22..24], b[22..24], "step counts of learner {i}");
+        }
+    }
+    (nets, state)
+}
+
+#[test]
+fn one_learning_step_agrees_with_the_cpu() {
+    let (pn, ps) = one_update_agrees(&Pendulum::default(), 3000);
+    let (rn, rs) = one_update_agrees(&plain(), 300);
+    let (hn, hs) = one_update_agrees(&hierarchical(), 300);
+    println!(
+        "relative nets, absolute plant: pendulum {pn:.2e}, {ps:.2e}; plain {rn:.2e}, {rs:.2e}; \
+         hierarchical {hn:.2e}, {hs:.2e}"
+    );
+    for (what, e) in [
+        ("pendulum nets", pn),
+        ("plain nets", rn),
+        ("hierarchical nets", hn),
+    ] {
+        assert!(e < 1e-5, "{what}: relative error {e:e}");
+    }
+    for (what, e) in [
+        ("pendulum plant", ps),
+        ("plain plant", rs),
+        ("hierarchical plant", hs),
+    ] {
+        assert!(e < 1e-5, "{what}: absolute error {e:e}");
+    }
+}
+
+/// Learning off (no exploration, no weight change, no allocation): the commands are the
+/// action map's mid-points, and the trajectories of both backends must stay close.
+fn learning_off_agrees<T: GpuTask + Clone>(task: &T, steps: u32) -> f32 {
+    let hyper = Hyper {
+        sigma0: 0.0,
+        eta_v: 0.0,
+        eta_a: 0.0,
+        e_max: 1e30,
+        ..Hyper::default()
+    };
+    let s = specs(64, &hyper, 1000, 1);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    CpuBackend::new(2).unwrap().run(&mut cpu_pop, steps);
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    g.run(&mut gpu_pop, steps);
+    g.sync_to_host(&mut gpu_pop);
+    assert_eq!(cpu_pop.counters, gpu_pop.counters);
+    assert_eq!(cpu_pop.take_events(), gpu_pop.take_events());
+    let lay = cpu_pop.layout;
+    let coords = if lay.plant_len == 6 { 2 } else { 10 };
+    (0..cpu_pop.len())
+        .map(|i| {
+            let o = i * lay.state_len();
+            max_abs(&cpu_pop.state[o..o + coords], &gpu_pop.state[o..o + coords])
+        })
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn learning_off_trajectories_agree() {
+    // Released from 2 rad, the pendulum swings freely for 5 s.
+    let pendulum = Pendulum {
+        theta0: 2.0,
+        ..Pendulum::default()
+    };
+    let p = learning_off_agrees(&pendulum, 500);
+    // The robot rises from the seated start towards the mid set-points for 3 s.
+    let r = learning_off_agrees(&plain(), 300);
+    let h = learning_off_agrees(&hierarchical(), 300);
+    println!(
+        "learning off, largest |Δq|, |Δq̇|: pendulum {p:.2e}, plain {r:.2e}, hierarchical {h:.2e}"
+    );
+    assert!(p < 1e-4, "pendulum: {p:e}");
+    assert!(r < 1e-3, "plain: {r:e}");
+    assert!(h < 1e-3, "hierarchical: {h:e}");
+}
+
+/// Per-trial outcomes of a finished population: (trials, failed, succeeded).
+fn outcomes<T: Task>(pop: &mut Population<T>) -> (usize, usize, usize) {
+    let ev = pop.take_events();
+    let mut t = (0, 0, 0);
+    for (_, e) in ev {
+        if let Event::TrialEnded { how, success, .. } = e {
+            t.0 += 1;
+            t.1 += (how == TrialEnd::Failed) as usize;
+            t.2 += success as usize;
+        }
+    }
+    t
+}
+
+fn run_to_end<T: Task, B: Backend<T>>(b: &mut B, pop: &mut Population<T>, per_call: u32) {
+    let mut calls = 0;
+    while !pop.all_finished() {
+        b.run(pop, per_call);
+        calls += 1;
+        assert!(calls < 100_000, "the population finishes");
+    }
+}
+
+fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {
+    a.0 <= b.1 && b.0 <= a.1
+}
+
+/// Learning on, fixed seeds, small budgets: the two backends' trajectories part (f32
+/// rounding, then chaos), so their outcome rates are compared with Wilson 95 % intervals.
+fn rates_agree<T: GpuTask + Clone>(task: &T, n: u32, trials: u32) -> String {
+    let s = specs(n, &Hyper::default(), trials, 1);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    run_to_end(&mut CpuBackend::new(2).unwrap(), &mut cpu_pop, 1000);
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    run_to_end(&mut g, &mut gpu_pop, 1000);
+    let (c, g) = (outcomes(&mut cpu_pop), outcomes(&mut gpu_pop));
+    let units = |p: &Population<T>| {
+        p.counters.iter().map(|c| c.units[0] as f64).sum::<f64>() / p.len() as f64
+    };
+    let line = format!(
+        "{}: trials cpu {} gpu {}; failed {} / {}; succeeded {} / {}; mean critic units {:.1} / {:.1}",
+        task.name(),
+        c.0,
+        g.0,
+        c.1,
+        g.1,
+        c.2,
+        g.2,
+        units(&cpu_pop),
+        units(&gpu_pop)
+    );
+    assert!(c.0 > 0 && g.0 > 0, "{line}");
+    for (what, k_c, k_g) in [("failed", c.1, g.1), ("succeeded", c.2, g.2)] {
+        let (wc, wg) = (wilson(k_c, c.0), wilson(k_g, g.0));
+        assert!(
+            overlap(wc, wg),
+            "{what}: cpu {wc:?}, gpu {wg:?} do not overlap; {line}"
+        );
+    }
+    // Trials per learner: every learner spends its budget or stops at a success, on both.
+    let (wc, wg) = (
+        wilson(c.0 - c.2, (n * trials) as usize),
+        wilson(g.0 - g.2, (n * trials) as usize),
+    );
+    assert!(overlap(wc, wg), "trial counts: {line}");
+    line
+}
+
+#[test]
+fn learning_outcomes_agree_with_the_cpu_within_their_confidence_intervals() {
+    let pendulum = Pendulum {
+        trial_seconds: 10.0,
+        ..Pendulum::default()
+    };
+    let p = rates_agree(&pendulum, 128, 10);
+    let r = rates_agree(&plain(), 128, 3);
+    println!("{p}\n{r}");
+}
+
+#[test]
+fn the_same_seeds_give_identical_runs_on_one_device() {
+    let s = specs(64, &Hyper::default(), 1000, 1);
+    let run = || {
+        let mut pop = Population::new(plain(), &s).unwrap();
+        let mut g = GpuBackend::new(ctx(), &pop).unwrap();
+        // Uneven calls: results do not depend on where the calls split the run.
+        for steps in [1, 37, 162] {
+            g.run(&mut pop, steps);
+        }
+        g.sync_to_host(&mut pop);
+        let ev = pop.take_events();
+        (pop.counters, pop.nets, ev)
+    };
+    let (c1, n1, e1) = run();
+    let (c2, n2, e2) = run();
+    assert!(c1.iter().all(|c| c.total_steps == 200 || c.status != 0));
+    assert_eq!(c1, c2);
+    assert_eq!(e1, e2);
+    assert!(n1.iter().zip(&n2).all(|(a, b)| a.to_bits() == b.to_bits()));
+    let units: u32 = c1.iter().map(|c| c.units[0] + c.units[1]).sum();
+    assert!(units > 2 * 64, "networks grew: {units} units");
+}
+
+#[test]
+fn shape_learning_is_refused_and_names_the_learner() {
+    let mut s = specs(4, &Hyper::default(), 10, 1);
+    s[2].hyper.eta_c = 0.1;
+    let pop = Population::new(Pendulum::default(), &s).unwrap();
+    let err = GpuBackend::new(ctx(), &pop)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("learner 2") && err.contains("eta_c"), "{err}");
+}
