@@ -1,9 +1,11 @@
 //! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
 //! `DIR/table.md` (CLI.md).
 
+use crate::gpu::GpuContext;
 use crate::learner::status;
 use crate::population::cpu::CpuBackend;
 use crate::population::experiment::{Experiment, TASKS};
+use crate::population::gpu::{GpuBackend, GpuTask};
 use crate::population::{Backend, LearnerSpec, Population};
 use crate::results::{self, Appender, RunRecord};
 use crate::task::hierarchical::Hierarchical;
@@ -84,6 +86,79 @@ pub struct RunOptions {
     pub log_trials: bool,
     /// Run ids to skip.
     pub skip: std::collections::HashSet<String>,
+    /// Which backend advances the population.
+    pub backend: BackendChoice,
+}
+
+/// `--backend`: which backend advances a population.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// The multi-threaded CPU backend.
+    #[default]
+    Cpu,
+    /// The GPU backend; an error when no adapter exists.
+    Gpu,
+    /// The GPU backend on a hardware adapter, else the CPU backend with a one-line notice. A
+    /// software adapter (Mesa's lavapipe, device type Cpu) counts as none: the CPU backend is
+    /// faster than the same WGSL on it.
+    Auto,
+}
+
+impl BackendChoice {
+    /// Parse `auto | cpu | gpu`.
+    pub fn parse(s: &str) -> crate::Result<BackendChoice> {
+        match s {
+            "auto" => Ok(BackendChoice::Auto),
+            "cpu" => Ok(BackendChoice::Cpu),
+            "gpu" => Ok(BackendChoice::Gpu),
+            b => Err(crate::Error::bad(format!(
+                "--backend {b}: one of auto, cpu, gpu"
+            ))),
+        }
+    }
+}
+
+/// The backend for a population, by `choice`; says which once on stderr unless `quiet`.
+pub fn open_backend<T: GpuTask + 'static>(
+    choice: BackendChoice,
+    threads: usize,
+    pop: &Population<T>,
+    quiet: bool,
+) -> crate::Result<Box<dyn Backend<T>>> {
+    let gpu = match choice {
+        BackendChoice::Cpu => None,
+        BackendChoice::Gpu => Some(GpuContext::new()?),
+        BackendChoice::Auto => match GpuContext::new() {
+            Ok(ctx) if ctx.info.device_type != wgpu::DeviceType::Cpu => Some(ctx),
+            Ok(ctx) => {
+                if !quiet {
+                    eprintln!(
+                        "standup: {} is a software adapter; using the CPU backend",
+                        ctx.adapter_name()
+                    );
+                }
+                None
+            }
+            Err(e) => {
+                if !quiet {
+                    eprintln!("standup: {e}; using the CPU backend");
+                }
+                None
+            }
+        },
+    };
+    let backend: Box<dyn Backend<T>> = match gpu {
+        Some(ctx) => Box::new(GpuBackend::new(ctx, pop)?),
+        None => Box::new(CpuBackend::new(threads)?),
+    };
+    if !quiet {
+        eprintln!(
+            "standup: backend {} on {}",
+            backend.name(),
+            backend.adapter()
+        );
+    }
+    Ok(backend)
 }
 
 /// The `params` object of an experiment's records: everything that determines a run.
@@ -116,7 +191,7 @@ fn section<T: serde::Serialize>(v: &T) -> crate::Result<serde_json::Value> {
 
 /// Train one learner per seed on `task` with the experiment's settings; returns the records
 /// in the order the learners finished (ties in seed order), and writes them when asked.
-pub fn train<T: Task>(
+pub fn train<T: GpuTask + 'static>(
     task: T,
     e: &Experiment,
     seeds: &[u32],
@@ -139,8 +214,9 @@ pub fn train<T: Task>(
         })
         .collect();
     let mut pop = Population::new(task, &specs)?;
-    let mut backend = CpuBackend::new(opts.threads)?;
-    let adapter = <CpuBackend as Backend<T>>::adapter(&backend);
+    let mut backend = open_backend(opts.backend, opts.threads, &pop, !opts.progress)?;
+    let adapter = backend.adapter();
+    let backend_name = backend.name();
     let mut appender = match &opts.out {
         Some(dir) => Some(Appender::open(&dir.join("runs.jsonl"))?),
         None => None,
@@ -216,7 +292,7 @@ pub fn train<T: Task>(
                 diverged_at_step: div,
                 sim_seconds: c.total_steps as f64 * e.learner.dt as f64,
                 wall_seconds: start.elapsed().as_secs_f64(),
-                backend: "cpu".into(),
+                backend: backend_name.into(),
                 adapter: adapter.clone(),
                 version: env!("CARGO_PKG_VERSION").into(),
             };
@@ -246,7 +322,7 @@ trait AnyTask {
     ) -> crate::Result<Vec<RunRecord>>;
 }
 
-impl<T: Task + 'static> AnyTask for T {
+impl<T: GpuTask + 'static> AnyTask for T {
     fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value> {
         params_json(e, self)
     }
@@ -269,19 +345,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
             TASKS.join(", ")
         )));
     }
-    match a.backend.as_str() {
-        "auto" | "cpu" => {}
-        "gpu" => {
-            return Err(crate::Error::bad(
-                "--backend gpu: the GPU backend is not built yet; use --backend cpu (or auto)",
-            ))
-        }
-        b => {
-            return Err(crate::Error::bad(format!(
-                "--backend {b}: one of auto, cpu, gpu"
-            )))
-        }
-    }
+    let backend = BackendChoice::parse(&a.backend)?;
     if a.task == "grid" {
         return Err(crate::Error::bad(
             "--task grid: not implemented yet (available: pendulum, plain, hierarchical)",
@@ -335,6 +399,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
         progress: !a.quiet,
         log_trials: a.log_trials,
         skip,
+        backend,
     };
     let recs = task.train(&e, &seeds, &opts)?;
     if !a.quiet {

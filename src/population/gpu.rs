@@ -295,6 +295,12 @@ impl GpuBackend {
                 pop.params[i].eta_c, pop.params[i].eta_m
             )));
         }
+        if let Some(i) = pop.params.iter().position(|p| p.grid) {
+            return Err(crate::Error::bad(format!(
+                "learner {i}: learner.basis = \"grid\": fixed-grid networks run on the CPU \
+                 backend only for now; use --backend cpu or learner.basis = \"adaptive\""
+            )));
+        }
         let lay = pop.layout;
         let what = |buf: &str| format!("{buf} of a population of {n} learners");
         let f = 4u64;

@@ -1,0 +1,73 @@
+//! `standup train --backend gpu` end to end (lavapipe in CI): records name the GPU and its
+//! adapter, and agree with the CPU backend's records of the same runs.
+
+use standup::results::read_records;
+use std::process::Command;
+
+fn train(dir: &std::path::Path, backend: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "train",
+        "--task",
+        "plain",
+        "--out",
+        dir.to_str().unwrap(),
+        "--learners",
+        "6",
+        "--trials",
+        "4",
+        "--quiet",
+        "--backend",
+        backend,
+    ];
+    args.extend_from_slice(extra);
+    Command::new(env!("CARGO_BIN_EXE_standup"))
+        .args(&args)
+        .output()
+        .expect("run standup")
+}
+
+#[test]
+fn gpu_backend_trains_and_agrees_with_the_cpu() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (g, c) = (tmp.path().join("gpu"), tmp.path().join("cpu"));
+    let o = train(&g, "gpu", &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(train(&c, "cpu", &[]).status.success());
+    let mut gr = read_records(&g.join("runs.jsonl")).unwrap();
+    let mut cr = read_records(&c.join("runs.jsonl")).unwrap();
+    gr.sort_by_key(|r| r.seed);
+    cr.sort_by_key(|r| r.seed);
+    assert_eq!(gr.len(), 6);
+    for (a, b) in gr.iter().zip(&cr) {
+        assert_eq!(a.backend, "gpu");
+        assert_eq!(b.backend, "cpu");
+        assert!(!a.adapter.is_empty());
+        assert_eq!(
+            a.run_id, b.run_id,
+            "the backend is not part of the run's identity"
+        );
+        assert_eq!(a.trials, b.trials);
+        assert_eq!(a.outcome, b.outcome);
+        // Trial lengths depend on f32 rounding through contact; over 4 trials they agree to
+        // well within a control step per trial.
+        assert!(
+            (a.sim_seconds - b.sim_seconds).abs() <= 0.05 * b.sim_seconds + 0.05,
+            "seed {}: {} vs {} simulated seconds",
+            a.seed,
+            a.sim_seconds,
+            b.sim_seconds
+        );
+    }
+}
+
+#[test]
+fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = train(
+        &tmp.path().join("x"),
+        "gpu",
+        &["--set", "learner.eta_c=0.1"],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("eta_c"));
+}
