@@ -1,7 +1,8 @@
 //! Throughput measurement behind `standup bench` (CLI.md "Speed"): simulated robot-seconds
 //! advanced per wall second, summed over all learners.
 
-use crate::robot::{self, batch, Plant, RobotParams, RobotState, Switches};
+use crate::robot::lanes::{self, LANES};
+use crate::robot::{self, Plant, RobotParams, RobotState, Switches};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -26,25 +27,25 @@ pub fn thread_pool(threads: usize) -> crate::Result<rayon::ThreadPool> {
         .map_err(|e| crate::Error::Other(anyhow::anyhow!("cannot start {threads} threads: {e}")))
 }
 
-/// Advance every robot `substeps` physics sub-steps with its own plant and set-points, on the
-/// threads of `pool`. Learners are split into contiguous chunks, a few per thread; each chunk
-/// advances its robots one after the other, so a robot's state stays in cache.
+/// Advance every robot `substeps` physics sub-steps with the shared plant and its own
+/// set-points, on the threads of `pool`, eight robots at a time ([`lanes`]). Robots are split
+/// into contiguous chunks (whole groups of eight), a few per thread.
 pub fn advance_all(
     pool: &rayon::ThreadPool,
-    plants: &[Plant],
+    plant: &Plant,
     states: &mut [RobotState],
     targets: &[[f32; 2]],
     substeps: u32,
 ) {
-    let chunk = states.len().div_ceil(4 * pool.current_num_threads()).max(1);
+    let groups = states.len().div_ceil(LANES);
+    let chunk = LANES * groups.div_ceil(4 * pool.current_num_threads()).max(1);
     pool.install(|| {
         states
             .par_chunks_mut(chunk)
-            .zip(plants.par_chunks(chunk))
             .zip(targets.par_chunks(chunk))
-            .for_each(|((st, pl), tg)| {
-                for ((s, p), t) in st.iter_mut().zip(pl).zip(tg) {
-                    batch::advance(p, s, *t, substeps);
+            .for_each(|(st, tg)| {
+                for (s, t) in st.chunks_mut(LANES).zip(tg.chunks(LANES)) {
+                    lanes::advance(plant, s, t, substeps);
                 }
             })
     });
@@ -55,17 +56,16 @@ pub fn physics_cpu(learners: usize, threads: usize, seconds: f64) -> crate::Resu
     let p = RobotParams::default();
     let plant = Plant::new(&p, Switches::default());
     let start = robot::initial_state(&p, &plant);
-    let plants = vec![plant; learners];
     let mut states = vec![start; learners];
     let targets = vec![robot::initial_target(&p); learners];
     let pool = thread_pool(threads)?;
     // One call advances every robot 0.1 s, so per-call overhead is negligible at any size.
     let per_call = robot::substeps_per_control(0.1, p.dt_sim);
-    advance_all(&pool, &plants, &mut states, &targets, per_call); // warm-up
+    advance_all(&pool, &plant, &mut states, &targets, per_call); // warm-up
     let t0 = Instant::now();
     let mut calls = 0u64;
     while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
-        advance_all(&pool, &plants, &mut states, &targets, per_call);
+        advance_all(&pool, &plant, &mut states, &targets, per_call);
         calls += 1;
     }
     let wall = t0.elapsed().as_secs_f64();

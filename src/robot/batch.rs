@@ -17,8 +17,10 @@
 //!   2.4e-4), semi-implicit Euler 1 ms 1.8e-3 rad (0.25 ms, the same cost as RK4 at 1 ms:
 //!   4.6e-4). Contact switching limits both methods to low order, so with contacts the two
 //!   are close at equal cost; in the smooth phases RK4 is far better;
-//! * cost (criterion, 1024 robots, one thread, busy 2-core machine, medians): RK4 1.29 µs and
-//!   semi-implicit Euler 0.48 µs per robot-sub-step, a ratio of 2.7.
+//! * cost (criterion `batched_substep`, 1024 robots, one thread, medians): RK4 270 ns and
+//!   semi-implicit Euler 129 ns per robot-sub-step on an idle machine (ratio 2.1); 1.29 µs
+//!   and 0.48 µs when the other core was busy (ratio 2.7). The eight-lane form
+//!   ([`super::lanes`]) runs RK4 at 118 ns per robot-sub-step in the same run.
 //!
 //! The learners' reward depends on fast transients through contact and on long smooth
 //! swings; RK4 keeps energy and is accurate to 1e-3 rad through both. A population that
