@@ -137,6 +137,25 @@ pub fn physics_gpu(
     ))
 }
 
+/// The learners of the learning modes: seeds 0..n, default hyperparameters, an unlimited
+/// budget (learners restart trials as they fall and never stop); and the control step Δt.
+fn learning_specs(n: usize) -> (Vec<crate::population::LearnerSpec>, f64) {
+    let hyper = crate::learner::Hyper::default();
+    let schedule = crate::learner::Schedule {
+        trials: u32::MAX,
+        stop_at_success: false,
+        chunk: 1,
+    };
+    let specs = (0..n as u32)
+        .map(|seed| crate::population::LearnerSpec {
+            seed,
+            hyper: hyper.clone(),
+            schedule,
+        })
+        .collect();
+    (specs, hyper.dt as f64)
+}
+
 /// Modes `plain` and `hierarchical` on the CPU: full learning steps (physics sub-steps, both
 /// networks, TD updates, unit allocation) with the default hyperparameters; learners restart
 /// trials as they fall and never stop (an unlimited budget).
@@ -146,22 +165,9 @@ pub fn learning_cpu(
     threads: usize,
     seconds: f64,
 ) -> crate::Result<BenchResult> {
-    use crate::population::{cpu::CpuBackend, Backend, LearnerSpec, Population};
+    use crate::population::{cpu::CpuBackend, Backend, Population};
     use crate::task::{hierarchical, plain};
-    let hyper = crate::learner::Hyper::default();
-    let schedule = crate::learner::Schedule {
-        trials: u32::MAX,
-        stop_at_success: false,
-        chunk: 1,
-    };
-    let specs: Vec<LearnerSpec> = (0..learners as u32)
-        .map(|seed| LearnerSpec {
-            seed,
-            hyper: hyper.clone(),
-            schedule,
-        })
-        .collect();
-    let dt = hyper.dt as f64;
+    let (specs, dt) = learning_specs(learners);
     let mut backend = CpuBackend::new(threads)?;
     fn measure<T: crate::task::Task>(
         backend: &mut CpuBackend,
@@ -233,22 +239,9 @@ pub fn learning_gpu(
     seconds: f64,
 ) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
     use crate::population::gpu::{GpuBackend, GpuTask};
-    use crate::population::{Backend, LearnerSpec, Population};
+    use crate::population::{Backend, Population};
     use crate::task::{hierarchical, plain};
-    let hyper = crate::learner::Hyper::default();
-    let schedule = crate::learner::Schedule {
-        trials: u32::MAX,
-        stop_at_success: false,
-        chunk: 1,
-    };
-    let specs: Vec<LearnerSpec> = (0..learners as u32)
-        .map(|seed| LearnerSpec {
-            seed,
-            hyper: hyper.clone(),
-            schedule,
-        })
-        .collect();
-    let dt = hyper.dt as f64;
+    let (specs, dt) = learning_specs(learners);
     let adapter = ctx.adapter_name();
     fn measure<T: GpuTask>(
         ctx: crate::gpu::GpuContext,

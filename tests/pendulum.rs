@@ -297,7 +297,10 @@ fn train_cli_rejects_bad_input_with_exit_2() {
         (&["--task", "pendulum", "--set", "learner.etaa=1"], "etaa"),
         (&["--task", "pendulum", "--set", "eta_v=fast"], "eta_v"),
         (&["--task", "pendulum", "--set", "kappa=-1"], "kappa"),
-        (&["--task", "pendulum", "--backend", "gpu"], "fixed-grid networks run on the CPU"),
+        (
+            &["--task", "pendulum", "--backend", "gpu"],
+            "fixed-grid networks run on the CPU",
+        ),
         (&["--task", "pendulum", "--backend", "tpu"], "--backend tpu"),
         (&["--task", "pendulum", "--trials", "0"], "--trials"),
         (
