@@ -217,3 +217,31 @@ fn bad_configuration_names_the_key_and_writes_nothing() {
         assert!(!out.exists(), "{extra:?} wrote {}", out.display());
     }
 }
+
+#[test]
+fn the_grid_baseline_runs_with_its_13230_units() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("grid");
+    let o = standup(&[
+        "train",
+        "--task",
+        "grid",
+        "--out",
+        out.to_str().unwrap(),
+        "--learners",
+        "2",
+        "--trials",
+        "2",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let recs = read_records(&out.join("runs.jsonl")).unwrap();
+    assert_eq!(recs.len(), 2);
+    for r in &recs {
+        assert_eq!(r.task, "grid");
+        assert!(r.run_id.starts_with("grid-"));
+        assert_eq!(r.units["critic"], 13_230);
+        assert_eq!(r.units["actor"], 13_230);
+        assert_eq!(r.params["learner"]["basis"], "grid");
+    }
+}

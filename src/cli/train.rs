@@ -346,11 +346,6 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
         )));
     }
     let backend = BackendChoice::parse(&a.backend)?;
-    if a.task == "grid" {
-        return Err(crate::Error::bad(
-            "--task grid: not implemented yet (available: pendulum, plain, hierarchical)",
-        ));
-    }
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
         (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
@@ -370,6 +365,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
     let task: Box<dyn AnyTask> = match a.task.as_str() {
         "pendulum" => Box::new(e.pendulum.clone()),
         "plain" => Box::new(Plain::new(e.plain.clone(), e.robot.clone(), dt)?),
+        "grid" => Box::new(Plain::grid(e.plain.clone(), e.robot.clone(), dt)?),
         _ => Box::new(Hierarchical::new(
             e.hierarchical.clone(),
             e.plain.clone(),

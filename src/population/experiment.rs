@@ -118,6 +118,17 @@ impl Experiment {
             l.sigma0 = 1.0;
             l.tau_n = 0.3;
         }
+        if task == "grid" {
+            // SPEC §7: (7, 3, 7, 3, 10, 3) units over (θ1, θ̇1, θ2, θ̇2, d, ḋ), ranges (c) from
+            // the μ of SPEC §5: angles [−π, π], angular velocities ±16.7 rad/s, d ±1.25 m,
+            // ḋ ±6 m/s.
+            let l = &mut e.learner;
+            let pi = std::f32::consts::PI;
+            l.basis = Basis::Grid;
+            l.grid_n = vec![7, 3, 7, 3, 10, 3];
+            l.grid_lo = vec![-pi, -16.7, -pi, -16.7, -1.25, -6.0];
+            l.grid_hi = vec![pi, 16.7, pi, 16.7, 1.25, 6.0];
+        }
         e
     }
 

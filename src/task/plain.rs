@@ -125,6 +125,9 @@ pub struct Plain {
     /// Standing height 0.9 l (m) and 1/l.
     stand_height: f32,
     inv_length: f32,
+    /// `plain`, or `grid` for the fixed-grid baseline (SPEC §7): the same task, learned with
+    /// fixed-grid networks (`learner.basis = "grid"`).
+    name: &'static str,
 }
 
 impl Plain {
@@ -143,6 +146,15 @@ impl Plain {
             robot,
             plant,
             start,
+            name: "plain",
+        })
+    }
+
+    /// The same task under the name `grid`, for the fixed-grid baseline of SPEC §7.
+    pub fn grid(params: PlainParams, robot: RobotParams, dt: f64) -> crate::Result<Plain> {
+        Ok(Plain {
+            name: "grid",
+            ..Plain::new(params, robot, dt)?
         })
     }
 
@@ -177,7 +189,7 @@ impl Plain {
 
 impl Task for Plain {
     fn name(&self) -> &'static str {
-        "plain"
+        self.name
     }
     fn obs_dim(&self) -> usize {
         6
