@@ -19,6 +19,19 @@ pub struct BenchResult {
     pub wall_seconds: f64,
 }
 
+/// Call `work` once to warm up, then repeatedly for at least `seconds` of wall time (at least
+/// once); returns (timed calls, wall seconds).
+fn timed(seconds: f64, mut work: impl FnMut()) -> (u64, f64) {
+    work();
+    let t0 = Instant::now();
+    let mut calls = 0u64;
+    while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+        work();
+        calls += 1;
+    }
+    (calls, t0.elapsed().as_secs_f64())
+}
+
 /// A rayon pool of exactly `threads` threads (built once per measurement, not per step).
 pub fn thread_pool(threads: usize) -> crate::Result<rayon::ThreadPool> {
     rayon::ThreadPoolBuilder::new()
@@ -61,14 +74,9 @@ pub fn physics_cpu(learners: usize, threads: usize, seconds: f64) -> crate::Resu
     let pool = thread_pool(threads)?;
     // One call advances every robot 0.1 s, so per-call overhead is negligible at any size.
     let per_call = robot::substeps_per_control(0.1, p.dt_sim);
-    advance_all(&pool, &plant, &mut states, &targets, per_call); // warm-up
-    let t0 = Instant::now();
-    let mut calls = 0u64;
-    while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
-        advance_all(&pool, &plant, &mut states, &targets, per_call);
-        calls += 1;
-    }
-    let wall = t0.elapsed().as_secs_f64();
+    let (calls, wall) = timed(seconds, || {
+        advance_all(&pool, &plant, &mut states, &targets, per_call)
+    });
     let sim = calls as f64 * per_call as f64 * p.dt_sim * learners as f64;
     Ok(BenchResult {
         mode: "physics".into(),
@@ -112,16 +120,11 @@ pub fn physics_gpu(
         &vec![robot::initial_target(&p); learners],
     )?;
     let per_call = robot::substeps_per_control(0.1, p.dt_sim);
-    gpu.advance(per_call); // warm-up: compiles the pipeline
-    gpu.wait();
-    let t0 = Instant::now();
-    let mut calls = 0u64;
-    while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+    // The warm-up call compiles the pipeline.
+    let (calls, wall) = timed(seconds, || {
         gpu.advance(per_call);
         gpu.wait();
-        calls += 1;
-    }
-    let wall = t0.elapsed().as_secs_f64();
+    });
     let sim = calls as f64 * per_call as f64 * p.dt_sim * learners as f64;
     Ok((
         BenchResult {
@@ -176,16 +179,10 @@ pub fn learning_cpu(
         dt: f64,
     ) -> (f64, f64) {
         let per_call = 100u32;
-        backend.run(pop, per_call); // warm-up
-        pop.take_events();
-        let t0 = Instant::now();
-        let mut calls = 0u64;
-        while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+        let (calls, wall) = timed(seconds, || {
             backend.run(pop, per_call);
             pop.take_events();
-            calls += 1;
-        }
-        let wall = t0.elapsed().as_secs_f64();
+        });
         (
             calls as f64 * per_call as f64 * dt * pop.len() as f64 / wall,
             wall,
@@ -251,16 +248,11 @@ pub fn learning_gpu(
     ) -> crate::Result<(f64, f64, crate::gpu::GpuContext)> {
         let mut backend = GpuBackend::new(ctx, pop)?;
         let per_call = 10u32;
-        backend.run(pop, per_call); // warm-up: compiles the pipeline
-        pop.take_events();
-        let t0 = Instant::now();
-        let mut calls = 0u64;
-        while calls == 0 || t0.elapsed().as_secs_f64() < seconds {
+        // The warm-up call compiles the pipeline.
+        let (calls, wall) = timed(seconds, || {
             backend.run(pop, per_call);
             pop.take_events();
-            calls += 1;
-        }
-        let wall = t0.elapsed().as_secs_f64();
+        });
         let rate = calls as f64 * per_call as f64 * dt * pop.len() as f64 / wall;
         Ok((rate, wall, backend.into_context()))
     }
