@@ -106,10 +106,12 @@ struct TaskConsts {
 }
 
 // Per learner: a header (the number of events and the steps done in the current host call),
-// then EVENT_CAPACITY events of 4 words (kind, a, b, c); src/population/gpu.rs decodes them.
+// then EVENT_CAPACITY events of EVENT_WORDS words (kind, a, b, c, the 8 unit counts at the
+// event); src/population/gpu.rs decodes them.
 const EVENT_CAPACITY: u32 = 15u;
 const EVENT_HEADER: u32 = 2u;
-const EVENT_STRIDE: u32 = 62u;
+const EVENT_WORDS: u32 = 12u;
+const EVENT_STRIDE: u32 = 182u;
 
 @group(0) @binding(0) var<uniform> tc: TaskConsts;
 @group(0) @binding(1) var<storage, read> params: array<LearnerParams>;

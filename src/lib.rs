@@ -10,6 +10,7 @@
 //! - [`task`]: what is rewarded (pendulum, plain, …).
 //! - [`population`]: population buffers and backends.
 //! - [`results`], [`report`]: run records and tables.
+//! - [`policy`], [`replay`], [`plot`]: saved networks, their replay, and pictures.
 //! - [`cli`]: the command-line interface (thin; every command calls the library).
 
 // Index loops over small fixed arrays are kept: the Rust kernels mirror the WGSL line by line.
@@ -22,7 +23,10 @@ pub mod feasibility;
 pub mod gpu;
 pub mod gsbf;
 pub mod learner;
+pub mod plot;
+pub mod policy;
 pub mod population;
+pub mod replay;
 pub mod report;
 pub mod results;
 pub mod rng;

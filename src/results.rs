@@ -46,6 +46,9 @@ pub struct RunRecord {
     pub adapter: String,
     /// Program version.
     pub version: String,
+    /// The noise-free evaluation trial with the final networks (`train --save-policies`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_eval: Option<crate::replay::Evaluation>,
 }
 
 /// FNV-1a 64 of a string, as 16 hex digits: a stable hash across builds and platforms.

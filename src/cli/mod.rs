@@ -5,6 +5,8 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod feasibility;
+pub mod plot;
+pub mod replay;
 pub mod simulate;
 pub mod table;
 pub mod train;
@@ -30,6 +32,10 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Success-rate tables from a directory's runs.jsonl.
     Table(table::TableArgs),
+    /// Re-simulate a saved policy without exploration; trajectory and pictures.
+    Replay(replay::ReplayArgs),
+    /// Learning curves of a run directory (SVG and PNG).
+    Plot(plot::PlotArgs),
 }
 
 /// Run a parsed command line.
@@ -40,5 +46,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Feasibility(a) => feasibility::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Table(a) => table::run(&a),
+        Command::Replay(a) => replay::run(&a),
+        Command::Plot(a) => plot::run(&a),
     }
 }

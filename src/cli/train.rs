@@ -55,6 +55,10 @@ pub struct TrainArgs {
     /// Also write every trial's end to DIR/trials.jsonl.
     #[arg(long)]
     pub log_trials: bool,
+    /// Save each run's final networks in DIR/policies/RUN_ID.policy, with a noise-free
+    /// evaluation trial (recorded as `final_eval` in runs.jsonl), for `standup replay`.
+    #[arg(long)]
+    pub save_policies: bool,
 }
 
 /// Parse `A..B` (half-open) into seeds.
@@ -88,6 +92,8 @@ pub struct RunOptions {
     pub skip: std::collections::HashSet<String>,
     /// Which backend advances the population.
     pub backend: BackendChoice,
+    /// Save final networks and their evaluation (DIR/policies/).
+    pub save_policies: bool,
 }
 
 /// `--backend`: which backend advances a population.
@@ -260,9 +266,20 @@ pub fn train<T: GpuTask + 'static>(
         ));
         let events = pop.take_events();
         if let Some(w) = trial_log.as_mut() {
+            let names = results::network_names(pop.layout.n_pairs);
             for (i, ev) in &events {
-                let id = results::run_id(name, &hash, pop.counters[*i].seed);
-                let line = serde_json::json!({"run_id": id, "event": ev});
+                let c = &pop.counters[*i];
+                let id = results::run_id(name, &hash, c.seed);
+                let mut line = serde_json::json!({"run_id": id, "event": ev});
+                if let crate::population::Event::TrialEnded { units, .. } = ev {
+                    // Units per network when the trial ended.
+                    let units: serde_json::Map<String, serde_json::Value> = names
+                        .iter()
+                        .enumerate()
+                        .map(|(k, n)| (n.clone(), units[k].into()))
+                        .collect();
+                    line["units"] = units.into();
+                }
                 writeln!(w, "{line}")?;
             }
             w.flush()?;
@@ -276,7 +293,7 @@ pub fn train<T: GpuTask + 'static>(
             let (success, tts, t3, trials, units, refusals, outcome, div) =
                 results::from_counters(&c, pop.layout.n_pairs);
             successes += success as u32;
-            let rec = RunRecord {
+            let mut rec = RunRecord {
                 run_id: results::run_id(name, &hash, c.seed),
                 task: name.to_string(),
                 seed: c.seed,
@@ -295,7 +312,13 @@ pub fn train<T: GpuTask + 'static>(
                 backend: backend_name.into(),
                 adapter: adapter.clone(),
                 version: env!("CARGO_PKG_VERSION").into(),
+                final_eval: None,
             };
+            if let (true, Some(dir)) = (opts.save_policies, &opts.out) {
+                let nets = backend.learner_nets(&pop, i);
+                let eval = crate::replay::save_final(dir, &pop.layout, &nets, &c, &rec)?;
+                rec.final_eval = Some(eval);
+            }
             if let Some(a) = appender.as_mut() {
                 a.append(&rec)?;
             }
@@ -394,6 +417,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
         threads: a.threads,
         progress: !a.quiet,
         log_trials: a.log_trials,
+        save_policies: a.save_policies,
         skip,
         backend,
     };

@@ -183,7 +183,18 @@ impl GpuContext {
 
     /// Read a whole storage buffer back (blocking).
     pub fn read_back<T: Pod>(&self, buffer: &wgpu::Buffer, count: usize) -> Vec<T> {
+        self.read_back_range(buffer, 0, count)
+    }
+
+    /// Read `count` elements from element `first` on.
+    pub fn read_back_range<T: Pod>(
+        &self,
+        buffer: &wgpu::Buffer,
+        first: usize,
+        count: usize,
+    ) -> Vec<T> {
         let bytes = (count * std::mem::size_of::<T>()) as u64;
+        let offset = (first * std::mem::size_of::<T>()) as u64;
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("read back"),
             size: bytes,
@@ -191,7 +202,7 @@ impl GpuContext {
             mapped_at_creation: false,
         });
         let mut enc = self.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
+        enc.copy_buffer_to_buffer(buffer, offset, &staging, 0, bytes);
         self.queue.submit([enc.finish()]);
         let slice = staging.slice(..);
         slice.map_async(wgpu::MapMode::Read, |r| r.expect("map for reading"));

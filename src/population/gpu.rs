@@ -15,7 +15,7 @@
 //! learners are refused with an error naming them.
 //!
 //! Event encoding (per learner: a header of the event count and the steps done in the call,
-//! then 4 words per event): kind 1 = trial ended
+//! then 12 words per event: kind, three arguments, the 8 unit counts): kind 1 = trial ended
 //! (trial, how | success << 8, total steps), 2 = sub-task reached (trial, sub-task), 3 =
 //! diverged (total steps). A learner stops early within a call when its event list is nearly
 //! full (at most [`EVENT_CAPACITY`] per call); the next call goes on from there.
@@ -36,7 +36,10 @@ pub const EVENT_CAPACITY: usize = 15;
 /// u32 words of one learner's event header: event count, steps done in the current call.
 const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
-const EVENT_STRIDE: usize = EVENT_HEADER + 4 * EVENT_CAPACITY;
+/// Words per event: kind, three arguments, the learner's 8 unit counts at the event.
+const EVENT_WORDS: usize = 12;
+const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
+const _: () = assert!(EVENT_STRIDE == 182, "EVENT_STRIDE in shaders/buffers.wgsl");
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
 const WORKGROUP: u32 = 64;
@@ -624,6 +627,12 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         self.ctx.adapter_name()
     }
 
+    fn learner_nets(&self, pop: &Population<T>, i: usize) -> Vec<f32> {
+        self.check(pop);
+        let n = pop.layout.nets_len();
+        self.ctx.read_back_range(&self.nets, i * n, n)
+    }
+
     fn run(&mut self, pop: &mut Population<T>, steps: u32) {
         self.check(pop);
         if self.n == 0 || steps == 0 {
@@ -634,13 +643,14 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         for (i, events) in pop.events.iter_mut().enumerate() {
             let w = &self.event_words[i * EVENT_STRIDE..(i + 1) * EVENT_STRIDE];
             let count = (w[0] as usize).min(EVENT_CAPACITY);
-            for e in w[EVENT_HEADER..EVENT_HEADER + 4 * count].chunks_exact(4) {
+            for e in w[EVENT_HEADER..EVENT_HEADER + EVENT_WORDS * count].chunks_exact(EVENT_WORDS) {
                 events.push(match e[0] {
                     1 => Event::TrialEnded {
                         trial: e[1],
                         how: decode_how(e[2] & 0xff),
                         success: (e[2] >> 8) & 1 != 0,
                         steps: e[3],
+                        units: std::array::from_fn(|k| e[4 + k]),
                     },
                     2 => Event::SubtaskReached {
                         trial: e[1],

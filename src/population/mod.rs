@@ -43,6 +43,10 @@ pub enum Event {
         success: bool,
         /// Control steps the trial lasted.
         steps: u32,
+        /// Units per network when the trial ended (critic 2p, actor 2p + 1). Not serialized:
+        /// the trial log names them.
+        #[serde(skip)]
+        units: [u32; learner::MAX_NETS],
     },
     /// A sub-task was completed; `subtask` is now active.
     SubtaskReached {
@@ -174,6 +178,11 @@ pub trait Backend<T: Task> {
     fn adapter(&self) -> String;
     /// Advance every running learner by up to `steps` control steps.
     fn run(&mut self, pop: &mut Population<T>, steps: u32);
+    /// Learner i's networks and traces as they are now (a backend that keeps them elsewhere,
+    /// such as the GPU's, reads them back).
+    fn learner_nets(&self, pop: &Population<T>, i: usize) -> Vec<f32> {
+        pop.nets_of(i).to_vec()
+    }
 }
 
 /// Advance one learner by up to `steps` control steps, applying its allocation requests every
@@ -207,6 +216,7 @@ pub fn run_learner<T: Task + ?Sized>(
                 how,
                 success,
                 steps: l.ctr.total_steps,
+                units: l.ctr.units,
             });
         }
         if l.ctr.total_steps % p.schedule.chunk == 0 {

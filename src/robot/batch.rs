@@ -628,3 +628,22 @@ impl RobotState {
         self.q.iter().chain(self.qd.iter()).all(|v| v.is_finite())
     }
 }
+
+/// Where the robot's parts are, for drawing: (x, y) in metres of the heel, the toe, the foot
+/// centre (ankle), the knee, the hip and the head, in that order.
+pub fn link_points(pl: &Plant, st: &RobotState) -> [[f32; 2]; 6] {
+    let tr = Trig::of(&st.q);
+    let foot = [st.q[0], st.q[1]];
+    let heel = [
+        foot[0] - pl.half_width * tr.c[0],
+        foot[1] + pl.half_width * tr.s[0],
+    ];
+    let toe = [
+        foot[0] + pl.half_width * tr.c[0],
+        foot[1] - pl.half_width * tr.s[0],
+    ];
+    let knee = [foot[0] + pl.len_s * tr.s[0], foot[1] + pl.len_s * tr.c[0]];
+    let hip = [knee[0] + pl.len_h * tr.s[1], knee[1] + pl.len_h * tr.c[1]];
+    let head = [hip[0] + pl.len_t * tr.s[2], hip[1] + pl.len_t * tr.c[2]];
+    [heel, toe, foot, knee, hip, head]
+}

@@ -1,0 +1,554 @@
+//! Deterministic re-simulation of a saved policy (`standup replay`): one trial with the
+//! final networks, exploration off (the actor's output without noise, σ = 0) and learning off.
+//!
+//! The same function makes the evaluation that `train --save-policies` records at the end of
+//! a run ([`save_final`]) and the replay ([`replay`]), from the same saved f32 networks and a
+//! task rebuilt from the run's `params`; so a replay with the program that trained reproduces
+//! the recorded outcome exactly. A replay by a later program whose physics changed may differ;
+//! [`Replay::matches_record`] says whether it did.
+
+use crate::gsbf::{GsbfView, Shape};
+use crate::learner::{self, Counters, Hyper, Layout, Params, Schedule};
+use crate::policy::{NetworkData, NetworkInfo, Policy, PolicyHeader};
+use crate::robot::{batch, Plant, RobotState};
+use crate::task::hierarchical::Hierarchical;
+use crate::task::pendulum::Pendulum;
+use crate::task::plain::{Plain, PlainState, PLAIN_STATE_LEN};
+use crate::task::{StepEnd, Task};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// How an evaluation trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalEnd {
+    /// The plant failed (the robot fell; the pendulum over-rotated).
+    Failed,
+    /// The trial's time ran out.
+    Timeout,
+    /// A value became non-finite.
+    Diverged,
+}
+
+/// The outcome of one noise-free trial with fixed networks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// How the trial ended.
+    pub end: EvalEnd,
+    /// Whether the task's success criterion was met (for the robot: it stood up).
+    pub success: bool,
+    /// Control steps the trial lasted.
+    pub steps: u32,
+    /// The trial's length, steps × Δt (s).
+    pub seconds: f64,
+    /// The control step (1-based) at which the success criterion was first met.
+    pub success_step: Option<u32>,
+    /// The control step (1-based) at which each later sub-task became active (hierarchical).
+    pub subtask_steps: Vec<u32>,
+}
+
+impl Evaluation {
+    /// One line for people, e.g. `stood up; timeout at 10.00 s`.
+    pub fn describe(&self, dt: f64) -> String {
+        let end = match self.end {
+            EvalEnd::Failed => "failed",
+            EvalEnd::Timeout => "timeout",
+            EvalEnd::Diverged => "diverged",
+        };
+        let mut s = format!(
+            "{}; {end} at {:.2} s ({} steps)",
+            if self.success {
+                "succeeded"
+            } else {
+                "did not succeed"
+            },
+            self.seconds,
+            self.steps
+        );
+        for (k, st) in self.subtask_steps.iter().enumerate() {
+            s.push_str(&format!(
+                "; sub-goal {} reached at {:.2} s",
+                k + 1,
+                *st as f64 * dt
+            ));
+        }
+        s
+    }
+}
+
+/// A task rebuilt from a run's `params`, with what the pictures need.
+#[derive(Debug, Clone)]
+pub enum ReplayTask {
+    /// The pendulum swing-up.
+    Pendulum(Pendulum),
+    /// Experiment 1 (`plain` or `grid`).
+    Plain(Plain),
+    /// Experiment 2.
+    Hierarchical(Hierarchical),
+}
+
+impl ReplayTask {
+    /// The task as the learner sees it.
+    pub fn task(&self) -> &dyn Task {
+        match self {
+            ReplayTask::Pendulum(t) => t,
+            ReplayTask::Plain(t) => t,
+            ReplayTask::Hierarchical(t) => t,
+        }
+    }
+
+    /// The robot's plant (robot tasks).
+    pub fn plant(&self) -> Option<&Plant> {
+        match self {
+            ReplayTask::Pendulum(_) => None,
+            ReplayTask::Plain(t) => Some(&t.plant),
+            ReplayTask::Hierarchical(t) => Some(&t.base.plant),
+        }
+    }
+
+    /// The sub-goal postures (θs1, θs2, θsp), rad (hierarchical; empty else).
+    pub fn subgoals(&self) -> Vec<[f32; 3]> {
+        match self {
+            ReplayTask::Hierarchical(t) => t.params.subgoals.to_vec(),
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// A section of `params`, or a message naming it.
+fn section<T: serde::de::DeserializeOwned>(
+    params: &serde_json::Value,
+    key: &str,
+    what: &str,
+) -> crate::Result<T> {
+    let v = params
+        .get(key)
+        .ok_or_else(|| crate::Error::bad(format!("{what}: params has no `{key}` section")))?;
+    serde_json::from_value(v.clone())
+        .map_err(|e| crate::Error::bad(format!("{what}: params.{key}: {e}")))
+}
+
+/// Rebuild the task and the learner's hot-path parameters from a run's `params`; `what`
+/// names the source in messages.
+pub fn rebuild(
+    task: &str,
+    params: &serde_json::Value,
+    what: &str,
+) -> crate::Result<(ReplayTask, Params)> {
+    let hyper: Hyper = section(params, "learner", what)?;
+    let schedule: Schedule = section(params, "schedule", what)?;
+    let dt = hyper.dt as f64;
+    let rt = match task {
+        "pendulum" => {
+            let p: Pendulum = section(params, "pendulum", what)?;
+            p.validate()?;
+            ReplayTask::Pendulum(p)
+        }
+        "plain" | "grid" => {
+            let (pp, rp) = (
+                section(params, "plain", what)?,
+                section(params, "robot", what)?,
+            );
+            ReplayTask::Plain(if task == "grid" {
+                Plain::grid(pp, rp, dt)?
+            } else {
+                Plain::new(pp, rp, dt)?
+            })
+        }
+        "hierarchical" => ReplayTask::Hierarchical(Hierarchical::new(
+            section(params, "hierarchical", what)?,
+            section(params, "plain", what)?,
+            section(params, "robot", what)?,
+            dt,
+        )?),
+        t => {
+            return Err(crate::Error::bad(format!(
+                "{what}: task `{t}` cannot be replayed (known: pendulum, plain, grid, \
+                 hierarchical)"
+            )))
+        }
+    };
+    let h = hyper.resolve(rt.task())?;
+    Ok((rt, Params::new(&h, schedule)))
+}
+
+/// One recorded control step of a replay.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Control steps since the trial start (0: the initial state).
+    pub step: u32,
+    /// Time since the trial start (s).
+    pub t: f64,
+    /// The active sub-task (0-based) when this state was reached.
+    pub subtask: u32,
+    /// The commands u applied during the step that led here (zeros for step 0).
+    pub command: Vec<f32>,
+    /// The task's plant state.
+    pub plant: Vec<f32>,
+}
+
+impl Frame {
+    /// The robot's state (robot tasks: the plant state starts with a [`PlainState`]).
+    pub fn robot(&self) -> Option<RobotState> {
+        (self.plant.len() >= PLAIN_STATE_LEN).then(|| {
+            bytemuck::pod_read_unaligned::<PlainState>(bytemuck::cast_slice(
+                &self.plant[..PLAIN_STATE_LEN],
+            ))
+            .robot
+        })
+    }
+}
+
+/// A replayed trial.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    /// The policy's header (run id, params, recorded evaluation).
+    pub header: PolicyHeader,
+    /// The rebuilt task.
+    pub task: ReplayTask,
+    /// Δt (s).
+    pub dt: f64,
+    /// The outcome of this replay.
+    pub evaluation: Evaluation,
+    /// Every control step, from the initial state on.
+    pub frames: Vec<Frame>,
+}
+
+impl Replay {
+    /// Whether this replay reproduced the evaluation recorded at the end of training: the same
+    /// success and end, at the same time within one control step.
+    pub fn matches_record(&self) -> bool {
+        let (a, b) = (&self.evaluation, &self.header.evaluation);
+        a.success == b.success && a.end == b.end && a.steps.abs_diff(b.steps) <= 1
+    }
+}
+
+/// Evaluate fixed networks for one trial: the actor's output without noise, no learning.
+/// `networks[2p]` is pair p's critic, `networks[2p + 1]` its actor. With `record`, every
+/// state is returned as a [`Frame`].
+pub fn evaluate(
+    rt: &ReplayTask,
+    p: &Params,
+    infos: &[NetworkInfo],
+    networks: &[NetworkData],
+    seed: u32,
+    eval_trial: u32,
+    record: bool,
+) -> crate::Result<(Evaluation, Vec<Frame>)> {
+    let task = rt.task();
+    let (d, na, pairs) = (task.obs_dim(), task.act_dim(), task.n_subtasks());
+    if infos.len() != 2 * pairs || networks.len() != infos.len() {
+        return Err(crate::Error::bad(format!(
+            "the policy holds {} networks; the {} task needs {}",
+            infos.len(),
+            task.name(),
+            2 * pairs
+        )));
+    }
+    for (k, i) in infos.iter().enumerate() {
+        let n_out = if k % 2 == 0 { 1 } else { na };
+        if i.dim as usize != d || i.n_out as usize != n_out {
+            return Err(crate::Error::bad(format!(
+                "network {}: {} inputs and {} outputs; the {} task needs {d} and {n_out}",
+                i.name,
+                i.dim,
+                i.n_out,
+                task.name()
+            )));
+        }
+    }
+    let actor = |pair: usize| {
+        let (i, n) = (&infos[2 * pair + 1], &networks[2 * pair + 1]);
+        GsbfView {
+            shape: Shape {
+                dim: d,
+                n_out: na,
+                capacity: i.units as usize,
+                periodic: i.periodic,
+            },
+            count: i.units as usize,
+            centres: &n.centres,
+            mu: &n.mu,
+            weights: &n.weights,
+        }
+    };
+    let max_units = infos.iter().map(|i| i.units as usize).max().unwrap_or(0);
+    let mut basis = vec![0.0f32; max_units.max(1)];
+    let mut state = vec![0.0f32; task.state_len()];
+    task.reset(seed, eval_trial, &mut state);
+    let dt = p.dt;
+    let limit = 2 * (task.trial_seconds() / dt).ceil() as u32 + 10;
+    let mut frames = Vec::new();
+    if record {
+        frames.push(Frame {
+            step: 0,
+            t: 0.0,
+            subtask: 0,
+            command: vec![0.0; na],
+            plant: state.clone(),
+        });
+    }
+    let (mut subtask, mut steps) = (0usize, 0u32);
+    let mut success_step = None;
+    let mut subtask_steps = Vec::new();
+    let mut x = [0.0f32; learner::MAX_DIM];
+    let end = loop {
+        task.observe(&state, subtask, &mut x[..d]);
+        let mut a = [0.0f32; learner::MAX_ACT];
+        let view = actor(subtask);
+        if p.separable {
+            let n: [usize; learner::MAX_DIM] = p.grid_n.map(|n| n as usize);
+            view.evaluate_grid(&n[..d], &x[..d], &mut basis, &mut a[..na]);
+        } else {
+            view.evaluate(&x[..d], &mut basis, &mut a[..na]);
+        }
+        let mut u = [0.0f32; learner::MAX_ACT];
+        for j in 0..na {
+            let (m, h) = task.action_map(j);
+            u[j] = m + h * learner::squash(a[j]);
+        }
+        let tr = task.advance(&mut state, &u[..na], subtask, dt);
+        steps += 1;
+        if tr.success && success_step.is_none() {
+            success_step = Some(steps);
+        }
+        let finite = u[..na].iter().all(|v| v.is_finite()) && state.iter().all(|v| v.is_finite());
+        let mut end = match tr.end {
+            StepEnd::Running => None,
+            StepEnd::Failed => Some(EvalEnd::Failed),
+            StepEnd::Timeout => Some(EvalEnd::Timeout),
+            StepEnd::SubtaskDone if subtask + 1 < pairs => {
+                subtask += 1;
+                subtask_steps.push(steps);
+                None
+            }
+            // A last sub-task that reports completion ends the trial like a timeout.
+            StepEnd::SubtaskDone => Some(EvalEnd::Timeout),
+        };
+        if !finite {
+            end = Some(EvalEnd::Diverged);
+        } else if end.is_none() && steps >= limit {
+            end = Some(EvalEnd::Timeout);
+        }
+        if record {
+            frames.push(Frame {
+                step: steps,
+                t: steps as f64 * dt as f64,
+                subtask: subtask as u32,
+                command: u[..na].to_vec(),
+                plant: state.clone(),
+            });
+        }
+        if let Some(e) = end {
+            break e;
+        }
+    };
+    Ok((
+        Evaluation {
+            end,
+            success: success_step.is_some(),
+            steps,
+            // Rounded to the microsecond: Δt is an f32 (0.01 is 0.009999999776).
+            seconds: (steps as f64 * dt as f64 * 1e6).round() / 1e6,
+            success_step,
+            subtask_steps,
+        },
+        frames,
+    ))
+}
+
+/// The networks of one learner as saved data (active units only).
+pub fn networks_of(
+    lay: &Layout,
+    nets: &[f32],
+    ctr: &Counters,
+) -> (Vec<NetworkInfo>, Vec<NetworkData>) {
+    let names = crate::results::network_names(lay.n_pairs);
+    let mut infos = Vec::new();
+    let mut data = Vec::new();
+    for pair in 0..lay.n_pairs {
+        for actor in [false, true] {
+            let v = learner::network(lay, nets, ctr, pair, actor);
+            let (k, dd, no) = (v.count, v.shape.dim, v.shape.n_out);
+            infos.push(NetworkInfo {
+                name: names[2 * pair + actor as usize].clone(),
+                dim: dd as u32,
+                n_out: no as u32,
+                periodic: v.shape.periodic,
+                units: k as u32,
+            });
+            data.push(NetworkData {
+                centres: v.centres[..k * dd].to_vec(),
+                mu: v.mu[..k * dd].to_vec(),
+                weights: v.weights[..k * no].to_vec(),
+            });
+        }
+    }
+    (infos, data)
+}
+
+/// At the end of a run: save learner's final networks as `DIR/policies/RUN_ID.policy`, with
+/// the noise-free evaluation trial they give (returned, for the run record). The task is
+/// rebuilt from the record's `params`, as a replay does.
+pub fn save_final(
+    dir: &Path,
+    lay: &Layout,
+    nets: &[f32],
+    ctr: &Counters,
+    rec: &crate::results::RunRecord,
+) -> crate::Result<Evaluation> {
+    let (infos, data) = networks_of(lay, nets, ctr);
+    let what = format!("run {}", rec.run_id);
+    let (rt, p) = rebuild(&rec.task, &rec.params, &what)?;
+    let (evaluation, _) = evaluate(&rt, &p, &infos, &data, rec.seed, ctr.trial, false)?;
+    let policy = Policy {
+        header: PolicyHeader {
+            run_id: rec.run_id.clone(),
+            task: rec.task.clone(),
+            seed: rec.seed,
+            config_hash: rec.config_hash.clone(),
+            params: rec.params.clone(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            trials: rec.trials,
+            eval_trial: ctr.trial,
+            subgoals: rt.subgoals(),
+            networks: infos,
+            evaluation: evaluation.clone(),
+        },
+        networks: data,
+    };
+    policy.write(&crate::policy::policy_path(dir, &rec.run_id))?;
+    Ok(evaluation)
+}
+
+/// Replay a policy: rebuild its task and run its evaluation trial again, recording every step.
+pub fn replay_policy(policy: &Policy) -> crate::Result<Replay> {
+    let h = &policy.header;
+    let what = format!("policy {}", h.run_id);
+    let (rt, p) = rebuild(&h.task, &h.params, &what)?;
+    let (evaluation, frames) = evaluate(
+        &rt,
+        &p,
+        &h.networks,
+        &policy.networks,
+        h.seed,
+        h.eval_trial,
+        true,
+    )?;
+    Ok(Replay {
+        header: h.clone(),
+        task: rt,
+        dt: p.dt as f64,
+        evaluation,
+        frames,
+    })
+}
+
+/// Replay run `run_id` of the run directory `dir` (its `policies/RUN_ID.policy`).
+pub fn replay(dir: &Path, run_id: &str) -> crate::Result<Replay> {
+    let path = crate::policy::policy_path(dir, run_id);
+    if !path.exists() {
+        let known = list_policies(dir);
+        let hint = if known.is_empty() {
+            format!(
+                "{} holds no saved policies (train with --save-policies)",
+                dir.display()
+            )
+        } else {
+            format!("saved runs: {}", known.join(", "))
+        };
+        return Err(crate::Error::bad(format!(
+            "--run {run_id}: no policy file {}; {hint}",
+            path.display()
+        )));
+    }
+    replay_policy(&Policy::read(&path)?)
+}
+
+/// The run ids with a saved policy in `dir`, sorted.
+pub fn list_policies(dir: &Path) -> Vec<String> {
+    let mut out: Vec<String> = std::fs::read_dir(dir.join("policies"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            e.file_name()
+                .to_str()
+                .and_then(|n| n.strip_suffix(".policy"))
+                .map(str::to_string)
+        })
+        .collect();
+    out.sort();
+    out
+}
+
+/// The replay's trajectory as CSV. Robot tasks: the columns of `standup simulate` (torques of
+/// the last sub-step), then the set-points `theta_d1,theta_d2` (rad) and `subtask`. The
+/// pendulum: `t,theta,omega,u,subtask`.
+pub fn trajectory_csv(r: &Replay) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    match (&r.task, r.task.plant()) {
+        (ReplayTask::Pendulum(_), _) | (_, None) => {
+            s.push_str("t,theta,omega,u,subtask\n");
+            for f in &r.frames {
+                let _ = writeln!(
+                    s,
+                    "{:.4},{:.6},{:.6},{:.4},{}",
+                    f.t,
+                    crate::task::pendulum::wrap(f.plant[0]),
+                    f.plant[1],
+                    f.command.first().copied().unwrap_or(0.0),
+                    f.subtask
+                );
+            }
+        }
+        (task, Some(plant)) => {
+            s.push_str(
+                "t,x,y,pitch,theta1,theta2,dx,dy,dpitch,dtheta1,dtheta2,head_height,com_x,\
+                 com_y,com_offset,energy,tau1,tau2,contacts,theta_d1,theta_d2,subtask\n",
+            );
+            let base = match task {
+                ReplayTask::Plain(t) => t,
+                ReplayTask::Hierarchical(t) => &t.base,
+                ReplayTask::Pendulum(_) => unreachable!("handled above"),
+            };
+            for f in &r.frames {
+                let st = f.robot().expect("robot task");
+                let o = batch::observe(plant, &st);
+                let sp = if f.step == 0 {
+                    [o.theta1, o.theta2]
+                } else {
+                    base.set_points([f.command[0], f.command[1]])
+                };
+                let _ = writeln!(
+                    s,
+                    "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.3},{:.3},{},{:.6},{:.6},{}",
+                    f.t,
+                    st.q[0],
+                    st.q[1],
+                    o.pitch,
+                    o.theta1,
+                    o.theta2,
+                    st.qd[0],
+                    st.qd[1],
+                    o.dpitch,
+                    o.dtheta1,
+                    o.dtheta2,
+                    o.head_height,
+                    o.com_x,
+                    o.com_y,
+                    o.com_offset,
+                    batch::energy(plant, &st),
+                    st.tau[0],
+                    st.tau[1],
+                    crate::robot::contact_letters(st.touching),
+                    sp[0],
+                    sp[1],
+                    f.subtask
+                );
+            }
+        }
+    }
+    s
+}
