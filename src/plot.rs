@@ -949,15 +949,13 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     let n_runs = records.len();
     let mut charts = Vec::new();
     let has_return = trials.values().flatten().any(|t| t.ret.is_some());
-    let (value, stem, label): (Box<dyn Fn(&TrialPoint) -> Option<f64>>, _, _) = if has_return {
-        (Box::new(|t: &TrialPoint| t.ret), "return", "return Σ r Δt")
+    let stem = "return";
+    let label = if has_return {
+        "return Σ r Δt"
     } else {
-        (
-            Box::new(|t: &TrialPoint| Some(t.seconds)),
-            "return",
-            "trial length (s) (the log holds no returns)",
-        )
+        "trial length (s) (the log holds no returns)"
     };
+    let value = |t: &TrialPoint| if has_return { t.ret } else { Some(t.seconds) };
     let q = quartiles_by_trial(&trials, value);
     charts.push((
         stem.to_string(),
