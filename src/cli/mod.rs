@@ -7,6 +7,7 @@ pub mod bench;
 pub mod feasibility;
 pub mod plot;
 pub mod replay;
+pub mod reproduce;
 pub mod simulate;
 pub mod table;
 pub mod train;
@@ -32,6 +33,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Success-rate tables from a directory's runs.jsonl.
     Table(table::TableArgs),
+    /// The paper's experiments (Table 3), side by side with its figures.
+    Reproduce(reproduce::ReproduceArgs),
     /// Re-simulate a saved policy without exploration; trajectory and pictures.
     Replay(replay::ReplayArgs),
     /// Learning curves of a run directory (SVG and PNG).
@@ -46,6 +49,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Feasibility(a) => feasibility::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Table(a) => table::run(&a),
+        Command::Reproduce(a) => reproduce::run(&a),
         Command::Replay(a) => replay::run(&a),
         Command::Plot(a) => plot::run(&a),
     }

@@ -1,0 +1,300 @@
+//! `standup reproduce`: the paper's experiments with its numbers of runs and trials, and the
+//! Table 3 comparison (CLI.md).
+//!
+//! Experiment 1 (`plain`, 15 runs × 2000 trials) and Experiment 2 (`hierarchical`, 13 runs ×
+//! 300 trials), optionally the fixed-grid baseline (`grid`), each trained with the committed
+//! defaults into `OUT/TASK/` (runs.jsonl, trials.jsonl, table.md, policies/), then summarised
+//! side by side with the paper's figures into `OUT/reproduce.md`. The best and the median run
+//! of each experiment are replayed and drawn into `OUT/TASK/pictures/`, with the learning
+//! curves. Running the command again resumes: learner-runs already recorded are skipped.
+
+use crate::cli::train::{self, TrainArgs};
+use crate::report::{self, Group};
+use crate::results::{self, RunRecord};
+use clap::Args;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Flags of `standup reproduce`.
+#[derive(Debug, Clone, Args)]
+pub struct ReproduceArgs {
+    /// Output directory (default results/reproduce, or results/reproduce-quick with --quick).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Backend: auto | cpu | gpu.
+    #[arg(long, default_value = "auto")]
+    pub backend: String,
+    /// CPU worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Runs per experiment (seeds 0..N) instead of the paper's 15 and 13.
+    #[arg(long)]
+    pub seeds: Option<u32>,
+    /// Add the fixed-grid baseline of SPEC §7.
+    #[arg(long)]
+    pub with_grid: bool,
+    /// Trial budget of the fixed-grid baseline (the paper reports about 8,000 trials).
+    #[arg(long, default_value_t = 2000)]
+    pub grid_trials: u32,
+    /// A small version for a first look: 4 runs per experiment, short budgets.
+    #[arg(long)]
+    pub quick: bool,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// One experiment of the comparison, with the paper's figures (SPEC §8, Table 3).
+struct Experiment {
+    task: &'static str,
+    label: &'static str,
+    runs: u32,
+    trials: u32,
+    /// The paper's (successes, runs), where known.
+    paper_runs: Option<(usize, usize)>,
+    paper_trials: &'static str,
+    paper_units: &'static str,
+    paper_time: &'static str,
+}
+
+fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
+    let mut v = vec![
+        Experiment {
+            task: "plain",
+            label: "Exp. 1: plain",
+            runs: 15,
+            trials: 2000,
+            paper_runs: Some((5, 15)),
+            paper_trials: "≈800",
+            paper_units: "critic 261",
+            paper_time: "≈1 h (SGI)",
+        },
+        Experiment {
+            task: "hierarchical",
+            label: "Exp. 2: hierarchical",
+            runs: 13,
+            trials: 300,
+            paper_runs: Some((5, 13)),
+            paper_trials: "≈110",
+            paper_units: "25/46, ?/46, 84/150",
+            paper_time: "lost",
+        },
+    ];
+    if a.with_grid {
+        v.push(Experiment {
+            task: "grid",
+            label: "fixed grid (SPEC §7)",
+            runs: 15,
+            trials: a.grid_trials,
+            paper_runs: None,
+            paper_trials: "≈8,000",
+            paper_units: "13,230 (fixed)",
+            paper_time: "≈9 h (SGI)",
+        });
+    }
+    for e in &mut v {
+        if a.quick {
+            e.runs = 4;
+            e.trials = match e.task {
+                "plain" => 30,
+                "hierarchical" => 20,
+                _ => 10,
+            };
+        }
+        if let Some(n) = a.seeds {
+            e.runs = n;
+        }
+    }
+    v
+}
+
+/// What one experiment gave.
+struct Outcome {
+    group: Option<Group>,
+    wall_seconds: f64,
+    pictures: Vec<PathBuf>,
+}
+
+/// Run `standup reproduce`.
+pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
+    train::BackendChoice::parse(&a.backend)?;
+    if a.seeds == Some(0) {
+        return Err(crate::Error::bad("--seeds 0: must be ≥ 1"));
+    }
+    if a.grid_trials == 0 {
+        return Err(crate::Error::bad("--grid-trials 0: must be ≥ 1"));
+    }
+    let out = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from(if a.quick {
+            "results/reproduce-quick"
+        } else {
+            "results/reproduce"
+        })
+    });
+    let exps = experiments(a);
+    let mut outcomes = Vec::new();
+    for e in &exps {
+        let dir = out.join(e.task);
+        if !a.quiet {
+            eprintln!(
+                "standup reproduce: {} — {} runs × {} trials into {}",
+                e.label,
+                e.runs,
+                e.trials,
+                dir.display()
+            );
+        }
+        let start = Instant::now();
+        let resume = dir.join("runs.jsonl").exists();
+        train::run(&TrainArgs {
+            task: e.task.to_string(),
+            out: dir.clone(),
+            seeds: Some(format!("0..{}", e.runs)),
+            learners: None,
+            trials: Some(e.trials),
+            backend: a.backend.clone(),
+            threads: a.threads,
+            config: None,
+            sets: Vec::new(),
+            resume,
+            quiet: a.quiet,
+            log_trials: true,
+            save_policies: true,
+        })?;
+        let wall = start.elapsed().as_secs_f64();
+        let records: Vec<RunRecord> = results::read_records(&dir.join("runs.jsonl"))?
+            .into_iter()
+            .filter(|r| r.seed < e.runs && budget(r) == Some(e.trials))
+            .collect();
+        let group = report::summarise(&records, &[])?.into_iter().next();
+        let pictures = pictures(&dir, &records)?;
+        outcomes.push(Outcome {
+            group,
+            wall_seconds: wall,
+            pictures,
+        });
+    }
+    let text = comparison(&exps, &outcomes);
+    report::write_atomic(&out.join("reproduce.md"), &text)?;
+    print!("{text}");
+    Ok(())
+}
+
+/// The trial budget a record ran under.
+fn budget(r: &RunRecord) -> Option<u32> {
+    r.params["schedule"]["trials"]
+        .as_u64()
+        .and_then(|t| u32::try_from(t).ok())
+}
+
+/// The best run (fewest trials to success; else the lowest seed) and the median successful
+/// run, replayed and drawn, with the learning curves of the experiment.
+fn pictures(dir: &Path, records: &[RunRecord]) -> crate::Result<Vec<PathBuf>> {
+    let mut ok: Vec<&RunRecord> = records.iter().filter(|r| r.success).collect();
+    ok.sort_by_key(|r| (r.trials_to_success, r.seed));
+    let mut chosen: Vec<&RunRecord> = Vec::new();
+    if let Some(best) = ok.first() {
+        chosen.push(best);
+        let median = ok[(ok.len() - 1) / 2];
+        if median.run_id != best.run_id {
+            chosen.push(median);
+        }
+    } else if let Some(first) = records.iter().min_by_key(|r| r.seed) {
+        chosen.push(first);
+    }
+    let pics = dir.join("pictures");
+    let mut paths = Vec::new();
+    for r in chosen {
+        paths.extend(crate::plot::write_run_pictures(dir, &r.run_id, &pics)?);
+    }
+    if !records.is_empty() {
+        paths.extend(crate::plot::write_learning_curves(dir, &pics)?);
+    }
+    Ok(paths)
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or("—".into(), |x| format!("{x:.0}"))
+}
+
+/// The Table 3 comparison, Markdown.
+fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
+    let mut s = String::new();
+    s.push_str("# standup reproduce: Morimoto & Doya (1998), Table 3\n\n");
+    s.push_str(
+        "| experiment | source | runs | successes | rate (Wilson 95%) | trials to success: median \
+         [IQR] | units per network: mean (min–max) | time |\n",
+    );
+    s.push_str("|---|---|---|---|---|---|---|---|\n");
+    for (e, o) in exps.iter().zip(outcomes) {
+        let (runs, succ, rate) = match e.paper_runs {
+            Some((k, n)) => {
+                let (lo, hi) = report::wilson(k, n);
+                (
+                    n.to_string(),
+                    k.to_string(),
+                    format!("{:.2} ({lo:.2}–{hi:.2})", k as f64 / n as f64),
+                )
+            }
+            None => ("lost".into(), "lost".into(), "—".into()),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | paper | {runs} | {succ} | {rate} | {} | {} | {} |",
+            e.label, e.paper_trials, e.paper_units, e.paper_time
+        );
+        match &o.group {
+            Some(g) => {
+                let units: Vec<String> = g
+                    .units
+                    .iter()
+                    .map(|(k, u)| format!("{k} {:.0} ({}–{})", u.mean, u.min, u.max))
+                    .collect();
+                let _ = writeln!(
+                    s,
+                    "| {} | standup | {} | {} | {:.2} ({:.2}–{:.2}) | {} [{}, {}] | {} | {:.0} s wall |",
+                    e.label,
+                    g.runs,
+                    g.successes,
+                    g.rate,
+                    g.rate_low,
+                    g.rate_high,
+                    opt(g.trials_median),
+                    opt(g.trials_q1),
+                    opt(g.trials_q3),
+                    units.join(", "),
+                    o.wall_seconds
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "| {} | standup | 0 | — | — | — | — | {:.0} s wall |",
+                    e.label, o.wall_seconds
+                );
+            }
+        }
+    }
+    s.push_str("\nBudgets: ");
+    let budgets: Vec<String> = exps
+        .iter()
+        .map(|e| format!("{} {} runs × {} trials", e.task, e.runs, e.trials))
+        .collect();
+    s.push_str(&budgets.join("; "));
+    s.push_str(
+        ". A run succeeds when a trial meets the success rule within the budget (SPEC §3.6).\n",
+    );
+    let pics: Vec<String> = outcomes
+        .iter()
+        .flat_map(|o| o.pictures.iter())
+        .filter(|p| p.extension().is_some_and(|x| x == "svg"))
+        .map(|p| format!("- {}", p.display()))
+        .collect();
+    if !pics.is_empty() {
+        s.push_str("\nPictures:\n");
+        s.push_str(&pics.join("\n"));
+        s.push('\n');
+    }
+    s
+}
