@@ -14,6 +14,7 @@ use crate::task::Task;
 use clap::Args;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Flags of `standup train`.
@@ -189,6 +190,19 @@ fn section<T: serde::Serialize>(v: &T) -> crate::Result<serde_json::Value> {
     serde_json::to_value(v).map_err(|e| crate::Error::Other(anyhow::anyhow!(e)))
 }
 
+/// One learner-run of a population: the learner to create and how its record is named.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Seed, hyperparameters and schedule.
+    pub learner: LearnerSpec,
+    /// The record's `run_id`.
+    pub run_id: String,
+    /// The record's `config_hash`.
+    pub config_hash: String,
+    /// The record's `params` (shared by the runs of one configuration).
+    pub params: Arc<serde_json::Value>,
+}
+
 /// Train one learner per seed on `task` with the experiment's settings; returns the records
 /// in the order the learners finished (ties in seed order), and writes them when asked.
 pub fn train<T: GpuTask + 'static>(
@@ -197,22 +211,41 @@ pub fn train<T: GpuTask + 'static>(
     seeds: &[u32],
     opts: &RunOptions,
 ) -> crate::Result<Vec<RunRecord>> {
-    let params = params_json(e, &task)?;
+    let params = Arc::new(params_json(e, &task)?);
     let hash = results::config_hash(&params);
     let name = task.name();
-    let todo: Vec<u32> = seeds
+    let runs: Vec<RunSpec> = seeds
         .iter()
-        .copied()
-        .filter(|&s| !opts.skip.contains(&results::run_id(name, &hash, s)))
-        .collect();
-    let specs: Vec<LearnerSpec> = todo
-        .iter()
-        .map(|&seed| LearnerSpec {
-            seed,
-            hyper: e.learner.clone(),
-            schedule: e.schedule,
+        .map(|&seed| RunSpec {
+            learner: LearnerSpec {
+                seed,
+                hyper: e.learner.clone(),
+                schedule: e.schedule,
+            },
+            run_id: results::run_id(name, &hash, seed),
+            config_hash: hash.clone(),
+            params: params.clone(),
         })
+        .filter(|r| !opts.skip.contains(&r.run_id))
         .collect();
+    let out = run_population(task, &runs, opts)?;
+    if let Some(dir) = &opts.out {
+        crate::report::write_table(dir)?;
+    }
+    Ok(out)
+}
+
+/// Run one population of learner-runs (any mix of hyperparameters and schedules) on `task`
+/// until every learner has finished; returns the records in the order the learners finished
+/// (ties in population order), each appended to `opts.out/runs.jsonl` as it finishes.
+/// `opts.skip` is not consulted: the caller chooses the runs.
+pub fn run_population<T: GpuTask + 'static>(
+    task: T,
+    runs: &[RunSpec],
+    opts: &RunOptions,
+) -> crate::Result<Vec<RunRecord>> {
+    let name = task.name();
+    let specs: Vec<LearnerSpec> = runs.iter().map(|r| r.learner.clone()).collect();
     let mut pop = Population::new(task, &specs)?;
     let mut backend = open_backend(opts.backend, opts.threads, &pop, !opts.progress)?;
     let adapter = backend.adapter();
@@ -242,7 +275,15 @@ pub fn train<T: GpuTask + 'static>(
         .expect("valid template"),
     );
     let start = Instant::now();
-    let steps_per_call = ((pop.task.trial_seconds() / e.learner.dt).ceil() as u32).max(1);
+    // Δt of each learner (a population may mix them); a call advances about one trial of the
+    // learner with the smallest step.
+    let dts: Vec<f64> = pop.hypers.iter().map(|h| h.dt as f64).collect();
+    let dt_min = dts.iter().copied().fold(f64::INFINITY, f64::min);
+    let steps_per_call = if dts.is_empty() {
+        1
+    } else {
+        ((pop.task.trial_seconds() / dt_min as f32).ceil() as u32).max(1)
+    };
     let mut recorded = vec![false; pop.len()];
     let mut out = Vec::new();
     let mut successes = 0;
@@ -251,9 +292,9 @@ pub fn train<T: GpuTask + 'static>(
         let sim: f64 = pop
             .counters
             .iter()
-            .map(|c| c.total_steps as f64)
-            .sum::<f64>()
-            * e.learner.dt as f64;
+            .zip(&dts)
+            .map(|(c, dt)| c.total_steps as f64 * dt)
+            .sum::<f64>();
         bar.set_message(format!(
             "{successes} succeeded, {:.0} sim-s/s",
             sim / start.elapsed().as_secs_f64().max(1e-9)
@@ -261,8 +302,7 @@ pub fn train<T: GpuTask + 'static>(
         let events = pop.take_events();
         if let Some(w) = trial_log.as_mut() {
             for (i, ev) in &events {
-                let id = results::run_id(name, &hash, pop.counters[*i].seed);
-                let line = serde_json::json!({"run_id": id, "event": ev});
+                let line = serde_json::json!({"run_id": runs[*i].run_id, "event": ev});
                 writeln!(w, "{line}")?;
             }
             w.flush()?;
@@ -277,11 +317,11 @@ pub fn train<T: GpuTask + 'static>(
                 results::from_counters(&c, pop.layout.n_pairs);
             successes += success as u32;
             let rec = RunRecord {
-                run_id: results::run_id(name, &hash, c.seed),
+                run_id: runs[i].run_id.clone(),
                 task: name.to_string(),
                 seed: c.seed,
-                config_hash: hash.clone(),
-                params: params.clone(),
+                config_hash: runs[i].config_hash.clone(),
+                params: (*runs[i].params).clone(),
                 success,
                 trials_to_success: tts,
                 trials_to_three: t3,
@@ -290,7 +330,7 @@ pub fn train<T: GpuTask + 'static>(
                 capacity_refusals: refusals,
                 outcome: outcome.to_string(),
                 diverged_at_step: div,
-                sim_seconds: c.total_steps as f64 * e.learner.dt as f64,
+                sim_seconds: c.total_steps as f64 * dts[i],
                 wall_seconds: start.elapsed().as_secs_f64(),
                 backend: backend_name.into(),
                 adapter: adapter.clone(),
@@ -305,24 +345,34 @@ pub fn train<T: GpuTask + 'static>(
     }
     bar.finish_and_clear();
     debug_assert!(pop.counters.iter().all(|c| c.status != status::RUNNING));
-    if let Some(dir) = &opts.out {
-        crate::report::write_table(dir)?;
-    }
     Ok(out)
 }
 
-/// A task of any kind, for the command's dispatch (the population itself is generic).
-trait AnyTask {
+/// A task of any kind, for the commands' dispatch (the population itself is generic).
+pub trait AnyTask {
+    /// The task as the learner sees it.
+    fn as_task(&self) -> &dyn Task;
+    /// The `params` object of the experiment's records on this task.
     fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value>;
+    /// Train one learner per seed ([`train`]).
     fn train(
         self: Box<Self>,
         e: &Experiment,
         seeds: &[u32],
         opts: &RunOptions,
     ) -> crate::Result<Vec<RunRecord>>;
+    /// Run one population of learner-runs ([`run_population`]).
+    fn run_population(
+        self: Box<Self>,
+        runs: &[RunSpec],
+        opts: &RunOptions,
+    ) -> crate::Result<Vec<RunRecord>>;
 }
 
 impl<T: GpuTask + 'static> AnyTask for T {
+    fn as_task(&self) -> &dyn Task {
+        self
+    }
     fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value> {
         params_json(e, self)
     }
@@ -334,6 +384,35 @@ impl<T: GpuTask + 'static> AnyTask for T {
     ) -> crate::Result<Vec<RunRecord>> {
         train(*self, e, seeds, opts)
     }
+    fn run_population(
+        self: Box<Self>,
+        runs: &[RunSpec],
+        opts: &RunOptions,
+    ) -> crate::Result<Vec<RunRecord>> {
+        run_population(*self, runs, opts)
+    }
+}
+
+/// The task an experiment names, built and validated (its plant and x(0) included).
+pub fn build_task(e: &Experiment) -> crate::Result<Box<dyn AnyTask>> {
+    let dt = e.learner.dt as f64;
+    Ok(match e.task.as_str() {
+        "pendulum" => Box::new(e.pendulum.clone()),
+        "plain" => Box::new(Plain::new(e.plain.clone(), e.robot.clone(), dt)?),
+        "grid" => Box::new(Plain::grid(e.plain.clone(), e.robot.clone(), dt)?),
+        "hierarchical" => Box::new(Hierarchical::new(
+            e.hierarchical.clone(),
+            e.plain.clone(),
+            e.robot.clone(),
+            dt,
+        )?),
+        t => {
+            return Err(crate::Error::bad(format!(
+                "task {t}: unknown; one of {}",
+                TASKS.join(", ")
+            )))
+        }
+    })
 }
 
 /// Run `standup train`.
@@ -361,18 +440,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
     }
     // Validate everything (the task's plant and x(0) included) before touching the output
     // directory.
-    let dt = e.learner.dt as f64;
-    let task: Box<dyn AnyTask> = match a.task.as_str() {
-        "pendulum" => Box::new(e.pendulum.clone()),
-        "plain" => Box::new(Plain::new(e.plain.clone(), e.robot.clone(), dt)?),
-        "grid" => Box::new(Plain::grid(e.plain.clone(), e.robot.clone(), dt)?),
-        _ => Box::new(Hierarchical::new(
-            e.hierarchical.clone(),
-            e.plain.clone(),
-            e.robot.clone(),
-            dt,
-        )?),
-    };
+    let task = build_task(&e)?;
     let params = task.params(&e)?;
     let dir = a.out.as_path();
     let runs = dir.join("runs.jsonl");

@@ -190,7 +190,7 @@ fn merge(dst: &mut toml::Value, src: toml::Value, path: &str) -> crate::Result<(
 }
 
 /// Keys whose default is "absent" (derived from other values).
-fn is_optional(path: &str) -> bool {
+pub fn is_optional(path: &str) -> bool {
     matches!(path, "learner.v0" | "learner.v1" | "learner.v_fail")
 }
 

@@ -36,10 +36,11 @@ pub const EVENT_CAPACITY: usize = 15;
 /// u32 words of one learner's event header: event count, steps done in the current call.
 const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
-const EVENT_STRIDE: usize = EVENT_HEADER + 4 * EVENT_CAPACITY;
+pub const EVENT_STRIDE: usize = EVENT_HEADER + 4 * EVENT_CAPACITY;
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
-const WORKGROUP: u32 = 64;
+/// Learners per workgroup of the learner kernels.
+pub const WORKGROUP: u32 = 64;
 
 /// Which task the shader runs (`TASK_*` in `shaders/task.wgsl`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
