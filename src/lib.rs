@@ -10,6 +10,7 @@
 //! - [`task`]: what is rewarded (pendulum, plain, …).
 //! - [`population`]: population buffers and backends.
 //! - [`results`], [`report`]: run records and tables.
+//! - [`sweep`]: sweep files, their expansion into learner-runs, shards and populations.
 //! - [`cli`]: the command-line interface (thin; every command calls the library).
 
 // Index loops over small fixed arrays are kept: the Rust kernels mirror the WGSL line by line.
@@ -27,6 +28,7 @@ pub mod report;
 pub mod results;
 pub mod rng;
 pub mod robot;
+pub mod sweep;
 pub mod task;
 
 pub use error::{Error, Result};

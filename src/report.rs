@@ -65,7 +65,8 @@ pub struct Group {
     pub trials_q3: Option<f64>,
     /// Over all runs, failures censored at the budget: first t with F(t) ≥ 1/2.
     pub trials_median_censored: Option<u32>,
-    /// The largest budget among the runs (trials run by a run that never succeeded).
+    /// The largest trial budget among the runs (`schedule.trials`; the trials run by a run that
+    /// never succeeded).
     pub budget: u32,
     pub units: BTreeMap<String, UnitStats>,
     pub diverged: usize,
@@ -144,7 +145,16 @@ fn summarise_group(key: Vec<(String, String)>, rs: &[&RunRecord]) -> Group {
         .collect();
     t.sort_by(f64::total_cmp);
     let q = |p: f64| (!t.is_empty()).then(|| quantile(&t, p));
-    let budget = rs.iter().map(|r| r.trials).max().unwrap_or(0);
+    // A run that never succeeded is censored at its budget: the configured trial budget
+    // (schedule.trials), or the trials it ran when a record has no schedule.
+    let budget = rs
+        .iter()
+        .map(|r| {
+            let configured = r.params["schedule"]["trials"].as_u64().unwrap_or(0) as u32;
+            r.trials.max(configured)
+        })
+        .max()
+        .unwrap_or(0);
     let censored = success_curve(rs.iter().copied())
         .into_iter()
         .find(|&(_, f)| 2.0 * f >= 1.0)
@@ -227,6 +237,11 @@ fn censored_text(g: &Group) -> String {
 
 /// Markdown.
 pub fn to_markdown(groups: &[Group]) -> String {
+    to_markdown_with(groups, true)
+}
+
+/// Markdown; `wall`: with the wall-time column (it differs run to run).
+pub fn to_markdown_with(groups: &[Group], wall: bool) -> String {
     let keys: Vec<String> = groups
         .first()
         .map(|g| g.key.iter().map(|(k, _)| k.clone()).collect())
@@ -237,17 +252,18 @@ pub fn to_markdown(groups: &[Group]) -> String {
     }
     s.push_str(
         "| runs | successes | rate (95% CI) | trials to success: median [IQR] | median, all runs \
-         (censored) | units: mean (min–max) | diverged | sim s / run | wall s |\n",
+         (censored) | units: mean (min–max) | diverged | sim s / run |",
     );
-    s.push_str(&"|---".repeat(keys.len() + 9));
+    s.push_str(if wall { " wall s |\n" } else { "\n" });
+    s.push_str(&"|---".repeat(keys.len() + 8 + wall as usize));
     s.push_str("|\n");
     for g in groups {
         for (_, v) in &g.key {
             let _ = write!(s, "| {v} ");
         }
-        let _ = writeln!(
+        let _ = write!(
             s,
-            "| {} | {} | {:.2} ({:.2}–{:.2}) | {} [{}, {}] | {} | {} | {} | {:.0} | {:.1} |",
+            "| {} | {} | {:.2} ({:.2}–{:.2}) | {} [{}, {}] | {} | {} | {} | {:.0} |",
             g.runs,
             g.successes,
             g.rate,
@@ -260,8 +276,11 @@ pub fn to_markdown(groups: &[Group]) -> String {
             units_text(&g.units),
             g.diverged,
             g.sim_seconds_mean,
-            g.wall_seconds_max
         );
+        if wall {
+            let _ = write!(s, " {:.1} |", g.wall_seconds_max);
+        }
+        s.push('\n');
     }
     s
 }
@@ -276,6 +295,11 @@ fn csv_field(v: &str) -> String {
 
 /// CSV, one row per group; units as one column per network (mean).
 pub fn to_csv(groups: &[Group]) -> String {
+    to_csv_with(groups, true)
+}
+
+/// CSV; `wall`: with the `wall_seconds_max` column (it differs run to run).
+pub fn to_csv_with(groups: &[Group], wall: bool) -> String {
     let keys: Vec<String> = groups
         .first()
         .map(|g| g.key.iter().map(|(k, _)| k.clone()).collect())
@@ -300,10 +324,12 @@ pub fn to_csv(groups: &[Group]) -> String {
             "budget",
             "diverged",
             "sim_seconds_mean",
-            "wall_seconds_max",
         ]
         .map(String::from),
     );
+    if wall {
+        header.push("wall_seconds_max".into());
+    }
     header.extend(nets.iter().map(|n| format!("units_{n}")));
     s.push_str(&header.join(","));
     s.push('\n');
@@ -324,8 +350,10 @@ pub fn to_csv(groups: &[Group]) -> String {
             g.budget.to_string(),
             g.diverged.to_string(),
             format!("{:.3}", g.sim_seconds_mean),
-            format!("{:.3}", g.wall_seconds_max),
         ]);
+        if wall {
+            row.push(format!("{:.3}", g.wall_seconds_max));
+        }
         row.extend(nets.iter().map(|n| {
             g.units
                 .get(n)
@@ -339,7 +367,20 @@ pub fn to_csv(groups: &[Group]) -> String {
 
 /// JSON: an array of groups.
 pub fn to_json(groups: &[Group]) -> String {
-    serde_json::to_string_pretty(groups).expect("groups serialise") + "\n"
+    to_json_with(groups, true)
+}
+
+/// JSON; `wall`: with `wall_seconds_max` (it differs run to run).
+pub fn to_json_with(groups: &[Group], wall: bool) -> String {
+    let mut v = serde_json::to_value(groups).expect("groups serialise");
+    if !wall {
+        for g in v.as_array_mut().into_iter().flatten() {
+            if let Some(o) = g.as_object_mut() {
+                o.remove("wall_seconds_max");
+            }
+        }
+    }
+    serde_json::to_string_pretty(&v).expect("groups serialise") + "\n"
 }
 
 /// The Markdown table of records grouped by task and config hash.

@@ -5,7 +5,9 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod feasibility;
+pub mod merge;
 pub mod simulate;
+pub mod sweep;
 pub mod table;
 pub mod train;
 
@@ -28,6 +30,10 @@ pub enum Command {
     Feasibility(feasibility::FeasibilityArgs),
     /// Train one population of learners.
     Train(train::TrainArgs),
+    /// Run a sweep file's learner-runs (or one shard of them) as populations.
+    Sweep(sweep::SweepArgs),
+    /// Merge the runs.jsonl of several directories (e.g. shards), deduplicated by run id.
+    Merge(merge::MergeArgs),
     /// Success-rate tables from a directory's runs.jsonl.
     Table(table::TableArgs),
 }
@@ -39,6 +45,8 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Simulate(a) => simulate::run(&a),
         Command::Feasibility(a) => feasibility::run(&a),
         Command::Train(a) => train::run(&a),
+        Command::Sweep(a) => sweep::run(&a),
+        Command::Merge(a) => merge::run(&a),
         Command::Table(a) => table::run(&a),
     }
 }

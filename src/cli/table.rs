@@ -21,6 +21,9 @@ pub struct TableArgs {
     /// that never succeeded are censored at their budget).
     #[arg(long)]
     pub curve: bool,
+    /// Leave out the wall-time column, so that tables of the same runs compare byte for byte.
+    #[arg(long)]
+    pub no_wall: bool,
 }
 
 /// Run `standup table`.
@@ -45,9 +48,9 @@ pub fn run(a: &TableArgs) -> crate::Result<()> {
     }
     let groups = report::summarise(&records, &a.group_by)?;
     let text = match a.format.as_str() {
-        "md" => report::to_markdown(&groups),
-        "csv" => report::to_csv(&groups),
-        _ => report::to_json(&groups),
+        "md" => report::to_markdown_with(&groups, !a.no_wall),
+        "csv" => report::to_csv_with(&groups, !a.no_wall),
+        _ => report::to_json_with(&groups, !a.no_wall),
     };
     print!("{text}");
     Ok(())

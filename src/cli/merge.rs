@@ -1,0 +1,142 @@
+//! `standup merge DIR... --out DIR`: the union of the `runs.jsonl` of shards (or of any runs
+//! directories), deduplicated by run id, into `OUT/runs.jsonl` and `OUT/table.md`.
+//!
+//! The same run id twice with the same content is one run; with different content (the
+//! wall time and the adapter, which say where and how fast it ran, aside) it is an error
+//! naming both files, and nothing is written. `OUT/runs.jsonl`, when it exists, is one of the
+//! inputs, so merging again is a no-op. Records are written sorted by (task, config hash,
+//! seed): the output does not depend on the order of the inputs.
+
+use crate::report;
+use crate::results::{self, RunRecord};
+use clap::Args;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Flags of `standup merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Directories holding runs.jsonl (e.g. one per shard).
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No summary line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// A record as compared between copies: without the fields that say where it ran.
+fn comparable(r: &RunRecord) -> serde_json::Value {
+    let mut v = serde_json::to_value(r).expect("records serialise");
+    if let Some(o) = v.as_object_mut() {
+        o.remove("wall_seconds");
+        o.remove("adapter");
+    }
+    v
+}
+
+/// The first field in which two records differ.
+fn first_difference(a: &serde_json::Value, b: &serde_json::Value) -> String {
+    match (a.as_object(), b.as_object()) {
+        (Some(x), Some(y)) => x
+            .iter()
+            .find(|(k, v)| y.get(*k) != Some(*v))
+            .map(|(k, v)| {
+                format!(
+                    "{k}: {v} vs {}",
+                    y.get(k).unwrap_or(&serde_json::Value::Null)
+                )
+            })
+            .unwrap_or_else(|| "field set".into()),
+        _ => "record".into(),
+    }
+}
+
+/// Merge the records of `inputs` (files), first copy of each run kept. Errors name both files
+/// of a conflicting run.
+pub fn merge_records(inputs: &[PathBuf]) -> crate::Result<(Vec<RunRecord>, usize)> {
+    let mut seen: HashMap<String, (usize, serde_json::Value)> = HashMap::new();
+    let mut out: Vec<RunRecord> = Vec::new();
+    let mut duplicates = 0;
+    for (f, path) in inputs.iter().enumerate() {
+        for r in results::read_records(path)? {
+            let c = comparable(&r);
+            match seen.get(&r.run_id) {
+                Some((_, prev)) if *prev == c => duplicates += 1,
+                Some((g, prev)) => {
+                    return Err(crate::Error::bad(format!(
+                        "run {} differs between {} and {} ({}); not merged",
+                        r.run_id,
+                        inputs[*g].display(),
+                        path.display(),
+                        first_difference(prev, &c)
+                    )))
+                }
+                None => {
+                    seen.insert(r.run_id.clone(), (f, c));
+                    out.push(r);
+                }
+            }
+        }
+    }
+    out.sort_by(|a, b| {
+        (&a.task, &a.config_hash, a.seed, &a.run_id).cmp(&(
+            &b.task,
+            &b.config_hash,
+            b.seed,
+            &b.run_id,
+        ))
+    });
+    Ok((out, duplicates))
+}
+
+/// Whether two paths name the same directory.
+fn same_dir(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => a == b,
+    }
+}
+
+/// Run `standup merge`.
+pub fn run(a: &MergeArgs) -> crate::Result<()> {
+    let mut inputs: Vec<PathBuf> = Vec::new();
+    let out_runs = a.out.join("runs.jsonl");
+    if out_runs.exists() {
+        inputs.push(out_runs.clone());
+    }
+    for d in &a.dirs {
+        let p = d.join("runs.jsonl");
+        if !p.is_file() {
+            return Err(crate::Error::bad(format!(
+                "{}: no runs.jsonl here (merge takes directories written by sweep or train)",
+                d.display()
+            )));
+        }
+        if out_runs.exists() && same_dir(d, &a.out) {
+            continue;
+        }
+        inputs.push(p);
+    }
+    let (records, duplicates) = merge_records(&inputs)?;
+    let mut text = String::new();
+    for r in &records {
+        text.push_str(&serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?);
+        text.push('\n');
+    }
+    std::fs::create_dir_all(&a.out)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", a.out.display())))?;
+    report::write_atomic(&out_runs, &text)?;
+    report::write_table(&a.out)?;
+    if !a.quiet {
+        eprintln!(
+            "standup: {} runs from {} files ({duplicates} duplicates dropped) in {}",
+            records.len(),
+            inputs.len(),
+            out_runs.display()
+        );
+    }
+    Ok(())
+}

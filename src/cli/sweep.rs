@@ -1,0 +1,277 @@
+//! `standup sweep SWEEP.toml --out DIR [--shard i/n] [--resume]`: the learner-runs of a sweep
+//! (or of one shard of it), as few populations as fit; writes `DIR/runs.jsonl` and
+//! `DIR/table.md` (CLI.md). The file format is in [`crate::sweep`].
+
+use crate::cli::train::{BackendChoice, RunOptions, RunSpec};
+use crate::gpu::GpuContext;
+use crate::results;
+use crate::sweep::{describe, Memory, Plan, PlannedRun, Shard, HOST_BUDGET_BYTES};
+use clap::Args;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Flags of `standup sweep`.
+#[derive(Debug, Clone, Args)]
+pub struct SweepArgs {
+    /// The sweep file (TOML: task, config, seeds, max_learners, [base], [sweep.SECTION]).
+    pub sweep: PathBuf,
+    /// Output directory (created if missing); required unless --dry-run.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run shard i of n (0 ≤ i < n): runs i, i + n, i + 2n, … of the sweep. Without it,
+    /// SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT set the shard when present.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Skip learner-runs already in DIR/runs.jsonl.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print the expansion, the populations and the memory per learner; run nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Trial budget per learner (overrides schedule.trials of the base; a swept
+    /// schedule.trials wins).
+    #[arg(long)]
+    pub trials: Option<u32>,
+    /// Most learners per population (overrides the file's max_learners; default: as many as
+    /// fit in 24 GiB, and on the GPU within the adapter's limits).
+    #[arg(long)]
+    pub max_learners: Option<usize>,
+    /// Backend: auto | cpu | gpu.
+    #[arg(long, default_value = "auto")]
+    pub backend: String,
+    /// CPU worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The shard from `--shard`, else from Slurm's job-array variables, else the whole sweep.
+pub fn shard_of(flag: Option<&str>) -> crate::Result<Shard> {
+    match flag {
+        Some(s) => Shard::parse(s),
+        None => Ok(Shard::from_env(|k| std::env::var(k).ok())?.unwrap_or(Shard::ALL)),
+    }
+}
+
+/// The GPU a population would run on, if any: its limits and name.
+fn gpu_for(choice: BackendChoice) -> Option<GpuContext> {
+    match choice {
+        BackendChoice::Cpu => None,
+        BackendChoice::Gpu => GpuContext::new().ok(),
+        BackendChoice::Auto => GpuContext::new()
+            .ok()
+            .filter(|c| c.info.device_type != wgpu::DeviceType::Cpu),
+    }
+}
+
+/// Run `standup sweep`.
+pub fn run(a: &SweepArgs) -> crate::Result<()> {
+    let shard = shard_of(a.shard.as_deref())?;
+    let choice = BackendChoice::parse(&a.backend)?;
+    let mut overrides = Vec::new();
+    if let Some(t) = a.trials {
+        if t == 0 {
+            return Err(crate::Error::bad("--trials 0: must be ≥ 1"));
+        }
+        overrides.push(format!("schedule.trials={t}"));
+    }
+    if a.max_learners == Some(0) {
+        return Err(crate::Error::bad("--max-learners 0: must be ≥ 1"));
+    }
+    if a.out.is_none() && !a.dry_run {
+        return Err(crate::Error::bad(
+            "--out DIR is required (or --dry-run to print the plan)",
+        ));
+    }
+    let plan = Plan::load(&a.sweep, &overrides)?;
+    let memory = plan.memory()?;
+    let gpu = gpu_for(choice);
+    let host_max = memory.max_host(HOST_BUDGET_BYTES).max(1);
+    let gpu_max = gpu.as_ref().map(|c| memory.max_gpu(&c.limits, None).max(1));
+    let max_learners = a
+        .max_learners
+        .or(plan.max_learners)
+        .unwrap_or_else(|| gpu_max.unwrap_or(u64::MAX).min(host_max) as usize);
+    drop(gpu);
+    let runs = plan.shard_runs(shard);
+    let pops = plan.populations(&runs, max_learners);
+    if a.dry_run {
+        print!(
+            "{}",
+            dry_run_text(&plan, shard, &runs, &pops, max_learners, &memory, choice)
+        );
+        return Ok(());
+    }
+    let dir = a.out.as_deref().expect("checked above");
+    let runs_path = dir.join("runs.jsonl");
+    if runs_path.exists() && !a.resume {
+        return Err(crate::Error::bad(format!(
+            "{} exists; pass --resume to skip the runs it holds, or choose another --out",
+            runs_path.display()
+        )));
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
+    let skip: HashSet<String> = if a.resume {
+        results::read_ids(&runs_path)?
+    } else {
+        HashSet::new()
+    };
+    let opts = RunOptions {
+        out: Some(dir.to_path_buf()),
+        threads: a.threads,
+        progress: !a.quiet,
+        log_trials: false,
+        skip: HashSet::new(),
+        backend: choice,
+    };
+    let mut new_runs = 0usize;
+    let mut successes = 0usize;
+    for (k, pop) in pops.iter().enumerate() {
+        let todo: Vec<&PlannedRun> = pop.iter().filter(|r| !skip.contains(&r.run_id)).collect();
+        if todo.is_empty() {
+            continue;
+        }
+        let specs: Vec<RunSpec> = todo.iter().map(|r| plan.run_spec(r)).collect();
+        let configs: HashSet<usize> = todo.iter().map(|r| r.config).collect();
+        let task = plan.task_of(pop)?;
+        let start = Instant::now();
+        let recs = task.run_population(&specs, &opts)?;
+        let wall = start.elapsed().as_secs_f64();
+        let sim: f64 = recs.iter().map(|r| r.sim_seconds).sum();
+        new_runs += recs.len();
+        successes += recs.iter().filter(|r| r.success).count();
+        if !a.quiet {
+            eprintln!(
+                "standup: population {}/{}: {} learners, {} configurations: {sim:.0} sim-s in \
+                 {wall:.2} s wall, {:.0} sim-s/s",
+                k + 1,
+                pops.len(),
+                specs.len(),
+                configs.len(),
+                sim / wall.max(1e-9)
+            );
+        }
+    }
+    crate::report::write_table(dir)?;
+    if !a.quiet {
+        eprintln!(
+            "{}: shard {shard}: {successes}/{new_runs} new runs succeeded ({} skipped as \
+             done); table in {}",
+            plan.path.display(),
+            runs.len() - new_runs,
+            Path::new(dir).join("table.md").display()
+        );
+    }
+    Ok(())
+}
+
+/// The `--dry-run` report.
+fn dry_run_text(
+    plan: &Plan,
+    shard: Shard,
+    runs: &[PlannedRun],
+    pops: &[Vec<PlannedRun>],
+    max_learners: usize,
+    memory: &Memory,
+    choice: BackendChoice,
+) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let total = plan.configs.len() * plan.seeds.len();
+    let _ = writeln!(
+        s,
+        "sweep {}: task {}, {} configurations × {} seeds = {total} learner-runs",
+        plan.path.display(),
+        plan.task,
+        plan.configs.len(),
+        plan.seeds.len()
+    );
+    for axis in &plan.axes {
+        let vals: Vec<String> = axis.values.iter().map(|v| v.to_string()).collect();
+        let _ = writeln!(s, "axis {} = [{}]", axis.key, vals.join(", "));
+    }
+    let _ = writeln!(
+        s,
+        "shard {shard}: {} learner-runs in {} populations of at most {max_learners} learners",
+        runs.len(),
+        pops.len()
+    );
+    let _ = writeln!(s, "configuration,config_hash,runs_in_shard,values");
+    for (c, conf) in plan.configs.iter().enumerate() {
+        let n = runs.iter().filter(|r| r.config == c).count();
+        let _ = writeln!(
+            s,
+            "{},{},{n},\"{}\"",
+            c + 1,
+            conf.hash,
+            describe(&conf.values).replace('"', "\"\"")
+        );
+    }
+    for (k, p) in pops.iter().enumerate() {
+        let configs: HashSet<usize> = p.iter().map(|r| r.config).collect();
+        let _ = writeln!(
+            s,
+            "population {}: {} learners, {} configurations",
+            k + 1,
+            p.len(),
+            configs.len()
+        );
+    }
+    let _ = writeln!(
+        s,
+        "memory per learner: host {} bytes (CPU backend); GPU {} bytes ({})",
+        memory.host,
+        memory.gpu_total(),
+        memory
+            .gpu_buffers
+            .iter()
+            .map(|(n, b)| format!("{n} {b}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(
+        s,
+        "largest population in 24 GiB of RAM: {} learners",
+        memory.max_host(HOST_BUDGET_BYTES)
+    );
+    let webgpu = wgpu::Limits::default();
+    let _ = writeln!(
+        s,
+        "largest population on a GPU at WebGPU's default limits ({} MiB per binding): {} \
+         learners",
+        webgpu
+            .max_storage_buffer_binding_size
+            .min(webgpu.max_buffer_size)
+            >> 20,
+        memory.max_gpu(&webgpu, None)
+    );
+    let _ = writeln!(
+        s,
+        "largest population on a GPU with 4 GiB bindings and 80 GB of memory: {} learners",
+        memory.max_gpu(
+            &wgpu::Limits {
+                max_storage_buffer_binding_size: u32::MAX as u64,
+                max_buffer_size: u32::MAX as u64,
+                max_compute_workgroups_per_dimension: 65535,
+                ..wgpu::Limits::default()
+            },
+            Some(80_000_000_000)
+        )
+    );
+    if let Some(ctx) = gpu_for(choice) {
+        let _ = writeln!(
+            s,
+            "largest population on {} (its limits: {} bytes per binding): {} learners",
+            ctx.adapter_name(),
+            ctx.limits
+                .max_storage_buffer_binding_size
+                .min(ctx.limits.max_buffer_size),
+            memory.max_gpu(&ctx.limits, None)
+        );
+    }
+    s
+}
