@@ -2,6 +2,7 @@
 //! Every run is the pendulum task with a 30-trial budget (`examples/sweeps/pendulum.toml`:
 //! two values of learner.eta_v × 8 seeds).
 
+use standup::report::key_value;
 use standup::results::{self, read_records, RunRecord};
 use standup::sweep::{Plan, Shard};
 use std::collections::HashSet;
@@ -292,12 +293,11 @@ fn merged_shards_equal_the_unsharded_sweep_and_train() {
     for v in ["1.0", "5.0"] {
         let last = curve
             .lines()
-            .filter(|l| l.starts_with(&format!("{v},")))
-            .last()
+            .rfind(|l| l.starts_with(&format!("{v},")))
             .unwrap();
         let k = records
             .iter()
-            .filter(|r| r.params["learner"]["eta_v"].to_string() == v && r.success)
+            .filter(|r| r.success && key_value(r, "learner.eta_v").as_deref() == Some(v))
             .count();
         assert_eq!(
             last,
@@ -472,7 +472,15 @@ fn a_killed_sweep_resumes_without_losing_or_repeating_a_run() {
 fn bad_sweep_files_are_refused_with_exit_2_and_nothing_written() {
     let t = tempfile::tempdir().unwrap();
     let good = "task = \"pendulum\"\nseeds = 2\n[sweep.learner]\neta_v = [1.0, 5.0]\n";
-    let cases: &[(&str, &str, &[&str], &[(&str, &str)], &[&str])] = &[
+    // (what, file, extra flags, environment, what the message names)
+    type Case<'a> = (
+        &'a str,
+        &'a str,
+        &'a [&'a str],
+        &'a [(&'a str, &'a str)],
+        &'a [&'a str],
+    );
+    let cases: &[Case] = &[
         (
             "unknown key",
             "task = \"pendulum\"\n[sweep.learner]\neta_q = [1.0, 2.0]\n",
