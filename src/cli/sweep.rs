@@ -95,16 +95,24 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         .max_learners
         .or(plan.max_learners)
         .unwrap_or_else(|| gpu_max.unwrap_or(u64::MAX).min(host_max) as usize);
-    drop(gpu);
     let runs = plan.shard_runs(shard);
     let pops = plan.populations(&runs, max_learners);
     if a.dry_run {
         print!(
             "{}",
-            dry_run_text(&plan, shard, &runs, &pops, max_learners, &memory, choice)
+            dry_run_text(
+                &plan,
+                shard,
+                &runs,
+                &pops,
+                max_learners,
+                &memory,
+                gpu.as_ref()
+            )
         );
         return Ok(());
     }
+    drop(gpu);
     let dir = a.out.as_deref().expect("checked above");
     let runs_path = dir.join("runs.jsonl");
     if runs_path.exists() && !a.resume {
@@ -177,7 +185,7 @@ fn dry_run_text(
     pops: &[Vec<PlannedRun>],
     max_learners: usize,
     memory: &Memory,
-    choice: BackendChoice,
+    gpu: Option<&GpuContext>,
 ) -> String {
     use std::fmt::Write;
     let mut s = String::new();
@@ -262,7 +270,7 @@ fn dry_run_text(
             Some(80_000_000_000)
         )
     );
-    if let Some(ctx) = gpu_for(choice) {
+    if let Some(ctx) = gpu {
         let _ = writeln!(
             s,
             "largest population on {} (its limits: {} bytes per binding): {} learners",
