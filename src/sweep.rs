@@ -687,8 +687,14 @@ impl Plan {
             let mut all = sets.clone();
             all.extend(values.iter().map(|(k, v)| set_string(k, v)));
             let shown = describe(&values);
-            let e = Experiment::load(&task, config.as_deref(), &all)
-                .map_err(|e| bad_file(path, format!("configuration {} ({shown}): {e}", c + 1)))?;
+            let e = Experiment::load(&task, config.as_deref(), &all).map_err(|e| {
+                // The values came from this file, not from --set: drop that prefix.
+                let mut m = e.to_string();
+                if let Some(set) = all.iter().find(|s| m.starts_with(&format!("--set {s}: "))) {
+                    m = m[format!("--set {set}: ").len()..].to_string();
+                }
+                bad_file(path, format!("configuration {} ({shown}): {m}", c + 1))
+            })?;
             let t = build_task(&e)
                 .map_err(|e| bad_file(path, format!("configuration {} ({shown}): {e}", c + 1)))?;
             let params = t
