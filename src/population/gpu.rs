@@ -38,11 +38,12 @@ const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
 /// Words per event: kind, three arguments, the learner's 8 unit counts at the event.
 const EVENT_WORDS: usize = 12;
-const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
+pub const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
 const _: () = assert!(EVENT_STRIDE == 182, "EVENT_STRIDE in shaders/buffers.wgsl");
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
-const WORKGROUP: u32 = 64;
+/// Learners per workgroup of the learner kernels.
+pub const WORKGROUP: u32 = 64;
 
 /// Which task the shader runs (`TASK_*` in `shaders/task.wgsl`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
