@@ -1,0 +1,97 @@
+//! `standup reproduce --quick` end to end: both experiments train, the comparison table is
+//! printed and written beside the paper's figures, and the pictures of a run exist.
+
+use std::process::Command;
+
+fn standup() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_standup"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+#[test]
+fn quick_reproduce_prints_the_comparison_and_writes_everything() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let run = standup()
+        .args(["reproduce", "--quick", "--backend", "cpu", "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let stdout = String::from_utf8(run.stdout).unwrap();
+    let written = std::fs::read_to_string(out.join("reproduce.md")).unwrap();
+    assert_eq!(stdout, written, "the printed table is the written one");
+    // One paper row and one measured row per experiment, with the paper's figures.
+    for (label, paper) in [
+        ("Exp. 1: plain", "| 15 | 5 | 0.33 (0.15–0.58) |"),
+        ("Exp. 2: hierarchical", "| 13 | 5 | 0.38 (0.18–0.64) |"),
+    ] {
+        let paper_row = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("| {label} | paper |")))
+            .unwrap_or_else(|| panic!("no paper row for {label}:\n{stdout}"));
+        assert!(paper_row.contains(paper), "{paper_row}");
+        let ours = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("| {label} | standup |")))
+            .unwrap_or_else(|| panic!("no measured row for {label}:\n{stdout}"));
+        // --quick: 4 runs per experiment.
+        assert!(ours.contains("| standup | 4 |"), "{ours}");
+    }
+    for task in ["plain", "hierarchical"] {
+        let d = out.join(task);
+        let lines = std::fs::read_to_string(d.join("runs.jsonl")).unwrap();
+        assert_eq!(lines.lines().count(), 4, "{task}: one record per run");
+        let pics: Vec<String> = std::fs::read_dir(d.join("pictures"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        for want in ["-strip.svg", "-strip.png", "-motion.svg", "success.svg", "units.svg"] {
+            assert!(
+                pics.iter().any(|p| p.ends_with(want)),
+                "{task}: no *{want} in {pics:?}"
+            );
+        }
+    }
+    // Running it again resumes: nothing is trained twice, the table is the same.
+    let again = standup()
+        .args(["reproduce", "--quick", "--backend", "cpu", "--quiet", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(again.status.success());
+    let lines = std::fs::read_to_string(out.join("plain/runs.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 4, "a second run adds no records");
+    let strip_wall = |s: &str| -> Vec<String> {
+        s.lines()
+            .map(|l| l.rsplit_once("| ").map_or(l, |(a, _)| a).to_string())
+            .collect()
+    };
+    assert_eq!(
+        strip_wall(&String::from_utf8(again.stdout).unwrap()),
+        strip_wall(&stdout)
+    );
+}
+
+#[test]
+fn bad_flags_are_refused() {
+    for args in [
+        vec!["reproduce", "--seeds", "0"],
+        vec!["reproduce", "--backend", "tpu"],
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let run = standup()
+            .args(&args)
+            .arg("--out")
+            .arg(dir.path().join("r"))
+            .output()
+            .unwrap();
+        assert_eq!(run.status.code(), Some(2), "{args:?}");
+        assert!(!dir.path().join("r").exists(), "{args:?}: nothing written");
+    }
+}
