@@ -11,6 +11,7 @@ struct Counters {
     seed: u32,
     trial: u32,
     step: u32,
+    trial_return: f32,
     total_steps: u32,
     subtask: u32,
     status: u32,
@@ -106,12 +107,12 @@ struct TaskConsts {
 }
 
 // Per learner: a header (the number of events and the steps done in the current host call),
-// then EVENT_CAPACITY events of EVENT_WORDS words (kind, a, b, c, the 8 unit counts at the
+// then EVENT_CAPACITY events of EVENT_WORDS words (kind, a, b, c, d, the 8 unit counts at the
 // event); src/population/gpu.rs decodes them.
 const EVENT_CAPACITY: u32 = 15u;
 const EVENT_HEADER: u32 = 2u;
-const EVENT_WORDS: u32 = 12u;
-const EVENT_STRIDE: u32 = 182u;
+const EVENT_WORDS: u32 = 13u;
+const EVENT_STRIDE: u32 = 197u;
 
 @group(0) @binding(0) var<uniform> tc: TaskConsts;
 @group(0) @binding(1) var<storage, read> params: array<LearnerParams>;

@@ -145,6 +145,7 @@ fn start_trial(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
     task_reset(l.state);
     (*ctr).subtask = 0u;
     (*ctr).step = 0u;
+    (*ctr).trial_return = 0.0;
     (*ctr).trial_success = 0u;
     (*ctr).trial_started = 1u;
     let x = task_observe(l.state);
@@ -265,6 +266,7 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
         (*ctr).diverged_at = (*ctr).total_steps;
         return info;
     }
+    (*ctr).trial_return += tr.reward * p.dt;
 
     // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k).
     var err_c: array<f32, MAX_ACT>;

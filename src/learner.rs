@@ -7,7 +7,8 @@
 //! * `scratch` (f32): basis values `b(x_k)`, `b(x_{k+1})` of the critic and `b^A(x_k)`;
 //! * `state` (f32): the plant, the current input x_k, the noise n_k, and one pending
 //!   unit-allocation request (x, target) per network;
-//! * `ctr` ([`Counters`], u32): seed, trial and step counters, unit counts, status.
+//! * `ctr` ([`Counters`], u32 and one f32): seed, trial and step counters, the trial's return,
+//!   unit counts, status.
 //!
 //! Per control step, in this order (SPEC §11):
 //! 1. V_k = V(x_k), A_k = A(x_k) with the current weights; σ_k = σ0·clip((V1 − V_k)/(V1 − V0), 0, 1);
@@ -446,9 +447,10 @@ pub mod status {
     pub const DIVERGED: u32 = 3;
 }
 
-/// A learner's integer state (plain old data: one block per learner in the population).
+/// A learner's counters and running sums (plain old data: one block per learner in the
+/// population).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Counters {
     /// The learner's seed (the key of all its noise).
     pub seed: u32,
@@ -456,6 +458,9 @@ pub struct Counters {
     pub trial: u32,
     /// Control step within the trial.
     pub step: u32,
+    /// Return of the current trial so far, ∫ r dt = Σ r_k Δt over its control steps (the
+    /// failing step's reward included); after a trial's end, that trial's return.
+    pub trial_return: f32,
     /// Control steps over the whole run.
     pub total_steps: u32,
     /// Active sub-task (actor–critic pair).
@@ -699,6 +704,7 @@ pub fn start_trial<T: Task + ?Sized>(task: &T, lay: &Layout, p: &Params, l: &mut
     task.reset(seed, trial, &mut l.state[..lay.plant_len]);
     l.ctr.subtask = 0;
     l.ctr.step = 0;
+    l.ctr.trial_return = 0.0;
     l.ctr.trial_success = 0;
     l.ctr.trial_started = 1;
     let mut x = [0.0; MAX_DIM];
@@ -827,6 +833,8 @@ pub fn step<T: Task + ?Sized>(
             subtask_reached: None,
         });
     }
+
+    l.ctr.trial_return += tr.reward * p.dt;
 
     // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k).
     {

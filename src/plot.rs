@@ -695,7 +695,7 @@ pub struct TrialPoint {
     pub trial: u32,
     /// Trial length (s).
     pub seconds: f64,
-    /// Return Σ r Δt of the trial, where the log has it.
+    /// The trial's return ∫ r dt = Σ r_k Δt (absent from logs written before it was recorded).
     pub ret: Option<f64>,
     /// Whether the trial was a success.
     pub success: bool,
@@ -757,7 +757,7 @@ pub fn read_trials(
         out.entry(id).or_default().push(TrialPoint {
             trial,
             seconds: steps.saturating_sub(prev) as f64 * dt,
-            ret: v["return"].as_f64().or_else(|| ev["return"].as_f64()),
+            ret: ev["return"].as_f64(),
             success: ev["success"].as_bool().unwrap_or(false),
             units,
         });
@@ -925,11 +925,11 @@ impl Chart {
     }
 }
 
-/// The learning curves of a run directory: (file stem, chart). `return` (the return per
-/// trial, median and interquartile band over runs; the trial length where the log has no
-/// returns), `success` (the fraction of all runs that succeeded by each trial, runs that never
-/// did counted as failures) and `units` (median units per network over trials, where the log
-/// has them).
+/// The learning curves of a run directory: (file stem, chart). `return` (the return ∫ r dt
+/// per trial, median and interquartile band over runs; the trial length for a log written
+/// before returns were recorded), `success` (the fraction of all runs that succeeded by each
+/// trial, runs that never did counted as failures) and `units` (median units per network over
+/// trials, where the log has them).
 pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     let records = crate::results::read_records(&run_dir.join("runs.jsonl"))?;
     if records.is_empty() {

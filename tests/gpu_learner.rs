@@ -2,7 +2,7 @@
 //! These tests fail, not skip, when no adapter exists.
 
 use standup::gpu::{self, GpuContext};
-use standup::learner::{self, Hyper, Schedule, TrialEnd};
+use standup::learner::{self, Counters, Hyper, Schedule, TrialEnd};
 use standup::population::{
     cpu::CpuBackend, gpu::GpuBackend, gpu::GpuTask, Backend, Event, LearnerSpec, Population,
 };
@@ -67,6 +67,60 @@ fn max_rel(a: &[f32], b: &[f32], floor: f32) -> f32 {
         .zip(b)
         .map(|(x, y)| (x - y).abs() / x.abs().max(y.abs()).max(floor))
         .fold(0.0, f32::max)
+}
+
+/// The counters and events of two populations that ran the same steps on two backends are
+/// equal, except the trial returns (f32 sums of rewards of plants that differ by rounding),
+/// which agree within `tol`. Returns the largest return difference.
+fn same_run<T: Task>(a: &mut Population<T>, b: &mut Population<T>, tol: f32) -> f32 {
+    let split = |c: &[Counters]| -> (Vec<Counters>, Vec<f32>) {
+        c.iter()
+            .map(|c| {
+                let rest = Counters {
+                    trial_return: 0.0,
+                    ..*c
+                };
+                (rest, c.trial_return)
+            })
+            .unzip()
+    };
+    let (ca, ra) = split(&a.counters);
+    let (cb, rb) = split(&b.counters);
+    assert_eq!(ca, cb);
+    let split_events = |ev: Vec<(usize, Event)>| -> (Vec<(usize, Event)>, Vec<f32>) {
+        ev.into_iter()
+            .map(|(i, e)| match e {
+                Event::TrialEnded {
+                    trial,
+                    how,
+                    success,
+                    steps,
+                    ret,
+                    units,
+                } => {
+                    let rest = Event::TrialEnded {
+                        trial,
+                        how,
+                        success,
+                        steps,
+                        ret: 0.0,
+                        units,
+                    };
+                    ((i, rest), ret)
+                }
+                e => ((i, e), 0.0),
+            })
+            .unzip()
+    };
+    let (ea, era) = split_events(a.take_events());
+    let (eb, erb) = split_events(b.take_events());
+    assert_eq!(ea, eb);
+    let worst = max_abs(&ra, &rb).max(max_abs(&era, &erb));
+    assert!(
+        worst <= tol,
+        "trial returns differ by {worst:e} (> {tol:e})"
+    );
+    worst
 }
 
 #[test]
@@ -172,8 +226,8 @@ fn one_update_agrees<T: GpuTask + Clone>(task: &T, warm: u32) -> (f32, f32) {
     let counters = gpu_pop.counters.clone();
     g.sync_to_host(&mut gpu_pop);
     assert_eq!(counters, gpu_pop.counters);
-    assert_eq!(cpu_pop.counters, gpu_pop.counters);
-    assert_eq!(cpu_pop.take_events(), gpu_pop.take_events());
+    let ret = same_run(&mut cpu_pop, &mut gpu_pop, 1e-5);
+    println!("{}: trial returns differ by {ret:.2e}", task.name());
     let lay = cpu_pop.layout;
     let nl = lay.nets_len();
     let nets = (0..cpu_pop.len())
@@ -242,8 +296,8 @@ fn learning_off_agrees<T: GpuTask + Clone>(task: &T, steps: u32) -> f32 {
     let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
     g.run(&mut gpu_pop, steps);
     g.sync_to_host(&mut gpu_pop);
-    assert_eq!(cpu_pop.counters, gpu_pop.counters);
-    assert_eq!(cpu_pop.take_events(), gpu_pop.take_events());
+    let ret = same_run(&mut cpu_pop, &mut gpu_pop, 1e-2);
+    println!("{}: trial returns differ by {ret:.2e}", task.name());
     let lay = cpu_pop.layout;
     let coords = if lay.plant_len == 6 { 2 } else { 10 };
     (0..cpu_pop.len())

@@ -327,6 +327,64 @@ fn units_are_added_at_chunk_ends_with_zero_trace_and_capacity_is_reported() {
 }
 
 #[test]
+fn the_trial_return_sums_every_reward_times_dt_including_the_failing_step() {
+    // r_k = −x_k − 0.1 with x_k = 0.005 k: the trial fails at step 101 (x > 0.5).
+    let task = Drift {
+        reward_slope: -1.0,
+        reward_offset: -0.1,
+        x_fail: 0.5,
+        ..Drift::default()
+    };
+    let trials = 3;
+    let mut pop = Population::new(task.clone(), &[spec(0, Hyper::default(), trials)]).unwrap();
+    let (lay, p) = (pop.layout, pop.params[0]);
+    let dt = p.dt;
+    // Σ r_k Δt over k = 1..=101 in closed form.
+    let n = 101.0;
+    let expect = (-0.005 * n * (n + 1.0) / 2.0 - 0.1 * n) * dt as f64;
+    let mut sum = 0.0f32;
+    let mut ends = vec![];
+    while let Some(info) = learner::step(&task, &lay, &p, &mut pop.learner_mut(0)) {
+        sum += info.reward * dt;
+        assert_eq!(pop.counters[0].trial_return, sum, "the running return");
+        if let Some((how, _)) = info.trial_end {
+            assert_eq!(how, learner::TrialEnd::Failed);
+            let x = task.speed * 101.0 * dt;
+            assert_eq!(
+                info.reward,
+                task.reward_slope * x + task.reward_offset,
+                "the failing step's reward"
+            );
+            ends.push(sum);
+            sum = 0.0;
+        }
+        learner::apply_allocations(&lay, &p, &mut pop.learner_mut(0));
+    }
+    assert_eq!(ends.len(), trials as usize);
+    for r in &ends {
+        assert!(
+            (*r as f64 - expect).abs() < 1e-5,
+            "return {r}, expected {expect}"
+        );
+    }
+
+    // The backend's events carry the same returns; the counter restarts with each trial.
+    let mut pop = Population::new(task, &[spec(0, Hyper::default(), trials)]).unwrap();
+    let mut cpu = CpuBackend::new(1).unwrap();
+    let mut rets = vec![];
+    while !pop.all_finished() {
+        cpu.run(&mut pop, 37);
+        for (_, e) in pop.take_events() {
+            if let Event::TrialEnded { ret, steps, .. } = e {
+                assert_eq!(steps, 101 * (rets.len() as u32 + 1));
+                rets.push(ret);
+            }
+        }
+    }
+    assert_eq!(rets, ends);
+}
+
+#[test]
 fn a_diverging_learner_stops_and_the_others_go_on() {
     let task = Drift {
         nan_seed: 1,

@@ -15,10 +15,11 @@
 //! learners are refused with an error naming them.
 //!
 //! Event encoding (per learner: a header of the event count and the steps done in the call,
-//! then 12 words per event: kind, three arguments, the 8 unit counts): kind 1 = trial ended
-//! (trial, how | success << 8, total steps), 2 = sub-task reached (trial, sub-task), 3 =
-//! diverged (total steps). A learner stops early within a call when its event list is nearly
-//! full (at most [`EVENT_CAPACITY`] per call); the next call goes on from there.
+//! then 13 words per event: kind, four arguments, the 8 unit counts): kind 1 = trial ended
+//! (trial, how | success << 8, total steps, the return's f32 bits), 2 = sub-task reached
+//! (trial, sub-task), 3 = diverged (total steps). A learner stops early within a call when
+//! its event list is nearly full (at most [`EVENT_CAPACITY`] per call); the next call goes on
+//! from there.
 
 use super::{Backend, Event, Population};
 use crate::gpu::GpuContext;
@@ -36,10 +37,10 @@ pub const EVENT_CAPACITY: usize = 15;
 /// u32 words of one learner's event header: event count, steps done in the current call.
 const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
-/// Words per event: kind, three arguments, the learner's 8 unit counts at the event.
-const EVENT_WORDS: usize = 12;
+/// Words per event: kind, four arguments, the learner's 8 unit counts at the event.
+const EVENT_WORDS: usize = 13;
 const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
-const _: () = assert!(EVENT_STRIDE == 182, "EVENT_STRIDE in shaders/buffers.wgsl");
+const _: () = assert!(EVENT_STRIDE == 197, "EVENT_STRIDE in shaders/buffers.wgsl");
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
 const WORKGROUP: u32 = 64;
@@ -650,7 +651,8 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
                         how: decode_how(e[2] & 0xff),
                         success: (e[2] >> 8) & 1 != 0,
                         steps: e[3],
-                        units: std::array::from_fn(|k| e[4 + k]),
+                        ret: f32::from_bits(e[4]),
+                        units: std::array::from_fn(|k| e[5 + k]),
                     },
                     2 => Event::SubtaskReached {
                         trial: e[1],

@@ -41,8 +41,12 @@ pub enum Event {
         how: TrialEnd,
         /// Whether the success criterion was met.
         success: bool,
-        /// Control steps the trial lasted.
+        /// Control steps of the run when the trial ended (the trial's length is the
+        /// difference from the previous trial's).
         steps: u32,
+        /// The trial's return ∫ r dt = Σ r_k Δt ([`Counters::trial_return`]).
+        #[serde(rename = "return")]
+        ret: f32,
         /// Units per network when the trial ended (critic 2p, actor 2p + 1). Not serialized:
         /// the trial log names them.
         #[serde(skip)]
@@ -216,6 +220,7 @@ pub fn run_learner<T: Task + ?Sized>(
                 how,
                 success,
                 steps: l.ctr.total_steps,
+                ret: l.ctr.trial_return,
                 units: l.ctr.units,
             });
         }
