@@ -51,6 +51,7 @@ struct LearnerParams {
     stop_at_success: u32,
     chunk: u32,
     v_init: f32,
+    squash: u32,
     mu: array<f32, 8>,
 }
 

@@ -67,6 +67,17 @@ fn squash(z: f32) -> f32 {
     return FRAC_2_PI_F32 * atan(FRAC_PI_2_F32 * z);
 }
 
+// The output function of kind `code` (src/learner.rs `squash_with`): 0 atan, 1 tanh, 2 clip.
+fn squash_with(code: u32, z: f32) -> f32 {
+    if code == 1u {
+        return tanh(z);
+    }
+    if code == 2u {
+        return clamp(z, -1.0, 1.0);
+    }
+    return squash(z);
+}
+
 // δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt.
 fn td_error(r: f32, v: f32, v_next: f32, dt: f32, tau: f32) -> f32 {
     return r + ((1.0 - dt / tau) * v_next - v) / dt;
@@ -231,7 +242,7 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     // 2. Command and plant step.
     var u: array<f32, MAX_ACT>;
     for (var j = 0u; j < na; j++) {
-        u[j] = tc.action_mid[j] + tc.action_half[j] * squash(a[j] + sigma * noise[j]);
+        u[j] = tc.action_mid[j] + tc.action_half[j] * squash_with(p.squash, a[j] + sigma * noise[j]);
     }
     let tr = task_advance(l.state, u, pair, p.dt);
     if tr.success {

@@ -110,6 +110,8 @@ pub struct Hyper {
     pub v_init: f32,
     /// Adaptive networks (SPEC §5) or fixed grids (SPEC §7).
     pub basis: Basis,
+    /// The output function s(·) of the actor's command m + h s(A + σn).
+    pub squash: Squash,
     /// Grid units per input (`basis = "grid"`), e.g. (7, 3, 7, 3, 10, 3) for SPEC §7. Each
     /// network holds their product; `k_max_critic`/`k_max_actor` are raised to it if smaller.
     pub grid_n: Vec<u32>,
@@ -144,6 +146,7 @@ impl Default for Hyper {
             eta_m: 0.0,
             v_init: 0.0,
             basis: Basis::Adaptive,
+            squash: Squash::Atan,
             grid_n: Vec::new(),
             grid_lo: Vec::new(),
             grid_hi: Vec::new(),
@@ -343,6 +346,8 @@ pub struct Params {
     pub eta_m: f32,
     /// Weight of a critic's first unit.
     pub v_init: f32,
+    /// The output function ([`Squash::code`]).
+    pub squash: u32,
     /// K_max of each critic (≤ the layout's capacity).
     pub k_max_critic: u32,
     /// K_max of each actor.
@@ -393,6 +398,7 @@ impl Params {
             eta_c: h.eta_c,
             eta_m: h.eta_m,
             v_init: h.v_init,
+            squash: h.squash.code(),
             k_max_critic: h.k_max_critic,
             k_max_actor: h.k_max_actor,
             schedule,
@@ -409,6 +415,43 @@ impl Params {
 #[inline]
 pub fn squash(z: f32) -> f32 {
     std::f32::consts::FRAC_2_PI * (std::f32::consts::FRAC_PI_2 * z).atan()
+}
+
+/// The output function of kind `code` ([`Squash::code`]): atan (SPEC §4.2), tanh, or the
+/// SPEC's "no squashing" variant, a clip to [−1, 1].
+#[inline]
+pub fn squash_with(code: u32, z: f32) -> f32 {
+    match code {
+        1 => z.tanh(),
+        2 => z.clamp(-1.0, 1.0),
+        _ => squash(z),
+    }
+}
+
+/// The actor's output function s(·), all with s(0) = 0, s'(0) = 1, |s| ≤ 1.
+///
+/// How fast s saturates decides what large commands cost the actor: with atan, commanding
+/// 96 % of a half-range takes z ≈ 10, with tanh z ≈ 2, with the clip z = 0.96.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Squash {
+    /// (2/π) atan(π z / 2), SPEC §4.2 (Doya's).
+    Atan,
+    /// tanh z.
+    Tanh,
+    /// clip(z, −1, 1): SPEC §4.2's "no squashing" variant.
+    Clip,
+}
+
+impl Squash {
+    /// The code the kernels read (`LearnerParams.squash`).
+    pub fn code(self) -> u32 {
+        match self {
+            Squash::Atan => 0,
+            Squash::Tanh => 1,
+            Squash::Clip => 2,
+        }
+    }
 }
 
 /// δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt (SPEC §4.1).
@@ -790,7 +833,7 @@ pub fn step<T: Task + ?Sized>(
     let mut u = [0.0f32; MAX_ACT];
     for j in 0..na {
         let (m, h) = task.action_map(j);
-        u[j] = m + h * squash(a[j] + sigma * noise[j]);
+        u[j] = m + h * squash_with(p.squash, a[j] + sigma * noise[j]);
     }
     let tr = task.advance(&mut l.state[..lay.plant_len], &u[..na], pair, p.dt);
     if tr.success {

@@ -305,7 +305,7 @@ pub fn evaluate(
         let mut u = [0.0f32; learner::MAX_ACT];
         for j in 0..na {
             let (m, h) = task.action_map(j);
-            u[j] = m + h * learner::squash(a[j]);
+            u[j] = m + h * learner::squash_with(p.squash, a[j]);
         }
         let tr = task.advance(&mut state, &u[..na], subtask, dt);
         steps += 1;

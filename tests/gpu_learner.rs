@@ -442,3 +442,35 @@ fn shape_learning_is_refused_and_names_the_learner() {
         .to_string();
     assert!(err.contains("learner 2") && err.contains("eta_c"), "{err}");
 }
+
+/// Every output function runs the same on both backends: 64 plain learners with strong
+/// exploration, so that commands reach the saturated ends, over 150 learning steps.
+#[test]
+fn every_output_function_agrees_with_the_cpu() {
+    for squash in [learner::Squash::Tanh, learner::Squash::Clip] {
+        let hyper = Hyper {
+            squash,
+            sigma0: 3.0,
+            v_init: -1.0,
+            ..Hyper::default()
+        };
+        let s = specs(64, &hyper, 1000, 1);
+        let mut cpu_pop = Population::new(plain(), &s).unwrap();
+        let mut gpu_pop = Population::new(plain(), &s).unwrap();
+        CpuBackend::new(2).unwrap().run(&mut cpu_pop, 150);
+        let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+        g.run(&mut gpu_pop, 150);
+        g.sync_to_host(&mut gpu_pop);
+        let lay = cpu_pop.layout;
+        let q = (0..cpu_pop.len())
+            .map(|i| {
+                let o = i * lay.state_len();
+                max_abs(&cpu_pop.state[o..o + 10], &gpu_pop.state[o..o + 10])
+            })
+            .fold(0.0, f32::max);
+        println!("{squash:?}: largest |Δq|, |Δq̇| after 150 steps {q:.2e}");
+        assert!(q < 1e-2, "{squash:?}: {q:e}");
+        let falls = |p: &Population<Plain>| p.counters.iter().map(|c| c.trial).sum::<u32>();
+        assert_eq!(falls(&cpu_pop), falls(&gpu_pop), "{squash:?}: trials ended");
+    }
+}

@@ -149,6 +149,35 @@ fn exploration_noise_is_stationary_with_the_right_autocorrelation() {
 }
 
 #[test]
+fn the_output_functions() {
+    use standup::learner::{squash_with, Squash};
+    for k in [Squash::Atan, Squash::Tanh, Squash::Clip] {
+        let c = k.code();
+        assert_eq!(squash_with(c, 0.0), 0.0, "{k:?}");
+        // s'(0) = 1.
+        assert!((squash_with(c, 1e-3) - 1e-3).abs() < 1e-7, "{k:?}");
+        // Odd, bounded by 1, monotone.
+        let mut last = -1.0f32;
+        for i in -400..=400 {
+            let z = i as f32 * 0.05;
+            let s = squash_with(c, z);
+            assert!((s + squash_with(c, -z)).abs() < 1e-6, "{k:?} odd at {z}");
+            assert!(s.abs() <= 1.0 && s >= last, "{k:?} at {z}: {s}");
+            last = s;
+        }
+    }
+    // What 96 % of a half-range costs: atan z ≈ 10, tanh z ≈ 2, the clip 0.96.
+    assert!(squash_with(Squash::Atan.code(), 9.0) < 0.96);
+    assert!(squash_with(Squash::Atan.code(), 11.0) > 0.96);
+    assert!(squash_with(Squash::Tanh.code(), 2.0) > 0.96);
+    assert!(squash_with(Squash::Tanh.code(), 1.9) < 0.96);
+    assert_eq!(squash_with(Squash::Clip.code(), 0.96), 0.96);
+    assert_eq!(squash_with(Squash::Clip.code(), 7.0), 1.0);
+    // The atan code is Doya's squash of SPEC §4.2.
+    assert_eq!(squash_with(Squash::Atan.code(), 0.7), squash(0.7));
+}
+
+#[test]
 fn squash_and_exploration_schedule() {
     assert_eq!(squash(0.0), 0.0);
     assert!((squash(1e-3) - 1e-3).abs() < 1e-8);

@@ -14,7 +14,14 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r");
     let run = standup()
-        .args(["reproduce", "--quick", "--backend", "cpu", "--quiet", "--out"])
+        .args([
+            "reproduce",
+            "--quick",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
@@ -51,7 +58,13 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .collect();
-        for want in ["-strip.svg", "-strip.png", "-motion.svg", "success.svg", "units.svg"] {
+        for want in [
+            "-strip.svg",
+            "-strip.png",
+            "-motion.svg",
+            "success.svg",
+            "units.svg",
+        ] {
             assert!(
                 pics.iter().any(|p| p.ends_with(want)),
                 "{task}: no *{want} in {pics:?}"
@@ -60,7 +73,14 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
     }
     // Running it again resumes: nothing is trained twice, the table is the same.
     let again = standup()
-        .args(["reproduce", "--quick", "--backend", "cpu", "--quiet", "--out"])
+        .args([
+            "reproduce",
+            "--quick",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();

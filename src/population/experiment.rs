@@ -118,6 +118,9 @@ impl Experiment {
             l.sigma0 = 1.0;
             l.tau_n = 0.3;
         }
+        if matches!(task, "plain" | "grid" | "hierarchical") {
+            robot_learner(&mut e.learner);
+        }
         if task == "grid" {
             // SPEC §7: (7, 3, 7, 3, 10, 3) units over (θ1, θ̇1, θ2, θ̇2, d, ḋ), ranges (c) from
             // the μ of SPEC §5: angles [−π, π], angular velocities ±16.7 rad/s, d ±1.25 m,
@@ -162,6 +165,45 @@ impl Experiment {
         e.hierarchical.validate()?;
         Ok(e)
     }
+}
+
+/// The learner defaults of the robot tasks (`plain`, `grid`, `hierarchical`): SPEC §9 with
+/// the changes below, found by sweeping the learner on the plain task (a harness over the
+/// library's population, N seeds × T trials per setting; "rose" = the head passed 1.0 m in
+/// some trial; seated, the head is at 0.47 m and standing needs 1.35 m).
+///
+/// | settings (each row adds to the one above unless it says otherwise) | N × T | mean best head (m) | rose | successes |
+/// |---|---|---|---|---|
+/// | SPEC §9 (τ 1, κ 0.1, η_V 1, η_A 5, σ0 0.5, τ_n 0.1, V_init 0, V_fail −τ) | 16 × 1000 | 0.57 | 0/16 | 0 |
+/// | SPEC §9, set-point map centred on the feet-in crouch instead of the seated pose | 16 × 1000 | 0.65 | 0/16 | 0 |
+/// | σ0 1, τ_n 1 s | 4 × 600 | 0.66 | 0/4 | 0 |
+/// | V_init −1 | 4 × 600 | 0.74 | 0/4 | 0 |
+/// | V_init −1, σ0 2, τ_n 2, η_A 20, τ 2 | 4 × 1000 | 1.12 | 2/4 | 0 |
+/// | κ 0.3 | 4 × 1500 | 1.37 | 3/4 | 0 |
+/// | σ0 4, τ_n 1 | 4 × 1500 | 1.62 | 4/4 | 0 |
+/// | V_fail −1.8 (= −0.9 τ, the value of sitting for ever) | 4 × 1500 | 1.52 | 4/4 | 0 |
+/// | τ_n 0.5 | 6 × 1000 | 1.48 | 6/6 | 0 |
+///
+/// Other rows, each a change to the row above it: η_A 50 (worse: 0.64–0.88), η_V 2–3 (no
+/// better), τ 3–4 (worse), κ 0.5 (worse), σ0 6 (no better), e_max 0.3 or 1 (no better, worse),
+/// a_min 0.4 (no better), K_max 1500 (no better); V_fail −1.2 (0.65: learners fall at once on
+/// purpose), −1.4 … −1.9 (alike). What mattered most: a pessimistic start (V_init −1, which
+/// opens the value-scheduled exploration at once), slow large exploration (σ0 4, τ_n 0.5–1 s)
+/// and a failure value no worse than sitting for ever, so that trying to rise is not punished
+/// more than sitting. With SPEC §9 the learners learn to sit (trials last 9–10 s); with these
+/// they keep trying (trials of 1–2 s) and rise to standing height, but none has yet held it to
+/// the end of a trial (longest hold at or above 0.9 l: 1.3 s). K_max 1000: the networks of
+/// the plain task reach 500 units within 500 trials.
+fn robot_learner(l: &mut Hyper) {
+    l.tau = 2.0;
+    l.kappa = 0.3;
+    l.eta_a = 20.0;
+    l.sigma0 = 4.0;
+    l.tau_n = 0.5;
+    l.v_init = -1.0;
+    l.v_fail = Some(-1.8);
+    l.k_max_critic = 1000;
+    l.k_max_actor = 1000;
 }
 
 /// Merge `src` into `dst`; keys must exist in `dst` (so typos are reported, not ignored).

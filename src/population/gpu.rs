@@ -131,6 +131,7 @@ pub struct GpuParams {
     pub stop_at_success: u32,
     pub chunk: u32,
     pub v_init: f32,
+    pub squash: u32,
     pub mu: [f32; MAX_DIM],
 }
 
@@ -158,6 +159,7 @@ impl GpuParams {
             stop_at_success: p.schedule.stop_at_success as u32,
             chunk: p.schedule.chunk,
             v_init: p.v_init,
+            squash: p.squash,
             mu: p.mu,
         }
     }
@@ -668,5 +670,5 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 544 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 544);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 112);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 116);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);
