@@ -140,10 +140,11 @@ pub fn physics_gpu(
     ))
 }
 
-/// The learners of the learning modes: seeds 0..n, default hyperparameters, an unlimited
-/// budget (learners restart trials as they fall and never stop); and the control step Δt.
-fn learning_specs(n: usize) -> (Vec<crate::population::LearnerSpec>, f64) {
-    let hyper = crate::learner::Hyper::default();
+/// The learners of the learning modes: seeds 0..n, the task's default hyperparameters (those
+/// `standup train --task MODE` uses), an unlimited budget (learners restart trials as they
+/// fall and never stop); and the control step Δt.
+fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>, f64) {
+    let hyper = crate::population::experiment::Experiment::for_task(mode).learner;
     let schedule = crate::learner::Schedule {
         trials: u32::MAX,
         stop_at_success: false,
@@ -170,7 +171,7 @@ pub fn learning_cpu(
 ) -> crate::Result<BenchResult> {
     use crate::population::{cpu::CpuBackend, Backend, Population};
     use crate::task::{hierarchical, plain};
-    let (specs, dt) = learning_specs(learners);
+    let (specs, dt) = learning_specs(mode, learners);
     let mut backend = CpuBackend::new(threads)?;
     fn measure<T: crate::task::Task>(
         backend: &mut CpuBackend,
@@ -238,7 +239,7 @@ pub fn learning_gpu(
     use crate::population::gpu::{GpuBackend, GpuTask};
     use crate::population::{Backend, Population};
     use crate::task::{hierarchical, plain};
-    let (specs, dt) = learning_specs(learners);
+    let (specs, dt) = learning_specs(mode, learners);
     let adapter = ctx.adapter_name();
     fn measure<T: GpuTask>(
         ctx: crate::gpu::GpuContext,
