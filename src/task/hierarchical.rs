@@ -27,8 +27,34 @@ pub const N_SUBTASKS: usize = 3;
 #[serde(deny_unknown_fields, default)]
 pub struct HierarchicalParams {
     /// Sub-goal postures (θs1, θs2, θsp) in rad, in order; the last is the final posture.
-    /// Table 2 lost sub-goals 1 and 2; defaults (c) from SPEC §6.2: a balanced crouch
-    /// (120°, −120°, 30°), a half-rise (60°, −60°, 20°), upright (0, 0, 0).
+    /// Table 2 lost sub-goals 1 and 2. Defaults (c), by measurement: sub-goal 1 is the
+    /// feet-in crouch (205°, −150°, −23°): hip and heel on the floor, the knee folded and the
+    /// trunk thrown forward, the posture the servo reaches from x(0) holding set-points
+    /// (201°, −155°) (`standup simulate --target 201,-155`), and the first keyframe of the
+    /// only rise found (`tests/fixtures/standup_controller.json`); sub-goal 2 is SPEC §6.2's
+    /// balanced crouch (120°, −120°, 30°), hip lifted to 0.43 m; then upright (0, 0, 0).
+    ///
+    /// Measured with the robot tasks' learner defaults, seeds 0..8 per candidate (a harness
+    /// giving each learner of one population its own sequence), 300 trials; "reached k" =
+    /// learners whose trials reached sub-task k + 1 at least once (the rows of 6 seeds ran
+    /// with K_max 500, the others with 1000):
+    ///
+    /// | sub-goals 1; 2 (deg) | σ_s | reached 1 | reached 2 | successes |
+    /// |---|---|---|---|---|
+    /// | (120, −120, 30); (60, −60, 20) (SPEC §6.2) | 1.0 | 3/8 | 0/8 | 0 |
+    /// | (205, −150, −23); (120, −120, 30) | 1.0 | 8/8 | 2/8 | 0 |
+    /// | (120, −120, 30); (60, −60, 20) | 1.5 | 5/6 | 2/6 | 0 |
+    /// | (205, −150, −23); (120, −120, 30) | 1.5 | 6/6 | 3/6 | 0 |
+    /// | (138, −147, 47); (59, −64, 32) (postures of the found rise) | 1.0 | 2/6 | 0/6 | 0 |
+    /// | (205, −150, −23); (120, −120, 30) | 2.0 | 6/6 | 5/6 | 0 |
+    /// | (205, −150, −23); (90, −90, 25) | 2.5 | 8/8 | 4/8 | 0 |
+    /// | (205, −150, −23); (60, −60, 20) | 2.5 | 8/8 | 1/8 | 0 |
+    /// | (205, −150, −23); (150, −140, 40) | 2.5 | 8/8 | 3/8 | 0 |
+    /// | (205, −150, −23); (120, −120, 30) | 2.5 | 8/8 | 8/8 | 0 |
+    ///
+    /// σ_s stays 1.0: it also sets the final success tube (r > −0.1 is ‖Θ‖ < 0.325 σ_s, i.e.
+    /// 0.81 rad at σ_s = 2.5, a half-crouch). No sequence has yet given a success: the last
+    /// sub-task, upright balance after the rise, is where every learner fails.
     pub subgoals: [[f32; 3]; N_SUBTASKS],
     /// σ_s, the width of the sub-goal reward (rad) (c).
     pub sigma_s: f32,
@@ -44,8 +70,8 @@ impl Default for HierarchicalParams {
         let deg = std::f32::consts::PI / 180.0;
         HierarchicalParams {
             subgoals: [
+                [205.0 * deg, -150.0 * deg, -23.0 * deg],
                 [120.0 * deg, -120.0 * deg, 30.0 * deg],
-                [60.0 * deg, -60.0 * deg, 20.0 * deg],
                 [0.0, 0.0, 0.0],
             ],
             sigma_s: 1.0,
