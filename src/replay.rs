@@ -504,9 +504,10 @@ pub fn trajectory_csv(r: &Replay) -> String {
             }
         }
         (task, Some(plant)) => {
-            s.push_str(
-                "t,x,y,pitch,theta1,theta2,dx,dy,dpitch,dtheta1,dtheta2,head_height,com_x,\
-                 com_y,com_offset,energy,tau1,tau2,contacts,theta_d1,theta_d2,subtask\n",
+            let _ = writeln!(
+                s,
+                "t,{},theta_d1,theta_d2,subtask",
+                crate::robot::CSV_COLUMNS
             );
             let base = match task {
                 ReplayTask::Plain(t) => t,
@@ -523,26 +524,8 @@ pub fn trajectory_csv(r: &Replay) -> String {
                 };
                 let _ = writeln!(
                     s,
-                    "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.3},{:.3},{},{:.6},{:.6},{}",
-                    f.t,
-                    st.q[0],
-                    st.q[1],
-                    o.pitch,
-                    o.theta1,
-                    o.theta2,
-                    st.qd[0],
-                    st.qd[1],
-                    o.dpitch,
-                    o.dtheta1,
-                    o.dtheta2,
-                    o.head_height,
-                    o.com_x,
-                    o.com_y,
-                    o.com_offset,
-                    batch::energy(plant, &st),
-                    st.tau[0],
-                    st.tau[1],
-                    crate::robot::contact_letters(st.touching),
+                    "{},{:.6},{:.6},{}",
+                    crate::robot::csv_row(plant, &st, f.t),
                     sp[0],
                     sp[1],
                     f.subtask

@@ -1,6 +1,6 @@
 //! `standup simulate`: the plant alone, no learning; CSV out (CLI.md "Plant alone").
 
-use crate::robot::{self, batch, contact_letters, Plant, RobotParams, Switches};
+use crate::robot::{self, batch, Plant, RobotParams, Switches};
 use clap::Args;
 use std::io::Write;
 
@@ -127,10 +127,7 @@ pub fn run(a: &SimulateArgs) -> crate::Result<()> {
         )),
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
     };
-    writeln!(
-        out,
-        "t,x,y,pitch,theta1,theta2,dx,dy,dpitch,dtheta1,dtheta2,head_height,com_x,com_y,com_offset,energy,tau1,tau2,contacts"
-    )?;
+    writeln!(out, "t,{}", crate::robot::CSV_COLUMNS)?;
     let dt = params.dt_sim;
     let per_sample = ((a.dt_out / dt).round() as u64).max(1);
     let total = (a.duration / dt).round() as u64;
@@ -139,30 +136,7 @@ pub fn run(a: &SimulateArgs) -> crate::Result<()> {
     st.tau = tau0;
     for k in 0..=total {
         if k % per_sample == 0 {
-            let o = batch::observe(&plant, &st);
-            writeln!(
-                out,
-                "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.3},{:.3},{}",
-                k as f64 * dt,
-                st.q[0],
-                st.q[1],
-                o.pitch,
-                o.theta1,
-                o.theta2,
-                st.qd[0],
-                st.qd[1],
-                o.dpitch,
-                o.dtheta1,
-                o.dtheta2,
-                o.head_height,
-                o.com_x,
-                o.com_y,
-                o.com_offset,
-                batch::energy(&plant, &st),
-                st.tau[0],
-                st.tau[1],
-                contact_letters(st.touching)
-            )?;
+            writeln!(out, "{}", crate::robot::csv_row(&plant, &st, k as f64 * dt))?;
         }
         if k < total {
             batch::substep(&plant, &mut st, target);

@@ -45,6 +45,36 @@ impl Point {
     }
 }
 
+/// The columns of `standup simulate`'s CSV (CLI.md), after `t`.
+pub const CSV_COLUMNS: &str = "x,y,pitch,theta1,theta2,dx,dy,dpitch,dtheta1,dtheta2,head_height,\
+                               com_x,com_y,com_offset,energy,tau1,tau2,contacts";
+
+/// One CSV row of a robot state in [`CSV_COLUMNS`] order, after `t` (no newline).
+pub fn csv_row(plant: &Plant, st: &RobotState, t: f64) -> String {
+    let o = batch::observe(plant, st);
+    format!(
+        "{t:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.3},{:.3},{}",
+        st.q[0],
+        st.q[1],
+        o.pitch,
+        o.theta1,
+        o.theta2,
+        st.qd[0],
+        st.qd[1],
+        o.dpitch,
+        o.dtheta1,
+        o.dtheta2,
+        o.head_height,
+        o.com_x,
+        o.com_y,
+        o.com_offset,
+        batch::energy(plant, st),
+        st.tau[0],
+        st.tau[1],
+        contact_letters(st.touching)
+    )
+}
+
 /// The letters of the points set in a contact mask, in mask order.
 pub fn contact_letters(mask: u32) -> String {
     POINTS
