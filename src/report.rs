@@ -221,7 +221,23 @@ fn opt(v: Option<f64>) -> String {
     v.map_or("–".into(), |v| format!("{v:.0}"))
 }
 
-fn units_text(u: &BTreeMap<String, UnitStats>) -> String {
+/// The rate cell of a group's Markdown row: `0.33 (0.15–0.58)`.
+pub fn rate_text(g: &Group) -> String {
+    format!("{:.2} ({:.2}–{:.2})", g.rate, g.rate_low, g.rate_high)
+}
+
+/// The trials-to-success cell: median [q1, q3] over the successful runs.
+pub fn trials_text(g: &Group) -> String {
+    format!(
+        "{} [{}, {}]",
+        opt(g.trials_median),
+        opt(g.trials_q1),
+        opt(g.trials_q3)
+    )
+}
+
+/// The units cell: per network, mean (min–max).
+pub fn units_text(u: &BTreeMap<String, UnitStats>) -> String {
     u.iter()
         .map(|(k, s)| format!("{k} {:.0} ({}–{})", s.mean, s.min, s.max))
         .collect::<Vec<_>>()
@@ -263,15 +279,11 @@ pub fn to_markdown_with(groups: &[Group], wall: bool) -> String {
         }
         let _ = write!(
             s,
-            "| {} | {} | {:.2} ({:.2}–{:.2}) | {} [{}, {}] | {} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.0} |",
             g.runs,
             g.successes,
-            g.rate,
-            g.rate_low,
-            g.rate_high,
-            opt(g.trials_median),
-            opt(g.trials_q1),
-            opt(g.trials_q3),
+            rate_text(g),
+            trials_text(g),
             censored_text(g),
             units_text(&g.units),
             g.diverged,

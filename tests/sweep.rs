@@ -37,7 +37,8 @@ fn ok(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).unwrap()
 }
 
-fn sweep_into(out: &Path, extra: &[&str], env: &[(&str, &str)]) {
+/// `standup sweep EXAMPLE --out OUT` on the CPU with the tests' budget, then `extra`.
+fn sweep_args<'a>(out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec![
         "sweep",
         EXAMPLE,
@@ -50,7 +51,11 @@ fn sweep_into(out: &Path, extra: &[&str], env: &[(&str, &str)]) {
         "--quiet",
     ];
     args.extend_from_slice(extra);
-    ok(&standup(&args, env));
+    args
+}
+
+fn sweep_into(out: &Path, extra: &[&str], env: &[(&str, &str)]) {
+    ok(&standup(&sweep_args(out, extra), env));
 }
 
 /// Tables that must agree byte for byte: one row per run, and one per swept value.
@@ -386,19 +391,7 @@ fn a_killed_sweep_resumes_without_losing_or_repeating_a_run() {
     // Four populations of four learners, one after the other: records arrive in bursts
     // over the whole run, so the kill lands between the first and the last.
     let mut child = Command::new(env!("CARGO_BIN_EXE_standup"))
-        .args([
-            "sweep",
-            EXAMPLE,
-            "--out",
-            out.to_str().unwrap(),
-            "--trials",
-            TRIALS,
-            "--backend",
-            "cpu",
-            "--max-learners",
-            "4",
-            "--quiet",
-        ])
+        .args(sweep_args(&out, &["--max-learners", "4"]))
         .env_remove("SLURM_ARRAY_TASK_ID")
         .env_remove("SLURM_ARRAY_TASK_COUNT")
         .stdout(Stdio::null())
@@ -429,20 +422,7 @@ fn a_killed_sweep_resumes_without_losing_or_repeating_a_run() {
     );
 
     // Without --resume the directory is refused and left as it is.
-    let o = standup(
-        &[
-            "sweep",
-            EXAMPLE,
-            "--out",
-            out.to_str().unwrap(),
-            "--trials",
-            TRIALS,
-            "--backend",
-            "cpu",
-            "--quiet",
-        ],
-        &[],
-    );
+    let o = standup(&sweep_args(&out, &[]), &[]);
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(std::fs::read(&runs).unwrap(), before);
 

@@ -214,10 +214,6 @@ fn pictures(dir: &Path, records: &[RunRecord]) -> crate::Result<Vec<PathBuf>> {
     Ok(paths)
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map_or("—".into(), |x| format!("{x:.0}"))
-}
-
 /// The Table 3 comparison, Markdown.
 fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
     let mut s = String::new();
@@ -246,24 +242,15 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
         );
         match &o.group {
             Some(g) => {
-                let units: Vec<String> = g
-                    .units
-                    .iter()
-                    .map(|(k, u)| format!("{k} {:.0} ({}–{})", u.mean, u.min, u.max))
-                    .collect();
                 let _ = writeln!(
                     s,
-                    "| {} | standup | {} | {} | {:.2} ({:.2}–{:.2}) | {} [{}, {}] | {} | {:.0} s wall |",
+                    "| {} | standup | {} | {} | {} | {} | {} | {:.0} s wall |",
                     e.label,
                     g.runs,
                     g.successes,
-                    g.rate,
-                    g.rate_low,
-                    g.rate_high,
-                    opt(g.trials_median),
-                    opt(g.trials_q1),
-                    opt(g.trials_q3),
-                    units.join(", "),
+                    report::rate_text(g),
+                    report::trials_text(g),
+                    report::units_text(&g.units),
                     o.wall_seconds
                 );
             }

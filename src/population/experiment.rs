@@ -193,7 +193,8 @@ impl Experiment {
 /// more than sitting. With SPEC §9 the learners learn to sit (trials last 9–10 s); with these
 /// they keep trying (trials of 1–2 s) and rise to standing height, but none has yet held it to
 /// the end of a trial (longest hold at or above 0.9 l: 1.3 s). K_max 1000: the networks of
-/// the plain task reach 500 units within 500 trials.
+/// the plain task reach 500 units within 500 trials. V_fail is absolute: a config that
+/// changes `learner.tau` should set `learner.v_fail` with it (−0.9 τ).
 fn robot_learner(l: &mut Hyper) {
     l.tau = 2.0;
     l.kappa = 0.3;
