@@ -709,7 +709,7 @@ fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f3
 /// Evaluate a learner's network: the separable grid path when [`Params::separable`], else the
 /// generic [`crate::gsbf::GsbfView::evaluate`] (the same values; see `evaluate_grid`).
 #[inline]
-fn eval(
+pub fn eval(
     p: &Params,
     view: &crate::gsbf::GsbfView,
     x: &[f32],

@@ -295,13 +295,7 @@ pub fn evaluate(
     let end = loop {
         task.observe(&state, subtask, &mut x[..d]);
         let mut a = [0.0f32; learner::MAX_ACT];
-        let view = actor(subtask);
-        if p.separable {
-            let n: [usize; learner::MAX_DIM] = p.grid_n.map(|n| n as usize);
-            view.evaluate_grid(&n[..d], &x[..d], &mut basis, &mut a[..na]);
-        } else {
-            view.evaluate(&x[..d], &mut basis, &mut a[..na]);
-        }
+        learner::eval(p, &actor(subtask), &x[..d], &mut basis, &mut a[..na]);
         let mut u = [0.0f32; learner::MAX_ACT];
         for j in 0..na {
             let (m, h) = task.action_map(j);
