@@ -4,7 +4,7 @@
 
 const MAX_DIM: u32 = 8u;
 const MAX_ACT: u32 = 4u;
-const MAX_NETS: u32 = 8u;
+const MAX_NETS: u32 = 16u;
 
 // Mirrors src/learner.rs `Counters` field by field.
 struct Counters {
@@ -23,10 +23,10 @@ struct Counters {
     successes: u32,
     diverged_at: u32,
     best_subtask: u32,
-    units: array<u32, 8>,
-    request: array<u32, 8>,
-    merged: array<u32, 8>,
-    refused: array<u32, 8>,
+    units: array<u32, 16>,
+    request: array<u32, 16>,
+    merged: array<u32, 16>,
+    refused: array<u32, 16>,
 }
 
 // Mirrors src/learner.rs `Params` (flags and the schedule as u32).
@@ -71,6 +71,7 @@ struct TaskConsts {
     set_point_down: vec4<f32>,
     kind: u32,
     n_pairs: u32,
+    n_subtasks: u32,
     dim: u32,
     n_act: u32,
     plant_len: u32,
@@ -102,18 +103,18 @@ struct TaskConsts {
     completion_reward: f32,
     n_learners: u32,
     call_steps: u32,
-    _pad0: u32,
+    // 1: a scheduler writes each trial's plan; a learner stops at the end of a trial.
+    planned: u32,
     _pad1: u32,
-    _pad2: u32,
 }
 
 // Per learner: a header (the number of events and the steps done in the current host call),
-// then EVENT_CAPACITY events of EVENT_WORDS words (kind, a, b, c, d, the 8 unit counts at the
+// then EVENT_CAPACITY events of EVENT_WORDS words (kind, a, b, c, d, the 16 unit counts at the
 // event); src/population/gpu.rs decodes them.
 const EVENT_CAPACITY: u32 = 15u;
 const EVENT_HEADER: u32 = 2u;
-const EVENT_WORDS: u32 = 13u;
-const EVENT_STRIDE: u32 = 197u;
+const EVENT_WORDS: u32 = 21u;
+const EVENT_STRIDE: u32 = 317u;
 
 @group(0) @binding(0) var<uniform> tc: TaskConsts;
 @group(0) @binding(1) var<storage, read> params: array<LearnerParams>;

@@ -1,9 +1,12 @@
 // Experiment 2, "hierarchical". Mirrors src/task/hierarchical.rs.
-// Plant state words at `b`: a HierState = PlainState (26 words) + sub-goals (3 × 3) + final_steps.
+// Plant state words at `b`: a HierState = PlainState (26 words) + sub-goals (3 × 3) +
+// final_steps + the actor–critic pair of each sub-task (3). With `tc.planned` the host's
+// scheduler writes sub-goals and pairs between trials, and a reset keeps them.
 
 const N_SUBTASKS: u32 = 3u;
 const HIER_SUBGOALS: u32 = 26u;
 const HIER_FINAL_STEPS: u32 = 35u;
+const HIER_PAIRS: u32 = 36u;
 
 fn subgoal_reward(posture: vec3<f32>, subgoal: vec3<f32>, sigma_s: f32) -> f32 {
     var d2 = 0.0;
@@ -16,12 +19,20 @@ fn subgoal_reward(posture: vec3<f32>, subgoal: vec3<f32>, sigma_s: f32) -> f32 {
 
 fn hierarchical_reset(b: u32) {
     plain_reset(b);
-    for (var k = 0u; k < N_SUBTASKS; k++) {
-        for (var i = 0u; i < 3u; i++) {
-            set_state_f32(b + HIER_SUBGOALS + 3u * k + i, tc.subgoals[k][i]);
+    if tc.planned == 0u {
+        for (var k = 0u; k < N_SUBTASKS; k++) {
+            for (var i = 0u; i < 3u; i++) {
+                set_state_f32(b + HIER_SUBGOALS + 3u * k + i, tc.subgoals[k][i]);
+            }
+            // The fourth word of a sub-goal holds its pair.
+            state[b + HIER_PAIRS + k] = bitcast<u32>(tc.subgoals[k][3]);
         }
     }
     state[b + HIER_FINAL_STEPS] = 0u;
+}
+
+fn hierarchical_pair_of(b: u32, subtask: u32) -> u32 {
+    return state[b + HIER_PAIRS + min(subtask, N_SUBTASKS - 1u)];
 }
 
 fn hierarchical_observe(b: u32) -> array<f32, MAX_DIM> {

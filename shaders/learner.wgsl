@@ -167,8 +167,9 @@ fn start_trial(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
             nets[t0 + u] = 0.0;
         }
     }
-    seed_units(l, p, ctr, 0u, x);
-    start_trace(l, p, ctr, 0u, x);
+    let pair = task_pair_of(l.state, 0u);
+    seed_units(l, p, ctr, pair, x);
+    start_trace(l, p, ctr, pair, x);
     let n0 = noise_offset(l);
     for (var j = 0u; j < tc.n_act; j++) {
         set_state_f32(n0 + j, normal(seed, trial, 0u, STREAM_ACTOR_NOISE + j));
@@ -213,7 +214,8 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     }
     let na = tc.n_act;
     let kc = tc.critic_cap;
-    let pair = (*ctr).subtask;
+    let subtask = (*ctr).subtask;
+    let pair = task_pair_of(l.state, subtask);
     let c0 = critic_offset(l, pair);
     let t0 = trace_offset(l, pair);
     let a0 = actor_offset(l, pair);
@@ -244,7 +246,7 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     for (var j = 0u; j < na; j++) {
         u[j] = tc.action_mid[j] + tc.action_half[j] * squash_with(p.squash, a[j] + sigma * noise[j]);
     }
-    let tr = task_advance(l.state, u, pair, p.dt);
+    let tr = task_advance(l.state, u, subtask, p.dt);
     if tr.success {
         (*ctr).trial_success = 1u;
     }
@@ -316,12 +318,13 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     }
 
     // 7. Trace and noise.
-    if tr.end == END_SUBTASK_DONE && pair + 1u < tc.n_pairs {
+    if tr.end == END_SUBTASK_DONE && subtask + 1u < tc.n_subtasks {
         // The next pair takes over from x_{k+1}; the noise process is kept (SPEC §11).
         (*ctr).subtask += 1u;
         (*ctr).best_subtask = max((*ctr).best_subtask, (*ctr).subtask);
-        seed_units(l, p, ctr, pair + 1u, x_next);
-        start_trace(l, p, ctr, pair + 1u, x_next);
+        let next = task_pair_of(l.state, subtask + 1u);
+        seed_units(l, p, ctr, next, x_next);
+        start_trace(l, p, ctr, next, x_next);
         info.subtask_reached = true;
     } else {
         let decay = 1.0 - p.dt / p.kappa;

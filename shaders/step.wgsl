@@ -11,14 +11,14 @@ const EVENT_SUBTASK_REACHED: u32 = 2u;
 const EVENT_DIVERGED: u32 = 3u;
 
 fn push_event(base: u32, n: ptr<function, u32>, kind: u32, a: u32, b: u32, c: u32, d: u32,
-              units: array<u32, 8>) {
+              units: array<u32, 16>) {
     let o = base + EVENT_HEADER + EVENT_WORDS * (*n);
     events[o] = kind;
     events[o + 1u] = a;
     events[o + 2u] = b;
     events[o + 3u] = c;
     events[o + 4u] = d;
-    for (var k = 0u; k < 8u; k++) {
+    for (var k = 0u; k < MAX_NETS; k++) {
         events[o + 5u + k] = units[k];
     }
     *n += 1u;
@@ -67,6 +67,11 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         done += 1u;
         if ctr.status != STATUS_RUNNING {
+            break;
+        }
+        // A planned task waits for its scheduler: the rest of this call is skipped.
+        if info.trial_ended && tc.planned != 0u {
+            done = max(done, tc.call_steps);
             break;
         }
     }

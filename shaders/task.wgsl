@@ -36,6 +36,14 @@ fn task_observe(b: u32) -> array<f32, MAX_DIM> {
     return hierarchical_observe(b);
 }
 
+// The actor–critic pair of sub-task `subtask` (the hierarchical tasks keep it in the state).
+fn task_pair_of(b: u32, subtask: u32) -> u32 {
+    if tc.kind == TASK_HIERARCHICAL {
+        return hierarchical_pair_of(b, subtask);
+    }
+    return subtask;
+}
+
 fn task_advance(b: u32, action: array<f32, MAX_ACT>, subtask: u32, dt: f32) -> Transition {
     if tc.kind == TASK_PENDULUM {
         return pendulum_advance(b, action, dt);

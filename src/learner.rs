@@ -34,8 +34,9 @@ use serde::{Deserialize, Serialize};
 pub const MAX_DIM: usize = 8;
 /// Largest action dimension.
 pub const MAX_ACT: usize = 4;
-/// Largest number of actor–critic pairs (the hierarchical task uses 3).
-pub const MAX_PAIRS: usize = 4;
+/// Largest number of actor–critic pairs (the hierarchical task uses 3, the learned one one
+/// per candidate sub-goal plus one).
+pub const MAX_PAIRS: usize = 8;
 /// Networks per learner at most (critic 2p, actor 2p + 1).
 pub const MAX_NETS: usize = 2 * MAX_PAIRS;
 
@@ -546,6 +547,8 @@ pub struct Layout {
     pub n_act: usize,
     /// Actor–critic pairs.
     pub n_pairs: usize,
+    /// Sub-tasks per trial.
+    pub n_subtasks: usize,
     /// Plant state length.
     pub plant_len: usize,
     /// Critic network sizes.
@@ -559,11 +562,12 @@ impl Layout {
     pub fn new(task: &dyn Task, k_critic: usize, k_actor: usize) -> crate::Result<Layout> {
         let dim = task.obs_dim();
         let n_act = task.act_dim();
-        let n_pairs = task.n_subtasks();
+        let n_pairs = task.n_pairs();
+        let n_subtasks = task.n_subtasks();
         if dim > MAX_DIM || n_act > MAX_ACT || n_pairs > MAX_PAIRS || n_act == 0 {
             return Err(crate::Error::bad(format!(
-                "task {}: {dim} inputs, {n_act} actions, {n_pairs} sub-tasks exceed the \
-                 learner's limits ({MAX_DIM}, {MAX_ACT}, {MAX_PAIRS})",
+                "task {}: {dim} inputs, {n_act} actions, {n_pairs} actor–critic pairs exceed \
+                 the learner's limits ({MAX_DIM}, {MAX_ACT}, {MAX_PAIRS})",
                 task.name()
             )));
         }
@@ -571,6 +575,7 @@ impl Layout {
             dim,
             n_act,
             n_pairs,
+            n_subtasks,
             plant_len: task.state_len(),
             critic: Shape {
                 dim,
@@ -758,8 +763,9 @@ pub fn start_trial<T: Task + ?Sized>(task: &T, lay: &Layout, p: &Params, l: &mut
         let (_, t0, _) = lay.pair_offsets(pair);
         l.nets[t0..t0 + lay.critic.capacity].fill(0.0);
     }
-    seed_units(lay, p, l, 0, &x[..lay.dim]);
-    start_trace(lay, p, l, 0, &x[..lay.dim]);
+    let pair = task.pair_of(&l.state[..lay.plant_len], 0);
+    seed_units(lay, p, l, pair, &x[..lay.dim]);
+    start_trace(lay, p, l, pair, &x[..lay.dim]);
     let n0 = lay.noise_offset();
     for j in 0..lay.n_act {
         l.state[n0 + j] = rng::normal(seed, trial, 0, rng::stream::ACTOR_NOISE + j as u32);
@@ -800,7 +806,8 @@ pub fn step<T: Task + ?Sized>(
     let d = lay.dim;
     let na = lay.n_act;
     let kc = lay.critic.capacity;
-    let pair = l.ctr.subtask as usize;
+    let subtask = l.ctr.subtask as usize;
+    let pair = task.pair_of(&l.state[..lay.plant_len], subtask);
     let (c0, t0, a0) = lay.pair_offsets(pair);
     let seed = l.ctr.seed;
     let trial = l.ctr.trial;
@@ -835,12 +842,12 @@ pub fn step<T: Task + ?Sized>(
         let (m, h) = task.action_map(j);
         u[j] = m + h * squash_with(p.squash, a[j] + sigma * noise[j]);
     }
-    let tr = task.advance(&mut l.state[..lay.plant_len], &u[..na], pair, p.dt);
+    let tr = task.advance(&mut l.state[..lay.plant_len], &u[..na], subtask, p.dt);
     if tr.success {
         l.ctr.trial_success = 1;
     }
     let mut x_next = [0.0f32; MAX_DIM];
-    task.observe(&l.state[..lay.plant_len], pair, &mut x_next[..d]);
+    task.observe(&l.state[..lay.plant_len], subtask, &mut x_next[..d]);
     let x_next = &x_next[..d];
     l.state[o..o + d].copy_from_slice(x_next);
 
@@ -940,12 +947,13 @@ pub fn step<T: Task + ?Sized>(
 
     // 7. Trace and noise.
     let mut subtask_reached = None;
-    if tr.end == StepEnd::SubtaskDone && pair + 1 < lay.n_pairs {
+    if tr.end == StepEnd::SubtaskDone && subtask + 1 < lay.n_subtasks {
         // The next pair takes over from x_{k+1}; the noise process is kept (SPEC §11).
         l.ctr.subtask += 1;
         l.ctr.best_subtask = l.ctr.best_subtask.max(l.ctr.subtask);
-        seed_units(lay, p, l, pair + 1, x_next);
-        start_trace(lay, p, l, pair + 1, x_next);
+        let next = task.pair_of(&l.state[..lay.plant_len], subtask + 1);
+        seed_units(lay, p, l, next, x_next);
+        start_trace(lay, p, l, next, x_next);
         subtask_reached = Some(l.ctr.subtask);
     } else {
         let decay = 1.0 - p.dt / p.kappa;

@@ -34,5 +34,6 @@ pub mod rng;
 pub mod robot;
 pub mod sweep;
 pub mod task;
+pub mod upper;
 
 pub use error::{Error, Result};

@@ -70,6 +70,10 @@ pub struct PolicyHeader {
     pub eval_trial: u32,
     /// The sub-goal postures (θs1, θs2, θsp) in rad, in order (hierarchical runs; empty else).
     pub subgoals: Vec<[f32; 3]>,
+    /// Task `hierarchical-learned`: the upper level's greedy plan (candidate indices) that
+    /// the evaluation followed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<crate::upper::Plan>,
     /// The networks, critic 2p and actor 2p + 1 of pair p.
     pub networks: Vec<NetworkInfo>,
     /// The noise-free evaluation trial with these networks, at the end of training.

@@ -106,6 +106,32 @@ impl ReplayTask {
         }
     }
 
+    /// A learned hierarchical task with the upper level's plan fixed (a replay runs one
+    /// trial with the networks of that plan); other tasks are returned as they are. A learned
+    /// task needs a plan, and a plan needs a learned task.
+    pub fn with_plan(self, plan: Option<crate::upper::Plan>, what: &str) -> crate::Result<Self> {
+        match (self, plan) {
+            (ReplayTask::Hierarchical(t), plan) if t.upper.is_some() => {
+                let up = t.upper.clone().expect("checked");
+                let Some(plan) = plan.filter(|p| p.iter().all(|&a| a < up.candidates.len())) else {
+                    return Err(crate::Error::bad(format!(
+                        "{what}: a hierarchical-learned run needs the upper level's plan (one \
+                         candidate index below {} per choice)",
+                        up.candidates.len()
+                    )));
+                };
+                let last = t.params.subgoals[crate::task::hierarchical::N_SUBTASKS - 1];
+                let (goals, pairs) = crate::upper::plan_subgoals(&up, plan, last);
+                let n = t.n_pairs;
+                Ok(ReplayTask::Hierarchical(t.with_plan(goals, pairs, n)))
+            }
+            (rt, None) => Ok(rt),
+            (_, Some(_)) => Err(crate::Error::bad(format!(
+                "{what}: a plan is given, but the task has no learned upper level"
+            ))),
+        }
+    }
+
     /// The sub-goal postures (θs1, θs2, θsp), rad (hierarchical; empty else).
     pub fn subgoals(&self) -> Vec<[f32; 3]> {
         match self {
@@ -161,10 +187,17 @@ pub fn rebuild(
             section(params, "robot", what)?,
             dt,
         )?),
+        "hierarchical-learned" => ReplayTask::Hierarchical(Hierarchical::learned(
+            section(params, "hierarchical", what)?,
+            section(params, "upper", what)?,
+            section(params, "plain", what)?,
+            section(params, "robot", what)?,
+            dt,
+        )?),
         t => {
             return Err(crate::Error::bad(format!(
                 "{what}: task `{t}` cannot be replayed (known: pendulum, plain, grid, \
-                 hierarchical)"
+                 hierarchical, hierarchical-learned)"
             )))
         }
     };
@@ -236,7 +269,8 @@ pub fn evaluate(
     record: bool,
 ) -> crate::Result<(Evaluation, Vec<Frame>)> {
     let task = rt.task();
-    let (d, na, pairs) = (task.obs_dim(), task.act_dim(), task.n_subtasks());
+    let (d, na, pairs) = (task.obs_dim(), task.act_dim(), task.n_pairs());
+    let n_subtasks = task.n_subtasks();
     if infos.len() != 2 * pairs || networks.len() != infos.len() {
         return Err(crate::Error::bad(format!(
             "the policy holds {} networks; the {} task needs {}",
@@ -295,7 +329,8 @@ pub fn evaluate(
     let end = loop {
         task.observe(&state, subtask, &mut x[..d]);
         let mut a = [0.0f32; learner::MAX_ACT];
-        learner::eval(p, &actor(subtask), &x[..d], &mut basis, &mut a[..na]);
+        let pair = task.pair_of(&state, subtask);
+        learner::eval(p, &actor(pair), &x[..d], &mut basis, &mut a[..na]);
         let mut u = [0.0f32; learner::MAX_ACT];
         for j in 0..na {
             let (m, h) = task.action_map(j);
@@ -311,7 +346,7 @@ pub fn evaluate(
             StepEnd::Running => None,
             StepEnd::Failed => Some(EvalEnd::Failed),
             StepEnd::Timeout => Some(EvalEnd::Timeout),
-            StepEnd::SubtaskDone if subtask + 1 < pairs => {
+            StepEnd::SubtaskDone if subtask + 1 < n_subtasks => {
                 subtask += 1;
                 subtask_steps.push(steps);
                 None
@@ -394,6 +429,8 @@ pub fn save_final(
     let (infos, data) = networks_of(lay, nets, ctr);
     let what = format!("run {}", rec.run_id);
     let (rt, p) = rebuild(&rec.task, &rec.params, &what)?;
+    let plan = rec.upper.as_ref().map(|u| u.plan);
+    let rt = rt.with_plan(plan, &what)?;
     let (evaluation, _) = evaluate(&rt, &p, &infos, &data, rec.seed, ctr.trial, false)?;
     let policy = Policy {
         header: PolicyHeader {
@@ -406,6 +443,7 @@ pub fn save_final(
             trials: rec.trials,
             eval_trial: ctr.trial,
             subgoals: rt.subgoals(),
+            plan,
             networks: infos,
             evaluation: evaluation.clone(),
         },
@@ -420,6 +458,7 @@ pub fn replay_policy(policy: &Policy) -> crate::Result<Replay> {
     let h = &policy.header;
     let what = format!("policy {}", h.run_id);
     let (rt, p) = rebuild(&h.task, &h.params, &what)?;
+    let rt = rt.with_plan(h.plan, &what)?;
     let (evaluation, frames) = evaluate(
         &rt,
         &p,

@@ -49,6 +49,9 @@ pub struct RunRecord {
     /// The noise-free evaluation trial with the final networks (`train --save-policies`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub final_eval: Option<crate::replay::Evaluation>,
+    /// Task `hierarchical-learned`: what the upper level settled on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upper: Option<crate::upper::UpperRecord>,
 }
 
 /// FNV-1a 64 of a string, as 16 hex digits: a stable hash across builds and platforms.

@@ -18,6 +18,8 @@ pub mod stream {
     pub const ACTOR_NOISE: u32 = 0x100;
     /// Initial-state noise (when requested).
     pub const INITIAL_STATE: u32 = 0x200;
+    /// The upper level's choices (task `hierarchical-learned`, CPU only).
+    pub const UPPER: u32 = 0x300;
 }
 
 /// `lowbias32` integer hash (Wellons' hash-prospector): a bijection on u32 with low bias.
@@ -45,6 +47,12 @@ pub fn key(seed: u32, trial: u32, step: u32, stream: u32) -> u32 {
 #[inline]
 pub fn unit_open(h: u32) -> f32 {
     ((h >> 8) as f32 + 0.5) * (1.0 / 16_777_216.0)
+}
+
+/// One uniform number in (0, 1) for the counter tuple.
+#[inline]
+pub fn uniform(seed: u32, trial: u32, step: u32, stream: u32) -> f32 {
+    unit_open(key(seed, trial, step, stream))
 }
 
 /// One standard normal number for the counter tuple, by the Box–Muller transform of two

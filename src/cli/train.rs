@@ -6,7 +6,7 @@ use crate::learner::status;
 use crate::population::cpu::CpuBackend;
 use crate::population::experiment::{Experiment, TASKS};
 use crate::population::gpu::{GpuBackend, GpuTask};
-use crate::population::{Backend, LearnerSpec, Population};
+use crate::population::{Backend, Event, LearnerSpec, Population};
 use crate::results::{self, Appender, RunRecord};
 use crate::task::hierarchical::Hierarchical;
 use crate::task::plain::Plain;
@@ -178,10 +178,13 @@ pub fn params_json(e: &Experiment, task: &dyn Task) -> crate::Result<serde_json:
     });
     match e.task.as_str() {
         "pendulum" => p["pendulum"] = section(&e.pendulum)?,
-        "hierarchical" => {
+        "hierarchical" | "hierarchical-learned" => {
             p["robot"] = section(&e.robot)?;
             p["plain"] = section(&e.plain)?;
             p["hierarchical"] = section(&e.hierarchical)?;
+            if e.task == "hierarchical-learned" {
+                p["upper"] = section(&e.upper)?;
+            }
         }
         _ => {
             p["robot"] = section(&e.robot)?;
@@ -253,6 +256,20 @@ pub fn run_population<T: GpuTask + 'static>(
     let name = task.name();
     let specs: Vec<LearnerSpec> = runs.iter().map(|r| r.learner.clone()).collect();
     let mut pop = Population::new(task, &specs)?;
+    // A learned upper level plans every learner's first trial before the backend takes the
+    // state, and each next trial as the last one's end comes in.
+    let mut upper = pop.task.upper().map(|(p, last)| {
+        let seeds: Vec<u32> = specs.iter().map(|s| s.seed).collect();
+        crate::upper::Scheduler::new(p, last, &seeds)
+    });
+    if let Some(s) = upper.as_mut() {
+        let st = pop.layout.state_len();
+        for i in 0..pop.len() {
+            let w = s.plan_trial(i, 0);
+            let o = i * st + crate::task::hierarchical::PLAN_OFFSET;
+            pop.state[o..o + w.len()].copy_from_slice(&w);
+        }
+    }
     let mut backend = open_backend(opts.backend, opts.threads, &pop, !opts.progress)?;
     let adapter = backend.adapter();
     let backend_name = backend.name();
@@ -306,11 +323,26 @@ pub fn run_population<T: GpuTask + 'static>(
             sim / start.elapsed().as_secs_f64().max(1e-9)
         ));
         let events = pop.take_events();
+        if let Some(s) = upper.as_mut() {
+            for (i, ev) in &events {
+                match *ev {
+                    Event::SubtaskReached { subtask, .. } => s.subtask_reached(*i, subtask),
+                    Event::TrialEnded { trial, success, .. } => {
+                        let w = s.trial_ended(*i, trial, success);
+                        if !pop.finished(*i) {
+                            let o = crate::task::hierarchical::PLAN_OFFSET;
+                            backend.write_plant(&mut pop, *i, o, &w);
+                        }
+                    }
+                    Event::Diverged { .. } => {}
+                }
+            }
+        }
         if let Some(w) = trial_log.as_mut() {
             let names = results::network_names(pop.layout.n_pairs);
             for (i, ev) in &events {
                 let mut line = serde_json::json!({"run_id": runs[*i].run_id, "event": ev});
-                if let crate::population::Event::TrialEnded { units, .. } = ev {
+                if let Event::TrialEnded { units, .. } = ev {
                     // Units per network when the trial ended.
                     let units: serde_json::Map<String, serde_json::Value> = names
                         .iter()
@@ -352,6 +384,7 @@ pub fn run_population<T: GpuTask + 'static>(
                 adapter: adapter.clone(),
                 version: env!("CARGO_PKG_VERSION").into(),
                 final_eval: None,
+                upper: upper.as_ref().map(|s| s.record(i)),
             };
             if let (true, Some(dir)) = (opts.save_policies, &opts.out) {
                 let nets = backend.learner_nets(&pop, i);
@@ -424,6 +457,13 @@ pub fn build_task(e: &Experiment) -> crate::Result<Box<dyn AnyTask>> {
         "grid" => Box::new(Plain::grid(e.plain.clone(), e.robot.clone(), dt)?),
         "hierarchical" => Box::new(Hierarchical::new(
             e.hierarchical.clone(),
+            e.plain.clone(),
+            e.robot.clone(),
+            dt,
+        )?),
+        "hierarchical-learned" => Box::new(Hierarchical::learned(
+            e.hierarchical.clone(),
+            e.upper.clone(),
             e.plain.clone(),
             e.robot.clone(),
             dt,

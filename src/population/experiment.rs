@@ -15,6 +15,8 @@
 //! stand_fraction = 0.9
 //! [hierarchical]       # crate::task::hierarchical::HierarchicalParams
 //! sigma_s = 1.0
+//! [upper]              # crate::upper::UpperParams (task `hierarchical-learned`)
+//! epsilon = 0.1
 //! ```
 //!
 //! `--set` keys are dotted paths (`learner.eta_v=2`); a bare key (`eta_v=2`) is accepted when
@@ -25,10 +27,17 @@ use crate::robot::RobotParams;
 use crate::task::hierarchical::HierarchicalParams;
 use crate::task::pendulum::Pendulum;
 use crate::task::plain::PlainParams;
+use crate::upper::UpperParams;
 use serde::{Deserialize, Serialize};
 
 /// Tasks `standup train` knows, and whether they are built yet.
-pub const TASKS: &[&str] = &["pendulum", "plain", "grid", "hierarchical"];
+pub const TASKS: &[&str] = &[
+    "pendulum",
+    "plain",
+    "grid",
+    "hierarchical",
+    "hierarchical-learned",
+];
 
 /// The whole configuration of one population (seeds aside).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,8 +56,11 @@ pub struct Experiment {
     /// What the robot tasks reward and how set-points are mapped (tasks `plain`, `grid`,
     /// `hierarchical`).
     pub plain: PlainParams,
-    /// Sub-goals and their reward (task `hierarchical`).
+    /// Sub-goals and their reward (tasks `hierarchical`, `hierarchical-learned`; the latter
+    /// uses only the final sub-goal of `subgoals`).
     pub hierarchical: HierarchicalParams,
+    /// The upper level's candidates and learning settings (task `hierarchical-learned`).
+    pub upper: UpperParams,
 }
 
 impl Default for Experiment {
@@ -104,6 +116,7 @@ impl Experiment {
             robot: RobotParams::default(),
             plain: PlainParams::default(),
             hierarchical: HierarchicalParams::default(),
+            upper: UpperParams::default(),
         };
         if task == "pendulum" {
             let pi = std::f32::consts::PI;
@@ -118,8 +131,15 @@ impl Experiment {
             l.sigma0 = 1.0;
             l.tau_n = 0.3;
         }
-        if matches!(task, "plain" | "grid" | "hierarchical") {
+        if matches!(
+            task,
+            "plain" | "grid" | "hierarchical" | "hierarchical-learned"
+        ) {
             robot_learner(&mut e.learner);
+        }
+        if task == "hierarchical-learned" {
+            // The budget of the journal follow-up's learned upper level: about 750 trials.
+            e.schedule.trials = 750;
         }
         if task == "grid" {
             // SPEC §7: (7, 3, 7, 3, 10, 3) units over (θ1, θ̇1, θ2, θ̇2, d, ḋ), ranges (c) from
@@ -163,6 +183,10 @@ impl Experiment {
         e.robot.validate()?;
         e.plain.validate()?;
         e.hierarchical.validate()?;
+        if e.task == "hierarchical-learned" {
+            e.upper
+                .validate(e.hierarchical.sigma_s, e.hierarchical.completion_reward)?;
+        }
         Ok(e)
     }
 }
@@ -240,8 +264,8 @@ pub fn is_optional(path: &str) -> bool {
 fn unknown(path: &str) -> crate::Error {
     crate::Error::bad(format!(
         "unknown config key `{path}` (sections: learner, schedule, pendulum, robot, plain, \
-         hierarchical; see the Hyper, Schedule, Pendulum, RobotParams, PlainParams and \
-         HierarchicalParams docs)"
+         hierarchical, upper; see the Hyper, Schedule, Pendulum, RobotParams, PlainParams, \
+         HierarchicalParams and UpperParams docs)"
     ))
 }
 

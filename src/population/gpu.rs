@@ -15,7 +15,7 @@
 //! learners are refused with an error naming them.
 //!
 //! Event encoding (per learner: a header of the event count and the steps done in the call,
-//! then 13 words per event: kind, four arguments, the 8 unit counts): kind 1 = trial ended
+//! then 21 words per event: kind, four arguments, the 16 unit counts): kind 1 = trial ended
 //! (trial, how | success << 8, total steps, the return's f32 bits), 2 = sub-task reached
 //! (trial, sub-task), 3 = diverged (total steps). A learner stops early within a call when
 //! its event list is nearly full (at most [`EVENT_CAPACITY`] per call); the next call goes on
@@ -38,9 +38,9 @@ pub const EVENT_CAPACITY: usize = 15;
 const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
 /// Words per event: kind, four arguments, the learner's 8 unit counts at the event.
-const EVENT_WORDS: usize = 13;
+const EVENT_WORDS: usize = 5 + crate::learner::MAX_NETS;
 pub const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
-const _: () = assert!(EVENT_STRIDE == 197, "EVENT_STRIDE in shaders/buffers.wgsl");
+const _: () = assert!(EVENT_STRIDE == 317, "EVENT_STRIDE in shaders/buffers.wgsl");
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
 /// Learners per workgroup of the learner kernels.
@@ -73,6 +73,7 @@ pub struct TaskConsts {
     pub set_point_down: [f32; 4],
     pub kind: u32,
     pub n_pairs: u32,
+    pub n_subtasks: u32,
     pub dim: u32,
     pub n_act: u32,
     pub plant_len: u32,
@@ -104,7 +105,9 @@ pub struct TaskConsts {
     pub completion_reward: f32,
     pub n_learners: u32,
     pub call_steps: u32,
-    pub _pad: [u32; 3],
+    /// 1 when a scheduler writes each trial's plan ([`Task::planned`]).
+    pub planned: u32,
+    pub _pad: [u32; 1],
 }
 
 /// A learner's [`Params`] as the shader reads them (`LearnerParams` in `shaders/buffers.wgsl`).
@@ -215,7 +218,9 @@ impl GpuTask for Hierarchical {
         c.kind = TaskKind::Hierarchical as u32;
         for k in 0..N_SUBTASKS {
             c.subgoals[k][..3].copy_from_slice(&self.params.subgoals[k]);
+            c.subgoals[k][3] = f32::from_bits(self.pairs[k]);
         }
+        c.planned = self.planned() as u32;
         c.sigma_s = self.params.sigma_s;
         c.completion_reward = self.params.completion_reward;
     }
@@ -241,6 +246,7 @@ pub fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskConsts {
         (0, lay.critic.len(), lay.critic.capacity)
     );
     c.n_pairs = lay.n_pairs as u32;
+    c.n_subtasks = lay.n_subtasks as u32;
     c.dim = lay.dim as u32;
     c.n_act = lay.n_act as u32;
     c.plant_len = lay.plant_len as u32;
@@ -635,6 +641,17 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         self.check(pop);
         let n = pop.layout.nets_len();
         self.ctx.read_back_range(&self.nets, i * n, n)
+    }
+
+    fn write_plant(&mut self, pop: &mut Population<T>, i: usize, offset: usize, words: &[f32]) {
+        self.check(pop);
+        let o = i * pop.layout.state_len() + offset;
+        pop.state[o..o + words.len()].copy_from_slice(words);
+        self.ctx.queue.write_buffer(
+            &self.state,
+            (o * 4) as u64,
+            bytemuck::cast_slice(&pop.state[o..o + words.len()]),
+        );
     }
 
     fn run(&mut self, pop: &mut Population<T>, steps: u32) {

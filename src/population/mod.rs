@@ -187,6 +187,12 @@ pub trait Backend<T: Task> {
     fn learner_nets(&self, pop: &Population<T>, i: usize) -> Vec<f32> {
         pop.nets_of(i).to_vec()
     }
+    /// Overwrite words `offset..offset + words.len()` of learner i's plant state, between
+    /// calls (a scheduler's plan). A backend that keeps the state elsewhere writes it there too.
+    fn write_plant(&mut self, pop: &mut Population<T>, i: usize, offset: usize, words: &[f32]) {
+        let o = i * pop.layout.state_len() + offset;
+        pop.state[o..o + words.len()].copy_from_slice(words);
+    }
 }
 
 /// Advance one learner by up to `steps` control steps, applying its allocation requests every
@@ -228,6 +234,10 @@ pub fn run_learner<T: Task + ?Sized>(
             learner::apply_allocations(lay, p, l);
         }
         if l.ctr.status != learner::status::RUNNING {
+            break;
+        }
+        // A planned task waits for its scheduler to write the next trial's plan.
+        if info.trial_end.is_some() && task.planned() {
             break;
         }
     }

@@ -10,12 +10,16 @@
 //! * Success: sub-task 3 is active at the end, no fall, and its reward stayed above −0.1
 //!   during the final second (SPEC §3.6).
 //!
-//! The sub-goal sequence is data in each learner's plant state, written at every trial start
-//! from the task's parameters, so a scheduler may give each learner its own sequence.
+//! The sub-goal sequence and the actor–critic pair of each sub-task are data in each
+//! learner's plant state, written at every trial start from the task's parameters. Task
+//! `hierarchical-learned` ([`Hierarchical::learned`]) leaves them to a scheduler instead: the
+//! upper level ([`crate::upper`]) writes each trial's plan between trials, and each candidate
+//! sub-goal has an actor–critic pair of its own (pairs 0..n), the final posture pair n.
 
 use crate::robot::RobotParams;
 use crate::task::plain::{Plain, PlainParams, PlainState};
 use crate::task::{StepEnd, Task, Transition};
+use crate::upper::UpperParams;
 use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
 
@@ -119,10 +123,24 @@ pub struct HierState {
     pub subgoals: [[f32; 3]; N_SUBTASKS],
     /// Consecutive steps of the final sub-task with its reward above the completion level.
     pub final_steps: u32,
+    /// The actor–critic pair of each sub-task.
+    pub pairs: [u32; N_SUBTASKS],
 }
 
 /// f32 words of a [`HierState`].
 pub const HIER_STATE_LEN: usize = std::mem::size_of::<HierState>() / 4;
+/// Word offset of [`HierState::subgoals`]; the plan is `HierState::subgoals` through
+/// `HierState::pairs`.
+pub const PLAN_OFFSET: usize = std::mem::offset_of!(HierState, subgoals) / 4;
+
+/// The words a scheduler writes at [`PLAN_OFFSET`] for a plan: sub-goals, a cleared hold
+/// counter, pairs.
+pub fn plan_words(subgoals: [[f32; 3]; N_SUBTASKS], pairs: [u32; N_SUBTASKS]) -> Vec<f32> {
+    let mut w: Vec<f32> = subgoals.iter().flatten().copied().collect();
+    w.push(f32::from_bits(0));
+    w.extend(pairs.iter().map(|&p| f32::from_bits(p)));
+    w
+}
 
 /// The sub-goal reward F(Θ; Θs) = exp(−‖Θ − Θs‖² / σ_s²) − 1.
 #[inline]
@@ -141,6 +159,12 @@ pub struct Hierarchical {
     pub params: HierarchicalParams,
     /// The plant, x(0), the set-point map and the trial clock are those of the plain task.
     pub base: Plain,
+    /// The actor–critic pair of each sub-task when the sequence is fixed (0, 1, 2).
+    pub pairs: [u32; N_SUBTASKS],
+    /// Actor–critic pairs per learner.
+    pub n_pairs: usize,
+    /// Task `hierarchical-learned`: the upper level's settings; the plan is the scheduler's.
+    pub upper: Option<UpperParams>,
 }
 
 impl Hierarchical {
@@ -155,7 +179,42 @@ impl Hierarchical {
         Ok(Hierarchical {
             params,
             base: Plain::new(plain, robot, dt)?,
+            pairs: [0, 1, 2],
+            n_pairs: N_SUBTASKS,
+            upper: None,
         })
+    }
+
+    /// Task `hierarchical-learned`: the sub-goals 1 and 2 of each trial are chosen by the
+    /// upper level among `upper.candidates` (the final one stays `params.subgoals[2]`), one
+    /// actor–critic pair per candidate plus one for the final posture.
+    pub fn learned(
+        params: HierarchicalParams,
+        upper: UpperParams,
+        plain: PlainParams,
+        robot: RobotParams,
+        dt: f64,
+    ) -> crate::Result<Hierarchical> {
+        upper.validate(params.sigma_s, params.completion_reward)?;
+        let mut t = Hierarchical::new(params, plain, robot, dt)?;
+        t.n_pairs = upper.candidates.len() + 1;
+        t.upper = Some(upper);
+        Ok(t)
+    }
+
+    /// A fixed sequence over a learned task's networks (the replay of a learned plan):
+    /// sub-goals and pairs as given, `n_pairs` pairs.
+    pub fn with_plan(
+        mut self,
+        subgoals: [[f32; 3]; N_SUBTASKS],
+        pairs: [u32; N_SUBTASKS],
+        n_pairs: usize,
+    ) -> Hierarchical {
+        self.params.subgoals = subgoals;
+        self.pairs = pairs;
+        self.n_pairs = n_pairs;
+        self.upper = None;
+        self
     }
 
     fn state_mut<'a>(&self, s: &'a mut [f32]) -> &'a mut HierState {
@@ -165,7 +224,11 @@ impl Hierarchical {
 
 impl Task for Hierarchical {
     fn name(&self) -> &'static str {
-        "hierarchical"
+        if self.upper.is_some() {
+            "hierarchical-learned"
+        } else {
+            "hierarchical"
+        }
     }
     fn obs_dim(&self) -> usize {
         6
@@ -178,6 +241,21 @@ impl Task for Hierarchical {
     }
     fn n_subtasks(&self) -> usize {
         N_SUBTASKS
+    }
+    fn n_pairs(&self) -> usize {
+        self.n_pairs
+    }
+    fn pair_of(&self, s: &[f32], subtask: usize) -> usize {
+        let st: &HierState = bytemuck::from_bytes(bytemuck::cast_slice(&s[..HIER_STATE_LEN]));
+        st.pairs[subtask.min(N_SUBTASKS - 1)] as usize
+    }
+    fn planned(&self) -> bool {
+        self.upper.is_some()
+    }
+    fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
+        self.upper
+            .as_ref()
+            .map(|u| (u, self.params.subgoals[N_SUBTASKS - 1]))
     }
     fn reward_range(&self) -> (f32, f32) {
         (-1.0, 0.0)
@@ -193,8 +271,12 @@ impl Task for Hierarchical {
     }
     fn reset(&self, seed: u32, trial: u32, s: &mut [f32]) {
         self.base.reset(seed, trial, s);
+        let planned = self.upper.is_some();
         let st = self.state_mut(s);
-        st.subgoals = self.params.subgoals;
+        if !planned {
+            st.subgoals = self.params.subgoals;
+            st.pairs = self.pairs;
+        }
         st.final_steps = 0;
     }
     fn observe(&self, s: &[f32], _subtask: usize, obs: &mut [f32]) {

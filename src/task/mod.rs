@@ -54,6 +54,26 @@ pub trait Task: Sync + Send {
     fn n_subtasks(&self) -> usize {
         1
     }
+    /// Actor–critic pairs the learner holds (the number of sub-tasks unless a task maps
+    /// several sub-goals to pairs of their own, as `hierarchical-learned` does).
+    fn n_pairs(&self) -> usize {
+        self.n_subtasks()
+    }
+    /// The actor–critic pair of sub-task `subtask`, read from the plant state.
+    fn pair_of(&self, _state: &[f32], subtask: usize) -> usize {
+        subtask
+    }
+    /// Whether a scheduler writes each trial's plan (sub-goals and pairs) into the plant
+    /// state between trials: then [`Task::reset`] keeps it, and a backend call stops a
+    /// learner at the end of a trial so the plan of the next one is written first.
+    fn planned(&self) -> bool {
+        false
+    }
+    /// A learned upper level (task `hierarchical-learned`): its settings and the final
+    /// sub-goal posture that ends every plan.
+    fn upper(&self) -> Option<(&crate::upper::UpperParams, [f32; 3])> {
+        None
+    }
     /// The range [r_min, r_max] of the running reward. With τ it sets the default noise
     /// schedule bounds V0 = r_min τ, V1 = r_max τ (SPEC §4.2: −τ and 0 for r ∈ [−1, 0]).
     fn reward_range(&self) -> (f32, f32);

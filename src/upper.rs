@@ -1,0 +1,398 @@
+//! The upper level of task `hierarchical-learned`: a tabular Watkins Q(λ) learner that picks
+//! the two intermediate sub-goal postures of each trial from a list of candidates, while the
+//! lower level (one actor–critic pair per candidate, plus one for the final upright posture)
+//! learns to reach them. It runs on the CPU, between trials, for both backends.
+//!
+//! * **States**: the posture at a sub-task boundary, as the nearest entry of {x(0)} ∪
+//!   candidates. State 0 is x(0) (trial start); state 1 + c is candidate c. A sub-task
+//!   completes when its reward exceeds the completion level, i.e. inside a ball of radius
+//!   ρ = σ_s √(−ln(1 + r_c)) around its sub-goal (0.325 σ_s at r_c = −0.1), and
+//!   [`UpperParams::validate`] requires the candidates to lie more than 2ρ apart, so the
+//!   posture at the end of sub-task "reach c" is nearest to c: the state after choosing c is
+//!   1 + c, known when the choice is made. Both choices of a trial are therefore drawn at its
+//!   start (the second from state 1 + first choice), which is exactly what choosing at the
+//!   boundary would do, and the kernels need no upper-level code.
+//! * **Actions**: a candidate index. Choosing the candidate just reached completes the next
+//!   sub-task at once (one intermediate sub-goal instead of two).
+//! * **Reward**: 0 for a completed sub-task; at the trial's end +1 for a success, else
+//!   k / 3 − 1 with k the sub-tasks completed (a fall or a timeout before sub-goal 1 scores −1,
+//!   a trial that ends in the final sub-task without success −1/3). A choice that never took
+//!   effect (its sub-task was never reached) is not updated.
+//! * **Update** (Sutton & Barto, Watkins's Q(λ), accumulating traces): δ = r + γ max_a' Q(s', a')
+//!   − Q(s, a) (no bootstrap at the end), e(s, a) += 1, Q += α δ e, then e ← γλ e if the next
+//!   action was greedy, else e ← 0.
+//! * **Exploration**: ε-greedy, ties broken at random; all randomness is counter-based
+//!   ([`crate::rng`], stream [`crate::rng::stream::UPPER`]) on (seed, trial), so a learner's
+//!   run does not depend on the backend or on the population around it.
+
+use crate::rng;
+use serde::{Deserialize, Serialize};
+
+/// Choices per trial (the intermediate sub-goals; the last sub-goal is the final posture).
+pub const CHOICES: usize = 2;
+
+/// Settings of the upper level (config section `[upper]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UpperParams {
+    /// Candidate sub-goal postures (θs1, θs2, θsp), rad. At most 7 (one actor–critic pair
+    /// each, plus the final posture's, within the learner's 8 pairs). Defaults: the five
+    /// statically balanced postures of the fixed-sub-goal search (doc comment of
+    /// [`crate::task::hierarchical::HierarchicalParams::subgoals`]): the feet-in crouch
+    /// (205°, −150°, −23°), (150°, −140°, 40°), the balanced crouch (120°, −120°, 30°),
+    /// (90°, −90°, 25°) and SPEC §6.2's half-rise (60°, −60°, 20°).
+    pub candidates: Vec<[f32; 3]>,
+    /// Step size α.
+    pub alpha: f32,
+    /// Discount per decision γ.
+    pub gamma: f32,
+    /// Trace decay λ.
+    pub lambda: f32,
+    /// Probability of a random choice, ε.
+    pub epsilon: f32,
+    /// Initial Q value of every (state, action).
+    pub q_init: f32,
+}
+
+impl Default for UpperParams {
+    fn default() -> Self {
+        let deg = std::f32::consts::PI / 180.0;
+        let c = |a: f32, b: f32, p: f32| [a * deg, b * deg, p * deg];
+        UpperParams {
+            candidates: vec![
+                c(205.0, -150.0, -23.0),
+                c(150.0, -140.0, 40.0),
+                c(120.0, -120.0, 30.0),
+                c(90.0, -90.0, 25.0),
+                c(60.0, -60.0, 20.0),
+            ],
+            alpha: 0.1,
+            gamma: 1.0,
+            lambda: 0.9,
+            epsilon: 0.1,
+            q_init: 0.0,
+        }
+    }
+}
+
+/// Most candidates (one actor–critic pair each, the final posture's pair besides).
+pub const MAX_CANDIDATES: usize = crate::learner::MAX_PAIRS - 1;
+
+impl UpperParams {
+    /// Check the values against the sub-goal reward's width σ_s and completion level r_c;
+    /// messages name the field.
+    pub fn validate(&self, sigma_s: f32, completion: f32) -> crate::Result<()> {
+        let n = self.candidates.len();
+        if n == 0 || n > MAX_CANDIDATES {
+            return Err(crate::Error::bad(format!(
+                "upper.candidates: {n} postures; between 1 and {MAX_CANDIDATES} are allowed"
+            )));
+        }
+        if self.candidates.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(crate::Error::bad(
+                "upper.candidates: every angle must be a finite number (rad)",
+            ));
+        }
+        let radius = completion_radius(sigma_s, completion);
+        for a in 0..n {
+            for b in a + 1..n {
+                let d = distance(self.candidates[a], self.candidates[b]);
+                if d <= 2.0 * radius {
+                    return Err(crate::Error::bad(format!(
+                        "upper.candidates {a} and {b} are {d:.3} rad apart; they must be more \
+                         than twice the completion radius ({:.3} rad at hierarchical.sigma_s = \
+                         {sigma_s}), so that a reached sub-goal names its state",
+                        2.0 * radius
+                    )));
+                }
+            }
+        }
+        for (name, v, lo, hi) in [
+            ("alpha", self.alpha, 0.0, 1.0),
+            ("gamma", self.gamma, 0.0, 1.0),
+            ("lambda", self.lambda, 0.0, 1.0),
+            ("epsilon", self.epsilon, 0.0, 1.0),
+        ] {
+            if !(v.is_finite() && v >= lo && v <= hi) || (name == "alpha" && v == 0.0) {
+                return Err(crate::Error::bad(format!(
+                    "upper.{name} = {v}: must lie in {}{lo}, {hi}]",
+                    if name == "alpha" { "(" } else { "[" }
+                )));
+            }
+        }
+        if !self.q_init.is_finite() {
+            return Err(crate::Error::bad(format!(
+                "upper.q_init = {}: must be finite",
+                self.q_init
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Radius of the ball in which the sub-goal reward exp(−d²/σ_s²) − 1 exceeds `completion`.
+pub fn completion_radius(sigma_s: f32, completion: f32) -> f32 {
+    sigma_s * (-(1.0 + completion).ln()).sqrt()
+}
+
+fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a.iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f32>()
+        .sqrt()
+}
+
+/// The upper-level reward at a trial's end: +1 for a success, else k / n − 1 for k of n
+/// sub-tasks completed.
+pub fn end_reward(success: bool, completed: usize, n_subtasks: usize) -> f32 {
+    if success {
+        1.0
+    } else {
+        completed as f32 / n_subtasks as f32 - 1.0
+    }
+}
+
+/// One learner's upper level: Q over (state, action), states 0 (x(0)) and 1 + c.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QLambda {
+    /// Actions (candidates).
+    pub n: usize,
+    /// Q, row-major `(1 + n) × n`.
+    pub q: Vec<f32>,
+    trace: Vec<f32>,
+}
+
+/// A trial's choices: candidate indices, the first from x(0), the second from the first.
+pub type Plan = [usize; CHOICES];
+
+impl QLambda {
+    /// Q = q_init everywhere.
+    pub fn new(n: usize, q_init: f32) -> QLambda {
+        QLambda {
+            n,
+            q: vec![q_init; (1 + n) * n],
+            trace: vec![0.0; (1 + n) * n],
+        }
+    }
+
+    /// Q(s, ·).
+    pub fn row(&self, s: usize) -> &[f32] {
+        &self.q[s * self.n..(s + 1) * self.n]
+    }
+
+    fn max(&self, s: usize) -> f32 {
+        self.row(s)
+            .iter()
+            .copied()
+            .fold(f32::NEG_INFINITY, f32::max)
+    }
+
+    fn is_greedy(&self, s: usize, a: usize) -> bool {
+        self.row(s)[a] >= self.max(s)
+    }
+
+    /// The greedy action of state s (lowest index among ties).
+    pub fn greedy(&self, s: usize) -> usize {
+        let m = self.max(s);
+        self.row(s).iter().position(|&v| v >= m).unwrap_or(0)
+    }
+
+    /// The greedy plan: the choice from x(0), then from the candidate it names.
+    pub fn greedy_plan(&self) -> Plan {
+        let a = self.greedy(0);
+        [a, self.greedy(1 + a)]
+    }
+
+    /// ε-greedy choice in state s, ties broken at random; `draw` gives uniforms in [0, 1).
+    fn choose(&self, s: usize, epsilon: f32, draw: &mut impl FnMut() -> f32) -> usize {
+        let explore = draw() < epsilon;
+        let u = draw();
+        if explore {
+            return ((u * self.n as f32) as usize).min(self.n - 1);
+        }
+        let m = self.max(s);
+        let ties = self.row(s).iter().filter(|&&v| v >= m).count();
+        let k = ((u * ties as f32) as usize).min(ties - 1);
+        self.row(s)
+            .iter()
+            .enumerate()
+            .filter(|(_, &v)| v >= m)
+            .nth(k)
+            .map(|(a, _)| a)
+            .unwrap_or(0)
+    }
+
+    /// The plan of trial `trial` of learner `seed`.
+    pub fn plan(&self, p: &UpperParams, seed: u32, trial: u32) -> Plan {
+        let mut k = 0u32;
+        let mut draw = || {
+            k += 1;
+            rng::uniform(seed, trial, k, rng::stream::UPPER)
+        };
+        let a = self.choose(0, p.epsilon, &mut draw);
+        let b = self.choose(1 + a, p.epsilon, &mut draw);
+        [a, b]
+    }
+
+    /// Learn from one trial that followed `plan`: `completed` sub-tasks were completed
+    /// (0..=CHOICES), and the trial ended with upper-level reward `end` ([`end_reward`]).
+    /// Returns the TD errors of the choices that took effect.
+    pub fn update(&mut self, p: &UpperParams, plan: Plan, completed: usize, end: f32) -> Vec<f32> {
+        self.trace.fill(0.0);
+        let mut deltas = Vec::with_capacity(CHOICES);
+        let mut s = 0;
+        for (k, &a) in plan.iter().enumerate() {
+            let sa = s * self.n + a;
+            // Sub-task k completed and another choice follows: reward 0, state 1 + a. Else
+            // the episode ends here (sub-task k was not completed, or the final sub-task
+            // followed and its outcome is the trial's).
+            let (r, next) = if completed > k && k + 1 < CHOICES {
+                (0.0, Some(1 + a))
+            } else {
+                (end, None)
+            };
+            let target = r + next.map_or(0.0, |s2| p.gamma * self.max(s2));
+            let delta = target - self.q[sa];
+            // Greediness of the next choice, judged before this update (Watkins).
+            let next_greedy = next.is_some_and(|s2| self.is_greedy(s2, plan[k + 1]));
+            self.trace[sa] += 1.0;
+            for (q, e) in self.q.iter_mut().zip(&self.trace) {
+                *q += p.alpha * delta * e;
+            }
+            deltas.push(delta);
+            match next {
+                Some(s2) => {
+                    let decay = if next_greedy { p.gamma * p.lambda } else { 0.0 };
+                    self.trace.iter_mut().for_each(|e| *e *= decay);
+                    s = s2;
+                }
+                None => break,
+            }
+        }
+        deltas
+    }
+}
+
+/// The postures and actor–critic pairs of a plan: sub-goals (candidate a, candidate b, the
+/// final posture) and pairs (a, b, n).
+pub fn plan_subgoals(p: &UpperParams, plan: Plan, last: [f32; 3]) -> ([[f32; 3]; 3], [u32; 3]) {
+    let n = p.candidates.len() as u32;
+    (
+        [p.candidates[plan[0]], p.candidates[plan[1]], last],
+        [plan[0] as u32, plan[1] as u32, n],
+    )
+}
+
+/// What a run's upper level settled on (the `upper` field of its record).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UpperRecord {
+    /// The greedy plan at the end: candidate indices.
+    pub plan: Plan,
+    /// Its sub-goal postures (θs1, θs2, θsp) in degrees.
+    pub subgoals_deg: [[f32; 3]; CHOICES],
+    /// Q(x(0), ·) at the end, one value per candidate.
+    pub q_start: Vec<f32>,
+    /// How often each candidate was chosen first over the last 100 trials (or fewer).
+    pub recent_first: Vec<u32>,
+}
+
+/// The upper level of a population: one [`QLambda`] per learner, the plan of each learner's
+/// current trial and the sub-tasks it has completed, fed by the backend's events.
+#[derive(Debug, Clone)]
+pub struct Scheduler {
+    params: UpperParams,
+    last: [f32; 3],
+    seeds: Vec<u32>,
+    /// One learner each.
+    pub q: Vec<QLambda>,
+    plans: Vec<Plan>,
+    completed: Vec<usize>,
+    history: Vec<std::collections::VecDeque<usize>>,
+}
+
+/// Trials of history kept for [`UpperRecord::recent_first`].
+const RECENT: usize = 100;
+
+impl Scheduler {
+    /// A scheduler for learners with these seeds; `last` is the final sub-goal.
+    pub fn new(params: &UpperParams, last: [f32; 3], seeds: &[u32]) -> Scheduler {
+        let n = params.candidates.len();
+        Scheduler {
+            params: params.clone(),
+            last,
+            seeds: seeds.to_vec(),
+            q: vec![QLambda::new(n, params.q_init); seeds.len()],
+            plans: vec![[0; CHOICES]; seeds.len()],
+            completed: vec![0; seeds.len()],
+            history: vec![std::collections::VecDeque::with_capacity(RECENT); seeds.len()],
+        }
+    }
+
+    /// Choose learner i's plan for `trial`; returns the plant words to write at
+    /// [`crate::task::hierarchical::PLAN_OFFSET`].
+    pub fn plan_trial(&mut self, i: usize, trial: u32) -> Vec<f32> {
+        let plan = self.q[i].plan(&self.params, self.seeds[i], trial);
+        self.plans[i] = plan;
+        self.completed[i] = 0;
+        let h = &mut self.history[i];
+        if h.len() == RECENT {
+            h.pop_front();
+        }
+        h.push_back(plan[0]);
+        let (goals, pairs) = plan_subgoals(&self.params, plan, self.last);
+        crate::task::hierarchical::plan_words(goals, pairs)
+    }
+
+    /// A sub-task was completed in learner i's current trial; `subtask` is now active.
+    pub fn subtask_reached(&mut self, i: usize, subtask: u32) {
+        self.completed[i] = self.completed[i].max(subtask as usize);
+    }
+
+    /// Learner i's trial `trial` ended: learn, then plan trial `trial + 1` (the returned
+    /// words, as [`Scheduler::plan_trial`]).
+    pub fn trial_ended(&mut self, i: usize, trial: u32, success: bool) -> Vec<f32> {
+        let n_sub = CHOICES + 1;
+        let end = end_reward(success, self.completed[i], n_sub);
+        let (plan, done) = (self.plans[i], self.completed[i]);
+        self.q[i].update(&self.params, plan, done, end);
+        self.plan_trial(i, trial + 1)
+    }
+
+    /// Learner i's record.
+    pub fn record(&self, i: usize) -> UpperRecord {
+        let q = &self.q[i];
+        let plan = q.greedy_plan();
+        let deg = 180.0 / std::f32::consts::PI;
+        let mut recent = vec![0u32; q.n];
+        for &a in &self.history[i] {
+            recent[a] += 1;
+        }
+        UpperRecord {
+            plan,
+            subgoals_deg: plan.map(|a| self.params.candidates[a].map(|v| v * deg)),
+            q_start: q.row(0).to_vec(),
+            recent_first: recent,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn completion_radius_matches_the_spec() {
+        // SPEC §6.3: the tube radius at r = −0.1 is 0.325 σ_s.
+        assert!((completion_radius(1.0, -0.1) - 0.3246).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_default_candidates_are_valid() {
+        UpperParams::default().validate(1.0, -0.1).unwrap();
+        let mut p = UpperParams::default();
+        p.candidates.push([2.1, -2.1, 0.5]); // 8.6° from (120, −120, 30)
+        let e = p.validate(1.0, -0.1).unwrap_err().to_string();
+        assert!(e.contains("candidates 2 and 5"), "{e}");
+    }
+}
