@@ -349,14 +349,20 @@ impl Scheduler {
         self.completed[i] = self.completed[i].max(subtask as usize);
     }
 
-    /// Learner i's trial `trial` ended: learn, then plan trial `trial + 1` (the returned
-    /// words, as [`Scheduler::plan_trial`]).
-    pub fn trial_ended(&mut self, i: usize, trial: u32, success: bool) -> Vec<f32> {
+    /// Learner i's trial `trial` ended: learn, then, when `more` trials follow, plan trial
+    /// `trial + 1` (the returned words, as [`Scheduler::plan_trial`]).
+    pub fn trial_ended(
+        &mut self,
+        i: usize,
+        trial: u32,
+        success: bool,
+        more: bool,
+    ) -> Option<Vec<f32>> {
         let n_sub = CHOICES + 1;
         let end = end_reward(success, self.completed[i], n_sub);
         let (plan, done) = (self.plans[i], self.completed[i]);
         self.q[i].update(&self.params, plan, done, end);
-        self.plan_trial(i, trial + 1)
+        more.then(|| self.plan_trial(i, trial + 1))
     }
 
     /// Learner i's record.

@@ -54,7 +54,12 @@ fn train_with(root: &Path, task: &str, trials: &str, extra: &[&str]) -> PathBuf 
 #[test]
 fn a_replay_reproduces_the_recorded_final_evaluation() {
     let tmp = tempfile::tempdir().unwrap();
-    for (task, trials) in [("plain", "8"), ("hierarchical", "8"), ("pendulum", "5")] {
+    for (task, trials) in [
+        ("plain", "8"),
+        ("hierarchical", "8"),
+        ("hierarchical-learned", "8"),
+        ("pendulum", "5"),
+    ] {
         let dir = train(tmp.path(), task, trials);
         let recs = read_records(&dir.join("runs.jsonl")).unwrap();
         assert_eq!(recs.len(), 3, "{task}");
@@ -68,6 +73,9 @@ fn a_replay_reproduces_the_recorded_final_evaluation() {
             // The same program: the same trial exactly.
             assert_eq!(r.evaluation, recorded, "{task} {}", rec.run_id);
             assert_eq!(r.header.evaluation, recorded);
+            // A learned upper level: the evaluation followed the recorded greedy plan.
+            assert_eq!(r.header.plan, rec.upper.as_ref().map(|u| u.plan), "{task}");
+            assert_eq!(rec.upper.is_some(), task == "hierarchical-learned");
             assert_eq!(r.frames.len() as u32, recorded.steps + 1);
             // The last frame is where the trial ended, at the recorded time.
             let last = r.frames.last().unwrap();

@@ -291,3 +291,62 @@ fn a_plan_written_between_calls_reaches_the_gpu() {
     gpu.sync_to_host(&mut pop);
     assert!(pop.counters[0].units[6] > 0, "the final pair (3) took over");
 }
+
+fn train(dir: &std::path::Path, backend: &str) -> Vec<standup::results::RunRecord> {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_standup"))
+        .args([
+            "train",
+            "--task",
+            "hierarchical-learned",
+            "--seeds",
+            "0..6",
+            "--trials",
+            "12",
+            "--quiet",
+            "--backend",
+            backend,
+            "--set",
+            "learner.k_max_critic=200",
+            "--set",
+            "learner.k_max_actor=200",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .output()
+        .expect("run standup");
+    assert!(
+        out.status.success(),
+        "{backend}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut r = standup::results::read_records(&dir.join("runs.jsonl")).unwrap();
+    r.sort_by_key(|r| r.seed);
+    r
+}
+
+#[test]
+fn the_upper_level_learns_the_same_on_both_backends() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cpu = train(&tmp.path().join("cpu"), "cpu");
+    let gpu = train(&tmp.path().join("gpu"), "gpu");
+    assert_eq!(cpu.len(), 6);
+    for (c, g) in cpu.iter().zip(&gpu) {
+        let (uc, ug) = (c.upper.as_ref().unwrap(), g.upper.as_ref().unwrap());
+        // The scheduler is the same CPU code on both; it sees the same sub-task completions
+        // and successes when the lower levels agree, so Q agrees bit for bit.
+        assert_eq!(uc, ug, "seed {}", c.seed);
+        assert_eq!(c.outcome, g.outcome);
+        assert_eq!(
+            uc.recent_first.iter().sum::<u32>(),
+            12,
+            "one plan per trial"
+        );
+        assert!(uc.q_start.iter().all(|q| (-1.0..=1.0).contains(q)));
+    }
+    // The upper level explores: not every learner's first choices are the same.
+    let firsts: std::collections::HashSet<Vec<u32>> = cpu
+        .iter()
+        .map(|r| r.upper.as_ref().unwrap().recent_first.clone())
+        .collect();
+    assert!(firsts.len() > 1, "{firsts:?}");
+}

@@ -328,8 +328,8 @@ pub fn run_population<T: GpuTask + 'static>(
                 match *ev {
                     Event::SubtaskReached { subtask, .. } => s.subtask_reached(*i, subtask),
                     Event::TrialEnded { trial, success, .. } => {
-                        let w = s.trial_ended(*i, trial, success);
-                        if !pop.finished(*i) {
+                        let more = !pop.finished(*i);
+                        if let Some(w) = s.trial_ended(*i, trial, success, more) {
                             let o = crate::task::hierarchical::PLAN_OFFSET;
                             backend.write_plant(&mut pop, *i, o, &w);
                         }
