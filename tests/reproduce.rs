@@ -115,3 +115,66 @@ fn bad_flags_are_refused() {
         assert!(!dir.path().join("r").exists(), "{args:?}: nothing written");
     }
 }
+
+#[test]
+fn extended_reproduce_adds_the_rows_beyond_the_paper() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x");
+    let run = standup()
+        .args([
+            "reproduce",
+            "--quick",
+            "--extended",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let stdout = String::from_utf8(run.stdout).unwrap();
+    for (label, dir) in [
+        (
+            "learned sub-goals (Q(λ) upper level)",
+            "hierarchical-learned",
+        ),
+        ("fixed sub-goals, 750 trials", "hierarchical-750"),
+        ("plain + centre/shape learning", "plain-shape"),
+        ("hierarchical + centre/shape learning", "hierarchical-shape"),
+    ] {
+        let ours = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("| {label} | standup |")))
+            .unwrap_or_else(|| panic!("no measured row for {label}:\n{stdout}"));
+        assert!(ours.contains("| standup | 4 |"), "{ours}");
+        let recs = standup::results::read_records(&out.join(dir).join("runs.jsonl")).unwrap();
+        assert_eq!(recs.len(), 4, "{dir}");
+        let shape = dir.ends_with("-shape");
+        for r in &recs {
+            let eta_c = r.params["learner"]["eta_c"].as_f64().unwrap();
+            assert_eq!(eta_c > 0.0, shape, "{dir}: eta_c {eta_c}");
+            assert_eq!(r.upper.is_some(), dir == "hierarchical-learned", "{dir}");
+        }
+    }
+    // The paper's rows are still there, and the plans the upper level settled on are listed.
+    assert!(
+        stdout.contains("| Exp. 1: plain | standup | 4 |"),
+        "{stdout}"
+    );
+    let plans = stdout
+        .lines()
+        .find(|l| l.contains("the upper level settled on"))
+        .unwrap_or_else(|| panic!("no settled plans:\n{stdout}"));
+    let listed: usize = plans
+        .split("upright: ")
+        .skip(1)
+        .map(|p| p.split(' ').next().unwrap().parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(listed, 4, "{plans}");
+}

@@ -7,6 +7,11 @@
 //! side by side with the paper's figures into `OUT/reproduce.md`. The best and the median run
 //! of each experiment are replayed and drawn into `OUT/TASK/pictures/`, with the learning
 //! curves. Running the command again resumes: learner-runs already recorded are skipped.
+//!
+//! `--extended` adds the rows beyond the paper, on the same seeds: `hierarchical-learned`
+//! (sub-goals chosen by a Q(λ) upper level, 750 trials) against `hierarchical` with the fixed
+//! sub-goals over the same 750 trials, and plain and hierarchical with centre and shape
+//! learning of the basis functions (SPEC §4.3) at [`SHAPE_RATES`].
 
 use crate::cli::train::{self, TrainArgs};
 use crate::report::{self, Group};
@@ -40,14 +45,24 @@ pub struct ReproduceArgs {
     /// A small version for a first look: 4 runs per experiment, short budgets.
     #[arg(long)]
     pub quick: bool,
+    /// Add the rows beyond the paper: a learned upper level, and centre/shape learning.
+    #[arg(long)]
+    pub extended: bool,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
 }
 
+/// Centre and width learning rates (η_c, η_M) of the extended rows.
+pub const SHAPE_RATES: (f32, f32) = (0.01, 0.01);
+
 /// One experiment of the comparison, with the paper's figures (SPEC §8, Table 3).
 struct Experiment {
     task: &'static str,
+    /// Directory under `--out` (the task's name for the paper's rows).
+    dir: &'static str,
+    /// `--set` overrides of the task's defaults.
+    sets: Vec<String>,
     label: &'static str,
     runs: u32,
     trials: u32,
@@ -62,6 +77,8 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
     let mut v = vec![
         Experiment {
             task: "plain",
+            dir: "plain",
+            sets: Vec::new(),
             label: "Exp. 1: plain",
             runs: 15,
             trials: 2000,
@@ -72,6 +89,8 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
         },
         Experiment {
             task: "hierarchical",
+            dir: "hierarchical",
+            sets: Vec::new(),
             label: "Exp. 2: hierarchical",
             runs: 13,
             trials: 300,
@@ -84,6 +103,8 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
     if a.with_grid {
         v.push(Experiment {
             task: "grid",
+            dir: "grid",
+            sets: Vec::new(),
             label: "fixed grid (SPEC §7)",
             runs: 15,
             trials: a.grid_trials,
@@ -93,12 +114,66 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
             paper_time: "≈9 h (SGI)",
         });
     }
+    if a.extended {
+        let (c, m) = SHAPE_RATES;
+        let shape = vec![format!("learner.eta_c={c}"), format!("learner.eta_m={m}")];
+        v.extend([
+            Experiment {
+                task: "hierarchical-learned",
+                dir: "hierarchical-learned",
+                sets: Vec::new(),
+                label: "learned sub-goals (Q(λ) upper level)",
+                runs: 13,
+                trials: 750,
+                paper_runs: None,
+                paper_trials: "≈750 (journal follow-up)",
+                paper_units: "—",
+                paper_time: "—",
+            },
+            Experiment {
+                task: "hierarchical",
+                dir: "hierarchical-750",
+                sets: Vec::new(),
+                label: "fixed sub-goals, 750 trials",
+                runs: 13,
+                trials: 750,
+                paper_runs: None,
+                paper_trials: "—",
+                paper_units: "—",
+                paper_time: "—",
+            },
+            Experiment {
+                task: "plain",
+                dir: "plain-shape",
+                sets: shape.clone(),
+                label: "plain + centre/shape learning",
+                runs: 15,
+                trials: 2000,
+                paper_runs: None,
+                paper_trials: "—",
+                paper_units: "—",
+                paper_time: "—",
+            },
+            Experiment {
+                task: "hierarchical",
+                dir: "hierarchical-shape",
+                sets: shape,
+                label: "hierarchical + centre/shape learning",
+                runs: 13,
+                trials: 300,
+                paper_runs: None,
+                paper_trials: "—",
+                paper_units: "—",
+                paper_time: "—",
+            },
+        ]);
+    }
     for e in &mut v {
         if a.quick {
             e.runs = 4;
             e.trials = match e.task {
                 "plain" => 30,
-                "hierarchical" => 20,
+                "hierarchical" | "hierarchical-learned" => 20,
                 _ => 10,
             };
         }
@@ -114,6 +189,38 @@ struct Outcome {
     group: Option<Group>,
     wall_seconds: f64,
     pictures: Vec<PathBuf>,
+    /// Lines under the table (the plans a learned upper level settled on).
+    notes: Vec<String>,
+}
+
+/// The greedy plans the runs' upper levels ended with, most common first.
+fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for r in records {
+        let Some(u) = &r.upper else { continue };
+        let text = u
+            .subgoals_deg
+            .iter()
+            .map(|g| format!("({:.0}°, {:.0}°, {:.0}°)", g[0], g[1], g[2]))
+            .collect::<Vec<_>>()
+            .join(" → ");
+        match counts.iter_mut().find(|(t, _)| *t == text) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((text, 1)),
+        }
+    }
+    if counts.is_empty() {
+        return None;
+    }
+    counts.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    let list: Vec<String> = counts
+        .iter()
+        .map(|(t, n)| format!("{t} → upright: {n} runs"))
+        .collect();
+    Some(format!(
+        "{label}, sub-goals 1 and 2 the upper level settled on (greedy at the end): {}.",
+        list.join("; ")
+    ))
 }
 
 /// Run `standup reproduce`.
@@ -135,7 +242,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     let exps = experiments(a);
     let mut outcomes = Vec::new();
     for e in &exps {
-        let dir = out.join(e.task);
+        let dir = out.join(e.dir);
         if !a.quiet {
             eprintln!(
                 "standup reproduce: {} — {} runs × {} trials into {}",
@@ -156,7 +263,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             backend: a.backend.clone(),
             threads: a.threads,
             config: None,
-            sets: Vec::new(),
+            sets: e.sets.clone(),
             resume,
             quiet: a.quiet,
             log_trials: true,
@@ -169,10 +276,12 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             .collect();
         let group = report::summarise(&records, &[])?.into_iter().next();
         let pictures = pictures(&dir, &records)?;
+        let notes = settled_plans(e.label, &records).into_iter().collect();
         outcomes.push(Outcome {
             group,
             wall_seconds: wall,
             pictures,
+            notes,
         });
     }
     let text = comparison(&exps, &outcomes);
@@ -233,6 +342,7 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
                     format!("{:.2} ({lo:.2}–{hi:.2})", k as f64 / n as f64),
                 )
             }
+            None if e.paper_trials == "—" => ("—".into(), "—".into(), "—".into()),
             None => ("lost".into(), "lost".into(), "—".into()),
         };
         let _ = writeln!(
@@ -266,12 +376,17 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
     s.push_str("\nBudgets: ");
     let budgets: Vec<String> = exps
         .iter()
-        .map(|e| format!("{} {} runs × {} trials", e.task, e.runs, e.trials))
+        .map(|e| format!("{} {} runs × {} trials", e.dir, e.runs, e.trials))
         .collect();
     s.push_str(&budgets.join("; "));
     s.push_str(
         ". A run succeeds when a trial meets the success rule within the budget (SPEC §3.6).\n",
     );
+    for n in outcomes.iter().flat_map(|o| o.notes.iter()) {
+        s.push('\n');
+        s.push_str(n);
+        s.push('\n');
+    }
     let pics: Vec<String> = outcomes
         .iter()
         .flat_map(|o| o.pictures.iter())
