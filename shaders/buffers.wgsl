@@ -52,6 +52,8 @@ struct LearnerParams {
     chunk: u32,
     v_init: f32,
     squash: u32,
+    eta_c: f32,
+    eta_m: f32,
     mu: array<f32, 8>,
 }
 

@@ -135,3 +135,36 @@ fn gsbf_add_unit(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>,
     }
     return true;
 }
+
+// Centre and shape learning (src/gsbf.rs `GsbfMut::learn_shape`, same order of operations),
+// for the basis scratch[basis..] and output y evaluated at x:
+//   Δc_ki = η_c Σ_j err_j b_k (w_kj − y_j) μ_ki² (x_i − c_ki), |Δc_ki| ≤ 1/μ_ki;
+//   Δμ_ki = −η_M Σ_j err_j b_k (w_kj − y_j) μ_ki (x_i − c_ki)², μ_ki never below half.
+fn gsbf_learn_shape(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: u32,
+                    y: array<f32, MAX_ACT>, err: array<f32, MAX_ACT>, eta_c: f32, eta_m: f32) {
+    let m0 = off + mu_offset(s);
+    let w0 = off + weights_offset(s);
+    for (var u = 0u; u < count; u++) {
+        let b = scratch[basis + u];
+        if b == 0.0 {
+            continue;
+        }
+        var g = 0.0;
+        for (var j = 0u; j < s.n_out; j++) {
+            g += err[j] * (nets[w0 + u * s.n_out + j] - y[j]);
+        }
+        let gb = g * b;
+        for (var i = 0u; i < s.dim; i++) {
+            let co = off + u * s.dim + i;
+            let mo = m0 + u * s.dim + i;
+            let dx = angle_diff(x[i], nets[co], i, s.periodic);
+            let m = nets[mo];
+            // dx multiplies first, as in the Rust (a zero dx gives a zero step).
+            let r = 1.0 / m;
+            let dc = min(max(eta_c * gb * dx * m * m, -r), r);
+            nets[co] += dc;
+            let dm = -eta_m * gb * dx * dx * m;
+            nets[mo] = max(m + dm, 0.5 * m);
+        }
+    }
+}

@@ -1,6 +1,5 @@
 // Continuous-time TD actor–critic over the population's buffers. Mirrors src/learner.rs
-// (same names, same order of operations); shape learning (η_c, η_M) is not on the GPU, and
-// the backend refuses learners that use it.
+// (same names, same order of operations, centre and shape learning included).
 // Prepended at load time: rng.wgsl, robot.wgsl, buffers.wgsl, gsbf.wgsl, the tasks, task.wgsl.
 
 // std::f32::consts::FRAC_2_PI and FRAC_PI_2 as Rust rounds them.
@@ -279,16 +278,28 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     }
     (*ctr).trial_return += tr.reward * p.dt;
 
-    // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k).
+    // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k); then, when on,
+    // each network's centres and widths from its basis at x_k (scratch[basis_c..] and
+    // scratch[basis_a..], still as step 1 left them: V(x_{k+1}) wrote scratch[basis_next..])
+    // and its output before the update, with the updated weights.
+    let shape_on = p.eta_c > 0.0 || p.eta_m > 0.0;
     var err_c: array<f32, MAX_ACT>;
     err_c[0] = delta;
     gsbf_lms(critic_shape(), c0, (*ctr).units[2u * pair], t0, true, err_c, p.eta_v * p.dt);
+    if shape_on {
+        gsbf_learn_shape(critic_shape(), c0, (*ctr).units[2u * pair], x, basis_c, ev_c.y,
+                         err_c, p.eta_c * p.dt, p.eta_m * p.dt);
+    }
     var err_a: array<f32, MAX_ACT>;
     for (var j = 0u; j < na; j++) {
         err_a[j] = delta * noise[j];
     }
     gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, err_a,
              p.eta_a * p.dt);
+    if shape_on {
+        gsbf_learn_shape(actor_shape(), a0, (*ctr).units[2u * pair + 1u], x, basis_a, a, err_a,
+                         p.eta_c * p.dt, p.eta_m * p.dt);
+    }
 
     // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
     if allocation_wanted(abs(delta), max_c, p.e_max, p.a_min) {

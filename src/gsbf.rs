@@ -355,8 +355,14 @@ impl<'a> GsbfMut<'a> {
     /// Δμ_ki = −η_M Σ_j err_j b_k (w_kj − y_j) μ_ki (x_i − c_ki)²
     ///
     /// (M diagonal, so M ᵀM (x − c) and M (x − c)(x − c)ᵀ reduce to the elementwise forms.)
-    /// Departure: a width step is limited to halving μ, so μ stays positive whatever the rate;
-    /// the formula alone can step μ through zero when η_M is large.
+    /// Both steps use the unit's μ and x − c from before the step. Departures, so that the
+    /// network stays finite and positive:
+    /// * a centre step is limited to one radius, |Δc_ki| ≤ 1/μ_ki, so centres stay finite
+    ///   whatever η_c; the formula alone throws a centre far past x when η_c is large, and to
+    ///   ±∞ (then NaN) when the product overflows;
+    /// * a width step is limited to halving μ, so μ stays positive; the formula alone can step
+    ///   μ through zero when η_M is large. Growth is not limited: a large enough η_M can
+    ///   overflow μ.
     pub fn learn_shape(
         &mut self,
         x: &[f32],
@@ -381,8 +387,13 @@ impl<'a> GsbfMut<'a> {
                 let o = u * d + i;
                 let dx = angle_diff(x[i], self.centres[o], i, self.shape.periodic);
                 let m = self.mu[o];
-                self.centres[o] += eta_c * g * m * m * dx;
-                let dm = -eta_m * g * m * dx * dx;
+                // x − c multiplies first: dx = 0 then gives a zero step even where the rest of
+                // the product overflows (∞ · 0 would be NaN); an overflow elsewhere is ±∞ with
+                // the step's sign, which the guards turn into their limits.
+                let r = 1.0 / m;
+                let dc = (eta_c * g * dx * m * m).max(-r).min(r);
+                self.centres[o] += dc;
+                let dm = -eta_m * g * dx * dx * m;
                 self.mu[o] = (m + dm).max(0.5 * m);
             }
         }

@@ -15,7 +15,10 @@
 //! 2. command u_j = m_j + h_j s(A_j + σ_k n_j), s(z) = (2/π) atan(πz/2); the plant advances Δt;
 //! 3. V_next = V_fail on failure, 0 on sub-task completion, else V(x_{k+1}) (current weights);
 //! 4. δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt (optionally clipped at ±δ_max);
-//! 5. critic w += η_V Δt δ e; actor w_j += η_A Δt δ n_j b^A(x_k);
+//! 5. critic w += η_V Δt δ e; actor w_j += η_A Δt δ n_j b^A(x_k); with η_c or η_M > 0, each
+//!    network's centres and widths right after its weights
+//!    ([`crate::gsbf::GsbfMut::learn_shape`] at x_k, with the basis and output of step 1 and
+//!    the error δ, resp. δ n);
 //! 6. allocation test at x_k (critic |δ|, actor ‖δ n‖, both with max a(x_k) < a_min): a request
 //!    (x_k, target) is stored; [`apply_allocations`] adds it after the weight update, at the
 //!    end of the chunk (every `chunk` steps; chunk = 1 is the paper's rule); its trace starts at 0;

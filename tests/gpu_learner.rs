@@ -142,6 +142,25 @@ fn learner_shaders_validate_offline() {
     }
 }
 
+#[test]
+fn host_structs_match_their_wgsl_mirrors_in_size() {
+    use standup::population::gpu::{GpuParams, TaskConsts};
+    let src = gpu::step_source();
+    let module = wgpu::naga::front::wgsl::parse_str(&src).expect("the step module parses");
+    let size = |name: &str| {
+        let (_, ty) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("{name} missing from the step module"));
+        ty.inner.size(module.to_ctx()) as usize
+    };
+    // `params` is an array of LearnerParams: its element size is the stride the host writes.
+    assert_eq!(size("LearnerParams"), std::mem::size_of::<GpuParams>());
+    assert_eq!(size("TaskConsts"), std::mem::size_of::<TaskConsts>());
+    assert_eq!(size("Counters"), std::mem::size_of::<Counters>());
+}
+
 /// Two identical populations, grown on the CPU for `warm` steps (networks with many units).
 fn grown<T: Task + Clone>(task: &T, n: u32, warm: u32) -> (Population<T>, Population<T>) {
     let hyper = Hyper::default();
@@ -431,16 +450,207 @@ fn the_same_seeds_give_identical_runs_on_one_device() {
     assert!(units > 2 * 64, "networks grew: {units} units");
 }
 
+/// Shape learning at rate `eta` for both η_c and η_M.
+fn shape_hyper(eta: f32) -> Hyper {
+    Hyper {
+        eta_c: eta,
+        eta_m: eta,
+        ..Hyper::default()
+    }
+}
+
+/// The largest normwise relative difference, over learners, pairs and networks, between two
+/// populations' (centres, μ, weights) of their active units. Both must have the same counts.
+fn network_differences<T: Task>(a: &Population<T>, b: &Population<T>) -> [f32; 3] {
+    let lay = a.layout;
+    let mut worst = [0.0f32; 3];
+    for i in 0..a.len() {
+        assert_eq!(
+            a.counters[i].units, b.counters[i].units,
+            "units of learner {i}"
+        );
+        for pair in 0..lay.n_pairs {
+            for actor in [false, true] {
+                let ctr = &a.counters[i];
+                let na = learner::network(&lay, a.nets_of(i), ctr, pair, actor);
+                let nb = learner::network(&lay, b.nets_of(i), ctr, pair, actor);
+                let (kd, kw) = (na.count * lay.dim, na.count * na.shape.n_out);
+                let parts = [
+                    (&na.centres[..kd], &nb.centres[..kd]),
+                    (&na.mu[..kd], &nb.mu[..kd]),
+                    (&na.weights[..kw], &nb.weights[..kw]),
+                ];
+                for (w, (x, y)) in worst.iter_mut().zip(parts) {
+                    if !x.is_empty() {
+                        *w = w.max(norm_rel(x, y));
+                    }
+                }
+            }
+        }
+    }
+    worst
+}
+
+/// How far centre and shape learning moved the units that `before` (nets and counters of the
+/// same population, earlier) already had: the largest centre move in radii, max |Δc| μ, and
+/// the largest relative width change, max |Δμ| / μ. Both are exactly 0 without it (a unit's
+/// centre and widths are otherwise fixed at allocation).
+fn shape_moved<T: Task>(
+    before: &[f32],
+    before_ctr: &[Counters],
+    after: &Population<T>,
+) -> (f32, f32) {
+    let lay = after.layout;
+    let nl = lay.nets_len();
+    let (mut dc, mut dm) = (0.0f32, 0.0f32);
+    for i in 0..after.len() {
+        for pair in 0..lay.n_pairs {
+            for actor in [false, true] {
+                let old = &before[i * nl..(i + 1) * nl];
+                let n0 = learner::network(&lay, old, &before_ctr[i], pair, actor);
+                let n1 = learner::network(&lay, after.nets_of(i), &after.counters[i], pair, actor);
+                for k in 0..n0.count * lay.dim {
+                    dc = dc.max((n1.centres[k] - n0.centres[k]).abs() * n0.mu[k]);
+                    dm = dm.max((n1.mu[k] - n0.mu[k]).abs() / n0.mu[k]);
+                }
+            }
+        }
+    }
+    (dc, dm)
+}
+
+/// One step with centre and shape learning on, from networks grown (and reshaped) on the CPU
+/// at rate `eta`: the step's own arithmetic, as in `one_learning_step_agrees_with_the_cpu`.
+/// Returns the networks' differences and how much the step moved the units on the CPU.
+fn one_shape_step_agrees<T: GpuTask + Clone>(
+    task: &T,
+    eta: f32,
+    warm: u32,
+) -> ([f32; 3], (f32, f32)) {
+    let s = specs(64, &shape_hyper(eta), 1000, 1);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut cpu = CpuBackend::new(2).unwrap();
+    cpu.run(&mut cpu_pop, warm);
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    cpu.run(&mut gpu_pop, warm);
+    assert_eq!(cpu_pop.counters, gpu_pop.counters);
+    let (before, before_ctr) = (cpu_pop.nets.clone(), cpu_pop.counters.clone());
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    cpu.run(&mut cpu_pop, 1);
+    g.run(&mut gpu_pop, 1);
+    g.sync_to_host(&mut gpu_pop);
+    same_run(&mut cpu_pop, &mut gpu_pop, 1e-5);
+    let d = network_differences(&cpu_pop, &gpu_pop);
+    (d, shape_moved(&before, &before_ctr, &cpu_pop))
+}
+
 #[test]
-fn shape_learning_is_refused_and_names_the_learner() {
-    let mut s = specs(4, &Hyper::default(), 10, 1);
-    s[2].hyper.eta_c = 0.1;
-    let pop = Population::new(Pendulum::default(), &s).unwrap();
-    let err = GpuBackend::new(ctx(), &pop)
-        .err()
-        .expect("refused")
-        .to_string();
-    assert!(err.contains("learner 2") && err.contains("eta_c"), "{err}");
+fn one_step_of_centre_and_shape_learning_agrees_with_the_cpu() {
+    let cases = [
+        (
+            "pendulum",
+            one_shape_step_agrees(&Pendulum::default(), 10.0, 3000),
+        ),
+        ("plain", one_shape_step_agrees(&plain(), 1.0, 300)),
+        (
+            "hierarchical",
+            one_shape_step_agrees(&hierarchical(), 1.0, 300),
+        ),
+    ];
+    for (what, (d, (dc, dm))) in cases {
+        println!(
+            "{what}: relative differences centres {:.2e}, mu {:.2e}, weights {:.2e}; the step \
+             moved centres up to {dc:.2e} radii, widths up to {dm:.2e}",
+            d[0], d[1], d[2]
+        );
+        // Same tolerance as `one_learning_step_agrees_with_the_cpu`: the grown networks are
+        // bit-equal and the step runs in the same order of operations, so only the plant and
+        // the transcendental functions (exp, atan) round differently; measured on lavapipe
+        // at most 2.4e-7 (2 ulps), with 40 times that as margin for other adapters.
+        for (part, e) in ["centres", "mu", "weights"].iter().zip(d) {
+            assert!(e < 1e-5, "{what} {part}: relative error {e:e}");
+        }
+        // The step itself moved units by far more than the tolerance, so a backend that
+        // skipped (or mis-ordered) either network's update would fail above.
+        assert!(
+            dc > 1e-3 && dm > 1e-3,
+            "{what}: moved {dc:e} radii, widths {dm:e}"
+        );
+    }
+}
+
+/// A run with centre and shape learning on: counters and events (trial ends, sub-tasks) the
+/// same on both backends, networks within `tol`. Returns the differences and how far the last
+/// `tail` steps moved the units (on the CPU).
+fn shape_run_agrees<T: GpuTask + Clone>(
+    task: &T,
+    eta: f32,
+    steps: u32,
+    tail: u32,
+    tol: f32,
+) -> ([f32; 3], (f32, f32)) {
+    let s = specs(64, &shape_hyper(eta), 1000, 1);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut cpu = CpuBackend::new(2).unwrap();
+    cpu.run(&mut cpu_pop, steps - tail);
+    let (before, before_ctr) = (cpu_pop.nets.clone(), cpu_pop.counters.clone());
+    cpu.run(&mut cpu_pop, tail);
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    g.run(&mut gpu_pop, steps - tail);
+    g.run(&mut gpu_pop, tail);
+    g.sync_to_host(&mut gpu_pop);
+    let trials: u32 = cpu_pop.counters.iter().map(|c| c.trial).sum();
+    let ret = same_run(&mut cpu_pop, &mut gpu_pop, 1e-4);
+    let d = network_differences(&cpu_pop, &gpu_pop);
+    let moved = shape_moved(&before, &before_ctr, &cpu_pop);
+    println!(
+        "{}, η_c = η_M = {eta}, {steps} steps ({trials} trials ended): relative differences \
+         centres {:.2e}, mu {:.2e}, weights {:.2e}, returns {ret:.2e}; the last {tail} steps \
+         moved centres up to {:.2e} radii, widths up to {:.2e}",
+        task.name(),
+        d[0],
+        d[1],
+        d[2],
+        moved.0,
+        moved.1
+    );
+    for (part, e) in ["centres", "mu", "weights"].iter().zip(d) {
+        assert!(
+            e < tol,
+            "{} {part}: relative error {e:e} (> {tol:e})",
+            task.name()
+        );
+    }
+    (d, moved)
+}
+
+#[test]
+fn runs_with_centre_and_shape_learning_agree_with_the_cpu() {
+    // Tolerances: a single step agrees to ~2e-7 (the one-step test above); over a run the
+    // plants' f32 rounding differences grow (the robot's contacts amplify them fastest: with
+    // learning off, its joint states part by up to 1e-3 in 300 steps) and reach the networks
+    // through the allocation sites, the basis and the TD errors. Measured on lavapipe
+    // (centres, μ, weights): the pendulum (300 steps, η = 10) 7.9e-6, 9.3e-7, 1.5e-5; the
+    // robot (100 steps, η = 1) 8.7e-5, 1.6e-5, 4.4e-4. The bounds, 1e-4 and 2e-3, leave a
+    // factor of 4.5 to 7 over the worst part. Shape learning itself moves centres by radii
+    // and widths by factors within these runs (asserted below), so a port error shows orders
+    // of magnitude above the bounds. The robot runs 100 steps only: by 300 steps rounding
+    // alone (shape learning off) has changed 3 of the 64 learners' allocation decisions, and
+    // their networks are then no longer comparable unit by unit.
+    // 1-s pendulum trials, so that its runs have trial ends (timeouts) to compare too.
+    let pendulum = Pendulum {
+        trial_seconds: 1.0,
+        ..Pendulum::default()
+    };
+    let (_, (pc, pm)) = shape_run_agrees(&pendulum, 10.0, 300, 100, 1e-4);
+    let (_, (rc, rm)) = shape_run_agrees(&plain(), 1.0, 100, 30, 2e-3);
+    for (what, dc, dm) in [("pendulum", pc, pm), ("plain", rc, rm)] {
+        assert!(
+            dc > 0.01 && dm > 0.01,
+            "{what}: moved {dc:e} radii, widths {dm:e}"
+        );
+    }
 }
 
 /// Every output function runs the same on both backends: 64 plain learners with strong

@@ -5,10 +5,19 @@ use standup::results::read_records;
 use std::process::Command;
 
 fn train(dir: &std::path::Path, backend: &str, extra: &[&str]) -> std::process::Output {
+    train_task(dir, "plain", backend, extra)
+}
+
+fn train_task(
+    dir: &std::path::Path,
+    task: &str,
+    backend: &str,
+    extra: &[&str],
+) -> std::process::Output {
     let mut args = vec![
         "train",
         "--task",
-        "plain",
+        task,
         "--out",
         dir.to_str().unwrap(),
         "--learners",
@@ -61,13 +70,45 @@ fn gpu_backend_trains_and_agrees_with_the_cpu() {
 }
 
 #[test]
-fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
+fn gpu_backend_trains_with_centre_and_shape_learning_and_agrees_with_the_cpu() {
     let tmp = tempfile::tempdir().unwrap();
-    let o = train(
-        &tmp.path().join("x"),
-        "gpu",
-        &["--set", "learner.eta_c=0.1"],
-    );
+    let (g, c) = (tmp.path().join("gpu"), tmp.path().join("cpu"));
+    let set = ["--set", "learner.eta_c=1", "--set", "learner.eta_m=1"];
+    let o = train(&g, "gpu", &set);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = train(&c, "cpu", &set);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut gr = read_records(&g.join("runs.jsonl")).unwrap();
+    let mut cr = read_records(&c.join("runs.jsonl")).unwrap();
+    gr.sort_by_key(|r| r.seed);
+    cr.sort_by_key(|r| r.seed);
+    assert_eq!(gr.len(), 6);
+    assert_eq!(cr.len(), 6);
+    for (a, b) in gr.iter().zip(&cr) {
+        assert_eq!(a.backend, "gpu");
+        assert_eq!(a.params["learner"]["eta_c"], 1.0);
+        assert_eq!(a.params["learner"]["eta_m"], 1.0);
+        assert_eq!(a.run_id, b.run_id);
+        assert_eq!(a.trials, b.trials, "seed {}", a.seed);
+        assert_eq!(a.outcome, b.outcome, "seed {}", a.seed);
+        // As in the run without shape learning above: trial lengths agree to well within a
+        // control step per trial.
+        assert!(
+            (a.sim_seconds - b.sim_seconds).abs() <= 0.05 * b.sim_seconds + 0.05,
+            "seed {}: {} vs {} simulated seconds",
+            a.seed,
+            a.sim_seconds,
+            b.sim_seconds
+        );
+    }
+}
+
+#[test]
+fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
+    // Fixed grids (the `grid` task's basis) are CPU-only.
+    let tmp = tempfile::tempdir().unwrap();
+    let o = train_task(&tmp.path().join("x"), "grid", "gpu", &[]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("eta_c"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("learner.basis = \"grid\""), "{err}");
 }

@@ -1,5 +1,6 @@
 //! GSBF network: basis, LMS, allocation, shape learning, fixed grid (SPEC §4.3, §7).
 
+use proptest::strategy::Strategy;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use standup::gsbf::{allocation_wanted, Gsbf, BASIS_CUTOFF};
@@ -220,6 +221,110 @@ fn shape_learning_reduces_error_and_keeps_widths_positive() {
             "mu {:?}",
             &g.data[2..4]
         );
+    }
+}
+
+#[test]
+fn a_centre_step_is_limited_to_one_radius() {
+    // Two units at 0 (μ = 1) and 1 (μ = 100/99), an input at x = 100, in the M-metric 100
+    // radii from both: b = (½, ½), y = 0, g_k = err b_k (w_k − y) = ±500 for err = 1e3. The
+    // formula's centre step η_c g μ² (x − c) is about 5e7 for η_c = 1e3; the guarded step is
+    // one radius 1/μ towards x for the unit with w > y, away from it for the other.
+    let mut g = Gsbf::new(1, 1, 2);
+    g.view_mut().add_unit(&[0.0], &[1.0], &[1.0]);
+    g.view_mut().add_unit(&[1.0], &[100.0 / 99.0], &[-1.0]);
+    let x = [100.0];
+    let mut basis = [0.0; 2];
+    let mut y = [0.0];
+    g.view().evaluate(&x, &mut basis, &mut y);
+    assert!(basis.iter().all(|&b| (b - 0.5).abs() < 1e-3), "{basis:?}");
+    let before = g.data.clone();
+    g.view_mut().learn_shape(&x, &basis, &y, &[1e3], 1e3, 0.0);
+    for u in 0..2 {
+        let (c0, mu, w) = (before[u], before[2 + u], before[4 + u]);
+        let gk = 1e3 * (w - y[0]) * basis[u];
+        let formula = 1e3 * gk * (x[0] - c0) * mu * mu;
+        assert!(formula.abs() > 1e7, "unit {u}: formula step {formula}");
+        assert_eq!(g.data[u] - c0, w.signum() / mu, "unit {u}");
+        assert_eq!(g.data[2 + u], mu, "η_M = 0 leaves μ");
+    }
+    // A small rate: the formula's own step, unguarded.
+    let mut h = Gsbf::new(1, 1, 2);
+    h.data.copy_from_slice(&before);
+    h.count = 2;
+    h.view_mut().learn_shape(&x, &basis, &y, &[1e3], 1e-6, 0.0);
+    for u in 0..2 {
+        let gk = 1e3 * (before[4 + u] - y[0]) * basis[u];
+        let formula = 1e-6 * gk * (x[0] - before[u]) * before[2 + u] * before[2 + u];
+        assert!(formula.abs() > 0.01 && formula.abs() < 1.0 / before[2 + u]);
+        assert_eq!(h.data[u], before[u] + formula, "unit {u}");
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
+
+    /// Random networks (1–6 inputs, some periodic, 1–5 units of random centres and widths
+    /// 0.01–100), errors up to ±1e3, inputs up to 1e6 away, centre rates up to 1e30 and width
+    /// rates up to 1e3: after every one of up to 300 steps, every centre is finite and every
+    /// μ finite and positive. Each guard is needed: without the centre limit a centre
+    /// overflows (to NaN), without the width limit μ goes negative (the shrunk cases are in
+    /// gsbf.proptest-regressions, which proptest runs first).
+    #[test]
+    fn shape_learning_keeps_the_network_finite(
+        dim in 1usize..=6,
+        n_out in 1usize..=2,
+        periodic in 0u32..64,
+        units in proptest::collection::vec(
+            (
+                proptest::array::uniform6(-3.0f32..3.0),
+                proptest::array::uniform6((-4.6f32..4.6).prop_map(f32::exp)),
+                proptest::array::uniform2(-10.0f32..10.0),
+            ),
+            1..=5,
+        ),
+        // Rates up to 1e3, and centre rates far beyond (the centre guard holds whatever
+        // the rate; the width guard only bounds μ from below).
+        eta_c in proptest::prop_oneof![
+            proptest::strategy::Just(0.0f32),
+            0.0f32..1e3,
+            (0.0f32..30.0).prop_map(|e| 10f32.powf(e)),
+        ],
+        eta_m in proptest::prop_oneof![proptest::strategy::Just(0.0f32), 0.0f32..1e3],
+        steps in proptest::collection::vec(
+            (
+                proptest::array::uniform6(proptest::prop_oneof![
+                    4 => -3.0f32..3.0,
+                    1 => -1e6f32..1e6,
+                ]),
+                proptest::array::uniform2(-1e3f32..1e3),
+            ),
+            1..300,
+        ),
+    ) {
+        let mut g = Gsbf::new(dim, n_out, units.len());
+        g.shape.periodic = periodic & ((1 << dim) - 1);
+        for (c, m, w) in &units {
+            assert!(g.view_mut().add_unit(&c[..dim], &m[..dim], &w[..n_out]));
+        }
+        let k = units.len();
+        let mut basis = vec![0.0; k];
+        let mut y = [0.0; 2];
+        for (s, (x, err)) in steps.iter().enumerate() {
+            g.view().evaluate(&x[..dim], &mut basis, &mut y[..n_out]);
+            g.view_mut()
+                .learn_shape(&x[..dim], &basis, &y[..n_out], &err[..n_out], eta_c, eta_m);
+            let v = g.view();
+            let (c, m) = (&v.centres[..k * dim], &v.mu[..k * dim]);
+            proptest::prop_assert!(
+                c.iter().all(|v| v.is_finite()),
+                "step {}: centres {:?}", s, c
+            );
+            proptest::prop_assert!(
+                m.iter().all(|v| v.is_finite() && *v > 0.0),
+                "step {}: mu {:?}", s, m
+            );
+        }
     }
 }
 

@@ -11,8 +11,9 @@
 //! [`GpuBackend::upload`] sends host changes back.
 //!
 //! Per-learner hyperparameters sit in a storage buffer and the task in a uniform, so one
-//! pipeline, built once, serves a whole sweep. Shape learning (η_c, η_M > 0) is CPU-only: such
-//! learners are refused with an error naming them.
+//! pipeline, built once, serves a whole sweep, centre and shape learning (η_c, η_M)
+//! included. Fixed-grid networks (`learner.basis = "grid"`) are CPU-only: such learners are
+//! refused with an error naming them.
 //!
 //! Event encoding (per learner: a header of the event count and the steps done in the call,
 //! then 13 words per event: kind, four arguments, the 8 unit counts): kind 1 = trial ended
@@ -132,6 +133,8 @@ pub struct GpuParams {
     pub chunk: u32,
     pub v_init: f32,
     pub squash: u32,
+    pub eta_c: f32,
+    pub eta_m: f32,
     pub mu: [f32; MAX_DIM],
 }
 
@@ -160,6 +163,8 @@ impl GpuParams {
             chunk: p.schedule.chunk,
             v_init: p.v_init,
             squash: p.squash,
+            eta_c: p.eta_c,
+            eta_m: p.eta_m,
             mu: p.mu,
         }
     }
@@ -287,21 +292,10 @@ fn storage_usage() -> wgpu::BufferUsages {
 
 impl GpuBackend {
     /// Build the pipelines and upload `pop`. Fails with a message naming the population size
-    /// when a buffer exceeds the adapter's limits, and naming the learner when one uses shape
-    /// learning (CPU-only).
+    /// when a buffer exceeds the adapter's limits, and naming the learner when one uses a
+    /// fixed grid (CPU-only).
     pub fn new<T: GpuTask>(ctx: GpuContext, pop: &Population<T>) -> crate::Result<GpuBackend> {
         let n = pop.len();
-        if let Some(i) = pop
-            .params
-            .iter()
-            .position(|p| p.eta_c > 0.0 || p.eta_m > 0.0)
-        {
-            return Err(crate::Error::bad(format!(
-                "learner {i}: eta_c = {}, eta_m = {}: centre and width learning run on the CPU \
-                 backend only; use --backend cpu or set both to 0",
-                pop.params[i].eta_c, pop.params[i].eta_m
-            )));
-        }
         if let Some(i) = pop.params.iter().position(|p| p.grid) {
             return Err(crate::Error::bad(format!(
                 "learner {i}: learner.basis = \"grid\": fixed-grid networks run on the CPU \
@@ -670,5 +664,6 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 544 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 544);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 116);
+// `LearnerParams` (31 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 124);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);
