@@ -37,7 +37,17 @@ pub struct PlainParams {
     pub hip_mid: f32,
     pub hip_up: f32,
     pub hip_down: f32,
-    /// Set-point map of the knee, as for the hip: seated −120°, range [−155°, 5°].
+    /// Set-point map of the knee, as for the hip: seated −120°, range [−155°, 30°].
+    ///
+    /// Departure from SPEC §4.2 (c), measured: the top of the range is 30°, past the knee's
+    /// soft stop at 5° (SPEC: 5°), so that the actor can lock the knee straight against the
+    /// stop with any s ≥ 0.8 instead of holding exactly s = 0.96 (the 5° top) with an
+    /// atan-squashed output of about 10. Started upright (robot.initial_* = 0; a
+    /// balance-only check, 16 seeds × 150 trials, the robot tasks' learner defaults):
+    /// range to 5°: 0/16 learners balanced for a whole 10-s trial (longest hold 1.0–1.9 s);
+    /// to 30°: 16/16, first after a median of 25 trials (4–59). From the seated start
+    /// (8 seeds × 1000 trials) the rise itself stays the bottleneck: 0/8 either way, best
+    /// head 1.53 m (to 30°) and 1.48 m (to 5°).
     pub knee_mid: f32,
     pub knee_up: f32,
     pub knee_down: f32,
@@ -56,7 +66,7 @@ impl Default for PlainParams {
             hip_up: 55.0 * deg,
             hip_down: 180.0 * deg,
             knee_mid: -120.0 * deg,
-            knee_up: 125.0 * deg,
+            knee_up: 150.0 * deg,
             knee_down: 35.0 * deg,
             mu: [2.3, 0.18, 2.3, 0.18, 8.0, 0.5],
         }
