@@ -111,12 +111,10 @@ fn q_lambda_learns_the_values_of_a_small_problem() {
                 q.row(0)[a],
                 q1[a]
             );
-            for b in 0..3 {
+            for (b, (&got, &want)) in q.row(1 + a).iter().zip(&q2[a]).enumerate() {
                 assert!(
-                    (q.row(1 + a)[b] - q2[a][b]).abs() < 0.05,
-                    "λ {lambda}: Q(c{a}, {b}) = {}, Q* = {}",
-                    q.row(1 + a)[b],
-                    q2[a][b]
+                    (got - want).abs() < 0.05,
+                    "λ {lambda}: Q(c{a}, {b}) = {got}, Q* = {want}"
                 );
             }
         }
