@@ -9,20 +9,14 @@ fn standup() -> Command {
     c
 }
 
-#[test]
-fn quick_reproduce_prints_the_comparison_and_writes_everything() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("r");
+/// `standup reproduce --quick --backend cpu --quiet [extra] --out OUT`, which must succeed;
+/// its stdout.
+fn quick(out: &std::path::Path, extra: &[&str]) -> String {
     let run = standup()
-        .args([
-            "reproduce",
-            "--quick",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&out)
+        .args(["reproduce", "--quick", "--backend", "cpu", "--quiet"])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
         .output()
         .unwrap();
     assert!(
@@ -30,7 +24,14 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
         "stderr: {}",
         String::from_utf8_lossy(&run.stderr)
     );
-    let stdout = String::from_utf8(run.stdout).unwrap();
+    String::from_utf8(run.stdout).unwrap()
+}
+
+#[test]
+fn quick_reproduce_prints_the_comparison_and_writes_everything() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let stdout = quick(&out, &[]);
     let written = std::fs::read_to_string(out.join("reproduce.md")).unwrap();
     assert_eq!(stdout, written, "the printed table is the written one");
     // One paper row and one measured row per experiment, with the paper's figures.
@@ -72,19 +73,7 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
         }
     }
     // Running it again resumes: nothing is trained twice, the table is the same.
-    let again = standup()
-        .args([
-            "reproduce",
-            "--quick",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(again.status.success());
+    let again = quick(&out, &[]);
     let lines = std::fs::read_to_string(out.join("plain/runs.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 4, "a second run adds no records");
     let strip_wall = |s: &str| -> Vec<String> {
@@ -92,10 +81,7 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
             .map(|l| l.rsplit_once("| ").map_or(l, |(a, _)| a).to_string())
             .collect()
     };
-    assert_eq!(
-        strip_wall(&String::from_utf8(again.stdout).unwrap()),
-        strip_wall(&stdout)
-    );
+    assert_eq!(strip_wall(&again), strip_wall(&stdout));
 }
 
 #[test]
@@ -120,25 +106,7 @@ fn bad_flags_are_refused() {
 fn extended_reproduce_adds_the_rows_beyond_the_paper() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x");
-    let run = standup()
-        .args([
-            "reproduce",
-            "--quick",
-            "--extended",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let stdout = String::from_utf8(run.stdout).unwrap();
+    let stdout = quick(&out, &["--extended"]);
     for (label, dir) in [
         (
             "learned sub-goals (Q(λ) upper level)",
