@@ -305,8 +305,11 @@ mod tests {
         };
         let s = bytemuck::cast_slice_mut::<PlainState, f32>(std::slice::from_mut(&mut st));
         let mut last = None;
-        // Upright set-points (0, 0): s = −150/180 for the hip, 120/125 for the knee.
-        let up = [-150.0 / 180.0, 120.0 / 125.0];
+        // Upright set-points (0, 0): s = −mid/down for the hip, −mid/up for the knee.
+        let p = &t.params;
+        let up = [-p.hip_mid / p.hip_down, -p.knee_mid / p.knee_up];
+        let d = t.set_points(up);
+        assert!(d[0].abs() < 1e-5 && d[1].abs() < 1e-5, "{d:?}");
         for _ in 0..1000 {
             last = Some(t.advance(s, &up, 0, 0.01));
         }
