@@ -31,14 +31,28 @@ fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
         .collect()
 }
 
+/// The robot tasks with the knee commands kept inside the knee's 5° soft stop (SPEC §4.2's
+/// range; the default goes to 30°, into the stop). These tests compare trajectories step by
+/// step; pressing into the stop (2000 N·m/rad) amplifies f32 rounding: with the default
+/// range, one learning step differs by 1.0e-5 in the plant, and after 150 strongly exploring
+/// steps by 0.46 rad in a joint. The stop itself is checked against the f64 reference in
+/// tests/gpu_physics.rs, and learning outcomes with the default map in
+/// `learning_outcomes_agree_with_the_cpu_within_their_confidence_intervals`.
+fn parity_map() -> PlainParams {
+    PlainParams {
+        knee_up: 125f32.to_radians(),
+        ..PlainParams::default()
+    }
+}
+
 fn plain() -> Plain {
-    Plain::new(PlainParams::default(), RobotParams::default(), 0.01).unwrap()
+    Plain::new(parity_map(), RobotParams::default(), 0.01).unwrap()
 }
 
 fn hierarchical() -> Hierarchical {
     Hierarchical::new(
         HierarchicalParams::default(),
-        PlainParams::default(),
+        parity_map(),
         RobotParams::default(),
         0.01,
     )
@@ -422,7 +436,9 @@ fn learning_outcomes_agree_with_the_cpu_within_their_confidence_intervals() {
         ..Pendulum::default()
     };
     let p = rates_agree(&pendulum, 128, 10);
-    let r = rates_agree(&plain(), 128, 3);
+    // The default map, knee commands into the stop included.
+    let plain = Plain::new(PlainParams::default(), RobotParams::default(), 0.01).unwrap();
+    let r = rates_agree(&plain, 128, 3);
     println!("{p}\n{r}");
 }
 
