@@ -56,6 +56,13 @@ pub struct HierarchicalParams {
     /// | (205, −150, −23); (150, −140, 40) | 2.5 | 8/8 | 3/8 | 0 |
     /// | (205, −150, −23); (120, −120, 30) | 2.5 | 8/8 | 8/8 | 0 |
     ///
+    /// Note: with the sole perpendicular to the shank, a posture with θp ≠ 0 rests on one
+    /// corner of the foot (θp = 30°: the toe), so SPEC §6.2's "statically balanced" check
+    /// (|d| ≤ 0.05 m) does not make (120°, −120°, 30°) a posture the robot can rest in; a
+    /// flat foot needs θp = 0, and then only near-upright postures balance. In 64 runs × 750
+    /// trials the learners spent most trials in sub-task 2 (its pair filled to 943 units on
+    /// average, the final pair to 46).
+    ///
     /// σ_s stays 1.0: it also sets the final success tube (r > −0.1 is ‖Θ‖ < 0.325 σ_s, i.e.
     /// 0.81 rad at σ_s = 2.5, a half-crouch). No sequence has yet given a success: the last
     /// sub-task, upright balance after the rise, is where every learner fails.

@@ -5,9 +5,10 @@
 //! hidden, nothing global. Each learner's plant state lives at a fixed stride, so the same
 //! step can later run in a WGSL kernel over the same buffer.
 //!
-//! Implemented: [`pendulum`] (SPEC §10, the learner's proving ground). Planned on the same
-//! interface: `plain` (Exp. 1), `grid` (SPEC §7), `hierarchical` (Exp. 2, which uses
-//! [`StepEnd::SubtaskDone`] and [`Task::n_subtasks`]).
+//! Tasks: [`pendulum`] (SPEC §10, the learner's proving ground), [`plain`] (Exp. 1, and
+//! `grid`, SPEC §7), [`hierarchical`] (Exp. 2, which uses [`StepEnd::SubtaskDone`] and
+//! [`Task::n_subtasks`]; with a learned upper level, `hierarchical-learned`, also
+//! [`Task::pair_of`] and [`Task::planned`]).
 
 pub mod hierarchical;
 pub mod pendulum;
