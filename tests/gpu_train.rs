@@ -1,7 +1,7 @@
 //! `standup train --backend gpu` end to end (lavapipe in CI): records name the GPU and its
 //! adapter, and agree with the CPU backend's records of the same runs.
 
-use standup::results::read_records;
+use standup::results::{read_records, RunRecord};
 use std::process::Command;
 
 fn train(dir: &std::path::Path, backend: &str, extra: &[&str]) -> std::process::Output {
@@ -35,18 +35,25 @@ fn train_task(
         .expect("run standup")
 }
 
-#[test]
-fn gpu_backend_trains_and_agrees_with_the_cpu() {
+/// Train the same runs on the GPU and the CPU with `extra` flags; the records, GPU's first,
+/// paired by seed, after checking what every pair must share.
+fn trains_alike(extra: &[&str]) -> Vec<(RunRecord, RunRecord)> {
     let tmp = tempfile::tempdir().unwrap();
     let (g, c) = (tmp.path().join("gpu"), tmp.path().join("cpu"));
-    let o = train(&g, "gpu", &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(train(&c, "cpu", &[]).status.success());
+    for (dir, backend) in [(&g, "gpu"), (&c, "cpu")] {
+        let o = train(dir, backend, extra);
+        assert!(
+            o.status.success(),
+            "{backend}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
     let mut gr = read_records(&g.join("runs.jsonl")).unwrap();
     let mut cr = read_records(&c.join("runs.jsonl")).unwrap();
     gr.sort_by_key(|r| r.seed);
     cr.sort_by_key(|r| r.seed);
     assert_eq!(gr.len(), 6);
+    assert_eq!(cr.len(), 6);
     for (a, b) in gr.iter().zip(&cr) {
         assert_eq!(a.backend, "gpu");
         assert_eq!(b.backend, "cpu");
@@ -55,8 +62,8 @@ fn gpu_backend_trains_and_agrees_with_the_cpu() {
             a.run_id, b.run_id,
             "the backend is not part of the run's identity"
         );
-        assert_eq!(a.trials, b.trials);
-        assert_eq!(a.outcome, b.outcome);
+        assert_eq!(a.trials, b.trials, "seed {}", a.seed);
+        assert_eq!(a.outcome, b.outcome, "seed {}", a.seed);
         // Trial lengths depend on f32 rounding through contact; over 4 trials they agree to
         // well within a control step per trial.
         assert!(
@@ -67,39 +74,22 @@ fn gpu_backend_trains_and_agrees_with_the_cpu() {
             b.sim_seconds
         );
     }
+    gr.into_iter().zip(cr).collect()
+}
+
+#[test]
+fn gpu_backend_trains_and_agrees_with_the_cpu() {
+    trains_alike(&[]);
 }
 
 #[test]
 fn gpu_backend_trains_with_centre_and_shape_learning_and_agrees_with_the_cpu() {
-    let tmp = tempfile::tempdir().unwrap();
-    let (g, c) = (tmp.path().join("gpu"), tmp.path().join("cpu"));
     let set = ["--set", "learner.eta_c=1", "--set", "learner.eta_m=1"];
-    let o = train(&g, "gpu", &set);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let o = train(&c, "cpu", &set);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let mut gr = read_records(&g.join("runs.jsonl")).unwrap();
-    let mut cr = read_records(&c.join("runs.jsonl")).unwrap();
-    gr.sort_by_key(|r| r.seed);
-    cr.sort_by_key(|r| r.seed);
-    assert_eq!(gr.len(), 6);
-    assert_eq!(cr.len(), 6);
-    for (a, b) in gr.iter().zip(&cr) {
-        assert_eq!(a.backend, "gpu");
-        assert_eq!(a.params["learner"]["eta_c"], 1.0);
-        assert_eq!(a.params["learner"]["eta_m"], 1.0);
-        assert_eq!(a.run_id, b.run_id);
-        assert_eq!(a.trials, b.trials, "seed {}", a.seed);
-        assert_eq!(a.outcome, b.outcome, "seed {}", a.seed);
-        // As in the run without shape learning above: trial lengths agree to well within a
-        // control step per trial.
-        assert!(
-            (a.sim_seconds - b.sim_seconds).abs() <= 0.05 * b.sim_seconds + 0.05,
-            "seed {}: {} vs {} simulated seconds",
-            a.seed,
-            a.sim_seconds,
-            b.sim_seconds
-        );
+    for (a, b) in trains_alike(&set) {
+        for r in [&a, &b] {
+            assert_eq!(r.params["learner"]["eta_c"], 1.0);
+            assert_eq!(r.params["learner"]["eta_m"], 1.0);
+        }
     }
 }
 

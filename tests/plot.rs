@@ -4,15 +4,8 @@ use standup::plot::{hex, learning_charts, CHART_SIZE, CURVE_COLOURS};
 use standup::report::quantile;
 use standup::results::read_records;
 use std::path::Path;
-use std::process::Command;
-
-fn standup(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_standup"))
-        .args(args)
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .output()
-        .expect("run standup")
-}
+mod common;
+use common::standup;
 
 /// Polylines drawn in `colour`, with their point counts.
 fn curves(path: &Path, colour: (u8, u8, u8)) -> Vec<usize> {

@@ -7,15 +7,8 @@ use standup::policy::{policy_path, Policy};
 use standup::replay::{self, EvalEnd};
 use standup::results::read_records;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn standup(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_standup"))
-        .args(args)
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .output()
-        .expect("run standup")
-}
+mod common;
+use common::standup;
 
 /// Train `task` for `trials` trials on seeds 0..3 with saved policies; the run directory.
 fn train(root: &Path, task: &str, trials: &str) -> PathBuf {

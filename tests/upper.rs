@@ -182,13 +182,9 @@ fn learned_population() -> Population<Hierarchical> {
         .collect();
     let mut pop = Population::new(t, &specs).unwrap();
     // Learner i: sub-goal 1 = the start posture (candidate 0), sub-goal 2 = candidate 1 + i%2.
-    let st = pop.layout.state_len();
-    let last = [0.0; 3];
     for i in 0..3 {
-        let (goals, pairs) = plan_subgoals(&upper, [0, 1 + i % 2], last);
-        let w = plan_words(goals, pairs);
-        let o = i * st + PLAN_OFFSET;
-        pop.state[o..o + w.len()].copy_from_slice(&w);
+        let (goals, pairs) = plan_subgoals(&upper, [0, 1 + i % 2], [0.0; 3]);
+        pop.write_plant(i, PLAN_OFFSET, &plan_words(goals, pairs));
     }
     pop
 }

@@ -56,6 +56,17 @@ pub struct ReproduceArgs {
 /// Centre and width learning rates (η_c, η_M) of the extended rows.
 pub const SHAPE_RATES: (f32, f32) = (0.01, 0.01);
 
+/// What the paper says of an experiment's runs.
+#[derive(Debug, Clone, Copy)]
+enum PaperRuns {
+    /// (successes, runs).
+    Known(usize, usize),
+    /// Reported, but the figures are lost.
+    Lost,
+    /// Not in the paper (the rows beyond it).
+    Absent,
+}
+
 /// One experiment of the comparison, with the paper's figures (SPEC §8, Table 3).
 struct Experiment {
     task: &'static str,
@@ -66,8 +77,8 @@ struct Experiment {
     label: &'static str,
     runs: u32,
     trials: u32,
-    /// The paper's (successes, runs), where known.
-    paper_runs: Option<(usize, usize)>,
+    /// The paper's runs and successes.
+    paper_runs: PaperRuns,
     paper_trials: &'static str,
     paper_units: &'static str,
     paper_time: &'static str,
@@ -82,7 +93,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
             label: "Exp. 1: plain",
             runs: 15,
             trials: 2000,
-            paper_runs: Some((5, 15)),
+            paper_runs: PaperRuns::Known(5, 15),
             paper_trials: "≈800",
             paper_units: "critic 261",
             paper_time: "≈1 h (SGI)",
@@ -94,7 +105,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
             label: "Exp. 2: hierarchical",
             runs: 13,
             trials: 300,
-            paper_runs: Some((5, 13)),
+            paper_runs: PaperRuns::Known(5, 13),
             paper_trials: "≈110",
             paper_units: "25/46, ?/46, 84/150",
             paper_time: "lost",
@@ -108,7 +119,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
             label: "fixed grid (SPEC §7)",
             runs: 15,
             trials: a.grid_trials,
-            paper_runs: None,
+            paper_runs: PaperRuns::Lost,
             paper_trials: "≈8,000",
             paper_units: "13,230 (fixed)",
             paper_time: "≈9 h (SGI)",
@@ -125,7 +136,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 label: "learned sub-goals (Q(λ) upper level)",
                 runs: 13,
                 trials: 750,
-                paper_runs: None,
+                paper_runs: PaperRuns::Absent,
                 paper_trials: "≈750 (journal follow-up)",
                 paper_units: "—",
                 paper_time: "—",
@@ -137,7 +148,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 label: "fixed sub-goals, 750 trials",
                 runs: 13,
                 trials: 750,
-                paper_runs: None,
+                paper_runs: PaperRuns::Absent,
                 paper_trials: "—",
                 paper_units: "—",
                 paper_time: "—",
@@ -149,7 +160,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 label: "plain + centre/shape learning",
                 runs: 15,
                 trials: 2000,
-                paper_runs: None,
+                paper_runs: PaperRuns::Absent,
                 paper_trials: "—",
                 paper_units: "—",
                 paper_time: "—",
@@ -161,7 +172,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 label: "hierarchical + centre/shape learning",
                 runs: 13,
                 trials: 300,
-                paper_runs: None,
+                paper_runs: PaperRuns::Absent,
                 paper_trials: "—",
                 paper_units: "—",
                 paper_time: "—",
@@ -334,7 +345,7 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
     s.push_str("|---|---|---|---|---|---|---|---|\n");
     for (e, o) in exps.iter().zip(outcomes) {
         let (runs, succ, rate) = match e.paper_runs {
-            Some((k, n)) => {
+            PaperRuns::Known(k, n) => {
                 let (lo, hi) = report::wilson(k, n);
                 (
                     n.to_string(),
@@ -342,8 +353,8 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
                     format!("{:.2} ({lo:.2}–{hi:.2})", k as f64 / n as f64),
                 )
             }
-            None if e.paper_trials == "—" => ("—".into(), "—".into(), "—".into()),
-            None => ("lost".into(), "lost".into(), "—".into()),
+            PaperRuns::Absent => ("—".into(), "—".into(), "—".into()),
+            PaperRuns::Lost => ("lost".into(), "lost".into(), "—".into()),
         };
         let _ = writeln!(
             s,

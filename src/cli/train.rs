@@ -263,11 +263,9 @@ pub fn run_population<T: GpuTask + 'static>(
         crate::upper::Scheduler::new(p, last, &seeds)
     });
     if let Some(s) = upper.as_mut() {
-        let st = pop.layout.state_len();
         for i in 0..pop.len() {
             let w = s.plan_trial(i, 0);
-            let o = i * st + crate::task::hierarchical::PLAN_OFFSET;
-            pop.state[o..o + w.len()].copy_from_slice(&w);
+            pop.write_plant(i, crate::task::hierarchical::PLAN_OFFSET, &w);
         }
     }
     let mut backend = open_backend(opts.backend, opts.threads, &pop, !opts.progress)?;

@@ -639,8 +639,7 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
     fn write_plant(&mut self, pop: &mut Population<T>, i: usize, offset: usize, words: &[f32]) {
         self.check(pop);
-        let o = i * pop.layout.state_len() + offset;
-        pop.state[o..o + words.len()].copy_from_slice(words);
+        let o = pop.write_plant(i, offset, words);
         self.ctx.queue.write_buffer(
             &self.state,
             (o * 4) as u64,

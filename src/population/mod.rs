@@ -154,6 +154,15 @@ impl<T: Task> Population<T> {
         &self.nets[i * n..(i + 1) * n]
     }
 
+    /// Overwrite words `offset..offset + words.len()` of learner i's plant state (a
+    /// scheduler's plan, between backend calls; see [`Backend::write_plant`]). Returns where
+    /// they start in [`Population::state`].
+    pub fn write_plant(&mut self, i: usize, offset: usize, words: &[f32]) -> usize {
+        let o = i * self.layout.state_len() + offset;
+        self.state[o..o + words.len()].copy_from_slice(words);
+        o
+    }
+
     /// Whether learner i has finished (succeeded, budget spent or diverged).
     pub fn finished(&self, i: usize) -> bool {
         self.counters[i].status != learner::status::RUNNING
@@ -190,8 +199,7 @@ pub trait Backend<T: Task> {
     /// Overwrite words `offset..offset + words.len()` of learner i's plant state, between
     /// calls (a scheduler's plan). A backend that keeps the state elsewhere writes it there too.
     fn write_plant(&mut self, pop: &mut Population<T>, i: usize, offset: usize, words: &[f32]) {
-        let o = i * pop.layout.state_len() + offset;
-        pop.state[o..o + words.len()].copy_from_slice(words);
+        pop.write_plant(i, offset, words);
     }
 }
 
