@@ -256,9 +256,6 @@ impl Task for Hierarchical {
         let st: &HierState = bytemuck::from_bytes(bytemuck::cast_slice(&s[..HIER_STATE_LEN]));
         st.pairs[subtask.min(N_SUBTASKS - 1)] as usize
     }
-    fn planned(&self) -> bool {
-        self.upper.is_some()
-    }
     fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
         self.upper
             .as_ref()

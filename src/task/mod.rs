@@ -64,11 +64,12 @@ pub trait Task: Sync + Send {
     fn pair_of(&self, _state: &[f32], subtask: usize) -> usize {
         subtask
     }
-    /// Whether a scheduler writes each trial's plan (sub-goals and pairs) into the plant
-    /// state between trials: then [`Task::reset`] keeps it, and a backend call stops a
-    /// learner at the end of a trial so the plan of the next one is written first.
+    /// Whether a scheduler (the learned upper level, [`Task::upper`]) writes each trial's plan
+    /// (sub-goals and pairs) into the plant state between trials: then [`Task::reset`] keeps
+    /// it, and a backend call stops a learner at the end of a trial so the plan of the next
+    /// one is written first.
     fn planned(&self) -> bool {
-        false
+        self.upper().is_some()
     }
     /// A learned upper level (task `hierarchical-learned`): its settings and the final
     /// sub-goal posture that ends every plan.
