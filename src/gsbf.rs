@@ -26,6 +26,9 @@
 /// values are not renormalised, as in the code, so Σ b_k ≥ 1 − (number cut) × 0.001.
 pub const BASIS_CUTOFF: f32 = 0.001;
 
+/// e^z is 0 in f32 (below half the smallest subnormal, 1.4e-45) for every z below this.
+const EXP_ZERO: f32 = -105.0;
+
 /// Most inputs [`GsbfView::evaluate_grid`] handles.
 pub const GRID_MAX_DIM: usize = 8;
 /// Most grid units along one input that [`GsbfView::evaluate_grid`] handles.
@@ -163,8 +166,74 @@ impl<'a> GsbfView<'a> {
         }
         let x = &x[..d];
         let basis = &mut basis[..k];
+        let lmax = self.log_activations(x, basis);
+        let mut sum = 0.0f32;
+        for l in basis.iter_mut() {
+            let z = *l - lmax;
+            // Below EXP_ZERO, e^z rounds to 0 in f32: the skip changes no value.
+            *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
+            sum += *l;
+        }
+        let inv = 1.0 / sum;
+        for b in basis.iter_mut() {
+            let v = *b * inv;
+            *b = if v < BASIS_CUTOFF { 0.0 } else { v };
+        }
+        self.output_from_basis(basis, y);
+        lmax.exp()
+    }
+
+    /// y = Σ_k w_k b_k from a basis `evaluate` wrote for these units (the weights may have
+    /// changed since), summed in unit order. Units cut to b = 0 add an exact 0 (finite weights).
+    pub fn output_from_basis(&self, basis: &[f32], y: &mut [f32]) {
+        let no = self.shape.n_out;
+        let k = self.count;
+        let basis = &basis[..k];
+        match no {
+            1 => {
+                let mut y0 = 0.0f32;
+                for (&b, &w) in basis.iter().zip(&self.weights[..k]) {
+                    y0 += w * b;
+                }
+                y[0] = y0;
+                return;
+            }
+            2 => {
+                let (mut y0, mut y1) = (0.0f32, 0.0f32);
+                for (&b, w) in basis.iter().zip(self.weights[..2 * k].chunks_exact(2)) {
+                    y0 += w[0] * b;
+                    y1 += w[1] * b;
+                }
+                y[0] = y0;
+                y[1] = y1;
+                return;
+            }
+            _ => {}
+        }
+        y[..no].fill(0.0);
+        for (&b, w) in basis.iter().zip(self.weights[..no * k].chunks_exact(no)) {
+            for j in 0..no {
+                y[j] += w[j] * b;
+            }
+        }
+    }
+
+    /// log a_k(x) of every active unit into `out[..count]`; returns their maximum.
+    ///
+    /// Inputs with no periodic component and the common sizes take a path with the input
+    /// dimension fixed at compile time (unrolled, no bounds checks); it sums the squares in the
+    /// same order as [`log_activation`], so the values are bit-identical.
+    fn log_activations(&self, x: &[f32], out: &mut [f32]) -> f32 {
+        if self.shape.periodic == 0 {
+            match self.shape.dim {
+                6 => return self.log_activations_fixed::<6>(x, out),
+                2 => return self.log_activations_fixed::<2>(x, out),
+                _ => {}
+            }
+        }
+        let d = self.shape.dim;
         let mut lmax = f32::NEG_INFINITY;
-        for (u, l) in basis.iter_mut().enumerate() {
+        for (u, l) in out.iter_mut().enumerate() {
             let o = u * d;
             *l = log_activation(
                 x,
@@ -174,23 +243,47 @@ impl<'a> GsbfView<'a> {
             );
             lmax = lmax.max(*l);
         }
-        let mut sum = 0.0f32;
-        for l in basis.iter_mut() {
-            *l = (*l - lmax).exp();
-            sum += *l;
-        }
-        let inv = 1.0 / sum;
-        for (u, b) in basis.iter_mut().enumerate() {
-            let v = *b * inv;
-            *b = if v < BASIS_CUTOFF { 0.0 } else { v };
-            if *b != 0.0 {
-                let w = &self.weights[u * no..u * no + no];
-                for j in 0..no {
-                    y[j] += w[j] * *b;
+        lmax
+    }
+
+    fn log_activations_fixed<const D: usize>(&self, x: &[f32], out: &mut [f32]) -> f32 {
+        let x: [f32; D] = x[..D].try_into().expect("input of the network's dimension");
+        let k = out.len();
+        let centres = self.centres[..k * D].chunks_exact(D);
+        let mu = self.mu[..k * D].chunks_exact(D);
+        let mut lmax = f32::NEG_INFINITY;
+        // Blocks of B units, input by input: each unit's sum keeps its order, the B lanes are
+        // independent (vectorisable).
+        const B: usize = 8;
+        let blocks = k / B;
+        let (head, tail) = out.split_at_mut(blocks * B);
+        let cb = self.centres[..blocks * B * D].chunks_exact(B * D);
+        let mb = self.mu[..blocks * B * D].chunks_exact(B * D);
+        for ((l, c), m) in head.chunks_exact_mut(B).zip(cb).zip(mb) {
+            let mut s = [0.0f32; B];
+            for i in 0..D {
+                for j in 0..B {
+                    let z = m[j * D + i] * (x[i] - c[j * D + i]);
+                    s[j] += z * z;
                 }
             }
+            for j in 0..B {
+                l[j] = -0.5 * s[j];
+                lmax = lmax.max(l[j]);
+            }
         }
-        lmax.exp()
+        let centres = centres.skip(blocks * B);
+        let mu = mu.skip(blocks * B);
+        for ((l, c), m) in tail.iter_mut().zip(centres).zip(mu) {
+            let mut s = 0.0f32;
+            for i in 0..D {
+                let z = m[i] * (x[i] - c[i]);
+                s += z * z;
+            }
+            *l = -0.5 * s;
+            lmax = lmax.max(*l);
+        }
+        lmax
     }
 
     /// [`GsbfView::evaluate`] for a network filled by [`GsbfMut::fill_grid`] with `n[i]` units
@@ -322,11 +415,28 @@ impl<'a> GsbfMut<'a> {
     /// [`GsbfView::evaluate`] at the input the error belongs to.
     pub fn lms(&mut self, basis: &[f32], err: &[f32], eta: f32) {
         let no = self.shape.n_out;
-        for (u, &b) in basis[..*self.count as usize].iter().enumerate() {
-            if b != 0.0 {
-                let w = &mut self.weights[u * no..u * no + no];
-                for j in 0..no {
-                    w[j] += eta * err[j] * b;
+        let k = *self.count as usize;
+        let basis = &basis[..k];
+        // Branch-free: a unit with b = 0 gets an exact +0 or −0 (finite errors).
+        match no {
+            1 => {
+                let g = eta * err[0];
+                for (w, &b) in self.weights[..k].iter_mut().zip(basis) {
+                    *w += g * b;
+                }
+            }
+            2 => {
+                let (g0, g1) = (eta * err[0], eta * err[1]);
+                for (w, &b) in self.weights[..2 * k].chunks_exact_mut(2).zip(basis) {
+                    w[0] += g0 * b;
+                    w[1] += g1 * b;
+                }
+            }
+            _ => {
+                for (w, &b) in self.weights[..no * k].chunks_exact_mut(no).zip(basis) {
+                    for j in 0..no {
+                        w[j] += eta * err[j] * b;
+                    }
                 }
             }
         }

@@ -4,7 +4,8 @@
 //!
 //! * `nets` (f32): per actor–critic pair, `[critic GSBF | critic trace e (K_max) | actor GSBF]`
 //!   (see [`crate::gsbf`] for a GSBF region);
-//! * `scratch` (f32): basis values `b(x_k)`, `b(x_{k+1})` of the critic and `b^A(x_k)`;
+//! * `scratch` (f32): basis values `b(x_k)`, `b(x_{k+1})` of the critic and `b^A(x_k)`, then
+//!   [`CACHE_WORDS`] words that let the next step reuse `b(x_{k+1})` (CPU only; see [`step`]);
 //! * `state` (f32): the plant, the current input x_k, the noise n_k, and one pending
 //!   unit-allocation request (x, target) per network;
 //! * `ctr` ([`Counters`], u32 and one f32): seed, trial and step counters, the trial's return,
@@ -35,6 +36,11 @@ use serde::{Deserialize, Serialize};
 
 /// Largest input dimension a learner supports (the robot tasks use 6).
 pub const MAX_DIM: usize = 8;
+/// Scratch words after the bases: the stamp of the critic basis `b(x_{k+1})` left by the last
+/// step, `[total_steps + 1, pair, unit count, max_k a_k(x_{k+1}), x_{k+1} (MAX_DIM)]`, the
+/// integers as f32 bits. The GPU backend carries them but never reads them.
+pub const CACHE_WORDS: usize = 4 + MAX_DIM;
+
 /// Largest action dimension.
 pub const MAX_ACT: usize = 4;
 /// Largest number of actor–critic pairs (the hierarchical task uses 3, the learned one one
@@ -604,6 +610,9 @@ impl Layout {
     }
     /// f32s of scratch per learner.
     pub fn scratch_len(&self) -> usize {
+        2 * self.critic.capacity + self.actor.capacity + CACHE_WORDS
+    }
+    fn cache_offset(&self) -> usize {
         2 * self.critic.capacity + self.actor.capacity
     }
     fn req_len(&self) -> usize {
@@ -828,13 +837,23 @@ pub fn step<T: Task + ?Sized>(
     let (basis_next, basis_a) = rest.split_at_mut(kc);
     let mut v = [0.0f32];
     let mut a = [0.0f32; MAX_ACT];
+    let (basis_a, cache) = basis_a.split_at_mut(lay.actor.capacity);
     let (max_c, max_a) = {
         let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
         let actor = lay.actor.view(&l.nets[a0..], l.ctr.units[2 * pair + 1]);
-        (
-            eval(p, &critic, x, basis_c, &mut v),
-            eval(p, &actor, x, basis_a, &mut a[..na]),
-        )
+        // The last step evaluated the critic at this x with the same centres and widths: its
+        // basis holds, and only the output needs the updated weights (bit-identical values).
+        let hit = cached_basis(cache, l.ctr.total_steps, pair, critic.count, x);
+        cache[0] = 0.0;
+        let max_c = match hit {
+            Some(max_c) => {
+                basis_c[..critic.count].copy_from_slice(&basis_next[..critic.count]);
+                critic.output_from_basis(basis_c, &mut v);
+                max_c
+            }
+            None => eval(p, &critic, x, basis_c, &mut v),
+        };
+        (max_c, eval(p, &actor, x, basis_a, &mut a[..na]))
     };
     let v = v[0];
     let sigma = exploration(v, p.sigma0, p.v0, p.v1);
@@ -855,6 +874,7 @@ pub fn step<T: Task + ?Sized>(
     l.state[o..o + d].copy_from_slice(x_next);
 
     // 3–4. Bootstrap value and TD error.
+    let mut max_next = None;
     let v_next = match tr.end {
         StepEnd::Failed => p.v_fail,
         // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0.
@@ -862,7 +882,7 @@ pub fn step<T: Task + ?Sized>(
         StepEnd::Running | StepEnd::Timeout => {
             let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
             let mut vn = [0.0f32];
-            eval(p, &critic, x_next, basis_next, &mut vn);
+            max_next = Some(eval(p, &critic, x_next, basis_next, &mut vn));
             vn[0]
         }
     };
@@ -987,6 +1007,19 @@ pub fn step<T: Task + ?Sized>(
     if how.is_some() {
         end_trial(p, l, success);
     }
+    // Leave b(x_{k+1}) for the next step when it will be the next critic basis: same trial,
+    // same pair, centres and widths unchanged by learning.
+    // (Not for the separable grid path, whose output sums in another order.)
+    let cache = &mut l.scratch[lay.cache_offset()..lay.scratch_len()];
+    if let (Some(max_next), None, None) = (max_next, how, subtask_reached) {
+        if p.eta_c == 0.0 && p.eta_m == 0.0 && !p.separable {
+            cache[0] = f32::from_bits(l.ctr.total_steps.wrapping_add(1));
+            cache[1] = f32::from_bits(pair as u32);
+            cache[2] = f32::from_bits(l.ctr.units[2 * pair]);
+            cache[3] = max_next;
+            cache[4..4 + d].copy_from_slice(x_next);
+        }
+    }
     Some(StepInfo {
         reward: tr.reward,
         v,
@@ -996,6 +1029,24 @@ pub fn step<T: Task + ?Sized>(
         trial_end: how.map(|h| (h, success)),
         subtask_reached,
     })
+}
+
+/// max_k a_k(x) of the critic basis the last step left in the scratch, if it is the basis of
+/// pair `pair` with `count` units at exactly `x`, left by the step just before this one.
+fn cached_basis(
+    cache: &[f32],
+    total_steps: u32,
+    pair: usize,
+    count: usize,
+    x: &[f32],
+) -> Option<f32> {
+    let fresh = cache[0].to_bits() == total_steps.wrapping_add(1)
+        && cache[1].to_bits() == pair as u32
+        && cache[2].to_bits() == count as u32
+        && x.iter()
+            .zip(&cache[4..4 + x.len()])
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+    fresh.then_some(cache[3])
 }
 
 fn end_trial(p: &Params, l: &mut LearnerMut, success: bool) {

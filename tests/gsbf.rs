@@ -469,3 +469,53 @@ fn separable_grid_evaluation_falls_back_when_the_counts_do_not_describe_the_net(
     g.view().evaluate_grid(&[3, 4], &x, &mut b2, &mut y2);
     assert!((y1[0] - y2[0]).abs() < 1e-5, "{} vs {}", y1[0], y2[0]);
 }
+
+/// The unrolled paths (no periodic input; 6 or 2 inputs; blocks of 8 units; 1 or 2 outputs)
+/// against the generic loop, which a periodic bit beyond the inputs selects without changing
+/// the arithmetic: the same bits for the basis, the output and the max activation, at unit
+/// counts that leave partial blocks. The LMS step against the per-unit rule written out.
+#[test]
+fn unrolled_evaluation_and_lms_equal_the_generic_loops_bit_for_bit() {
+    let mut rng = StdRng::seed_from_u64(7);
+    for (dim, n_out, count) in [(6, 1, 203), (6, 2, 37), (2, 1, 9), (2, 2, 64), (6, 3, 13)] {
+        let mut g = Gsbf::new(dim, n_out, 256);
+        for _ in 0..count {
+            let c: Vec<f32> = (0..dim).map(|_| uniform(&mut rng, -1.0, 1.0)).collect();
+            let m: Vec<f32> = (0..dim).map(|_| uniform(&mut rng, 0.5, 6.0)).collect();
+            let w: Vec<f32> = (0..n_out).map(|_| uniform(&mut rng, -2.0, 2.0)).collect();
+            assert!(g.view_mut().add_unit(&c, &m, &w));
+        }
+        let mut generic = g.view();
+        generic.shape.periodic = 1 << 7;
+        let (mut b1, mut b2) = (vec![0.0; 256], vec![0.0; 256]);
+        let (mut y1, mut y2) = ([0.0; 3], [0.0; 3]);
+        let mut cut = 0;
+        for _ in 0..50 {
+            let x: Vec<f32> = (0..dim).map(|_| uniform(&mut rng, -1.2, 1.2)).collect();
+            let a1 = g.view().evaluate(&x, &mut b1, &mut y1);
+            let a2 = generic.evaluate(&x, &mut b2, &mut y2);
+            assert_eq!(a1.to_bits(), a2.to_bits());
+            for u in 0..count {
+                assert_eq!(b1[u].to_bits(), b2[u].to_bits(), "dim {dim} unit {u}");
+            }
+            for j in 0..n_out {
+                assert_eq!(y1[j].to_bits(), y2[j].to_bits(), "dim {dim} output {j}");
+            }
+            cut += b1[..count].iter().filter(|&&b| b == 0.0).count();
+            // LMS: w_kj += (η err_j) b_k for every unit.
+            let err: Vec<f32> = (0..n_out).map(|_| uniform(&mut rng, -1.0, 1.0)).collect();
+            let mut expect = g.data.clone();
+            let w0 = 2 * 256 * dim;
+            for u in 0..count {
+                for j in 0..n_out {
+                    expect[w0 + u * n_out + j] += 0.3 * err[j] * b1[u];
+                }
+            }
+            g.view_mut().lms(&b1, &err, 0.3);
+            assert_eq!(g.data, expect);
+            generic = g.view();
+            generic.shape.periodic = 1 << 7;
+        }
+        assert!(cut > 0, "dim {dim}: no unit fell below the cut-off");
+    }
+}

@@ -610,3 +610,52 @@ fn bad_grids_are_rejected_with_the_key() {
     };
     assert!(Population::new(Drift::default(), &[spec(0, h, 1)]).is_ok());
 }
+
+/// The CPU step reuses the critic basis b(x_{k+1}) of the step before as b(x_k). The value it
+/// reports must still be a fresh evaluation of the current critic at x_k, bit for bit: on the
+/// plain robot task with its default learner (units added, weights learning, trials ending),
+/// compare every step's V_k with `GsbfView::evaluate` at the learner's input before the step.
+#[test]
+fn the_reused_critic_basis_gives_the_fresh_value_bit_for_bit() {
+    use standup::population::experiment::Experiment;
+    use standup::task::plain::Plain;
+    let e = Experiment::for_task("plain");
+    let task = Plain::new(e.plain.clone(), e.robot.clone(), e.learner.dt as f64).unwrap();
+    let mut pop = Population::new(task.clone(), &[spec(3, e.learner.clone(), 1_000_000)]).unwrap();
+    let lay = pop.layout;
+    let p = pop.params[0];
+    let (mut compared, mut trials_seen, mut max_units) = (0, 0, 0);
+    let mut basis = vec![0.0; lay.critic.capacity];
+    for _ in 0..4000 {
+        let fresh = {
+            let c = pop.counters[0];
+            if c.trial_started == 0 {
+                None
+            } else {
+                let o = lay.plant_len;
+                let x: Vec<f32> = pop.state[o..o + lay.dim].to_vec();
+                let critic = learner::network(&lay, pop.nets_of(0), &c, 0, false);
+                let mut v = [0.0];
+                critic.evaluate(&x, &mut basis, &mut v);
+                Some(v[0])
+            }
+        };
+        let info = {
+            let mut l = pop.learner_mut(0);
+            let info = learner::step(&task, &lay, &p, &mut l).expect("running");
+            learner::apply_allocations(&lay, &p, &mut l);
+            info
+        };
+        if let Some(v) = fresh {
+            assert_eq!(info.v.to_bits(), v.to_bits(), "step {compared}");
+            compared += 1;
+        }
+        if info.trial_end.is_some() {
+            trials_seen += 1;
+        }
+        max_units = max_units.max(pop.counters[0].units[0]);
+    }
+    assert!(compared > 3900, "{compared} steps compared");
+    assert!(trials_seen >= 2, "{trials_seen} trials ended");
+    assert!(max_units >= 20, "the critic grew to {max_units} units only");
+}
