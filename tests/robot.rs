@@ -285,3 +285,29 @@ fn observables_match_the_geometry_of_the_seated_pose() {
         "heel 5 cm below"
     );
 }
+
+/// `batch::advance` carries each sub-step's sines and cosines into the next one; it must give
+/// the bits of calling `batch::substep` n times, here through the seated start's contacts, a
+/// lift and a fall (touching, anchors, failure flags included).
+#[test]
+fn advance_equals_repeated_substeps_bit_for_bit() {
+    let p = RobotParams::default();
+    let pl = Plant::new(&p, Switches::default());
+    let start = robot::initial_state(&p, &pl);
+    let (mut a, mut b) = (start, start);
+    let targets = [[3.5f32, -2.6], [1.0, -0.3], [0.0, 0.0], [2.8, -2.7]];
+    for k in 0..200 {
+        let t = targets[(k / 50) % targets.len()];
+        batch::advance(&pl, &mut a, t, 10);
+        for _ in 0..10 {
+            batch::substep(&pl, &mut b, t);
+        }
+        assert_eq!(
+            bytemuck::bytes_of(&a),
+            bytemuck::bytes_of(&b),
+            "control step {k}"
+        );
+    }
+    assert_ne!(a.q, start.q);
+    assert_ne!(a.touched, 0);
+}

@@ -336,7 +336,21 @@ pub fn acceleration(
     touching: u32,
     target: [f32; 2],
 ) -> ([f32; 5], [f32; 2]) {
-    let tr = Trig::of(q);
+    acceleration_at(pl, q, qd, &Trig::of(q), anchor, touching, target)
+}
+
+/// [`acceleration`] with the sines and cosines of q's link angles already at hand.
+#[inline(always)]
+fn acceleration_at(
+    pl: &Plant,
+    q: &[f32; 5],
+    qd: &[f32; 5],
+    tr: &Trig,
+    anchor: &[f32; 5],
+    touching: u32,
+    target: [f32; 2],
+) -> ([f32; 5], [f32; 2]) {
+    let tr = *tr;
     let g = if pl.flags & FLAG_GRAVITY != 0 {
         pl.gravity
     } else {
@@ -424,8 +438,9 @@ pub fn acceleration(
 
 /// Stick–slip anchor update after a sub-step (see `reference::Model::update_anchors`), and the
 /// fall bookkeeping of SPEC §3.6: head contact, or hip contact once the hip has lifted off.
+/// Returns the sines and cosines of the new state's link angles.
 #[inline(always)]
-fn after_substep(pl: &Plant, st: &mut RobotState) {
+fn after_substep(pl: &Plant, st: &mut RobotState) -> Trig {
     let tr = Trig::of(&st.q);
     let mut touching = 0u32;
     if pl.flags & FLAG_CONTACT != 0 {
@@ -464,14 +479,22 @@ fn after_substep(pl: &Plant, st: &mut RobotState) {
     if hip_y > pl.hip_lift_height {
         st.hip_lifted = 1;
     }
+    tr
 }
 
 /// Advance one physics sub-step with servo set-points `target` (θd1, θd2).
 #[inline]
 pub fn substep(pl: &Plant, st: &mut RobotState, target: [f32; 2]) {
+    substep_at(pl, st, &Trig::of(&st.q), target);
+}
+
+/// [`substep`] given the sines and cosines of the state's link angles; returns those of the
+/// new state (computed anyway by the contact bookkeeping), for the next sub-step.
+#[inline]
+fn substep_at(pl: &Plant, st: &mut RobotState, tr: &Trig, target: [f32; 2]) -> Trig {
     let h = pl.dt_sim;
     if pl.flags & FLAG_SEMI_IMPLICIT != 0 {
-        let (a, tau) = acceleration(pl, &st.q, &st.qd, &st.anchor, st.touching, target);
+        let (a, tau) = acceleration_at(pl, &st.q, &st.qd, tr, &st.anchor, st.touching, target);
         for i in 0..5 {
             st.qd[i] += a[i] * h;
             st.q[i] += st.qd[i] * h;
@@ -479,7 +502,7 @@ pub fn substep(pl: &Plant, st: &mut RobotState, target: [f32; 2]) {
         st.tau = tau;
     } else {
         let (q0, v0) = (st.q, st.qd);
-        let (a1, tau) = acceleration(pl, &q0, &v0, &st.anchor, st.touching, target);
+        let (a1, tau) = acceleration_at(pl, &q0, &v0, tr, &st.anchor, st.touching, target);
         let mut q1 = q0;
         let mut v1 = v0;
         for i in 0..5 {
@@ -507,14 +530,15 @@ pub fn substep(pl: &Plant, st: &mut RobotState, target: [f32; 2]) {
         }
         st.tau = tau;
     }
-    after_substep(pl, st);
+    after_substep(pl, st)
 }
 
 /// Advance `n` sub-steps holding `target` (zero-order hold over a control step).
 #[inline]
 pub fn advance(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) {
+    let mut tr = Trig::of(&st.q);
     for _ in 0..n {
-        substep(pl, st, target);
+        tr = substep_at(pl, st, &tr, target);
     }
 }
 
