@@ -611,3 +611,25 @@ fn dry_run_prints_the_plan_and_memory_and_writes_nothing() {
     );
     assert!(!out.exists());
 }
+
+/// Every sweep file shipped in `examples/sweeps/` loads and expands (each configuration
+/// passes the same checks as `train --config`), so the README's examples cannot rot.
+#[test]
+fn the_example_sweep_files_all_expand() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/sweeps");
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let plan = Plan::load(&path, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(
+            !plan.configs.is_empty() && !plan.seeds.is_empty(),
+            "{}",
+            path.display()
+        );
+        n += 1;
+    }
+    assert!(n >= 4, "{n} sweep files found");
+}
