@@ -222,8 +222,10 @@ fn default_at<'a>(
                 let section = parts[..depth].join(".");
                 let mut allowed: Vec<String> = table.keys().cloned().collect();
                 if section == "learner" {
+                    // Optional keys, absent from the defaults unless a task sets them.
                     allowed.extend(["v0", "v1", "v_fail"].map(String::from));
                     allowed.sort();
+                    allowed.dedup();
                 }
                 let place = if section.is_empty() {
                     "sections".to_string()

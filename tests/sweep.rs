@@ -469,6 +469,14 @@ fn bad_sweep_files_are_refused_with_exit_2_and_nothing_written() {
             &["learner.eta_q", "eta_v"],
         ),
         (
+            // The robot tasks set v_fail; the allowed keys name it once.
+            "unknown key of a robot task",
+            "task = \"plain\"\n[sweep.learner]\neta_q = [1.0, 2.0]\n",
+            &[],
+            &[],
+            &["learner.eta_q", "v1, v_fail, v_init"],
+        ),
+        (
             "unknown section",
             "task = \"pendulum\"\n[sweep.learnr]\neta_v = [1.0, 2.0]\n",
             &[],
