@@ -249,8 +249,6 @@ impl<'a> GsbfView<'a> {
     fn log_activations_fixed<const D: usize>(&self, x: &[f32], out: &mut [f32]) -> f32 {
         let x: [f32; D] = x[..D].try_into().expect("input of the network's dimension");
         let k = out.len();
-        let centres = self.centres[..k * D].chunks_exact(D);
-        let mu = self.mu[..k * D].chunks_exact(D);
         let mut lmax = f32::NEG_INFINITY;
         // Blocks of B units, input by input: each unit's sum keeps its order, the B lanes are
         // independent (vectorisable).
@@ -272,8 +270,8 @@ impl<'a> GsbfView<'a> {
                 lmax = lmax.max(l[j]);
             }
         }
-        let centres = centres.skip(blocks * B);
-        let mu = mu.skip(blocks * B);
+        let centres = self.centres[blocks * B * D..k * D].chunks_exact(D);
+        let mu = self.mu[blocks * B * D..k * D].chunks_exact(D);
         for ((l, c), m) in tail.iter_mut().zip(centres).zip(mu) {
             let mut s = 0.0f32;
             for i in 0..D {

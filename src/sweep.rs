@@ -32,7 +32,7 @@
 
 use crate::cli::train::{build_task, AnyTask, RunSpec};
 use crate::learner::{Counters, Hyper, Layout, Params};
-use crate::population::experiment::{is_optional, Experiment, TASKS};
+use crate::population::experiment::{is_optional, Experiment, OPTIONAL_KEYS, TASKS};
 use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
 use crate::population::{Event, LearnerSpec};
 use crate::results;
@@ -221,12 +221,17 @@ fn default_at<'a>(
             None => {
                 let section = parts[..depth].join(".");
                 let mut allowed: Vec<String> = table.keys().cloned().collect();
-                if section == "learner" {
-                    // Optional keys, absent from the defaults unless a task sets them.
-                    allowed.extend(["v0", "v1", "v_fail"].map(String::from));
-                    allowed.sort();
-                    allowed.dedup();
-                }
+                // Optional keys of this section, absent from the defaults unless a task sets
+                // them.
+                let prefix = format!("{section}.");
+                allowed.extend(
+                    OPTIONAL_KEYS
+                        .iter()
+                        .filter_map(|k| k.strip_prefix(prefix.as_str()))
+                        .map(String::from),
+                );
+                allowed.sort();
+                allowed.dedup();
                 let place = if section.is_empty() {
                     "sections".to_string()
                 } else {

@@ -257,8 +257,11 @@ fn merge(dst: &mut toml::Value, src: toml::Value, path: &str) -> crate::Result<(
 }
 
 /// Keys whose default is "absent" (derived from other values).
+pub const OPTIONAL_KEYS: [&str; 3] = ["learner.v0", "learner.v1", "learner.v_fail"];
+
+/// Whether `path` is one of [`OPTIONAL_KEYS`].
 pub fn is_optional(path: &str) -> bool {
-    matches!(path, "learner.v0" | "learner.v1" | "learner.v_fail")
+    OPTIONAL_KEYS.contains(&path)
 }
 
 fn unknown(path: &str) -> crate::Error {
