@@ -219,6 +219,20 @@ impl Experiment {
 /// the end of a trial (longest hold at or above 0.9 l: 1.3 s). K_max 1000: the networks of
 /// the plain task reach 500 units within 500 trials. V_fail is absolute: a config that
 /// changes `learner.tau` should set `learner.v_fail` with it (−0.9 τ).
+///
+/// Later checks of the hold, plain, 16 seeds × 2000 trials each, four settings to one
+/// population; "held" = learners whose head stayed at or above 0.9 l for 1 s in some trial
+/// (these defaults on seeds 0..16: 1/16 held, 0 successes). None gave a success:
+///
+/// | change to these defaults | held |
+/// |---|---|
+/// | σ0 2 / σ0 1 / σ0 2 with τ_n 1 / σ0 1 with η_A 40 | 0 / 1 / 1 / 0 |
+/// | V1 −0.5 / V1 −1.0 / V0 −1.8 with V1 −1.2 (no noise in high-value states) | 1 / 1 / 0 |
+/// | actor weights clipped to ±2 / ±3 / ±5 (a bound on the pre-squash output) | 0 / 0 / 0 |
+///
+/// Unbounded, the actor's weights reach a median |w| of 6.5–7.9 (largest 42–102) by trial 600
+/// (4 of 16 seeds read from their policy files): its commands are bang-bang, and the learners'
+/// best hip heights above 1.0 m (the leg length) are hops. The lower noise levels learn to sit.
 fn robot_learner(l: &mut Hyper) {
     l.tau = 2.0;
     l.kappa = 0.3;

@@ -81,6 +81,15 @@ pub struct RobotParams {
     /// Soft stop: lowest knee angle θ2 (rad) (c).
     pub knee_min: f64,
     /// Soft stop: highest knee angle θ2 (rad) (c).
+    ///
+    /// Measured, not changed: with the knee pressed into this 5° stop (the actor's lock, knee
+    /// command 30°), the standing robot is not passively stable. Started upright at rest, no
+    /// constant hip set-point in [−10°, 6°] keeps it up for 4 s. With a straight stop
+    /// (0°, stop stiffness 1e4) the same lock stands for hip set-points −6° … 3°, from pitch
+    /// rates up to ±20°/s. Learning does not gain from it:
+    /// `standup train --task plain --seeds 0..64 --trials 2000 --set robot.knee_max=0
+    /// --set robot.stop_stiffness=10000` gave 0/64, against 1/64 with the defaults. The
+    /// learned rises do not arrive slowly enough for any stance to catch them.
     pub knee_max: f64,
     /// Stop stiffness k_lim (N·m/rad) (c).
     pub stop_stiffness: f64,

@@ -66,6 +66,17 @@ pub struct HierarchicalParams {
     /// σ_s stays 1.0: it also sets the final success tube (r > −0.1 is ‖Θ‖ < 0.325 σ_s, i.e.
     /// 0.81 rad at σ_s = 2.5, a half-crouch). No sequence has yet given a success: the last
     /// sub-task, upright balance after the rise, is where every learner fails.
+    ///
+    /// A wider search at σ_s = 1.0, 8 seeds × 300 trials per candidate (one population of
+    /// 168): sub-goal 1 from {(205, −150, −23), (180, −150, 0), (160, −140, 20)} crossed with
+    /// sub-goal 2 from {(120, −120, 30), (90, −100, 30), (60, −60, 20), (40, −40, 10),
+    /// (90, −90, 25), (138, −147, 47), (100, −130, 40)}. No candidate gave a success. The most
+    /// learners reached sub-task 3 with (180, −150, 0); (120, −120, 30): 8/8 (the default
+    /// sequence: 1/8). The defaults stay, as nothing succeeded. Also 0 successes at
+    /// σ_s = 1.0, 1.5 and 2.5 (16 seeds × 300) with V_fail −2.5 or −3.5, which makes a fall
+    /// worse than staying at r = −1 (−τ). Started upright (all three sub-goals upright,
+    /// 16 × 150), the final pair balances in 6/16 runs (a finer μ for θp and θ̇p, 8 and 0.5:
+    /// also 6/16).
     pub subgoals: [[f32; 3]; N_SUBTASKS],
     /// σ_s, the width of the sub-goal reward (rad) (c).
     pub sigma_s: f32,
