@@ -24,6 +24,11 @@ pub enum Integrator {
 #[serde(deny_unknown_fields, default)]
 pub struct RobotParams {
     /// Trunk length (m). Lost from Table 1; SPEC default 0.5 (c).
+    ///
+    /// Kept: plain, 32 seeds × 1000 trials, learners whose head held at or above 0.9 l for 1 s
+    /// in some trial: 0.5 m (default) 0/32, 0.4 m 0/32, 0.7 m 2/32; no success in any. In the
+    /// same test a friction of 1.5 gave 3/32, doubled servo damping 0/32 (and lower rises), a
+    /// sole of 0.3 m (`link_width`) 1/32.
     pub trunk_length: f64,
     /// Thigh length (m), Table 1 (a).
     pub thigh_length: f64,
