@@ -14,7 +14,7 @@ use std::time::Instant;
 /// Flags of `standup sweep`.
 #[derive(Debug, Clone, Args)]
 pub struct SweepArgs {
-    /// The sweep file (TOML: task, config, seeds, max_learners, [base], [sweep.SECTION]).
+    /// The sweep file (TOML: task, config, seeds, max_learners, tables base and sweep.SECTION).
     pub sweep: PathBuf,
     /// Output directory (created if missing); required unless --dry-run.
     #[arg(long)]

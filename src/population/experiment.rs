@@ -79,7 +79,7 @@ impl Experiment {
     /// no δ clip, V_init = 0. Measured with `standup train --task pendulum --seeds A..B`
     /// (hanging start, 300 trials, a learner stops at its first success; units 225 + 225):
     ///
-    /// | grid ω range, settings | seeds | successes | trials to success: median [IQR] |
+    /// | grid ω range, settings | seeds | successes | trials to success: median \[IQR\] |
     /// |---|---|---|---|
     /// | ±2π, SPEC §10 (η_V 1, σ0 0.5, τ_n 1) | 0..16 | 6/16 | 174 [130, 193] |
     /// | ±5π/4, SPEC §10 | 0..16 | 4/16 | 178 [119, 231] |
@@ -234,6 +234,12 @@ impl Experiment {
 /// Unbounded, the actor's weights reach a median |w| of 6.5–7.9 (largest 42–102) by trial 600
 /// (4 of 16 seeds read from their policy files): its commands are bang-bang, and the learners'
 /// best hip heights above 1.0 m (the leg length) are hops. The lower noise levels learn to sit.
+///
+/// The catch itself is learnable: started upright (`robot.initial_*` = 0) with a random
+/// pitch-rate kick per trial, uniform in ±K deg/s, 16/16 learners succeed within 150 trials
+/// at K = 0, 10, 20 and 40 (at K = 40: trials 17–102). From the seated start the learners
+/// spend too little time near upright, and more trials do not change it: seeds 0..32 ×
+/// 4000 trials gave 2/32 held and 0 successes.
 fn robot_learner(l: &mut Hyper) {
     l.tau = 2.0;
     l.kappa = 0.3;

@@ -2,7 +2,7 @@
 //! servo, integrator (SPEC §2–3). No learning here.
 //!
 //! Two forms of the same equations:
-//! - [`reference`]: scalar f64, readable against SPEC, for tests;
+//! - [`reference`](mod@reference): scalar f64, readable against SPEC, for tests;
 //! - [`batch`]: f32 over `Pod` structs, what the population backends run and the shaders mirror.
 
 pub mod batch;
