@@ -230,6 +230,7 @@ impl Experiment {
 /// | V1 −0.5 / V1 −1.0 / V0 −1.8 with V1 −1.2 (no noise in high-value states) | 1 / 1 / 0 |
 /// | actor weights clipped to ±2 / ±3 / ±5 (a bound on the pre-squash output) | 0 / 0 / 0 |
 /// | e_max 5 / 10 / 20, i.e. 0.05–0.2 on the discrete Δt δ (1000 trials; 8–20 units: they sit) | 0 / 0 / 0 |
+/// | K_max 10000 for both networks (1500 trials; they level off at about 2,490 units) | 2 (one for 8.4 s) |
 ///
 /// Unbounded, the actor's weights reach a median |w| of 6.5–7.9 (largest 42–102) by trial 600
 /// (4 of 16 seeds read from their policy files): its commands are bang-bang, and the learners'
