@@ -336,7 +336,7 @@ pub fn acceleration(
     touching: u32,
     target: [f32; 2],
 ) -> ([f32; 5], [f32; 2]) {
-    acceleration_at(pl, q, qd, &Trig::of(q), anchor, touching, target)
+    acceleration_at(pl, q, qd, Trig::of(q), anchor, touching, target)
 }
 
 /// [`acceleration`] with the sines and cosines of q's link angles already at hand.
@@ -345,12 +345,11 @@ fn acceleration_at(
     pl: &Plant,
     q: &[f32; 5],
     qd: &[f32; 5],
-    tr: &Trig,
+    tr: Trig,
     anchor: &[f32; 5],
     touching: u32,
     target: [f32; 2],
 ) -> ([f32; 5], [f32; 2]) {
-    let tr = *tr;
     let g = if pl.flags & FLAG_GRAVITY != 0 {
         pl.gravity
     } else {
@@ -485,13 +484,13 @@ fn after_substep(pl: &Plant, st: &mut RobotState) -> Trig {
 /// Advance one physics sub-step with servo set-points `target` (θd1, θd2).
 #[inline]
 pub fn substep(pl: &Plant, st: &mut RobotState, target: [f32; 2]) {
-    substep_at(pl, st, &Trig::of(&st.q), target);
+    substep_at(pl, st, Trig::of(&st.q), target);
 }
 
 /// [`substep`] given the sines and cosines of the state's link angles; returns those of the
 /// new state (computed anyway by the contact bookkeeping), for the next sub-step.
 #[inline]
-fn substep_at(pl: &Plant, st: &mut RobotState, tr: &Trig, target: [f32; 2]) -> Trig {
+fn substep_at(pl: &Plant, st: &mut RobotState, tr: Trig, target: [f32; 2]) -> Trig {
     let h = pl.dt_sim;
     if pl.flags & FLAG_SEMI_IMPLICIT != 0 {
         let (a, tau) = acceleration_at(pl, &st.q, &st.qd, tr, &st.anchor, st.touching, target);
@@ -538,7 +537,7 @@ fn substep_at(pl: &Plant, st: &mut RobotState, tr: &Trig, target: [f32; 2]) -> T
 pub fn advance(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) {
     let mut tr = Trig::of(&st.q);
     for _ in 0..n {
-        tr = substep_at(pl, st, &tr, target);
+        tr = substep_at(pl, st, tr, target);
     }
 }
 
