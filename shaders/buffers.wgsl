@@ -111,12 +111,12 @@ struct TaskConsts {
 }
 
 // Per learner: a header (the number of events and the steps done in the current host call),
-// then EVENT_CAPACITY events of EVENT_WORDS words (kind, a, b, c, d, the 16 unit counts at the
-// event); src/population/gpu.rs decodes them.
+// then EVENT_CAPACITY events of EVENT_WORDS words (kind, a, b, c, d, e, f, the 16 unit counts
+// at the event); src/population/gpu.rs decodes them.
 const EVENT_CAPACITY: u32 = 15u;
 const EVENT_HEADER: u32 = 2u;
-const EVENT_WORDS: u32 = 21u;
-const EVENT_STRIDE: u32 = 317u;
+const EVENT_WORDS: u32 = 23u;
+const EVENT_STRIDE: u32 = 347u;
 
 @group(0) @binding(0) var<uniform> tc: TaskConsts;
 @group(0) @binding(1) var<storage, read> params: array<LearnerParams>;

@@ -1,12 +1,12 @@
 // Experiment 1, "plain". Mirrors src/task/plain.rs.
 // Plant state words at `b`: a PlainState = RobotState (22 words) + steps + high_steps +
-// peak_head + peak_hip.
+// peak_head + longest_high.
 
 const ROBOT_WORDS: u32 = 22u;
 const PLAIN_STEPS: u32 = 22u;
 const PLAIN_HIGH_STEPS: u32 = 23u;
 const PLAIN_PEAK_HEAD: u32 = 24u;
-const PLAIN_PEAK_HIP: u32 = 25u;
+const PLAIN_LONGEST_HIGH: u32 = 25u;
 
 // Servo set-points (θd1, θd2) of squashed actor outputs s ∈ (−1, 1) (Plain::set_points).
 fn set_points(s: vec2<f32>) -> vec2<f32> {
@@ -58,7 +58,7 @@ fn plain_reset(b: u32) {
     state[b + PLAIN_STEPS] = 0u;
     state[b + PLAIN_HIGH_STEPS] = 0u;
     state[b + PLAIN_PEAK_HEAD] = 0u;
-    state[b + PLAIN_PEAK_HIP] = 0u;
+    state[b + PLAIN_LONGEST_HIGH] = 0u;
 }
 
 fn plain_observe(b: u32) -> array<f32, MAX_DIM> {
@@ -82,7 +82,6 @@ fn plain_advance(b: u32, action: array<f32, MAX_ACT>, dt: f32) -> Transition {
     state[b + PLAIN_STEPS] = steps;
     let o = observe(tc.plant, st);
     set_state_f32(b + PLAIN_PEAK_HEAD, max(state_f32(b + PLAIN_PEAK_HEAD), o.head_height));
-    set_state_f32(b + PLAIN_PEAK_HIP, max(state_f32(b + PLAIN_PEAK_HIP), o.hip_height));
     var high_steps = state[b + PLAIN_HIGH_STEPS];
     if o.head_height >= tc.stand_height {
         high_steps += 1u;
@@ -90,6 +89,7 @@ fn plain_advance(b: u32, action: array<f32, MAX_ACT>, dt: f32) -> Transition {
         high_steps = 0u;
     }
     state[b + PLAIN_HIGH_STEPS] = high_steps;
+    state[b + PLAIN_LONGEST_HIGH] = max(state[b + PLAIN_LONGEST_HIGH], high_steps);
     if st.failure != 0u {
         return Transition(-1.0, END_FAILED, false);
     }
@@ -99,4 +99,9 @@ fn plain_advance(b: u32, action: array<f32, MAX_ACT>, dt: f32) -> Transition {
     let hold = u32(round_half_away(tc.stand_seconds / dt));
     return Transition(y * y - 1.0, select(END_RUNNING, END_TIMEOUT, timeout),
                       timeout && high_steps >= hold);
+}
+
+// The trial's progress (Plain::progress): peak head height (bits) and longest hold (steps).
+fn plain_progress(b: u32) -> vec2<u32> {
+    return vec2<u32>(state[b + PLAIN_PEAK_HEAD], state[b + PLAIN_LONGEST_HIGH]);
 }

@@ -11,15 +11,17 @@ const EVENT_SUBTASK_REACHED: u32 = 2u;
 const EVENT_DIVERGED: u32 = 3u;
 
 fn push_event(base: u32, n: ptr<function, u32>, kind: u32, a: u32, b: u32, c: u32, d: u32,
-              units: array<u32, 16>) {
+              ef: vec2<u32>, units: array<u32, 16>) {
     let o = base + EVENT_HEADER + EVENT_WORDS * (*n);
     events[o] = kind;
     events[o + 1u] = a;
     events[o + 2u] = b;
     events[o + 3u] = c;
     events[o + 4u] = d;
+    events[o + 5u] = ef[0];
+    events[o + 6u] = ef[1];
     for (var k = 0u; k < MAX_NETS; k++) {
-        events[o + 5u + k] = units[k];
+        events[o + 7u + k] = units[k];
     }
     *n += 1u;
 }
@@ -50,17 +52,20 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         if ctr.status == STATUS_DIVERGED {
             push_event(ev, &n_events, EVENT_DIVERGED, ctr.diverged_at, 0u, 0u, 0u,
-                       ctr.units);
+                       vec2<u32>(0u), ctr.units);
             break;
         }
         if info.subtask_reached {
             push_event(ev, &n_events, EVENT_SUBTASK_REACHED, trial, ctr.subtask, 0u, 0u,
-                       ctr.units);
+                       vec2<u32>(0u), ctr.units);
         }
         if info.trial_ended {
+            // Bit 9 of b: the task measures progress, (peak head bits, hold steps) in (e, f).
+            let progress = select(0u, 1u, tc.kind != TASK_PENDULUM) << 9u;
             push_event(ev, &n_events, EVENT_TRIAL_ENDED, trial,
-                       info.how | (select(0u, 1u, info.success) << 8u), ctr.total_steps,
-                       bitcast<u32>(ctr.trial_return), ctr.units);
+                       info.how | (select(0u, 1u, info.success) << 8u) | progress,
+                       ctr.total_steps, bitcast<u32>(ctr.trial_return), task_progress(l.state),
+                       ctr.units);
         }
         if ctr.total_steps % p.chunk == 0u {
             apply_allocations(l, p, &ctr);

@@ -75,6 +75,13 @@ pub struct Group {
     pub sim_seconds_total: f64,
     /// The longest wall time of a run of the group (populations run their learners together).
     pub wall_seconds_max: f64,
+    /// Robot tasks: runs whose head stayed at standing height for `plain.stand_seconds` in
+    /// some trial (a success's hold, whether or not the trial ended standing).
+    pub held: Option<usize>,
+    /// Robot tasks: median over runs of the run's longest hold at standing height (s).
+    pub longest_hold_median: Option<f64>,
+    /// Robot tasks: median over runs of the run's highest head (m).
+    pub best_head_median: Option<f64>,
 }
 
 fn ordered_map<S: serde::Serializer>(kv: &[(String, String)], s: S) -> Result<S::Ok, S::Error> {
@@ -173,6 +180,18 @@ fn summarise_group(key: Vec<(String, String)>, rs: &[&RunRecord]) -> Group {
         }
     }
     let sim_total: f64 = rs.iter().map(|r| r.sim_seconds).sum();
+    // The progress fields, over the runs that carry them (the robot tasks' records).
+    let holds: Vec<(f64, f64)> = rs
+        .iter()
+        .filter_map(|r| {
+            let need = r.params["plain"]["stand_seconds"].as_f64().unwrap_or(1.0);
+            r.longest_hold.map(|h| (h as f64, need))
+        })
+        .collect();
+    let median_of = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (!v.is_empty()).then(|| quantile(&v, 0.5))
+    };
     Group {
         key,
         runs: n,
@@ -190,6 +209,15 @@ fn summarise_group(key: Vec<(String, String)>, rs: &[&RunRecord]) -> Group {
         sim_seconds_mean: sim_total / n as f64,
         sim_seconds_total: sim_total,
         wall_seconds_max: rs.iter().map(|r| r.wall_seconds).fold(0.0, f64::max),
+        // A hold counts whole control steps: allow the f32 rounding of steps × Δt.
+        held: (!holds.is_empty()).then(|| holds.iter().filter(|(h, n)| *h >= n - 1e-4).count()),
+        longest_hold_median: median_of(holds.iter().map(|(h, _)| *h).collect()),
+        best_head_median: median_of(
+            rs.iter()
+                .filter_map(|r| r.best_head)
+                .map(f64::from)
+                .collect(),
+        ),
     }
 }
 
@@ -244,6 +272,15 @@ pub fn units_text(u: &BTreeMap<String, UnitStats>) -> String {
         .join(", ")
 }
 
+/// The hold cell: runs that held for the success's time in some trial, and the median
+/// longest hold, e.g. `3 (0.46)`; `–` for a task that measures no progress.
+pub fn held_text(g: &Group) -> String {
+    match (g.held, g.longest_hold_median) {
+        (Some(k), Some(m)) => format!("{k} ({m:.2})"),
+        _ => "–".into(),
+    }
+}
+
 fn censored_text(g: &Group) -> String {
     match g.trials_median_censored {
         Some(t) => t.to_string(),
@@ -268,10 +305,11 @@ pub fn to_markdown_with(groups: &[Group], wall: bool) -> String {
     }
     s.push_str(
         "| runs | successes | rate (95% CI) | trials to success: median [IQR] | median, all runs \
-         (censored) | units: mean (min–max) | diverged | sim s / run |",
+         (censored) | units: mean (min–max) | diverged | held (longest hold, median s) | sim s \
+         / run |",
     );
     s.push_str(if wall { " wall s |\n" } else { "\n" });
-    s.push_str(&"|---".repeat(keys.len() + 8 + wall as usize));
+    s.push_str(&"|---".repeat(keys.len() + 9 + wall as usize));
     s.push_str("|\n");
     for g in groups {
         for (_, v) in &g.key {
@@ -279,7 +317,7 @@ pub fn to_markdown_with(groups: &[Group], wall: bool) -> String {
         }
         let _ = write!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
             g.runs,
             g.successes,
             rate_text(g),
@@ -287,6 +325,7 @@ pub fn to_markdown_with(groups: &[Group], wall: bool) -> String {
             censored_text(g),
             units_text(&g.units),
             g.diverged,
+            held_text(g),
             g.sim_seconds_mean,
         );
         if wall {
@@ -336,6 +375,9 @@ pub fn to_csv_with(groups: &[Group], wall: bool) -> String {
             "budget",
             "diverged",
             "sim_seconds_mean",
+            "held",
+            "longest_hold_median",
+            "best_head_median",
         ]
         .map(String::from),
     );
@@ -362,6 +404,11 @@ pub fn to_csv_with(groups: &[Group], wall: bool) -> String {
             g.budget.to_string(),
             g.diverged.to_string(),
             format!("{:.3}", g.sim_seconds_mean),
+            g.held.map_or(String::new(), |k| k.to_string()),
+            g.longest_hold_median
+                .map_or(String::new(), |v| format!("{v:.3}")),
+            g.best_head_median
+                .map_or(String::new(), |v| format!("{v:.3}")),
         ]);
         if wall {
             row.push(format!("{:.3}", g.wall_seconds_max));

@@ -52,6 +52,15 @@ pub struct RunRecord {
     /// Task `hierarchical-learned`: what the upper level settled on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub upper: Option<crate::upper::UpperRecord>,
+    /// Robot tasks: the highest head height of any trial (m). A progress measure for runs
+    /// that did not succeed; standing, the head is at l = 1.5 m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_head: Option<f32>,
+    /// Robot tasks: the longest time the head stayed at or above the standing height
+    /// (`plain.stand_fraction` · l) in one trial (s). A success holds it for the trial's final
+    /// `plain.stand_seconds` (the hierarchical task's success asks for its posture tube too).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub longest_hold: Option<f32>,
 }
 
 /// FNV-1a 64 of a string, as 16 hex digits: a stable hash across builds and platforms.

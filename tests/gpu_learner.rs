@@ -11,7 +11,7 @@ use standup::robot::RobotParams;
 use standup::task::hierarchical::{Hierarchical, HierarchicalParams};
 use standup::task::pendulum::Pendulum;
 use standup::task::plain::{Plain, PlainParams};
-use standup::task::Task;
+use standup::task::{Progress, Task};
 
 fn ctx() -> GpuContext {
     GpuContext::new().expect("a GPU adapter (lavapipe in CI)")
@@ -84,8 +84,8 @@ fn max_rel(a: &[f32], b: &[f32], floor: f32) -> f32 {
 }
 
 /// The counters and events of two populations that ran the same steps on two backends are
-/// equal, except the trial returns (f32 sums of rewards of plants that differ by rounding),
-/// which agree within `tol`. Returns the largest return difference.
+/// equal, except the trial returns (f32 sums of rewards of plants that differ by rounding) and
+/// the trials' peak head heights, which agree within `tol`. Returns the largest difference.
 fn same_run<T: Task>(a: &mut Population<T>, b: &mut Population<T>, tol: f32) -> f32 {
     let split = |c: &[Counters]| -> (Vec<Counters>, Vec<f32>) {
         c.iter()
@@ -101,9 +101,12 @@ fn same_run<T: Task>(a: &mut Population<T>, b: &mut Population<T>, tol: f32) -> 
     let (ca, ra) = split(&a.counters);
     let (cb, rb) = split(&b.counters);
     assert_eq!(ca, cb);
-    let split_events = |ev: Vec<(usize, Event)>| -> (Vec<(usize, Event)>, Vec<f32>) {
-        ev.into_iter()
-            .map(|(i, e)| match e {
+    type Split = (Vec<(usize, Event)>, Vec<f32>, Vec<f32>);
+    let split_events = |ev: Vec<(usize, Event)>| -> Split {
+        let mut rest = Vec::new();
+        let (mut rets, mut heads) = (Vec::new(), Vec::new());
+        for (i, e) in ev {
+            match e {
                 Event::TrialEnded {
                     trial,
                     how,
@@ -111,28 +114,41 @@ fn same_run<T: Task>(a: &mut Population<T>, b: &mut Population<T>, tol: f32) -> 
                     steps,
                     ret,
                     units,
+                    progress,
                 } => {
-                    let rest = Event::TrialEnded {
-                        trial,
-                        how,
-                        success,
-                        steps,
-                        ret: 0.0,
-                        units,
-                    };
-                    ((i, rest), ret)
+                    rets.push(ret);
+                    heads.push(progress.map_or(0.0, |p| p.peak_head));
+                    let progress = progress.map(|p| Progress {
+                        peak_head: 0.0,
+                        ..p
+                    });
+                    rest.push((
+                        i,
+                        Event::TrialEnded {
+                            trial,
+                            how,
+                            success,
+                            steps,
+                            ret: 0.0,
+                            units,
+                            progress,
+                        },
+                    ));
                 }
-                e => ((i, e), 0.0),
-            })
-            .unzip()
+                e => rest.push((i, e)),
+            }
+        }
+        (rest, rets, heads)
     };
-    let (ea, era) = split_events(a.take_events());
-    let (eb, erb) = split_events(b.take_events());
+    let (ea, era, eha) = split_events(a.take_events());
+    let (eb, erb, ehb) = split_events(b.take_events());
     assert_eq!(ea, eb);
-    let worst = max_abs(&ra, &rb).max(max_abs(&era, &erb));
+    let worst = max_abs(&ra, &rb)
+        .max(max_abs(&era, &erb))
+        .max(max_abs(&eha, &ehb));
     assert!(
         worst <= tol,
-        "trial returns differ by {worst:e} (> {tol:e})"
+        "trial returns or peak heads differ by {worst:e} (> {tol:e})"
     );
     worst
 }

@@ -131,6 +131,83 @@ fn train_writes_records_and_the_table_reads_them_in_every_format() {
     assert_eq!(groups[0]["runs"], 1);
 }
 
+/// The progress fields: per trial (`trials.jsonl`) the peak head height and the longest hold at
+/// standing height, per run (`runs.jsonl`) the best of its trials. Started upright, the
+/// learners of seeds 0 and 1 learn the balance within 60 trials, so holds of every length
+/// occur: a success holds for the final second, a fall holds less than the trial lasted.
+#[test]
+fn runs_and_trials_record_the_peak_head_and_the_longest_hold() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("upright");
+    let o = standup(&[
+        "train",
+        "--task",
+        "plain",
+        "--out",
+        out.to_str().unwrap(),
+        "--seeds",
+        "0..2",
+        "--trials",
+        "60",
+        "--set",
+        "robot.initial_hip=0",
+        "--set",
+        "robot.initial_knee=0",
+        "--set",
+        "robot.initial_pitch=0",
+        "--log-trials",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let recs = read_records(&out.join("runs.jsonl")).unwrap();
+    let log = std::fs::read_to_string(out.join("trials.jsonl")).unwrap();
+    let trials: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .filter(|v: &serde_json::Value| v["event"]["event"] == "trial_ended")
+        .collect();
+    let stand = 0.9 * 1.5;
+    let mut successes = 0;
+    for r in &recs {
+        let mine: Vec<&serde_json::Value> =
+            trials.iter().filter(|t| t["run_id"] == r.run_id).collect();
+        assert_eq!(mine.len() as u32, r.trials, "{}", r.run_id);
+        let f = |t: &serde_json::Value, k: &str| t[k].as_f64().unwrap() as f32;
+        let mut last_steps = 0;
+        for t in &mine {
+            let steps = t["event"]["steps"].as_u64().unwrap();
+            let seconds = (steps - last_steps) as f32 * 0.01;
+            last_steps = steps;
+            let (head, hold) = (f(t, "peak_head"), f(t, "hold_seconds"));
+            assert!(
+                hold <= seconds + 1e-4,
+                "hold {hold} s in a trial of {seconds} s"
+            );
+            assert!(head > 0.4 && head < 2.5, "peak head {head} m");
+            if hold > 0.0 {
+                assert!(
+                    head >= stand,
+                    "held {hold} s below standing height: {head} m"
+                );
+            }
+            if t["event"]["success"].as_bool().unwrap() {
+                successes += 1;
+                assert!(hold >= 1.0 - 1e-4, "a success held only {hold} s");
+            }
+        }
+        let best = |k| mine.iter().map(|t| f(t, k)).fold(0.0, f32::max);
+        assert_eq!(r.best_head, Some(best("peak_head")), "{}", r.run_id);
+        assert_eq!(r.longest_hold, Some(best("hold_seconds")), "{}", r.run_id);
+    }
+    assert!(successes >= 1, "no trial stood: the test needs both kinds");
+    assert!(
+        trials
+            .iter()
+            .any(|t| t["hold_seconds"].as_f64().unwrap() < 1.0),
+        "every trial held: the test needs both kinds"
+    );
+}
+
 #[test]
 fn resume_completes_exactly_the_missing_runs_of_an_interrupted_train() {
     let dir = tempfile::tempdir().unwrap();

@@ -306,6 +306,8 @@ pub fn run_population<T: GpuTask + 'static>(
         ((pop.task.trial_seconds() / dt_min as f32).ceil() as u32).max(1)
     };
     let mut recorded = vec![false; pop.len()];
+    // Per learner: the best trial's peak head (m) and longest hold (control steps).
+    let mut best: Vec<Option<crate::task::Progress>> = vec![None; pop.len()];
     let mut out = Vec::new();
     let mut successes = 0;
     while !pop.all_finished() {
@@ -321,6 +323,16 @@ pub fn run_population<T: GpuTask + 'static>(
             sim / start.elapsed().as_secs_f64().max(1e-9)
         ));
         let events = pop.take_events();
+        for (i, ev) in &events {
+            if let Event::TrialEnded {
+                progress: Some(p), ..
+            } = ev
+            {
+                let b = best[*i].get_or_insert(*p);
+                b.peak_head = b.peak_head.max(p.peak_head);
+                b.hold_steps = b.hold_steps.max(p.hold_steps);
+            }
+        }
         if let Some(s) = upper.as_mut() {
             for (i, ev) in &events {
                 match *ev {
@@ -340,7 +352,10 @@ pub fn run_population<T: GpuTask + 'static>(
             let names = results::network_names(pop.layout.n_pairs);
             for (i, ev) in &events {
                 let mut line = serde_json::json!({"run_id": runs[*i].run_id, "event": ev});
-                if let Event::TrialEnded { units, .. } = ev {
+                if let Event::TrialEnded {
+                    units, progress, ..
+                } = ev
+                {
                     // Units per network when the trial ended.
                     let units: serde_json::Map<String, serde_json::Value> = names
                         .iter()
@@ -348,6 +363,10 @@ pub fn run_population<T: GpuTask + 'static>(
                         .map(|(k, n)| (n.clone(), units[k].into()))
                         .collect();
                     line["units"] = units.into();
+                    if let Some(p) = progress {
+                        line["peak_head"] = serde_json::json!(p.peak_head);
+                        line["hold_seconds"] = serde_json::json!(hold_seconds(p, dts[*i]));
+                    }
                 }
                 writeln!(w, "{line}")?;
             }
@@ -383,6 +402,8 @@ pub fn run_population<T: GpuTask + 'static>(
                 version: env!("CARGO_PKG_VERSION").into(),
                 final_eval: None,
                 upper: upper.as_ref().map(|s| s.record(i)),
+                best_head: best[i].map(|p| p.peak_head),
+                longest_hold: best[i].map(|p| hold_seconds(&p, dts[i])),
             };
             if let (true, Some(dir)) = (opts.save_policies, &opts.out) {
                 let nets = backend.learner_nets(&pop, i);
@@ -399,6 +420,12 @@ pub fn run_population<T: GpuTask + 'static>(
     bar.finish_and_clear();
     debug_assert!(pop.counters.iter().all(|c| c.status != status::RUNNING));
     Ok(out)
+}
+
+/// A hold of `p.hold_steps` control steps of `dt` seconds, in seconds (f32, so that records
+/// print it as the short decimal it is).
+fn hold_seconds(p: &crate::task::Progress, dt: f64) -> f32 {
+    p.hold_steps as f32 * dt as f32
 }
 
 /// A task of any kind, for the commands' dispatch (the population itself is generic).

@@ -232,6 +232,10 @@ impl Experiment {
 /// | e_max 5 / 10 / 20, i.e. 0.05–0.2 on the discrete Δt δ (1000 trials; 8–20 units: they sit) | 0 / 0 / 0 |
 /// | K_max 10000 for both networks (1500 trials; they level off at about 2,490 units) | 2 (one for 8.4 s) |
 ///
+/// Also none at 16 seeds × 1000 trials (none held; mean best head 1.24 m at these
+/// defaults): δ_max 5 (0.81 m), δ_max 20 (1.47 m), new units with weight 0 (Morimoto's code,
+/// 0.91 m), both of weight 0 and δ_max 5 (0.56 m: they sit).
+///
 /// Unbounded, the actor's weights reach a median |w| of 6.5–7.9 (largest 42–102) by trial 600
 /// (4 of 16 seeds read from their policy files): its commands are bang-bang, and the learners'
 /// best hip heights above 1.0 m (the leg length) are hops. The lower noise levels learn to sit.

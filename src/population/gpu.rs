@@ -16,9 +16,10 @@
 //! refused with an error naming them.
 //!
 //! Event encoding (per learner: a header of the event count and the steps done in the call,
-//! then 21 words per event: kind, four arguments, the 16 unit counts): kind 1 = trial ended
-//! (trial, how | success << 8, total steps, the return's f32 bits), 2 = sub-task reached
-//! (trial, sub-task), 3 = diverged (total steps). A learner stops early within a call when
+//! then 23 words per event: kind, six arguments, the 16 unit counts): kind 1 = trial ended
+//! (trial, how | success << 8 | has-progress << 9, total steps, the return's f32 bits, the
+//! peak head's f32 bits, the longest hold in steps), 2 = sub-task reached (trial, sub-task),
+//! 3 = diverged (total steps). A learner stops early within a call when
 //! its event list is nearly full (at most [`EVENT_CAPACITY`] per call); the next call goes on
 //! from there.
 
@@ -39,9 +40,9 @@ pub const EVENT_CAPACITY: usize = 15;
 const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
 /// Words per event: kind, four arguments, the learner's 8 unit counts at the event.
-const EVENT_WORDS: usize = 5 + crate::learner::MAX_NETS;
+const EVENT_WORDS: usize = 7 + crate::learner::MAX_NETS;
 pub const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
-const _: () = assert!(EVENT_STRIDE == 317, "EVENT_STRIDE in shaders/buffers.wgsl");
+const _: () = assert!(EVENT_STRIDE == 347, "EVENT_STRIDE in shaders/buffers.wgsl");
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
 /// Learners per workgroup of the learner kernels.
@@ -665,7 +666,11 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
                         success: (e[2] >> 8) & 1 != 0,
                         steps: e[3],
                         ret: f32::from_bits(e[4]),
-                        units: std::array::from_fn(|k| e[5 + k]),
+                        units: std::array::from_fn(|k| e[7 + k]),
+                        progress: ((e[2] >> 9) & 1 != 0).then(|| crate::task::Progress {
+                            peak_head: f32::from_bits(e[5]),
+                            hold_steps: e[6],
+                        }),
                     },
                     2 => Event::SubtaskReached {
                         trial: e[1],

@@ -51,6 +51,10 @@ pub enum Event {
         /// the trial log names them.
         #[serde(skip)]
         units: [u32; learner::MAX_NETS],
+        /// The trial's peak head height and longest hold ([`crate::task::Task::progress`]).
+        /// Not serialized: the trial log writes them in metres and seconds.
+        #[serde(skip)]
+        progress: Option<crate::task::Progress>,
     },
     /// A sub-task was completed; `subtask` is now active.
     SubtaskReached {
@@ -236,6 +240,7 @@ pub fn run_learner<T: Task + ?Sized>(
                 steps: l.ctr.total_steps,
                 ret: l.ctr.trial_return,
                 units: l.ctr.units,
+                progress: task.progress(&l.state[..lay.plant_len]),
             });
         }
         if l.ctr.total_steps % p.schedule.chunk == 0 {

@@ -18,7 +18,7 @@
 
 use crate::robot::RobotParams;
 use crate::task::plain::{Plain, PlainParams, PlainState};
-use crate::task::{StepEnd, Task, Transition};
+use crate::task::{Progress, StepEnd, Task, Transition};
 use crate::upper::UpperParams;
 use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
@@ -79,6 +79,31 @@ pub struct HierarchicalParams {
     /// also 6/16).
     pub subgoals: [[f32; 3]; N_SUBTASKS],
     /// σ_s, the width of the sub-goal reward (rad) (c).
+    ///
+    /// The final sub-task, measured alone (a harness over the library's population, 16 seeds
+    /// × 300 trials; the robot placed at rest in the crouch (120°, −120°, 30°) with no settle,
+    /// sub-goals 1 and 2 at that crouch so that the final pair acts from the first step):
+    ///
+    /// | final reward | success rule | successes |
+    /// |---|---|---|
+    /// | F, σ_s 1.0 (the default) | tube (this task's) | 0/16 (also with (d, ḋ) in place of (θp, θ̇p), same μ) |
+    /// | F, σ_s 1.0 / 1.5 / 2.0 / 3.0 | head ≥ 0.9 l for the final 1 s (plain's) | 1 / 6 / 8 / 14 |
+    /// | 1/(1 + ‖Θ‖²/σ_s²) − 1, σ_s 1.0 (a heavy-tailed bell) | plain's | 2/16 |
+    /// | (y/l)² − 1 (plain's reward) | plain's | 9/16 |
+    /// | the plain task's learner from the same crouch | plain's | 13/16 |
+    ///
+    /// At σ_s = 1 the bell is flat (F ≈ −1) three radians from upright, so the final pair gets
+    /// no direction from the crouch; the tube (‖Θ‖ < 0.325 σ_s) is also stricter than a
+    /// standing head: started upright (16 × 150), F with the tube gave 6/16 and with plain's
+    /// rule 11/16; plain's reward with the tube 1/16 and with plain's rule 16/16.
+    ///
+    /// None of it carries over to the whole task: from the seated x(0), with σ_s 2.5 for
+    /// sub-tasks 1–2 and the final F at σ_s 3.0 with plain's rule, 0/16 succeed (sequences
+    /// (205, −150, −23); (120, −120, 30) and (180, −150, 0); (120, −120, 30), 300 trials). The
+    /// learners pass sub-goal 2's tube while falling: 660 of 4,800 trials entered the final
+    /// sub-task, for 0.31 s on average, and all but 3 of them ended in a fall. Sub-goals 2 with
+    /// the centre of mass over the toe, (171, −150, 30), (157, −100, 30), (120, −60, 20) and
+    /// (79, −80, 30), at σ_s 1.0 and 1.5 are reached less often and gave no success either.
     pub sigma_s: f32,
     /// Completion threshold on the reward (a): r > −0.1.
     pub completion_reward: f32,
@@ -293,6 +318,9 @@ impl Task for Hierarchical {
             st.pairs = self.pairs;
         }
         st.final_steps = 0;
+    }
+    fn progress(&self, s: &[f32]) -> Option<Progress> {
+        self.base.progress(s)
     }
     fn observe(&self, s: &[f32], _subtask: usize, obs: &mut [f32]) {
         let o = self.base.observation(s);

@@ -41,6 +41,17 @@ pub struct Transition {
     pub success: bool,
 }
 
+/// How near a trial came to standing: read from the plant state when the trial ends, for the
+/// trial log and the run record (the robot tasks; the pendulum has none).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Progress {
+    /// Highest head height of the trial (m).
+    pub peak_head: f32,
+    /// Longest run of control steps with the head at or above the standing height
+    /// (`plain.stand_fraction` · l).
+    pub hold_steps: u32,
+}
+
 /// A plant with its reward, termination and success rules.
 pub trait Task: Sync + Send {
     /// Short name, used in run ids and records (`pendulum`, `plain`, ...).
@@ -100,4 +111,8 @@ pub trait Task: Sync + Send {
     fn observe(&self, state: &[f32], subtask: usize, obs: &mut [f32]);
     /// Advance one control step of `dt` seconds holding `action`.
     fn advance(&self, state: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition;
+    /// The trial's progress so far, if the task measures one.
+    fn progress(&self, _state: &[f32]) -> Option<Progress> {
+        None
+    }
 }

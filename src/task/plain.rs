@@ -9,7 +9,7 @@
 //! and the time the head has continuously been high.
 
 use crate::robot::{self, batch, Plant, RobotParams, RobotState, Switches};
-use crate::task::{StepEnd, Task, Transition};
+use crate::task::{Progress, StepEnd, Task, Transition};
 use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
 
@@ -114,9 +114,11 @@ pub struct PlainState {
     pub steps: u32,
     /// Control steps for which the head has continuously been at or above the standing height.
     pub high_steps: u32,
-    /// Highest head and hip heights in this trial (m): progress measures for logs.
+    /// Highest head height in this trial (m), a progress measure for the logs.
     pub peak_head: f32,
-    pub peak_hip: f32,
+    /// Longest run of `high_steps` in this trial (control steps), a progress measure for
+    /// the logs: the longest the head has stayed at or above the standing height.
+    pub longest_high: u32,
 }
 
 /// f32 words of a [`PlainState`].
@@ -229,6 +231,13 @@ impl Task for Plain {
             ..Default::default()
         };
     }
+    fn progress(&self, s: &[f32]) -> Option<Progress> {
+        let st = self.state(s);
+        Some(Progress {
+            peak_head: st.peak_head,
+            hold_steps: st.longest_high,
+        })
+    }
     fn observe(&self, s: &[f32], _subtask: usize, obs: &mut [f32]) {
         let o = self.observation(s);
         obs[..6].copy_from_slice(&[
@@ -247,12 +256,12 @@ impl Task for Plain {
         st.steps += 1;
         let o = batch::observe(&self.plant, &st.robot);
         st.peak_head = st.peak_head.max(o.head_height);
-        st.peak_hip = st.peak_hip.max(o.hip_height);
         if o.head_height >= self.stand_height {
             st.high_steps += 1;
         } else {
             st.high_steps = 0;
         }
+        st.longest_high = st.longest_high.max(st.high_steps);
         if st.robot.failure != 0 {
             return Transition {
                 reward: -1.0,
@@ -317,6 +326,14 @@ mod tests {
         assert_eq!(last.end, StepEnd::Timeout);
         assert!(last.success);
         assert!(last.reward > -0.01, "reward {}", last.reward);
+        // Its progress: the head at l the whole trial, every step at standing height.
+        let p = t.progress(s).unwrap();
+        assert_eq!(p.hold_steps, 1000);
+        assert!(
+            (p.peak_head - 1.5).abs() < 0.01,
+            "peak head {}",
+            p.peak_head
+        );
     }
 
     #[test]
@@ -341,5 +358,11 @@ mod tests {
         assert_eq!(tr.reward, -1.0);
         assert!(!tr.success);
         assert!(k < 500);
+        // It stood at first, then fell: the hold is the first part of the trial only.
+        let p = t.progress(s).unwrap();
+        assert!(
+            p.hold_steps >= 1 && p.hold_steps < k as u32,
+            "{p:?}, fell at {k}"
+        );
     }
 }
