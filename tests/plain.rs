@@ -200,6 +200,15 @@ fn runs_and_trials_record_the_peak_head_and_the_longest_hold() {
         assert_eq!(r.longest_hold, Some(best("hold_seconds")), "{}", r.run_id);
     }
     assert!(successes >= 1, "no trial stood: the test needs both kinds");
+    // The table counts the runs that held for the success's 1 s.
+    let json = standup(&["table", out.to_str().unwrap(), "--format", "json"]);
+    let groups: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    let held = recs
+        .iter()
+        .filter(|r| r.longest_hold.unwrap() >= 1.0 - 1e-4)
+        .count();
+    assert_eq!(groups[0]["held"], held);
+    assert!(held >= 1);
     assert!(
         trials
             .iter()
