@@ -51,10 +51,24 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
         // --quick: 4 runs per experiment.
         assert!(ours.contains("| standup | 4 |"), "{ours}");
     }
+    // How near the runs came, counted from their records.
+    let near = stdout
+        .lines()
+        .find(|l| l.starts_with("Runs whose head stayed at standing height"))
+        .unwrap_or_else(|| panic!("no hold line:\n{stdout}"));
     for task in ["plain", "hierarchical"] {
         let d = out.join(task);
         let lines = std::fs::read_to_string(d.join("runs.jsonl")).unwrap();
         assert_eq!(lines.lines().count(), 4, "{task}: one record per run");
+        let held = lines
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|r| r["longest_hold"].as_f64().unwrap() >= 1.0 - 1e-4)
+            .count();
+        assert!(
+            near.contains(&format!("{task} {held}/4 ")),
+            "{task}: {near}"
+        );
         let pics: Vec<String> = std::fs::read_dir(d.join("pictures"))
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())

@@ -393,6 +393,26 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
     s.push_str(
         ". A run succeeds when a trial meets the success rule within the budget (SPEC §3.6).\n",
     );
+    // How near the runs came: a hold of the success's length in some trial, whether or not
+    // that trial ended standing (the runs.jsonl fields longest_hold and best_head).
+    let near: Vec<String> = exps
+        .iter()
+        .zip(outcomes)
+        .filter_map(|(e, o)| {
+            let g = o.group.as_ref()?;
+            Some(format!(
+                "{} {}/{} (best head, median over runs: {:.2} m)",
+                e.dir, g.held?, g.runs, g.best_head_median?
+            ))
+        })
+        .collect();
+    if !near.is_empty() {
+        s.push_str(
+            "Runs whose head stayed at standing height as long as a success asks, in some trial: ",
+        );
+        s.push_str(&near.join("; "));
+        s.push_str(".\n");
+    }
     for n in outcomes.iter().flat_map(|o| o.notes.iter()) {
         s.push('\n');
         s.push_str(n);
