@@ -195,9 +195,11 @@ fn runs_and_trials_record_the_peak_head_and_the_longest_hold() {
                 assert!(hold >= 1.0 - 1e-4, "a success held only {hold} s");
             }
         }
+        // The log rounds to 1e-6.
         let best = |k| mine.iter().map(|t| f(t, k)).fold(0.0, f32::max);
-        assert_eq!(r.best_head, Some(best("peak_head")), "{}", r.run_id);
-        assert_eq!(r.longest_hold, Some(best("hold_seconds")), "{}", r.run_id);
+        let near = |a: Option<f32>, b: f32| a.is_some_and(|a| (a - b).abs() < 2e-6);
+        assert!(near(r.best_head, best("peak_head")), "{}", r.run_id);
+        assert!(near(r.longest_hold, best("hold_seconds")), "{}", r.run_id);
     }
     assert!(successes >= 1, "no trial stood: the test needs both kinds");
     // The table counts the runs that held for the success's 1 s.

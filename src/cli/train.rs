@@ -364,8 +364,8 @@ pub fn run_population<T: GpuTask + 'static>(
                         .collect();
                     line["units"] = units.into();
                     if let Some(p) = progress {
-                        line["peak_head"] = serde_json::json!(p.peak_head);
-                        line["hold_seconds"] = serde_json::json!(hold_seconds(p, dts[*i]));
+                        line["peak_head"] = micro(p.peak_head as f64).into();
+                        line["hold_seconds"] = hold_seconds(p, dts[*i]).into();
                     }
                 }
                 writeln!(w, "{line}")?;
@@ -403,7 +403,7 @@ pub fn run_population<T: GpuTask + 'static>(
                 final_eval: None,
                 upper: upper.as_ref().map(|s| s.record(i)),
                 best_head: best[i].map(|p| p.peak_head),
-                longest_hold: best[i].map(|p| hold_seconds(&p, dts[i])),
+                longest_hold: best[i].map(|p| hold_seconds(&p, dts[i]) as f32),
             };
             if let (true, Some(dir)) = (opts.save_policies, &opts.out) {
                 let nets = backend.learner_nets(&pop, i);
@@ -422,10 +422,15 @@ pub fn run_population<T: GpuTask + 'static>(
     Ok(out)
 }
 
-/// A hold of `p.hold_steps` control steps of `dt` seconds, in seconds (f32, so that records
-/// print it as the short decimal it is).
-fn hold_seconds(p: &crate::task::Progress, dt: f64) -> f32 {
-    p.hold_steps as f32 * dt as f32
+/// A hold of `p.hold_steps` control steps of `dt` seconds, in seconds.
+fn hold_seconds(p: &crate::task::Progress, dt: f64) -> f64 {
+    micro(p.hold_steps as f64 * dt)
+}
+
+/// Rounded to 1e-6, so that the logs print the short decimal a value is (a hold of 85 steps
+/// of an f32 Δt = 0.01 is 0.85 s, not 0.8499999810).
+fn micro(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
 }
 
 /// A task of any kind, for the commands' dispatch (the population itself is generic).
