@@ -701,6 +701,9 @@ pub struct TrialPoint {
     pub success: bool,
     /// Units per network, where the log has them.
     pub units: BTreeMap<String, u32>,
+    /// Robot tasks: the trial's highest head (m) and longest hold at standing height (s).
+    pub peak_head: Option<f64>,
+    pub hold_seconds: Option<f64>,
 }
 
 /// Per run id, its trials in order, from `DIR/trials.jsonl` (written by `train --log-trials`).
@@ -760,6 +763,8 @@ pub fn read_trials(
             ret: ev["return"].as_f64(),
             success: ev["success"].as_bool().unwrap_or(false),
             units,
+            peak_head: v["peak_head"].as_f64(),
+            hold_seconds: v["hold_seconds"].as_f64(),
         });
     }
     Ok(out)
@@ -956,25 +961,45 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
         "trial length (s) (the log holds no returns)"
     };
     let value = |t: &TrialPoint| if has_return { t.ret } else { Some(t.seconds) };
-    let q = quartiles_by_trial(&trials, value);
-    charts.push((
-        stem.to_string(),
-        Chart {
-            title: format!(
-                "{}: per trial, median and IQR over {} runs",
-                task_of(&records),
-                trials.len()
-            ),
-            x_label: "trial".into(),
-            y_label: label.into(),
-            series: vec![Series {
-                name: "median".into(),
-                colour: CURVE_COLOURS[0],
-                points: q.iter().map(|p| (p.0, p.2)).collect(),
-                band: q.iter().map(|p| (p.0, p.1, p.3)).collect(),
-            }],
-        },
-    ));
+    // A per-trial quantity as its median and IQR over the runs.
+    let per_trial =
+        |stem: &str, what: &str, y_label: &str, value: &dyn Fn(&TrialPoint) -> Option<f64>| {
+            let q = quartiles_by_trial(&trials, value);
+            (
+                stem.to_string(),
+                Chart {
+                    title: format!(
+                        "{}: {what}per trial, median and IQR over {} runs",
+                        task_of(&records),
+                        trials.len()
+                    ),
+                    x_label: "trial".into(),
+                    y_label: y_label.into(),
+                    series: vec![Series {
+                        name: "median".into(),
+                        colour: CURVE_COLOURS[0],
+                        points: q.iter().map(|p| (p.0, p.2)).collect(),
+                        band: q.iter().map(|p| (p.0, p.1, p.3)).collect(),
+                    }],
+                },
+            )
+        };
+    charts.push(per_trial(stem, "", label, &value));
+    // How near the trials came to standing (robot tasks).
+    if trials.values().flatten().any(|t| t.peak_head.is_some()) {
+        charts.push(per_trial(
+            "head",
+            "highest head ",
+            "peak head height (m)",
+            &|t| t.peak_head,
+        ));
+        charts.push(per_trial(
+            "hold",
+            "longest hold at standing height ",
+            "hold (s)",
+            &|t| t.hold_seconds,
+        ));
+    }
     let curve = crate::report::success_curve(records.iter());
     let budget = records.iter().map(|r| r.trials).max().unwrap_or(1);
     let mut pts = vec![(0.0, 0.0)];

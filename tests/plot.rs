@@ -142,6 +142,28 @@ fn learning_curves_of_a_run_directory() {
         assert_eq!((b.1, b.2), (quantile(&r, 0.25), quantile(&r, 0.75)));
     }
 
+    // The progress charts: per trial index, the median of the logged peak heads and holds.
+    let log = std::fs::read_to_string(dir.join("trials.jsonl")).unwrap();
+    let logged: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["event"]["event"] == "trial_ended")
+        .collect();
+    for (stem, field) in [("head", "peak_head"), ("hold", "hold_seconds")] {
+        let chart = &charts.iter().find(|c| c.0 == stem).unwrap().1;
+        let s = &chart.series[0];
+        assert_eq!(s.points.len(), trials, "{stem}");
+        for (t, p) in s.points.iter().enumerate() {
+            let mut v: Vec<f64> = logged
+                .iter()
+                .filter(|e| e["event"]["trial"] == t)
+                .map(|e| e[field].as_f64().unwrap())
+                .collect();
+            v.sort_by(f64::total_cmp);
+            assert_eq!(p.1, quantile(&v, 0.5), "{stem}: median of trial {t}: {v:?}");
+        }
+    }
+
     let out = standup(&["plot", d]);
     assert!(
         out.status.success(),
@@ -149,7 +171,7 @@ fn learning_curves_of_a_run_directory() {
         String::from_utf8_lossy(&out.stderr)
     );
     let plots = dir.join("plots");
-    for stem in ["return", "success", "units"] {
+    for stem in ["return", "head", "hold", "success", "units"] {
         assert_eq!(
             png_size(&plots.join(format!("{stem}.png"))),
             CHART_SIZE,
