@@ -101,7 +101,9 @@ pub struct HierarchicalParams {
     /// sub-tasks 1–2 and the final F at σ_s 3.0 with plain's rule, 0/16 succeed (sequences
     /// (205, −150, −23); (120, −120, 30) and (180, −150, 0); (120, −120, 30), 300 trials). The
     /// learners pass sub-goal 2's tube while falling: 660 of 4,800 trials entered the final
-    /// sub-task, for 0.31 s on average, and all but 3 of them ended in a fall. Sub-goals 2 with
+    /// sub-task, for 0.31 s on average, and all but 3 of them ended in a fall. Given 1500
+    /// trials (the default sequence), the learners settle instead for sub-task 2's partial
+    /// reward: 23,011 of 24,000 trials time out there, and still none succeeds. Sub-goals 2 with
     /// the centre of mass over the toe, (171, −150, 30), (157, −100, 30), (120, −60, 20) and
     /// (79, −80, 30), at σ_s 1.0 and 1.5 are reached less often and gave no success either.
     pub sigma_s: f32,
