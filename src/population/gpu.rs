@@ -39,7 +39,7 @@ pub const EVENT_CAPACITY: usize = 15;
 /// u32 words of one learner's event header: event count, steps done in the current call.
 const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
-/// Words per event: kind, four arguments, the learner's 8 unit counts at the event.
+/// Words per event: kind, six arguments, the learner's unit counts at the event.
 const EVENT_WORDS: usize = 7 + crate::learner::MAX_NETS;
 pub const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
 const _: () = assert!(EVENT_STRIDE == 347, "EVENT_STRIDE in shaders/buffers.wgsl");
