@@ -107,7 +107,13 @@ struct TaskConsts {
     call_steps: u32,
     // 1: a scheduler writes each trial's plan; a learner stops at the end of a trial.
     planned: u32,
+    // σ_s of the final sub-task's reward.
+    final_sigma_s: f32,
+    // 1: the final sub-task's success rule is the head height (FinalRule::Head).
+    head_success: u32,
     _pad1: u32,
+    _pad2: u32,
+    _pad3: u32,
 }
 
 // Per learner: a header (the number of events and the steps done in the current host call),

@@ -51,7 +51,8 @@ fn hierarchical_advance(b: u32, action: array<f32, MAX_ACT>, subtask: u32, dt: f
     // The plain step moves the robot, counts steps and detects falls and the timeout.
     let base = plain_advance(b, action, dt);
     let completion = tc.completion_reward;
-    let sigma_s = tc.sigma_s;
+    let last = subtask + 1u >= N_SUBTASKS;
+    let sigma_s = select(tc.sigma_s, tc.final_sigma_s, last);
     let o = observe(tc.plant, load_robot(b));
     if base.end == END_FAILED {
         return base;
@@ -62,9 +63,14 @@ fn hierarchical_advance(b: u32, action: array<f32, MAX_ACT>, subtask: u32, dt: f
         vec3<f32>(state_f32(g), state_f32(g + 1u), state_f32(g + 2u)),
         sigma_s,
     );
-    let last = subtask + 1u >= N_SUBTASKS;
+    // The success rule (FinalRule): the final tube, or the head at standing height, which
+    // the plain step has just counted.
+    var standing = reward > completion;
+    if tc.head_success != 0u {
+        standing = state[b + PLAIN_HIGH_STEPS] > 0u;
+    }
     var final_steps = state[b + HIER_FINAL_STEPS];
-    if last && reward > completion {
+    if last && standing {
         final_steps += 1u;
     } else {
         final_steps = 0u;

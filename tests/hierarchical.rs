@@ -6,7 +6,7 @@ use standup::learner::{Hyper, Schedule};
 use standup::population::gpu::GpuBackend;
 use standup::population::{cpu::CpuBackend, Backend, Event, LearnerSpec, Population};
 use standup::robot::{self, batch, Plant, RobotParams, Switches};
-use standup::task::hierarchical::{Hierarchical, HierarchicalParams};
+use standup::task::hierarchical::{FinalRule, Hierarchical, HierarchicalParams};
 use standup::task::plain::PlainParams;
 
 /// Sub-goals 1 and 2 at the settled start posture itself: sub-task 1 completes at the first
@@ -123,4 +123,82 @@ fn holding_the_seat_under_the_default_subgoals_never_completes_sub_task_1() {
     CpuBackend::new(1).unwrap().run(&mut pop, 1000);
     assert_eq!(pop.counters[0].best_subtask, 0);
     assert_eq!(pop.counters[0].trial, 1, "the one trial ran its 10 s");
+}
+
+/// Started upright and held there (learning off, the set-point map centred on (0, 0)), with
+/// sub-goals 1 and 2 at that posture and the final sub-goal 30° of hip flexion away from it:
+/// the robot stands, but outside the default final tube (F = e^{−0.27} − 1 = −0.24).
+fn upright(final_sigma_s: Option<f32>, success: FinalRule) -> Population<Hierarchical> {
+    let robot = RobotParams {
+        initial_hip: 0.0,
+        initial_knee: 0.0,
+        initial_pitch: 0.0,
+        ..RobotParams::default()
+    };
+    let plain = PlainParams {
+        hip_mid: 0.0,
+        knee_mid: 0.0,
+        ..PlainParams::default()
+    };
+    let plant = Plant::new(&robot, Switches::default());
+    let o = batch::observe(&plant, &robot::initial_state(&robot, &plant));
+    let here = [o.theta1, o.theta2, o.pitch];
+    let params = HierarchicalParams {
+        subgoals: [here, here, [30f32.to_radians(), 0.0, 0.0]],
+        final_sigma_s,
+        success,
+        ..HierarchicalParams::default()
+    };
+    let task = Hierarchical::new(params, plain, robot, 0.01).unwrap();
+    let specs = [LearnerSpec {
+        seed: 0,
+        hyper: Hyper {
+            sigma0: 0.0,
+            eta_v: 0.0,
+            eta_a: 0.0,
+            ..Hyper::default()
+        },
+        schedule: Schedule {
+            trials: 1,
+            stop_at_success: false,
+            chunk: 1,
+        },
+    }];
+    Population::new(task, &specs).unwrap()
+}
+
+/// The one trial's successes and return.
+fn outcome(
+    pop: &mut Population<Hierarchical>,
+    backend: &mut dyn Backend<Hierarchical>,
+) -> (u32, f32) {
+    backend.run(pop, 1000);
+    let c = pop.counters[0];
+    assert_eq!(c.trial, 1, "the trial ran its 10 s");
+    assert_eq!(c.best_subtask, 2, "the final sub-task ran");
+    (c.successes, c.trial_return)
+}
+
+/// Under the default rule the upright robot's trial does not succeed; under the head-height
+/// rule it does; a final σ_s of 3 rad widens the final reward (F = −0.03) and with it the
+/// tube. The same on both backends.
+#[test]
+fn the_final_reward_width_and_success_rule_apply_on_both_backends() {
+    for (sigma, rule, succeeds, ret) in [
+        (None, FinalRule::Tube, 0, -2.4),
+        (None, FinalRule::Head, 1, -2.4),
+        (Some(3.0), FinalRule::Tube, 1, -0.30),
+    ] {
+        let what = format!("final σ_s {sigma:?}, {rule:?}");
+        let mut pop = upright(sigma, rule);
+        let (k, r) = outcome(&mut pop, &mut CpuBackend::new(1).unwrap());
+        assert_eq!(k, succeeds, "{what}: cpu successes");
+        assert!((r - ret).abs() < 0.05, "{what}: cpu return {r}");
+        let mut pop = upright(sigma, rule);
+        let ctx = GpuContext::new().expect("a GPU adapter (lavapipe in CI)");
+        let mut gpu = GpuBackend::new(ctx, &pop).unwrap();
+        let (kg, rg) = outcome(&mut pop, &mut gpu);
+        assert_eq!(kg, k, "{what}: gpu successes");
+        assert!((rg - r).abs() < 1e-3, "{what}: gpu return {rg}, cpu {r}");
+    }
 }

@@ -234,7 +234,9 @@ impl Experiment {
 ///
 /// Also none at 16 seeds × 1000 trials (none held; mean best head 1.24 m at these
 /// defaults): δ_max 5 (0.81 m), δ_max 20 (1.47 m), new units with weight 0 (Morimoto's code,
-/// 0.91 m), both of weight 0 and δ_max 5 (0.56 m: they sit).
+/// 0.91 m), both of weight 0 and δ_max 5 (0.56 m: they sit); V_fail −2.5 (1.23 m), −3.5
+/// (1.28 m; one learner held 1.5 s), −2.5 with σ0 6 (1.41 m): a fall that costs more than
+/// sitting for ever does not make the learners sit, nor hold.
 ///
 /// Unbounded, the actor's weights reach a median |w| of 6.5–7.9 (largest 42–102) by trial 600
 /// (4 of 16 seeds read from their policy files): its commands are bang-bang, and the learners'
@@ -283,7 +285,13 @@ fn merge(dst: &mut toml::Value, src: toml::Value, path: &str) -> crate::Result<(
 }
 
 /// Keys whose default is "absent" (derived from other values).
-pub const OPTIONAL_KEYS: [&str; 3] = ["learner.v0", "learner.v1", "learner.v_fail"];
+pub const OPTIONAL_KEYS: [&str; 5] = [
+    "learner.v0",
+    "learner.v1",
+    "learner.v_fail",
+    "hierarchical.final_sigma_s",
+    "hierarchical.success",
+];
 
 /// Whether `path` is one of [`OPTIONAL_KEYS`].
 pub fn is_optional(path: &str) -> bool {

@@ -27,7 +27,7 @@ use super::{Backend, Event, Population};
 use crate::gpu::GpuContext;
 use crate::learner::{Counters, Layout, Params, TrialEnd, MAX_DIM};
 use crate::robot::{Plant, RobotState};
-use crate::task::hierarchical::{Hierarchical, N_SUBTASKS};
+use crate::task::hierarchical::{FinalRule, Hierarchical, N_SUBTASKS};
 use crate::task::pendulum::Pendulum;
 use crate::task::plain::Plain;
 use crate::task::Task;
@@ -109,7 +109,11 @@ pub struct TaskConsts {
     pub call_steps: u32,
     /// 1 when a scheduler writes each trial's plan ([`Task::planned`]).
     pub planned: u32,
-    pub _pad: [u32; 1],
+    /// σ_s of the final sub-task's reward.
+    pub final_sigma_s: f32,
+    /// 1: the final sub-task's success rule is the head height (`FinalRule::Head`).
+    pub head_success: u32,
+    pub _pad: [u32; 3],
 }
 
 /// A learner's [`Params`] as the shader reads them (`LearnerParams` in `shaders/buffers.wgsl`).
@@ -228,6 +232,8 @@ impl GpuTask for Hierarchical {
         }
         c.planned = self.planned() as u32;
         c.sigma_s = self.params.sigma_s;
+        c.final_sigma_s = self.params.final_sigma_s.unwrap_or(self.params.sigma_s);
+        c.head_success = (self.params.success == FinalRule::Head) as u32;
         c.completion_reward = self.params.completion_reward;
     }
 }
@@ -683,8 +689,8 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
     }
 }
 
-// The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 544 bytes.
-const _: () = assert!(std::mem::size_of::<TaskConsts>() == 544);
+// The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 560 bytes.
+const _: () = assert!(std::mem::size_of::<TaskConsts>() == 560);
 // `LearnerParams` (31 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
 const _: () = assert!(std::mem::size_of::<GpuParams>() == 124);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);

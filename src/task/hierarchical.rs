@@ -8,7 +8,9 @@
 //!   [`StepEnd::SubtaskDone`], and the next sub-task's pair takes over from that state.
 //! * Sub-task 3 (upright) runs until the trial's 10 s are up.
 //! * Success: sub-task 3 is active at the end, no fall, and its reward stayed above −0.1
-//!   during the final second (SPEC §3.6).
+//!   during the final second (SPEC §3.6); or, with `success = "head"` ([`FinalRule::Head`]),
+//!   the head stayed at standing height, the plain task's rule. `final_sigma_s` gives the
+//!   final sub-task a reward width of its own.
 //!
 //! The sub-goal sequence and the actor–critic pair of each sub-task are data in each
 //! learner's plant state, written at every trial start from the task's parameters. Task
@@ -92,6 +94,13 @@ pub struct HierarchicalParams {
     /// | (y/l)² − 1 (plain's reward) | plain's | 9/16 |
     /// | the plain task's learner from the same crouch | plain's | 13/16 |
     ///
+    /// The program runs the row of 14 with `final_sigma_s` and `success`: `standup train --task
+    /// hierarchical --seeds 0..16 --set robot.initial_hip=2.0944 --set
+    /// robot.initial_knee=-2.0944 --set robot.initial_pitch=0.5236 --set robot.settle_time=0
+    /// --set "hierarchical.subgoals=[[2.0944,-2.0944,0.5236],[2.0944,-2.0944,0.5236],[0,0,0]]"
+    /// --set hierarchical.final_sigma_s=3 --set hierarchical.success=head` gives 14/16 (first
+    /// successes at trials 59–294, median 168; 7.3 s wall).
+    ///
     /// At σ_s = 1 the bell is flat (F ≈ −1) three radians from upright, so the final pair gets
     /// no direction from the crouch; the tube (‖Θ‖ < 0.325 σ_s) is also stricter than a
     /// standing head: started upright (16 × 150), F with the tube gave 6/16 and with plain's
@@ -112,6 +121,35 @@ pub struct HierarchicalParams {
     /// Initial inverse widths μ for (θ1, θ̇1, θ2, θ̇2, θp, θ̇p): the joints' values of SPEC §5
     /// (a), and for (θp, θ̇p) the same as the joint angles (c, SPEC §6.1).
     pub mu: [f32; 6],
+    /// σ_s of the final sub-task's reward alone (rad); absent: `sigma_s`. It widens the
+    /// final tube with it. Measured alone, the final sub-task learns from a crouch only with
+    /// a wide final reward (see `sigma_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_sigma_s: Option<f32>,
+    /// The success rule of the final sub-task (absent: `tube`).
+    #[serde(default, skip_serializing_if = "FinalRule::is_tube")]
+    pub success: FinalRule,
+}
+
+/// How the final sub-task judges a success: over the trial's last `plain.stand_seconds`, with
+/// the final sub-task active and no fall (SPEC §3.6), every step must meet the rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FinalRule {
+    /// The final reward above the completion level: the posture within the final tube
+    /// (SPEC §3.6, Exp. 2).
+    #[default]
+    Tube,
+    /// The head at or above `plain.stand_fraction` · l: the plain task's rule, so that the
+    /// two experiments count the same thing as standing.
+    Head,
+}
+
+impl FinalRule {
+    /// Whether this is the default rule (records leave it out).
+    pub fn is_tube(&self) -> bool {
+        *self == FinalRule::Tube
+    }
 }
 
 impl Default for HierarchicalParams {
@@ -126,6 +164,8 @@ impl Default for HierarchicalParams {
             sigma_s: 1.0,
             completion_reward: -0.1,
             mu: [2.3, 0.18, 2.3, 0.18, 2.3, 0.18],
+            final_sigma_s: None,
+            success: FinalRule::Tube,
         }
     }
 }
@@ -138,6 +178,13 @@ impl HierarchicalParams {
                 "hierarchical.sigma_s = {}: must be a finite number > 0",
                 self.sigma_s
             )));
+        }
+        if let Some(f) = self.final_sigma_s {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(crate::Error::bad(format!(
+                    "hierarchical.final_sigma_s = {f}: must be a finite number > 0"
+                )));
+            }
         }
         if !(self.completion_reward > -1.0 && self.completion_reward < 0.0) {
             return Err(crate::Error::bad(format!(
@@ -166,7 +213,7 @@ pub struct HierState {
     pub base: PlainState,
     /// The learner's sub-goal sequence, (θs1, θs2, θsp) per sub-task.
     pub subgoals: [[f32; 3]; N_SUBTASKS],
-    /// Consecutive steps of the final sub-task with its reward above the completion level.
+    /// Consecutive steps of the final sub-task that meet its success rule ([`FinalRule`]).
     pub final_steps: u32,
     /// The actor–critic pair of each sub-task.
     pub pairs: [u32; N_SUBTASKS],
@@ -332,7 +379,11 @@ impl Task for Hierarchical {
         // The plain step moves the robot, counts steps and detects falls and the timeout.
         let base = self.base.advance(s, action, subtask, dt);
         let completion = self.params.completion_reward;
-        let sigma_s = self.params.sigma_s;
+        let last = subtask + 1 >= N_SUBTASKS;
+        let sigma_s = match (last, self.params.final_sigma_s) {
+            (true, Some(f)) => f,
+            _ => self.params.sigma_s,
+        };
         let o = self.base.observation(s);
         let st = self.state_mut(s);
         if base.end == StepEnd::Failed {
@@ -343,8 +394,12 @@ impl Task for Hierarchical {
             st.subgoals[subtask.min(N_SUBTASKS - 1)],
             sigma_s,
         );
-        let last = subtask + 1 >= N_SUBTASKS;
-        if last && reward > completion {
+        let standing = match self.params.success {
+            FinalRule::Tube => reward > completion,
+            // The plain step has just counted this step's head height.
+            FinalRule::Head => st.base.high_steps > 0,
+        };
+        if last && standing {
             st.final_steps += 1;
         } else {
             st.final_steps = 0;
@@ -387,6 +442,33 @@ mod tests {
             "tube radius 0.325 σ_s gives r = −0.1: {r}"
         );
         assert!(subgoal_reward([4.0, 2.0, -3.0], g, 1.0) < -0.999);
+    }
+
+    #[test]
+    fn the_final_options_are_config_keys_and_absent_from_default_records() {
+        use crate::population::experiment::Experiment;
+        let e = Experiment::load("hierarchical", None, &[]).unwrap();
+        let v = serde_json::to_value(&e.hierarchical).unwrap();
+        // Left out at their defaults, so that earlier runs keep their config hashes.
+        assert!(
+            v.get("final_sigma_s").is_none() && v.get("success").is_none(),
+            "{v}"
+        );
+        let sets = [
+            "hierarchical.final_sigma_s=3".to_string(),
+            "hierarchical.success=head".to_string(),
+        ];
+        let e = Experiment::load("hierarchical", None, &sets).unwrap();
+        assert_eq!(e.hierarchical.final_sigma_s, Some(3.0));
+        assert_eq!(e.hierarchical.success, FinalRule::Head);
+        let v = serde_json::to_value(&e.hierarchical).unwrap();
+        assert_eq!(v["success"], "head");
+        let bad = ["hierarchical.final_sigma_s=0".to_string()];
+        let err = Experiment::load("hierarchical", None, &bad).unwrap_err();
+        assert!(
+            err.to_string().contains("hierarchical.final_sigma_s"),
+            "{err}"
+        );
     }
 
     #[test]
