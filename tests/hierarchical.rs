@@ -25,24 +25,27 @@ fn task() -> Hierarchical {
     Hierarchical::new(params, PlainParams::default(), p, 0.01).unwrap()
 }
 
+/// One trial of a learner that neither explores nor learns.
+fn still(seed: u32) -> LearnerSpec {
+    LearnerSpec {
+        seed,
+        hyper: Hyper {
+            sigma0: 0.0,
+            eta_v: 0.0,
+            eta_a: 0.0,
+            ..Hyper::default()
+        },
+        schedule: Schedule {
+            trials: 1,
+            stop_at_success: false,
+            chunk: 1,
+        },
+    }
+}
+
 fn population() -> Population<Hierarchical> {
-    let specs: Vec<LearnerSpec> = (0..4)
-        .map(|seed| LearnerSpec {
-            seed,
-            // No exploration and no learning: the robot holds still while sub-tasks pass.
-            hyper: Hyper {
-                sigma0: 0.0,
-                eta_v: 0.0,
-                eta_a: 0.0,
-                ..Hyper::default()
-            },
-            schedule: Schedule {
-                trials: 1,
-                stop_at_success: false,
-                chunk: 1,
-            },
-        })
-        .collect();
+    // No exploration and no learning: the robot holds still while sub-tasks pass.
+    let specs: Vec<LearnerSpec> = (0..4).map(still).collect();
     Population::new(task(), &specs).unwrap()
 }
 
@@ -98,20 +101,7 @@ fn the_switch_happens_at_the_completion_step_on_the_gpu() {
 
 #[test]
 fn holding_the_seat_under_the_default_subgoals_never_completes_sub_task_1() {
-    let specs = [LearnerSpec {
-        seed: 0,
-        hyper: Hyper {
-            sigma0: 0.0,
-            eta_v: 0.0,
-            eta_a: 0.0,
-            ..Hyper::default()
-        },
-        schedule: Schedule {
-            trials: 1,
-            stop_at_success: false,
-            chunk: 1,
-        },
-    }];
+    let specs = [still(0)];
     let t = Hierarchical::new(
         HierarchicalParams::default(),
         PlainParams::default(),
@@ -150,20 +140,7 @@ fn upright(final_sigma_s: Option<f32>, success: FinalRule) -> Population<Hierarc
         ..HierarchicalParams::default()
     };
     let task = Hierarchical::new(params, plain, robot, 0.01).unwrap();
-    let specs = [LearnerSpec {
-        seed: 0,
-        hyper: Hyper {
-            sigma0: 0.0,
-            eta_v: 0.0,
-            eta_a: 0.0,
-            ..Hyper::default()
-        },
-        schedule: Schedule {
-            trials: 1,
-            stop_at_success: false,
-            chunk: 1,
-        },
-    }];
+    let specs = [still(0)];
     Population::new(task, &specs).unwrap()
 }
 

@@ -59,22 +59,18 @@ fn standup(args: &[&str]) -> std::process::Output {
         .expect("run standup")
 }
 
+/// `standup train --task plain --out OUT ARGS...`.
+fn train_plain(out: &std::path::Path, args: &[&str]) -> std::process::Output {
+    let mut a = vec!["train", "--task", "plain", "--out", out.to_str().unwrap()];
+    a.extend_from_slice(args);
+    standup(&a)
+}
+
 #[test]
 fn train_writes_records_and_the_table_reads_them_in_every_format() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("exp1");
-    let o = standup(&[
-        "train",
-        "--task",
-        "plain",
-        "--out",
-        out.to_str().unwrap(),
-        "--learners",
-        "3",
-        "--trials",
-        "4",
-        "--quiet",
-    ]);
+    let o = train_plain(&out, &["--learners", "3", "--trials", "4", "--quiet"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let recs = read_records(&out.join("runs.jsonl")).unwrap();
     assert_eq!(recs.len(), 3);
@@ -139,25 +135,23 @@ fn train_writes_records_and_the_table_reads_them_in_every_format() {
 fn runs_and_trials_record_the_peak_head_and_the_longest_hold() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("upright");
-    let o = standup(&[
-        "train",
-        "--task",
-        "plain",
-        "--out",
-        out.to_str().unwrap(),
-        "--seeds",
-        "0..2",
-        "--trials",
-        "60",
-        "--set",
-        "robot.initial_hip=0",
-        "--set",
-        "robot.initial_knee=0",
-        "--set",
-        "robot.initial_pitch=0",
-        "--log-trials",
-        "--quiet",
-    ]);
+    let o = train_plain(
+        &out,
+        &[
+            "--seeds",
+            "0..2",
+            "--trials",
+            "60",
+            "--set",
+            "robot.initial_hip=0",
+            "--set",
+            "robot.initial_knee=0",
+            "--set",
+            "robot.initial_pitch=0",
+            "--log-trials",
+            "--quiet",
+        ],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let recs = read_records(&out.join("runs.jsonl")).unwrap();
     let log = std::fs::read_to_string(out.join("trials.jsonl")).unwrap();
@@ -224,20 +218,9 @@ fn resume_completes_exactly_the_missing_runs_of_an_interrupted_train() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r");
     let args = |extra: &[&str]| {
-        let mut a = vec![
-            "train",
-            "--task",
-            "plain",
-            "--out",
-            out.to_str().unwrap(),
-            "--learners",
-            "4",
-            "--trials",
-            "2",
-            "--quiet",
-        ];
+        let mut a = vec!["--learners", "4", "--trials", "2", "--quiet"];
         a.extend_from_slice(extra);
-        standup(&a)
+        train_plain(&out, &a)
     };
     assert!(args(&[]).status.success());
     let full = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
@@ -296,9 +279,7 @@ fn bad_configuration_names_the_key_and_writes_nothing() {
         (&["--set", "hierarchical.sigma_s=0"], "hierarchical.sigma_s"),
     ];
     for (extra, needle) in cases {
-        let mut a = vec!["train", "--task", "plain", "--out", out.to_str().unwrap()];
-        a.extend_from_slice(extra);
-        let o = standup(&a);
+        let o = train_plain(&out, extra);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{extra:?}: {err}");
         assert!(err.contains(needle), "{extra:?}: '{needle}' not in {err}");
