@@ -100,9 +100,10 @@ pub struct HierarchicalParams {
     /// --set "hierarchical.subgoals=[[2.0944,-2.0944,0.5236],[2.0944,-2.0944,0.5236],[0,0,0]]"
     /// --set hierarchical.final_sigma_s=3 --set hierarchical.success=head` gives 14/16 (first
     /// successes at trials 59–294, median 168; 7.3 s wall), and with `--seeds 0..64` 53/64
-    /// (Wilson 0.72–0.90; median 166 [86, 245]; 14.2 s wall). The whole task from the seated
-    /// x(0) with the same two keys and `sigma_s = 2.5`: 0/64 (one run held for 1 s; median
-    /// best head 1.11 m; 73 s wall).
+    /// (Wilson 0.72–0.90; median 166 [86, 245]; 14.2 s wall); without the two keys, 0/64,
+    /// though 27 of the 64 held the head at standing height for 1 s. The whole task from the
+    /// seated x(0) with the same two keys and `sigma_s = 2.5`: 0/64 (one run held for 1 s;
+    /// median best head 1.11 m; 73 s wall).
     ///
     /// At σ_s = 1 the bell is flat (F ≈ −1) three radians from upright, so the final pair gets
     /// no direction from the crouch; the tube (‖Θ‖ < 0.325 σ_s) is also stricter than a
