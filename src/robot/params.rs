@@ -35,6 +35,12 @@ pub struct RobotParams {
     /// Shank length (m), Table 1 (a).
     pub shank_length: f64,
     /// Link width (m), Table 1 (a); sets the sole width and the rectangle inertia.
+    ///
+    /// A near point foot (SPEC §3.5 alternative B) makes the rise harder, not easier. With
+    /// `standup feasibility --hip-range -30,205 --knee-range -155,30 --keyframes 6 --evals
+    /// 4000 --seed 1`, the best hip height is 1.25 m at 0.2 m (the best fell at 3.6 s) and
+    /// 0.24 m at 0.02 m (it fell at 0.59 s). With the plain learner from seated (16 seeds ×
+    /// 1000 trials), 0.02 m gave no success.
     pub link_width: f64,
     /// Trunk mass (kg), Table 1 (a).
     pub trunk_mass: f64,
