@@ -61,7 +61,7 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         if info.trial_ended {
             // Bit 9 of b: the task measures progress, (peak head bits, hold steps) in (e, f).
-            let progress = select(0u, 1u, tc.kind != TASK_PENDULUM) << 9u;
+            let progress = select(0u, 1u, task_has_progress()) << 9u;
             push_event(ev, &n_events, EVENT_TRIAL_ENDED, trial,
                        info.how | (select(0u, 1u, info.success) << 8u) | progress,
                        ctr.total_steps, bitcast<u32>(ctr.trial_return), task_progress(l.state),

@@ -53,10 +53,15 @@ fn task_advance(b: u32, action: array<f32, MAX_ACT>, subtask: u32, dt: f32) -> T
     return hierarchical_advance(b, action, subtask, dt);
 }
 
+// Whether the task measures progress (Task::progress returns Some): the robot tasks.
+fn task_has_progress() -> bool {
+    return tc.kind != TASK_PENDULUM;
+}
+
 // The trial's progress (Task::progress): the peak head height's bits and the longest hold in
-// control steps; zeros for the pendulum, which measures none.
+// control steps; zeros for a task that measures none.
 fn task_progress(b: u32) -> vec2<u32> {
-    if tc.kind == TASK_PENDULUM {
+    if !task_has_progress() {
         return vec2<u32>(0u);
     }
     return plain_progress(b);

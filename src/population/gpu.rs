@@ -232,7 +232,7 @@ impl GpuTask for Hierarchical {
         }
         c.planned = self.planned() as u32;
         c.sigma_s = self.params.sigma_s;
-        c.final_sigma_s = self.params.final_sigma_s.unwrap_or(self.params.sigma_s);
+        c.final_sigma_s = self.params.final_sigma();
         c.head_success = (self.params.success == FinalRule::Head) as u32;
         c.completion_reward = self.params.completion_reward;
     }

@@ -175,6 +175,11 @@ impl Default for HierarchicalParams {
 }
 
 impl HierarchicalParams {
+    /// σ_s of the final sub-task's reward: `final_sigma_s`, else `sigma_s`.
+    pub fn final_sigma(&self) -> f32 {
+        self.final_sigma_s.unwrap_or(self.sigma_s)
+    }
+
     /// Check the values; messages name the field.
     pub fn validate(&self) -> crate::Result<()> {
         if !(self.sigma_s.is_finite() && self.sigma_s > 0.0) {
@@ -384,9 +389,10 @@ impl Task for Hierarchical {
         let base = self.base.advance(s, action, subtask, dt);
         let completion = self.params.completion_reward;
         let last = subtask + 1 >= N_SUBTASKS;
-        let sigma_s = match (last, self.params.final_sigma_s) {
-            (true, Some(f)) => f,
-            _ => self.params.sigma_s,
+        let sigma_s = if last {
+            self.params.final_sigma()
+        } else {
+            self.params.sigma_s
         };
         let o = self.base.observation(s);
         let st = self.state_mut(s);
