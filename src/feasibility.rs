@@ -90,9 +90,21 @@ pub struct Controller {
     pub interpolate: bool,
     pub feedback: Option<Feedback>,
     pub range: CommandRange,
+    /// Longest airborne spell (s, no contact point touching) a trial with this controller may
+    /// have; a longer one counts as a failure at the step it exceeds the limit. None: no limit.
+    /// The search's `--max-flight`, kept with the controller so that a replay applies it too.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_flight: Option<f64>,
 }
 
 impl Controller {
+    /// The airborne control steps a trial may have, from [`Controller::max_flight`].
+    fn flight_steps(&self) -> usize {
+        self.max_flight
+            .map(|s| (s / DT_CONTROL).round() as usize)
+            .unwrap_or(usize::MAX)
+    }
+
     /// Index of the active keyframe at time t and the interpolation weight towards the next.
     fn phase(&self, t: f64) -> (usize, f64) {
         let mut t0 = 0.0;
@@ -156,9 +168,11 @@ impl Controller {
 pub struct Outcome {
     /// No failure and head ≥ 0.9 l over the final 1 s of the 10-s trial.
     pub stood: bool,
-    /// Failure bits (batch::HEAD, batch::HIP, batch::KNEE) at the end of the trial.
+    /// Failure bits (batch::HEAD, batch::HIP, batch::KNEE) at the end of the trial; u32::MAX
+    /// for a trial that failed with none (a non-finite state, or a flight longer than
+    /// [`Controller::max_flight`]).
     pub failure: u32,
-    /// Time of the first failure contact (s), if any.
+    /// Time of the first failure (s), if any.
     pub fall_time: Option<f64>,
     /// Lowest head height over the final 1 s (m); 0 if the trial failed before it.
     pub min_head_final: f64,
@@ -220,11 +234,14 @@ pub fn replay(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Outcome {
     let mut max_hip = batch::observe(pl, &st).hip_height as f64;
     let mut min_head_final = f64::INFINITY;
     let mut fall_time = None;
+    let max_air = ctrl.flight_steps();
+    let mut air = 0usize;
     for k in 0..steps {
         let o = batch::observe(pl, &st);
         let target = ctrl.target(k as f64 * DT_CONTROL, &o, st.hip_lifted != 0);
         batch::advance(pl, &mut st, target, n_sub);
-        if st.failure != 0 || !st.is_finite() {
+        air = if st.touching == 0 { air + 1 } else { 0 };
+        if st.failure != 0 || !st.is_finite() || air > max_air {
             fall_time = Some((k + 1) as f64 * DT_CONTROL);
             break;
         }
@@ -278,17 +295,20 @@ pub fn trace(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Vec<TraceRow>
     let steps = (TRIAL_TIME / DT_CONTROL).round() as usize;
     let mut st = *start;
     let mut rows = Vec::with_capacity(steps);
+    let max_air = ctrl.flight_steps();
+    let mut air = 0usize;
     for k in 0..steps {
         let o = batch::observe(pl, &st);
         let target = ctrl.target(k as f64 * DT_CONTROL, &o, st.hip_lifted != 0);
         batch::advance(pl, &mut st, target, n_sub);
+        air = if st.touching == 0 { air + 1 } else { 0 };
         rows.push((
             (k + 1) as f64 * DT_CONTROL,
             batch::observe(pl, &st),
             target,
             st.touching,
         ));
-        if st.failure != 0 || !st.is_finite() {
+        if st.failure != 0 || !st.is_finite() || air > max_air {
             break;
         }
     }
@@ -332,6 +352,9 @@ pub struct SearchSpace {
     pub feedback_from: usize,
     /// ... up to, not including, this one (none: to the end).
     pub feedback_to: Option<usize>,
+    /// The longest airborne spell a candidate may have (s; none: no limit), see
+    /// [`Controller::max_flight`].
+    pub max_flight: Option<f64>,
 }
 
 /// Lower/upper bound, initial mean and initial spread of each searched parameter.
@@ -432,6 +455,7 @@ impl SearchSpace {
             interpolate: self.interpolate,
             feedback,
             range: self.range,
+            max_flight: self.max_flight,
         }
     }
 }

@@ -191,3 +191,50 @@ fn bench_json_lines_follow_the_contract() {
     assert!(v["sim_seconds_per_second"].as_f64().unwrap() > 0.0);
     assert!(v["wall_seconds"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+fn robot_parameters_can_be_set_and_bad_ones_are_named() {
+    // Upright at rest on the floor: the head is at the sum of the link lengths, so a longer
+    // trunk raises it by exactly the difference (less the contact sink, the same in both).
+    let head_at_start = |sets: &[&str]| -> f64 {
+        let mut args = vec![
+            "simulate",
+            "--pose",
+            "0,0,0",
+            "--target",
+            "0,0",
+            "--duration",
+            "0.01",
+        ];
+        for s in sets {
+            args.extend_from_slice(&["--set", s]);
+        }
+        let out = standup(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let (header, rows) = parse_csv(&String::from_utf8_lossy(&out.stdout));
+        let col = header.iter().position(|h| h == "head_height").unwrap();
+        rows[0][col].parse().unwrap()
+    };
+    let base = head_at_start(&[]);
+    assert!((base - 1.5).abs() < 1e-3, "default head {base}");
+    let longer = head_at_start(&["robot.trunk_length=0.8"]);
+    assert!((longer - base - 0.3).abs() < 1e-5, "{longer} vs {base}");
+    // Several --set flags apply together.
+    let folded = head_at_start(&["robot.trunk_length=0.8", "robot.shank_length=0.3"]);
+    assert!((folded - base - 0.1).abs() < 1e-5, "{folded} vs {base}");
+
+    assert_bad_input(&["simulate", "--set", "robot.nope=1"], "robot.nope");
+    assert_bad_input(
+        &["simulate", "--set", "learner.eta_v=1"],
+        "only robot.FIELD keys apply here",
+    );
+    assert_bad_input(&["simulate", "--set", "robot.friction=-1"], "friction");
+    assert_bad_input(
+        &["simulate", "--set", "robot.trunk_length"],
+        "robot.FIELD=VALUE",
+    );
+}

@@ -78,6 +78,7 @@ fn sitting_still_does_not_stand() {
         interpolate: false,
         feedback: None,
         range: feasibility::CommandRange::actor_default(),
+        max_flight: None,
     };
     let o = feasibility::replay(&pl, &st, &hold);
     assert!(!o.stood);
@@ -95,4 +96,74 @@ fn set_param_accepts_degrees_and_rejects_unknown_fields() {
     assert!((p.knee_min + 170f64.to_radians()).abs() < 1e-12);
     assert!(feasibility::set_param(&mut p, "no_such_field", "1").is_err());
     assert!(feasibility::set_param(&mut p, "friction", "-1").is_err());
+}
+
+#[test]
+fn the_kept_rise_hops_and_a_longer_trunk_rises_without_leaving_the_ground() {
+    // The kept controller (trunk 0.5 m) stands by hopping: with airborne spells limited to
+    // 0.05 s, the same controller fails at its first long flight.
+    let f = load("standup_controller.json");
+    let p = RobotParams::default();
+    let pl = Plant::new(&p, Switches::default());
+    let st = feasibility::start_state(&p, &pl, Start::Seated);
+    let rows = feasibility::trace(&pl, &st, &f.controller);
+    let longest_flight = |rows: &[feasibility::TraceRow]| {
+        let (mut run, mut best) = (0usize, 0usize);
+        for (_, _, _, c) in rows {
+            run = if *c == 0 { run + 1 } else { 0 };
+            best = best.max(run);
+        }
+        best as f64 * feasibility::DT_CONTROL
+    };
+    let hop = longest_flight(&rows);
+    assert!(hop > 0.2, "longest flight {hop:.2} s");
+    let limited = feasibility::Controller {
+        max_flight: Some(0.05),
+        ..f.controller.clone()
+    };
+    let o = feasibility::replay(&pl, &st, &limited);
+    assert!(!o.stood);
+    assert_eq!(o.failure, u32::MAX, "a flight, not a contact, ends it");
+    let first_flight_end = rows
+        .iter()
+        .scan(0usize, |run, (t, _, _, c)| {
+            *run = if *c == 0 { *run + 1 } else { 0 };
+            Some((*t, *run))
+        })
+        .find(|&(_, run)| run == 6)
+        .map(|(t, _)| t)
+        .unwrap();
+    let fell = o.fall_time.unwrap();
+    assert!(
+        (fell - first_flight_end).abs() < 1e-9,
+        "{fell} vs {first_flight_end}"
+    );
+
+    // Found under --max-flight 0.05 with a 0.7-m trunk: it stands under that limit, and its
+    // longest spell with no contact is within it.
+    let g = load("flightfree_trunk07_controller.json");
+    assert_eq!(g.controller.max_flight, Some(0.05));
+    let mut q = RobotParams::default();
+    apply_overrides(&mut q, &g.overrides);
+    assert_eq!(q.trunk_length, 0.7);
+    let pl = Plant::new(&q, Switches::default());
+    let st = feasibility::start_state(&q, &pl, Start::Seated);
+    let o = feasibility::replay(&pl, &st, &g.controller);
+    assert!(o.stood, "{o:?}");
+    assert!(o.min_head_final >= standing_height(&q));
+    let rows = feasibility::trace(&pl, &st, &g.controller);
+    assert_eq!(rows.len(), 1000);
+    assert!(longest_flight(&rows) <= 0.05 + 1e-9);
+    // The same rise with the default 0.5-m trunk does not stand.
+    let pl5 = Plant::new(&p, Switches::default());
+    let st5 = feasibility::start_state(&p, &pl5, Start::Seated);
+    assert!(!feasibility::replay(&pl5, &st5, &g.controller).stood);
+}
+
+/// Apply a fixture's `robot.FIELD=VALUE` overrides.
+fn apply_overrides(p: &mut RobotParams, sets: &[String]) {
+    for s in sets {
+        let (k, v) = s.split_once('=').unwrap();
+        feasibility::set_param(p, k.strip_prefix("robot.").unwrap(), v).unwrap();
+    }
 }

@@ -64,6 +64,11 @@ pub struct FeasibilityArgs {
     /// With --init: scale of the initial spreads.
     #[arg(long, default_value_t = 0.3)]
     pub init_spread: f64,
+    /// Count an airborne spell longer than S seconds (no point of the robot on the ground)
+    /// as a failure: a search for a rise that keeps contact, as in the paper's motion, rather
+    /// than a hop. The limit is saved with the controller and applies to its replays.
+    #[arg(long, value_name = "S", value_parser = super::simulate::parse_non_negative, allow_hyphen_values = true)]
+    pub max_flight: Option<f64>,
     /// Print progress every N generations (0: none).
     #[arg(long, default_value_t = 5)]
     pub progress_every: usize,
@@ -76,9 +81,7 @@ pub fn apply_sets(p: &mut RobotParams, sets: &[String]) -> crate::Result<()> {
             .split_once('=')
             .ok_or_else(|| crate::Error::bad(format!("--set {s}: expected robot.FIELD=VALUE")))?;
         let field = k.trim().strip_prefix("robot.").ok_or_else(|| {
-            crate::Error::bad(format!(
-                "--set {s}: only robot.FIELD keys are searched here"
-            ))
+            crate::Error::bad(format!("--set {s}: only robot.FIELD keys apply here"))
         })?;
         feasibility::set_param(p, field, v.trim())?;
     }
@@ -143,6 +146,7 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         range,
         feedback_from: a.feedback_from,
         feedback_to: a.feedback_to,
+        max_flight: a.max_flight,
     };
     let init = match &a.init {
         Some(path) => {

@@ -42,6 +42,10 @@ pub struct SimulateArgs {
     /// Write the CSV here instead of stdout.
     #[arg(long)]
     pub csv: Option<std::path::PathBuf>,
+    /// Override a robot parameter: `robot.FIELD=VALUE` (file units: rad, SI; or `VALUEdeg`),
+    /// repeatable, as in `standup train --set`.
+    #[arg(long = "set")]
+    pub set: Vec<String>,
 }
 
 /// Parse `N` comma-separated finite numbers.
@@ -82,8 +86,9 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
 
 /// Run `standup simulate`.
 pub fn run(a: &SimulateArgs) -> crate::Result<()> {
-    let params = RobotParams::default();
+    let mut params = RobotParams::default();
     params.validate()?;
+    super::feasibility::apply_sets(&mut params, &a.set)?;
     let sw = Switches {
         gravity: !a.no_gravity,
         contact: !a.no_contact,

@@ -29,6 +29,38 @@ pub struct RobotParams {
     /// in some trial: 0.5 m (default) 0/32, 0.4 m 0/32, 0.7 m 2/32; no success in any. In the
     /// same test a friction of 1.5 gave 3/32, doubled servo damping 0/32 (and lower rises), a
     /// sole of 0.3 m (`link_width`) 1/32.
+    ///
+    /// Whether the rise can keep contact with the ground, as the paper's motion does (sit,
+    /// swing the trunk forward, crouch over the foot, rise): `standup feasibility --hip-range
+    /// -30,205 --knee-range -155,30 --keyframes 6 --evals 20000 --max-flight 0.05 --set
+    /// robot.trunk_length=L`, seeds 1–3, no airborne spell over 0.05 s allowed:
+    ///
+    /// | L (m) | searches that stood | best hip height when none stood |
+    /// |---|---|---|
+    /// | 0.5 | 0/3 | 0.41–0.84 m |
+    /// | 0.5, friction 1.5 | 0/3 | 0.48–0.78 m |
+    /// | 0.5, knee stop at −180° | 1/3 | |
+    /// | 0.6 | 0/3 | 1.00–1.05 m |
+    /// | 0.7 | 3/3 (margins 1, 6, 1 of 12) | |
+    /// | 0.8 | 2/3 | |
+    /// | 0.7 or 0.8, hip stop 170° | 0/3 each | 0.25–0.56 m |
+    ///
+    /// At 0.7 m the kept search (seed 2, `tests/fixtures/flightfree_trunk07_controller.json`)
+    /// swings the trunk to the 210° stop with the knee folded, rolls from heel to toe with the
+    /// CoM over the foot by 0.7 s, and rises through a crouch to stand by 1.6 s. Without the
+    /// limit, every rise found at 0.5 m hops: 0.77 and 1.04 s airborne (2 of 3 searches; with
+    /// the knee free to fold to −180°, 3 of 3, 0.48–0.80 s).
+    ///
+    /// The learners do not gain from it (16 seeds, the robot tasks' learner defaults): plain
+    /// at 0.7 m, 2000 trials: 0 successes, 1 held for 1 s (σ0 2 or 3: 0 successes, 3 held
+    /// each); from the
+    /// trunk-forward posture at rest (211°, −157°, −16°), 600 trials: 0 successes but 11 held
+    /// (median longest hold 1.6 s; σ0 2: 2 successes, 9 held); started upright, 150 trials:
+    /// 15 balance (median 57 trials). Hierarchical, 300 trials, with `final_sigma_s = 3` and
+    /// `success = "head"`: 0 successes with the default sequence (only 4 of 4,800 trials
+    /// entered the final sub-task; 3,661 fell in sub-task 2) and with four sequences of
+    /// postures of the kept rise, e.g. (211°, −157°, −16°), (77°, −137°, 53°).
+    /// The default stays 0.5 m, as no success rate rose.
     pub trunk_length: f64,
     /// Thigh length (m), Table 1 (a).
     pub thigh_length: f64,
