@@ -241,6 +241,11 @@ impl Experiment {
 /// Unbounded, the actor's weights reach a median |w| of 6.5–7.9 (largest 42–102) by trial 600
 /// (4 of 16 seeds read from their policy files): its commands are bang-bang, and the learners'
 /// best hip heights above 1.0 m (the leg length) are hops. The lower noise levels learn to sit.
+/// Replayed without noise (`standup replay`, seeds 0..4 after 1000 trials), no final policy
+/// rises: the commands switch between the ends of their ranges, and the robot kicks its legs
+/// on its hip with the shank tilted 70°–115° back, until it falls or the trial ends. The heads
+/// the learners reach come from their exploring trials, not from a policy that has learnt to
+/// rise.
 ///
 /// The catch itself is learnable: started upright (`robot.initial_*` = 0) with a random
 /// pitch-rate kick per trial, uniform in ±K deg/s, 16/16 learners succeed within 150 trials

@@ -55,7 +55,9 @@ pub struct RobotParams {
     /// at 0.7 m, 2000 trials: 0 successes, 1 held for 1 s (σ0 2 or 3: 0 successes, 3 held
     /// each); from the
     /// trunk-forward posture at rest (211°, −157°, −16°), 600 trials: 0 successes but 11 held
-    /// (median longest hold 1.6 s; σ0 2: 2 successes, 9 held); started upright, 150 trials:
+    /// (median longest hold 1.6 s; σ0 2: 2 successes, 9 held; over η_A {2, 5, 20} × σ0
+    /// {1, 2, 4}, and with σ0 2 τ 1 or 4, κ 0.1 or 1, η_V 3 or τ_n 0.1: 0–2 successes and 1–13
+    /// held in every setting); started upright, 150 trials:
     /// 15 balance (median 57 trials). Hierarchical, 300 trials, with `final_sigma_s = 3` and
     /// `success = "head"`: 0 successes with the default sequence (only 4 of 4,800 trials
     /// entered the final sub-task; 3,661 fell in sub-task 2) and with four sequences of
