@@ -20,6 +20,18 @@ impl Error {
         Error::BadInput(msg.into())
     }
 
+    /// Whether this is a write to a closed pipe: the reader stopped reading (`| head`), which
+    /// ends the command quietly rather than as a failure.
+    pub fn is_broken_pipe(&self) -> bool {
+        match self {
+            Error::Other(e) => e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }),
+            Error::BadInput(_) => false,
+        }
+    }
+
     /// Process exit code for this error.
     pub fn exit_code(&self) -> i32 {
         match self {

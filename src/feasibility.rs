@@ -178,6 +178,10 @@ pub struct Outcome {
     pub min_head_final: f64,
     /// Highest hip height reached (m).
     pub max_hip: f64,
+    /// Longest spell with no point of the robot on the ground (s), up to the end or the
+    /// failure: a rise that hops has one of tenths of a second.
+    #[serde(default)]
+    pub longest_flight: f64,
     /// Search score, the sum of: the mean over the trial of (head − l/3)/(0.9 l − l/3) clipped
     /// to [0, 1] (0 after a fall); the fraction of the trial with the hip above
     /// 0.25·(shank + thigh) before any fall; 0.5·min(highest hip / (shank + thigh), 1.2);
@@ -235,12 +239,13 @@ pub fn replay(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Outcome {
     let mut min_head_final = f64::INFINITY;
     let mut fall_time = None;
     let max_air = ctrl.flight_steps();
-    let mut air = 0usize;
+    let (mut air, mut longest_air) = (0usize, 0usize);
     for k in 0..steps {
         let o = batch::observe(pl, &st);
         let target = ctrl.target(k as f64 * DT_CONTROL, &o, st.hip_lifted != 0);
         batch::advance(pl, &mut st, target, n_sub);
         air = if st.touching == 0 { air + 1 } else { 0 };
+        longest_air = longest_air.max(air);
         if st.failure != 0 || !st.is_finite() || air > max_air {
             fall_time = Some((k + 1) as f64 * DT_CONTROL);
             break;
@@ -282,6 +287,7 @@ pub fn replay(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Outcome {
         fall_time,
         min_head_final,
         max_hip,
+        longest_flight: longest_air as f64 * DT_CONTROL,
         score,
     }
 }

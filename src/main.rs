@@ -25,6 +25,8 @@ fn main() {
     let cli = standup::cli::Cli::parse();
     let code = match standup::cli::run(cli) {
         Ok(()) => 0,
+        // The reader closed the pipe: what it wanted it has; nothing to report.
+        Err(e) if e.is_broken_pipe() => 0,
         Err(e) => {
             eprintln!("standup: {e}");
             e.exit_code()

@@ -238,3 +238,29 @@ fn robot_parameters_can_be_set_and_bad_ones_are_named() {
         "robot.FIELD=VALUE",
     );
 }
+
+#[test]
+fn a_reader_that_closes_the_pipe_ends_the_command_quietly() {
+    // `standup simulate | head -1` and the like: stdout is a pipe whose reader is gone before
+    // the first write. The command stops without a panic or an error message, exit code 0.
+    let fixture = format!(
+        "{}/tests/fixtures/standup_controller.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    for args in [
+        vec!["simulate", "--duration", "1"],
+        vec!["feasibility", "--replay", fixture.as_str()],
+    ] {
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let out = Command::new(env!("CARGO_BIN_EXE_standup"))
+            .args(&args)
+            .stdout(writer)
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+        assert!(err.is_empty(), "{args:?} wrote to stderr: {err}");
+    }
+}

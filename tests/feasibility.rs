@@ -117,6 +117,8 @@ fn the_kept_rise_hops_and_a_longer_trunk_rises_without_leaving_the_ground() {
     };
     let hop = longest_flight(&rows);
     assert!(hop > 0.2, "longest flight {hop:.2} s");
+    let free = feasibility::replay(&pl, &st, &f.controller);
+    assert!((free.longest_flight - hop).abs() < 1e-9, "{free:?}");
     let limited = feasibility::Controller {
         max_flight: Some(0.05),
         ..f.controller.clone()
@@ -154,6 +156,7 @@ fn the_kept_rise_hops_and_a_longer_trunk_rises_without_leaving_the_ground() {
     let rows = feasibility::trace(&pl, &st, &g.controller);
     assert_eq!(rows.len(), 1000);
     assert!(longest_flight(&rows) <= 0.05 + 1e-9);
+    assert!((o.longest_flight - longest_flight(&rows)).abs() < 1e-9);
     // The same rise with the default 0.5-m trunk does not stand.
     let pl5 = Plant::new(&p, Switches::default());
     let st5 = feasibility::start_state(&p, &pl5, Start::Seated);

@@ -70,9 +70,14 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
         return Err(crate::Error::bad(format!("--threads {t}: must be >= 1")));
     }
     if !a.json {
-        println!(
+        outln!(
             "{:<8} {:<4} {:>8} {:>7} {:>14} {:>7}  adapter",
-            "mode", "bk", "learners", "threads", "sim-s/s", "wall-s"
+            "mode",
+            "bk",
+            "learners",
+            "threads",
+            "sim-s/s",
+            "wall-s"
         );
     }
     let mut gpu = if want_gpu {
@@ -98,13 +103,13 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
                         "physics" => bench::physics_cpu(n, t, a.seconds)?,
                         m => bench::learning_cpu(m, n, t, a.seconds)?,
                     };
-                    print_result(&r, a.json);
+                    print_result(&r, a.json)?;
                 }
             }
             if let Some(ctx) = gpu.take() {
                 if mode == "physics" {
                     let (r, ctx) = bench::physics_gpu(ctx, n, a.seconds)?;
-                    print_result(&r, a.json);
+                    print_result(&r, a.json)?;
                     gpu = Some(ctx);
                     continue;
                 }
@@ -112,7 +117,7 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
                 // (the context is opened again for the next size).
                 match bench::learning_gpu(ctx, mode, n, a.seconds) {
                     Ok((r, ctx)) => {
-                        print_result(&r, a.json);
+                        print_result(&r, a.json)?;
                         gpu = Some(ctx);
                     }
                     Err(e) => {
@@ -126,14 +131,14 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
     Ok(())
 }
 
-fn print_result(r: &BenchResult, json: bool) {
+fn print_result(r: &BenchResult, json: bool) -> crate::Result<()> {
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string(r).expect("bench result serialises")
         );
     } else {
-        println!(
+        outln!(
             "{:<8} {:<4} {:>8} {:>7} {:>14.1} {:>7.2}  {}",
             r.mode,
             r.backend,
@@ -144,4 +149,5 @@ fn print_result(r: &BenchResult, json: bool) {
             r.adapter
         );
     }
+    Ok(())
 }

@@ -109,12 +109,12 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         let plant = Plant::new(&params, Switches::default());
         let start = feasibility::start_state(&params, &plant, f.start);
         let o = feasibility::replay(&plant, &start, &f.controller);
-        println!(
+        outln!(
             "{}",
             serde_json::to_string(&o).map_err(anyhow::Error::from)?
         );
         let (ok, n) = feasibility::margin(&params, f.start, &f.controller, 2.0 * deg, 8, a.seed);
-        println!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
+        outln!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
         if let Some(tp) = &a.trace {
             let mut out = String::from(
                 "t,theta1,theta2,pitch,dtheta1,dtheta2,dpitch,d,dd,head,hip,target1,target2,contacts\n",
@@ -180,13 +180,13 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         }
     });
     let o = &r.outcome;
-    println!(
-        "start {:?} family {:?} evals {} best score {:.3} stood {} failure {} fall {:?} max hip {:.3} m min head(final 1 s) {:.3} m first stood at {:?}",
-        a.start, a.family, r.evals, o.score, o.stood, o.failure, o.fall_time, o.max_hip, o.min_head_final, r.first_stood_at
+    outln!(
+        "start {:?} family {:?} evals {} best score {:.3} stood {} failure {} fall {:?} max hip {:.3} m min head(final 1 s) {:.3} m longest flight {:.2} s first stood at {:?}",
+        a.start, a.family, r.evals, o.score, o.stood, o.failure, o.fall_time, o.max_hip, o.min_head_final, o.longest_flight, r.first_stood_at
     );
     if o.stood {
         let (ok, n) = feasibility::margin(&params, a.start, &r.best, 2.0 * deg, 8, a.seed);
-        println!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
+        outln!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
     }
     if let Some(path) = &a.out {
         let f = feasibility::Fixture {

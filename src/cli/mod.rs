@@ -3,6 +3,24 @@
 
 use clap::{Parser, Subcommand};
 
+/// `println!` that hands a failed write back as the command's error instead of panicking, so
+/// that a reader who closes the pipe early (`standup table DIR | head -1`) ends the command
+/// quietly ([`crate::Error::is_broken_pipe`]).
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($t)*).map_err($crate::Error::from)?
+    }};
+}
+
+/// `print!` in the same way as [`outln!`].
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout().lock(), $($t)*).map_err($crate::Error::from)?
+    }};
+}
+
 pub mod bench;
 pub mod feasibility;
 pub mod merge;

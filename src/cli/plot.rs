@@ -23,7 +23,7 @@ pub fn run(a: &PlotArgs) -> crate::Result<()> {
     }
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("plots"));
     for p in crate::plot::write_learning_curves(&a.dir, &out)? {
-        println!("{}", p.display());
+        outln!("{}", p.display());
     }
     Ok(())
 }

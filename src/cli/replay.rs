@@ -64,7 +64,7 @@ pub fn run(a: &ReplayArgs) -> crate::Result<()> {
     if let Some(p) = &a.csv {
         plot::write_text(p, &crate::replay::trajectory_csv(&r))?;
     }
-    println!("{}: {}", r.header.run_id, r.evaluation.describe(r.dt));
+    outln!("{}: {}", r.header.run_id, r.evaluation.describe(r.dt));
     if !r.matches_record() {
         eprintln!(
             "standup: this replay differs from the evaluation recorded at the end of training \

@@ -297,7 +297,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     }
     let text = comparison(&exps, &outcomes);
     report::write_atomic(&out.join("reproduce.md"), &text)?;
-    print!("{text}");
+    out!("{text}");
     Ok(())
 }
 

@@ -98,7 +98,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
     let runs = plan.shard_runs(shard);
     let pops = plan.populations(&runs, max_learners);
     if a.dry_run {
-        print!(
+        out!(
             "{}",
             dry_run_text(
                 &plan,

@@ -43,7 +43,7 @@ pub fn run(a: &TableArgs) -> crate::Result<()> {
     }
     let records = results::read_records(&path)?;
     if a.curve {
-        print!("{}", curve_csv(&records, &a.group_by)?);
+        out!("{}", curve_csv(&records, &a.group_by)?);
         return Ok(());
     }
     let groups = report::summarise(&records, &a.group_by)?;
@@ -52,7 +52,7 @@ pub fn run(a: &TableArgs) -> crate::Result<()> {
         "csv" => report::to_csv_with(&groups, !a.no_wall),
         _ => report::to_json_with(&groups, !a.no_wall),
     };
-    print!("{text}");
+    out!("{text}");
     Ok(())
 }
 

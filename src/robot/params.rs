@@ -49,20 +49,23 @@ pub struct RobotParams {
     /// swings the trunk to the 210° stop with the knee folded, rolls from heel to toe with the
     /// CoM over the foot by 0.7 s, and rises through a crouch to stand by 1.6 s. Without the
     /// limit, every rise found at 0.5 m hops: 0.77 and 1.04 s airborne (2 of 3 searches; with
-    /// the knee free to fold to −180°, 3 of 3, 0.48–0.80 s).
+    /// the knee free to fold to −180°, 3 of 3, 0.48–0.80 s). The same holds from the balanced
+    /// crouch (120°, −120°, 30°) at rest (`--start crouch`): at 0.5 m no search stands under
+    /// the 0.05-s limit (0/3, best hip 0.96–1.00 m; the kept `crouch_controller.json` flies
+    /// 0.44 s), at 0.7 m all three do, after 2,135–2,658 evaluations.
     ///
-    /// The learners do not gain from it (16 seeds, the robot tasks' learner defaults): plain
-    /// at 0.7 m, 2000 trials: 0 successes, 1 held for 1 s (σ0 2 or 3: 0 successes, 3 held
-    /// each); from the
-    /// trunk-forward posture at rest (211°, −157°, −16°), 600 trials: 0 successes but 11 held
-    /// (median longest hold 1.6 s; σ0 2: 2 successes, 9 held; over η_A {2, 5, 20} × σ0
+    /// The learners do not gain from it (16 seeds, the robot tasks' learner defaults): plain at
+    /// 0.7 m, 2000 trials: 0 successes, 1 held for 1 s (σ0 2 or 3: 0 successes, 3 held each);
+    /// from the trunk-forward posture at rest (211°, −157°, −16°), 600 trials: 0 successes but
+    /// 11 held (median longest hold 1.6 s; σ0 2: 2 successes, 9 held; over η_A {2, 5, 20} × σ0
     /// {1, 2, 4}, and with σ0 2 τ 1 or 4, κ 0.1 or 1, η_V 3 or τ_n 0.1: 0–2 successes and 1–13
-    /// held in every setting); started upright, 150 trials:
-    /// 15 balance (median 57 trials). Hierarchical, 300 trials, with `final_sigma_s = 3` and
-    /// `success = "head"`: 0 successes with the default sequence (only 4 of 4,800 trials
+    /// held in every setting); from the balanced crouch at rest, 300 trials: 5 successes
+    /// against 13 at 0.5 m (median first success 162 and 133 trials); started upright, 150
+    /// trials: 15 balance (median 57 trials). Hierarchical, 300 trials, with `final_sigma_s =
+    /// 3` and `success = "head"`: 0 successes with the default sequence (only 4 of 4,800 trials
     /// entered the final sub-task; 3,661 fell in sub-task 2) and with four sequences of
-    /// postures of the kept rise, e.g. (211°, −157°, −16°), (77°, −137°, 53°).
-    /// The default stays 0.5 m, as no success rate rose.
+    /// postures of the kept rise, e.g. (211°, −157°, −16°), (77°, −137°, 53°). The default
+    /// stays 0.5 m, as no success rate rose.
     pub trunk_length: f64,
     /// Thigh length (m), Table 1 (a).
     pub thigh_length: f64,
