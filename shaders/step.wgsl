@@ -56,7 +56,8 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
             break;
         }
         if info.subtask_reached {
-            push_event(ev, &n_events, EVENT_SUBTASK_REACHED, trial, ctr.subtask, 0u, 0u,
+            // c: the trial's control step at which the completion test passed.
+            push_event(ev, &n_events, EVENT_SUBTASK_REACHED, trial, ctr.subtask, ctr.step, 0u,
                        vec2<u32>(0u), ctr.units);
         }
         if info.trial_ended {

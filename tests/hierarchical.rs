@@ -74,11 +74,13 @@ fn check(backend: &mut dyn Backend<Hierarchical>) {
             vec![
                 Event::SubtaskReached {
                     trial: 0,
-                    subtask: 1
+                    subtask: 1,
+                    step: 1
                 },
                 Event::SubtaskReached {
                     trial: 0,
-                    subtask: 2
+                    subtask: 2,
+                    step: 2
                 },
             ],
             "{} learner {i}",

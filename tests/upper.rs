@@ -232,7 +232,8 @@ fn check_plan(backend: &mut dyn Backend<Hierarchical>, pop: &mut Population<Hier
             mine[0],
             Event::SubtaskReached {
                 trial: 0,
-                subtask: 1
+                subtask: 1,
+                step: 1
             }
         );
         assert!(matches!(mine[1], Event::TrialEnded { trial: 0, .. }));

@@ -18,8 +18,8 @@
 //! Event encoding (per learner: a header of the event count and the steps done in the call,
 //! then 23 words per event: kind, six arguments, the 16 unit counts): kind 1 = trial ended
 //! (trial, how | success << 8 | has-progress << 9, total steps, the return's f32 bits, the
-//! peak head's f32 bits, the longest hold in steps), 2 = sub-task reached (trial, sub-task),
-//! 3 = diverged (total steps). A learner stops early within a call when
+//! peak head's f32 bits, the longest hold in steps), 2 = sub-task reached (trial, sub-task,
+//! the trial's step), 3 = diverged (total steps). A learner stops early within a call when
 //! its event list is nearly full (at most [`EVENT_CAPACITY`] per call); the next call goes on
 //! from there.
 
@@ -681,6 +681,7 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
                     2 => Event::SubtaskReached {
                         trial: e[1],
                         subtask: e[2],
+                        step: e[3],
                     },
                     _ => Event::Diverged { step: e[1] },
                 });

@@ -62,6 +62,8 @@ pub enum Event {
         trial: u32,
         /// The new active sub-task.
         subtask: u32,
+        /// The trial's control step at which the completion test passed (1: its first step).
+        step: u32,
     },
     /// A non-finite value appeared at this run step; the learner stopped.
     Diverged {
@@ -230,7 +232,11 @@ pub fn run_learner<T: Task + ?Sized>(
             break;
         }
         if let Some(subtask) = info.subtask_reached {
-            events.push(Event::SubtaskReached { trial, subtask });
+            events.push(Event::SubtaskReached {
+                trial,
+                subtask,
+                step: l.ctr.step,
+            });
         }
         if let Some((how, success)) = info.trial_end {
             events.push(Event::TrialEnded {
