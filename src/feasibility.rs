@@ -97,14 +97,38 @@ pub struct Controller {
     pub max_flight: Option<f64>,
 }
 
-impl Controller {
-    /// The airborne control steps a trial may have, from [`Controller::max_flight`].
-    fn flight_steps(&self) -> usize {
-        self.max_flight
-            .map(|s| (s / DT_CONTROL).round() as usize)
-            .unwrap_or(usize::MAX)
+/// The airborne spells of one trial, against [`Controller::max_flight`]: the same rule for
+/// [`replay`] and [`trace`].
+struct Flight {
+    /// Airborne control steps allowed in one spell.
+    limit: usize,
+    /// Control steps of the current spell.
+    now: usize,
+    /// Longest spell so far (control steps).
+    longest: usize,
+}
+
+impl Flight {
+    fn new(ctrl: &Controller) -> Self {
+        Flight {
+            limit: ctrl
+                .max_flight
+                .map_or(usize::MAX, |s| (s / DT_CONTROL).round() as usize),
+            now: 0,
+            longest: 0,
+        }
     }
 
+    /// Count one control step with contact bits `touching`; true when the spell has just
+    /// passed the limit (a failure).
+    fn exceeded_after(&mut self, touching: u32) -> bool {
+        self.now = if touching == 0 { self.now + 1 } else { 0 };
+        self.longest = self.longest.max(self.now);
+        self.now > self.limit
+    }
+}
+
+impl Controller {
     /// Index of the active keyframe at time t and the interpolation weight towards the next.
     fn phase(&self, t: f64) -> (usize, f64) {
         let mut t0 = 0.0;
@@ -238,15 +262,13 @@ pub fn replay(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Outcome {
     let mut max_hip = batch::observe(pl, &st).hip_height as f64;
     let mut min_head_final = f64::INFINITY;
     let mut fall_time = None;
-    let max_air = ctrl.flight_steps();
-    let (mut air, mut longest_air) = (0usize, 0usize);
+    let mut flight = Flight::new(ctrl);
     for k in 0..steps {
         let o = batch::observe(pl, &st);
         let target = ctrl.target(k as f64 * DT_CONTROL, &o, st.hip_lifted != 0);
         batch::advance(pl, &mut st, target, n_sub);
-        air = if st.touching == 0 { air + 1 } else { 0 };
-        longest_air = longest_air.max(air);
-        if st.failure != 0 || !st.is_finite() || air > max_air {
+        let flew_too_long = flight.exceeded_after(st.touching);
+        if st.failure != 0 || !st.is_finite() || flew_too_long {
             fall_time = Some((k + 1) as f64 * DT_CONTROL);
             break;
         }
@@ -287,7 +309,7 @@ pub fn replay(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Outcome {
         fall_time,
         min_head_final,
         max_hip,
-        longest_flight: longest_air as f64 * DT_CONTROL,
+        longest_flight: flight.longest as f64 * DT_CONTROL,
         score,
     }
 }
@@ -301,20 +323,19 @@ pub fn trace(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Vec<TraceRow>
     let steps = (TRIAL_TIME / DT_CONTROL).round() as usize;
     let mut st = *start;
     let mut rows = Vec::with_capacity(steps);
-    let max_air = ctrl.flight_steps();
-    let mut air = 0usize;
+    let mut flight = Flight::new(ctrl);
     for k in 0..steps {
         let o = batch::observe(pl, &st);
         let target = ctrl.target(k as f64 * DT_CONTROL, &o, st.hip_lifted != 0);
         batch::advance(pl, &mut st, target, n_sub);
-        air = if st.touching == 0 { air + 1 } else { 0 };
+        let flew_too_long = flight.exceeded_after(st.touching);
         rows.push((
             (k + 1) as f64 * DT_CONTROL,
             batch::observe(pl, &st),
             target,
             st.touching,
         ));
-        if st.failure != 0 || !st.is_finite() || air > max_air {
+        if st.failure != 0 || !st.is_finite() || flew_too_long {
             break;
         }
     }

@@ -53,12 +53,13 @@ pub struct RunRecord {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub upper: Option<crate::upper::UpperRecord>,
     /// Robot tasks: the highest head height of any trial (m). A progress measure for runs
-    /// that did not succeed; standing, the head is at l = 1.5 m.
+    /// that did not succeed; standing, the head is at l (1.5 m with the default links).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub best_head: Option<f32>,
     /// Robot tasks: the longest time the head stayed at or above the standing height
     /// (`plain.stand_fraction` · l) in one trial (s). A success holds it for the trial's final
-    /// `plain.stand_seconds` (the hierarchical task's success asks for its posture tube too).
+    /// `plain.stand_seconds` (the hierarchical task's default success rule asks for its final
+    /// posture tube instead, `hierarchical.success`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub longest_hold: Option<f32>,
 }
