@@ -252,6 +252,26 @@ impl Experiment {
 /// at K = 0, 10, 20 and 40 (at K = 40: trials 17–102). From the seated start the learners
 /// spend too little time near upright, and more trials do not change it: seeds 0..32 ×
 /// 4000 trials gave 2/32 held and 0 successes.
+///
+/// Rises are rare, not only unheld: with these defaults (8 seeds × 2000 trials,
+/// `--log-trials`), 124 of the 8,000 trials 1000–1999 lift the head to 0.9 l (0 to 9.7% of a
+/// learner's trials), 13 of them hold it for 0.5 s, and the rest end in falls; one learner
+/// falls within about 0.35 s in every trial, which with V_fail at the value of sitting costs
+/// it nothing. Changes to the actor's update that did not help (seeds 0..32 × 2000 trials, one
+/// population per row; at these defaults 0 successes, held 1, median best head 1.54 m):
+///
+/// | change | held | median best head (m) |
+/// |---|---|---|
+/// | actor step scaled by σ/σ0 (no update where no noise was added) | 2 | 1.60 |
+/// | the actor's δ clipped to ±5 / ±1 (the critic's not) | 2 / 2 | 1.62 / 1.59 |
+/// | an actor trace, κ_A 0.3 s or 1 s, with or without the ±5 clip and the Δt/κ_A scaling | 0 | 0.52–0.54: they sit |
+/// | σ0 lowered linearly by trial, to 25% or 50% at trial 1000, or to 10% at trial 2000 | 4 / 2 / 0 | 1.46 / 1.46 / 1.53 |
+/// | Δt 0.02 s / 0.005 s | 1 / 0 | 1.61 / 1.48 |
+/// | e_max 0.5 (880 critic units on average) / e_max 2 (82: nearer the paper's 261) | 2 / 0 | 1.51 / 0.54: they sit |
+///
+/// An actor trace hands a fall's penalty back to the swing that began the rise, and the
+/// learners stop swinging: without a trace, the rises survive because the actor's credit for
+/// the fall stops short of the swing.
 fn robot_learner(l: &mut Hyper) {
     l.tau = 2.0;
     l.kappa = 0.3;
