@@ -54,6 +54,8 @@ struct LearnerParams {
     squash: u32,
     eta_c: f32,
     eta_m: f32,
+    actor_delta_max: f32,
+    actor_sigma_scaled: u32,
     mu: array<f32, 8>,
 }
 

@@ -82,9 +82,21 @@ fn td_error(r: f32, v: f32, v_next: f32, dt: f32, tau: f32) -> f32 {
     return r + ((1.0 - dt / tau) * v_next - v) / dt;
 }
 
-// σ = σ0 · clip((V1 − V)/(V1 − V0), 0, 1).
-fn exploration(v: f32, sigma0: f32, v0: f32, v1: f32) -> f32 {
-    return sigma0 * clamp((v1 - v) / (v1 - v0), 0.0, 1.0);
+// σ/σ0 = clip((V1 − V)/(V1 − V0), 0, 1); σ = σ0 times it.
+fn exploration_share(v: f32, v0: f32, v1: f32) -> f32 {
+    return clamp((v1 - v) / (v1 - v0), 0.0, 1.0);
+}
+
+// The actor's δ: clipped at ±max (0 = no clip), times σ/σ0 when scaled (src/learner.rs).
+fn actor_delta(delta: f32, share: f32, max_d: f32, scaled: bool) -> f32 {
+    var d = delta;
+    if max_d > 0.0 {
+        d = clamp(delta, -max_d, max_d);
+    }
+    if scaled {
+        d = d * share;
+    }
+    return d;
 }
 
 // n_{k+1} = a n_k + √(1 − a²) ξ.
@@ -238,7 +250,8 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     let max_a = ev_a.max_activation;
     let v = ev_c.y[0];
     let a = ev_a.y;
-    let sigma = exploration(v, p.sigma0, p.v0, p.v1);
+    let share = exploration_share(v, p.v0, p.v1);
+    let sigma = p.sigma0 * share;
 
     // 2. Command and plant step.
     var u: array<f32, MAX_ACT>;
@@ -293,8 +306,9 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
                          err_c, p.eta_c * p.dt, p.eta_m * p.dt);
     }
     var err_a: array<f32, MAX_ACT>;
+    let delta_a = actor_delta(delta, share, p.actor_delta_max, p.actor_sigma_scaled != 0u);
     for (var j = 0u; j < na; j++) {
-        err_a[j] = delta * noise[j];
+        err_a[j] = delta_a * noise[j];
     }
     gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, err_a,
              p.eta_a * p.dt);

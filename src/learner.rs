@@ -99,6 +99,13 @@ pub struct Hyper {
     pub v_fail: Option<f32>,
     /// δ_max: clip |δ| at this value; 0 = no clip (SPEC default).
     pub delta_max: f32,
+    /// Clip the δ of the actor's update (not the critic's) at ±this value; 0 = no clip (SPEC).
+    pub actor_delta_max: f32,
+    /// Scale the actor's update by σ(t)/σ0 = clip((V1 − V)/(V1 − V0), 0, 1), the share of
+    /// the full exploration that was added at x_k: Δw^A = η_A Δt δ (σ/σ0) n b^A. Off (SPEC,
+    /// Doya's rule): Δw^A = η_A Δt δ n b^A, which also moves the actor where σ = 0 and no
+    /// perturbation was made.
+    pub actor_sigma_scaled: bool,
     /// e_max, allocation error threshold.
     pub e_max: f32,
     /// a_min, allocation activation threshold (SPEC: e^{−0.5}).
@@ -146,6 +153,8 @@ impl Default for Hyper {
             v1: None,
             v_fail: None,
             delta_max: 0.0,
+            actor_delta_max: 0.0,
+            actor_sigma_scaled: false,
             e_max: 0.1,
             a_min: (-0.5f32).exp(),
             mu: Vec::new(),
@@ -191,6 +200,7 @@ impl Hyper {
             ("eta_a", self.eta_a),
             ("sigma0", self.sigma0),
             ("delta_max", self.delta_max),
+            ("actor_delta_max", self.actor_delta_max),
             ("e_max", self.e_max),
             ("eta_c", self.eta_c),
             ("eta_m", self.eta_m),
@@ -342,6 +352,10 @@ pub struct Params {
     pub v_fail: f32,
     /// δ_max (0 = off).
     pub delta_max: f32,
+    /// The actor's own δ clip (0 = off).
+    pub actor_delta_max: f32,
+    /// Scale the actor's update by σ/σ0.
+    pub actor_sigma_scaled: bool,
     /// e_max.
     pub e_max: f32,
     /// a_min.
@@ -401,6 +415,8 @@ impl Params {
             v1: h.v1.expect("resolved"),
             v_fail: h.v_fail.expect("resolved"),
             delta_max: h.delta_max,
+            actor_delta_max: h.actor_delta_max,
+            actor_sigma_scaled: h.actor_sigma_scaled,
             e_max: h.e_max,
             a_min: h.a_min,
             mu,
@@ -473,7 +489,29 @@ pub fn td_error(r: f32, v: f32, v_next: f32, dt: f32, tau: f32) -> f32 {
 /// σ = σ0 · clip((V1 − V)/(V1 − V0), 0, 1) (SPEC §4.2).
 #[inline]
 pub fn exploration(v: f32, sigma0: f32, v0: f32, v1: f32) -> f32 {
-    sigma0 * ((v1 - v) / (v1 - v0)).clamp(0.0, 1.0)
+    sigma0 * exploration_share(v, v0, v1)
+}
+
+/// σ/σ0 = clip((V1 − V)/(V1 − V0), 0, 1): the share of the full exploration at value V.
+#[inline]
+pub fn exploration_share(v: f32, v0: f32, v1: f32) -> f32 {
+    ((v1 - v) / (v1 - v0)).clamp(0.0, 1.0)
+}
+
+/// The δ the actor's update uses: δ clipped at ±`max` (0 = no clip), times σ/σ0 (`share`)
+/// when `scaled` ([`Hyper::actor_delta_max`], [`Hyper::actor_sigma_scaled`]).
+#[inline]
+pub fn actor_delta(delta: f32, share: f32, max: f32, scaled: bool) -> f32 {
+    let d = if max > 0.0 {
+        delta.clamp(-max, max)
+    } else {
+        delta
+    };
+    if scaled {
+        d * share
+    } else {
+        d
+    }
 }
 
 /// a = e^{−Δt/τ_n}: the exact discretisation of τ_n ṅ = −n + N(t) (unit stationary variance).
@@ -856,7 +894,8 @@ pub fn step<T: Task + ?Sized>(
         (max_c, eval(p, &actor, x, basis_a, &mut a[..na]))
     };
     let v = v[0];
-    let sigma = exploration(v, p.sigma0, p.v0, p.v1);
+    let share = exploration_share(v, p.v0, p.v1);
+    let sigma = p.sigma0 * share;
 
     // 2. Command and plant step.
     let mut u = [0.0f32; MAX_ACT];
@@ -922,8 +961,9 @@ pub fn step<T: Task + ?Sized>(
         }
     }
     let mut err_a = [0.0f32; MAX_ACT];
+    let delta_a = actor_delta(delta, share, p.actor_delta_max, p.actor_sigma_scaled);
     for j in 0..na {
-        err_a[j] = delta * noise[j];
+        err_a[j] = delta_a * noise[j];
     }
     {
         let mut actor = lay

@@ -31,8 +31,10 @@ fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
         .collect()
 }
 
-/// The robot tasks with the knee commands kept inside the knee's 5° soft stop (SPEC §4.2's
-/// range; the default goes to 30°, into the stop). These tests compare trajectories step by
+/// The robot tasks with the commands kept inside the soft stops: the knee's top at 5° (SPEC
+/// §4.2's range; the default goes to 30°, into the stop), the hip's at 205° and the knee's
+/// bottom at −155° (the defaults go to 260° and −190°, past the 210° and −160° stops).
+/// These tests compare trajectories step by
 /// step; pressing into the stop (2000 N·m/rad) amplifies f32 rounding: with the default
 /// range, one learning step differs by 1.0e-5 in the plant, and after 150 strongly exploring
 /// steps by 0.46 rad in a joint. The stop itself is checked against the f64 reference in
@@ -41,6 +43,8 @@ fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
 fn parity_map() -> PlainParams {
     PlainParams {
         knee_up: 125f32.to_radians(),
+        hip_up: 55f32.to_radians(),
+        knee_down: 35f32.to_radians(),
         ..PlainParams::default()
     }
 }
@@ -193,8 +197,16 @@ fn host_structs_match_their_wgsl_mirrors_in_size() {
 
 /// Two identical populations, grown on the CPU for `warm` steps (networks with many units).
 fn grown<T: Task + Clone>(task: &T, n: u32, warm: u32) -> (Population<T>, Population<T>) {
-    let hyper = Hyper::default();
-    let s = specs(n, &hyper, 1000, 1);
+    grown_with(task, n, warm, &Hyper::default())
+}
+
+fn grown_with<T: Task + Clone>(
+    task: &T,
+    n: u32,
+    warm: u32,
+    hyper: &Hyper,
+) -> (Population<T>, Population<T>) {
+    let s = specs(n, hyper, 1000, 1);
     let mut a = Population::new(task.clone(), &s).unwrap();
     let mut b = Population::new(task.clone(), &s).unwrap();
     let mut cpu = CpuBackend::new(2).unwrap();
@@ -268,7 +280,11 @@ fn network_evaluation_agrees_with_the_cpu() {
 /// the largest normwise relative difference of a learner's networks and traces, and the
 /// largest absolute difference of a plant coordinate.
 fn one_update_agrees<T: GpuTask + Clone>(task: &T, warm: u32) -> (f32, f32) {
-    let (mut cpu_pop, mut gpu_pop) = grown(task, 64, warm);
+    one_update_agrees_with(task, warm, &Hyper::default())
+}
+
+fn one_update_agrees_with<T: GpuTask + Clone>(task: &T, warm: u32, hyper: &Hyper) -> (f32, f32) {
+    let (mut cpu_pop, mut gpu_pop) = grown_with(task, 64, warm, hyper);
     let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
     CpuBackend::new(1).unwrap().run(&mut cpu_pop, 1);
     g.run(&mut gpu_pop, 1);
@@ -326,6 +342,42 @@ fn one_learning_step_agrees_with_the_cpu() {
     ] {
         assert!(e < 1e-5, "{what}: absolute error {e:e}");
     }
+}
+
+/// The actor's own δ clip and its σ/σ0 scaling (both off by default) run the same on both
+/// backends: one step from networks grown with them on, with strong exploration and a
+/// pessimistic start so that the share lies inside (0, 1) and failing steps' δ pass the clip.
+#[test]
+fn one_step_with_the_actor_update_options_agrees_with_the_cpu() {
+    let hyper = Hyper {
+        actor_delta_max: 2.0,
+        actor_sigma_scaled: true,
+        sigma0: 3.0,
+        v_init: -1.0,
+        ..Hyper::default()
+    };
+    let (rn, rs) = one_update_agrees_with(&plain(), 300, &hyper);
+    let (hn, hs) = one_update_agrees_with(&hierarchical(), 300, &hyper);
+    println!("actor options: plain {rn:.2e}, {rs:.2e}; hierarchical {hn:.2e}, {hs:.2e}");
+    for (what, e) in [("plain nets", rn), ("hierarchical nets", hn)] {
+        assert!(e < 1e-5, "{what}: relative error {e:e}");
+    }
+    for (what, e) in [("plain plant", rs), ("hierarchical plant", hs)] {
+        assert!(e < 1e-5, "{what}: absolute error {e:e}");
+    }
+    // The options change the networks: the same warm-up without them ends elsewhere.
+    let (on, _) = grown_with(&plain(), 64, 300, &hyper);
+    let (off, _) = grown_with(
+        &plain(),
+        64,
+        300,
+        &Hyper {
+            actor_delta_max: 0.0,
+            actor_sigma_scaled: false,
+            ..hyper.clone()
+        },
+    );
+    assert_ne!(on.nets, off.nets);
 }
 
 /// Learning off (no exploration, no weight change, no allocation): the commands are the

@@ -659,3 +659,105 @@ fn the_reused_critic_basis_gives_the_fresh_value_bit_for_bit() {
     assert!(trials_seen >= 2, "{trials_seen} trials ended");
     assert!(max_units >= 20, "the critic grew to {max_units} units only");
 }
+
+#[test]
+fn the_actors_delta_is_clipped_and_scaled_by_the_exploration_share() {
+    use standup::learner::{actor_delta, exploration, exploration_share};
+    assert_eq!(actor_delta(7.0, 0.5, 5.0, true), 2.5);
+    assert_eq!(actor_delta(-7.0, 0.5, 5.0, false), -5.0);
+    assert_eq!(actor_delta(3.0, 0.25, 0.0, true), 0.75);
+    assert_eq!(actor_delta(3.0, 0.25, 0.0, false), 3.0);
+    assert_eq!(actor_delta(-30.0, 0.0, 5.0, true), 0.0);
+    // σ = σ0 · share, bit for bit: the share is the schedule's clip((V1 − V)/(V1 − V0), 0, 1).
+    for v in [-3.0f32, -1.7, -0.4, 0.0, 0.6] {
+        let share = exploration_share(v, -2.0, 0.0);
+        assert_eq!(4.0 * share, exploration(v, 4.0, -2.0, 0.0), "V = {v}");
+        assert!((0.0..=1.0).contains(&share));
+    }
+    assert_eq!(exploration_share(-1.5, -2.0, 0.0), 0.75);
+}
+
+/// The actor's largest |w| after a run on the drift task, whose reward falls as x grows.
+fn actor_weights_after(hyper: Hyper, steps: u32) -> f32 {
+    let task = Drift {
+        reward_slope: -1.0,
+        reward_offset: 0.0,
+        ..Drift::default()
+    };
+    let mut pop = Population::new(task, &[spec(7, hyper, 1000)]).unwrap();
+    CpuBackend::new(1).unwrap().run(&mut pop, steps);
+    let c = pop.counters[0];
+    let actor = learner::network(&pop.layout, pop.nets_of(0), &c, 0, true);
+    actor.weights[..actor.count]
+        .iter()
+        .fold(0.0f32, |m, w| m.max(w.abs()))
+}
+
+#[test]
+fn the_scaled_actor_does_not_move_where_nothing_was_explored() {
+    // V1 far below every value: σ = 0 at every step, so no noise reaches the commands. Doya's
+    // rule (the SPEC default) still moves the actor by η_A Δt δ n b^A; the scaled rule
+    // leaves every weight at 0 (the first unit's 0, and new units' A + Δt·0).
+    let base = Hyper {
+        v0: Some(-100.0),
+        v1: Some(-50.0),
+        ..Hyper::default()
+    };
+    let doya = actor_weights_after(base.clone(), 400);
+    assert!(doya > 1e-3, "Doya's rule: max |w| = {doya:e}");
+    let scaled = actor_weights_after(
+        Hyper {
+            actor_sigma_scaled: true,
+            ..base
+        },
+        400,
+    );
+    assert_eq!(scaled, 0.0);
+}
+
+#[test]
+fn the_actors_delta_clip_bounds_its_steps_and_leaves_the_critic_alone() {
+    // Each step moves an actor weight by at most η_A Δt · max_d · |n| · b ≤ η_A Δt max_d |n|;
+    // the unit-variance noise stays within ±6 here, so 400 steps and a new unit's own step
+    // bound |w| by 401 · η_A Δt · max_d · 6.
+    let base = Hyper {
+        v_init: -1.0,
+        sigma0: 1.0,
+        ..Hyper::default()
+    };
+    let max_d = 1e-4;
+    let bound = 401.0 * base.eta_a * base.dt * max_d * 6.0;
+    let free = actor_weights_after(base.clone(), 400);
+    assert!(
+        free > 10.0 * bound,
+        "unclipped: max |w| = {free}, bound {bound}"
+    );
+    let clipped = actor_weights_after(
+        Hyper {
+            actor_delta_max: max_d,
+            ..base.clone()
+        },
+        400,
+    );
+    assert!(clipped <= bound, "clipped: max |w| = {clipped} > {bound}");
+    // The critic's δ is not clipped: its first weight learns as without the clip.
+    let critic_w0 = |h: Hyper| {
+        let task = Drift {
+            reward_slope: -1.0,
+            reward_offset: 0.0,
+            ..Drift::default()
+        };
+        let mut pop = Population::new(task, &[spec(7, h, 1000)]).unwrap();
+        CpuBackend::new(1).unwrap().run(&mut pop, 400);
+        let c = pop.counters[0];
+        learner::network(&pop.layout, pop.nets_of(0), &c, 0, false).weights[0]
+    };
+    let (a, b) = (
+        critic_w0(base.clone()),
+        critic_w0(Hyper {
+            actor_delta_max: max_d,
+            ..base
+        }),
+    );
+    assert!(a != -1.0 && (a - b).abs() < 1e-6, "critic w0: {a} vs {b}");
+}

@@ -192,9 +192,44 @@ impl Experiment {
 }
 
 /// The learner defaults of the robot tasks (`plain`, `grid`, `hierarchical`): SPEC §9 with
-/// the changes below, found by sweeping the learner on the plain task (a harness over the
-/// library's population, N seeds × T trials per setting; "rose" = the head passed 1.0 m in
-/// some trial; seated, the head is at 0.47 m and standing needs 1.35 m).
+/// the changes below, found by sweeping the learner on the plain task.
+///
+/// The last changes, which made the plain task learn: σ0 1.5 (was 4), the actor's own δ clip
+/// at ±2 ([`Hyper::actor_delta_max`]) and its step scaled by σ/σ0
+/// ([`Hyper::actor_sigma_scaled`]), with the set-point map's ends past the joint stops
+/// (`PlainParams::hip_mid`). `standup train --task plain --seeds 0..32 --trials 2000` with
+/// `--set` for each row (one population per row; "held" = the head at 0.9 l for 1 s in some
+/// trial):
+///
+/// | hip top, knee bottom | σ0 | actor δ clip | σ/σ0 scaling | successes | held | median longest hold (s) |
+/// |---|---|---|---|---|---|---|
+/// | 205°, −155° | 4 | — | off | 0 | 1 | 0.30 |
+/// | 260°, −190° | 4 | — | off | 1 | 10 | 0.62 |
+/// | 260°, −190° | 2 | — | off | 3 | 8 | 0.48 |
+/// | 260°, −190° | 2 | — | on | 5 | 12 | 0.40 |
+/// | 260°, −190° | 2 | ±5 | off | 6 | 18 | 1.24 |
+/// | 260°, −190° | 2 | ±5 | on | 9 | 15 | 0.89 |
+/// | 260°, −190° | 3 | ±5 | on | 2 | 13 | 0.61 |
+/// | 293°, −220° | 4 | — | off | 3 | 10 | 0.80 |
+/// | 293°, −220° | 2 | ±5 | on | 10 | 20 | 1.80 |
+/// | 293°, −220° | 1 / 1.25 / 1.5 | ±5 | on | 8 / 10 / 14 | 15 / 22 / 23 | 0.83 / 1.53 / 2.53 |
+/// | 293°, −220° | 1.5 | ±1 | on | 10 | 22 | 2.09 |
+/// | **293°, −220° (the defaults)** | **1.5** | **±2** | **on** | **14** | **24** | **4.68** |
+/// | 293°, −220° | 1.75 | ±2 | on | 11 | 23 | 1.73 |
+/// | 205°, −155° / 260°, −190° / 322°, −246° | 1.5 | ±2 | on | 0 / 9 / 11 | 4 / 20 / 23 | 0.21 / 1.78 / 2.14 |
+///
+/// What mattered most: the map's ends past the stops (with the old ends no setting succeeds),
+/// then the actor's δ clip, which keeps a falling step's δ (tens, against 1 elsewhere) from
+/// throwing the actor's outputs into saturation, then a lower σ0 now that the commands reach
+/// the stops without it. The σ/σ0 scaling stops the actor from moving where no noise was
+/// added (near standing, where V is high and σ small). With K_max 3000 and the old map and
+/// learner (σ0 4), 2 successes (held 6). Rows with the 260° map and σ/σ0 scaling or the clip
+/// at ±5 ran as a switch in the learner before the two options existed.
+///
+/// Everything below was measured before those last changes: "these defaults" there means σ0 4,
+/// neither actor option, and the map ending at 205° and −155°. The earlier sweep (a harness
+/// over the library's population, N seeds × T trials per setting; "rose" = the head passed
+/// 1.0 m in some trial; seated, the head is at 0.47 m and standing needs 1.35 m):
 ///
 /// | settings (each row adds to the one above unless it says otherwise) | N × T | mean best head (m) | rose | successes |
 /// |---|---|---|---|---|
@@ -269,14 +304,18 @@ impl Experiment {
 /// | Δt 0.02 s / 0.005 s | 1 / 0 | 1.61 / 1.48 |
 /// | e_max 0.5 (880 critic units on average) / e_max 2 (82: nearer the paper's 261) | 2 / 0 | 1.51 / 0.54: they sit |
 ///
-/// An actor trace hands a fall's penalty back to the swing that began the rise, and the
+/// (These two rows of scratch switches predate the options above; the clip there was the
+/// same as `actor_delta_max`, the scaling the same as `actor_sigma_scaled`.) An actor trace
+/// hands a fall's penalty back to the swing that began the rise, and the
 /// learners stop swinging: without a trace, the rises survive because the actor's credit for
 /// the fall stops short of the swing.
 fn robot_learner(l: &mut Hyper) {
     l.tau = 2.0;
     l.kappa = 0.3;
     l.eta_a = 20.0;
-    l.sigma0 = 4.0;
+    l.sigma0 = 1.5;
+    l.actor_delta_max = 2.0;
+    l.actor_sigma_scaled = true;
     l.tau_n = 0.5;
     l.v_init = -1.0;
     l.v_fail = Some(-1.8);

@@ -143,6 +143,8 @@ pub struct GpuParams {
     pub squash: u32,
     pub eta_c: f32,
     pub eta_m: f32,
+    pub actor_delta_max: f32,
+    pub actor_sigma_scaled: u32,
     pub mu: [f32; MAX_DIM],
 }
 
@@ -173,6 +175,8 @@ impl GpuParams {
             squash: p.squash,
             eta_c: p.eta_c,
             eta_m: p.eta_m,
+            actor_delta_max: p.actor_delta_max,
+            actor_sigma_scaled: p.actor_sigma_scaled as u32,
             mu: p.mu,
         }
     }
@@ -693,5 +697,5 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 560 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 560);
 // `LearnerParams` (31 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 124);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 132);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);

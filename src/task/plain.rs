@@ -33,7 +33,20 @@ pub struct PlainParams {
     /// symmetric map over [−30°, 205°] an untrained actor (A = 0) commands 87.5°, 54° behind the
     /// seated hip: every early trial is a fall backwards within 0.2 s and no learner ever
     /// leaned forward (8 seeds × 100 trials: peak head height 0.50 m, seated 0.47 m). Here
-    /// s = 0 commands the seated pose of Table 2, so exploration starts from rest.
+    /// s = 0 commands the seated pose of Table 2, so exploration starts from rest. (3) The
+    /// top of the range, about 293° (hip_up 2.5 rad), lies past the hip's 210° soft stop, as
+    /// the knee's top lies past its stop: the actor throws the trunk forward against the stop
+    /// with any s ≥ 0.42 instead of needing s → 1 (with the old top, 205° at s = 1, a command
+    /// of 200° is s = 0.91, an atan-squashed output of about 4.5). The knee's bottom, about
+    /// −220° (knee_down 1.75 rad), lies past its −160° stop for the same reason. Seeds 0..32 ×
+    /// 2000 trials, plain, the learner of `robot_learner` (src/population/experiment.rs):
+    ///
+    /// | hip top, knee bottom | successes | held 1 s | median longest hold (s) |
+    /// |---|---|---|---|
+    /// | 205°, −155° (the old map) | 0 | 4 | 0.21 |
+    /// | 260°, −190° | 9 | 20 | 1.78 |
+    /// | 293°, −220° (the default) | 14 | 24 | 4.68 |
+    /// | 322°, −246° | 11 | 23 | 2.14 |
     pub hip_mid: f32,
     pub hip_up: f32,
     pub hip_down: f32,
@@ -63,11 +76,13 @@ impl Default for PlainParams {
             stand_fraction: 0.9,
             stand_seconds: 1.0,
             hip_mid: 150.0 * deg,
-            hip_up: 55.0 * deg,
+            // 2.5 rad ≈ 143°: the top at ≈ 293°, past the 210° stop (doc of `hip_mid`).
+            hip_up: 2.5,
             hip_down: 180.0 * deg,
             knee_mid: -120.0 * deg,
             knee_up: 150.0 * deg,
-            knee_down: 35.0 * deg,
+            // 1.75 rad ≈ 100°: the bottom at ≈ −220°, past the −160° stop.
+            knee_down: 1.75,
             mu: [2.3, 0.18, 2.3, 0.18, 8.0, 0.5],
         }
     }
