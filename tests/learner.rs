@@ -677,8 +677,8 @@ fn the_actors_delta_is_clipped_and_scaled_by_the_exploration_share() {
     assert_eq!(exploration_share(-1.5, -2.0, 0.0), 0.75);
 }
 
-/// The actor's largest |w| after a run on the drift task, whose reward falls as x grows.
-fn actor_weights_after(hyper: Hyper, steps: u32) -> f32 {
+/// One learner after `steps` steps on the drift task, whose reward falls as x grows.
+fn drift_run(hyper: Hyper, steps: u32) -> Population<Drift> {
     let task = Drift {
         reward_slope: -1.0,
         reward_offset: 0.0,
@@ -686,6 +686,12 @@ fn actor_weights_after(hyper: Hyper, steps: u32) -> f32 {
     };
     let mut pop = Population::new(task, &[spec(7, hyper, 1000)]).unwrap();
     CpuBackend::new(1).unwrap().run(&mut pop, steps);
+    pop
+}
+
+/// The actor's largest |w| after a drift run.
+fn actor_weights_after(hyper: Hyper, steps: u32) -> f32 {
+    let pop = drift_run(hyper, steps);
     let c = pop.counters[0];
     let actor = learner::network(&pop.layout, pop.nets_of(0), &c, 0, true);
     actor.weights[..actor.count]
@@ -742,13 +748,7 @@ fn the_actors_delta_clip_bounds_its_steps_and_leaves_the_critic_alone() {
     assert!(clipped <= bound, "clipped: max |w| = {clipped} > {bound}");
     // The critic's δ is not clipped: its first weight learns as without the clip.
     let critic_w0 = |h: Hyper| {
-        let task = Drift {
-            reward_slope: -1.0,
-            reward_offset: 0.0,
-            ..Drift::default()
-        };
-        let mut pop = Population::new(task, &[spec(7, h, 1000)]).unwrap();
-        CpuBackend::new(1).unwrap().run(&mut pop, 400);
+        let pop = drift_run(h, 400);
         let c = pop.counters[0];
         learner::network(&pop.layout, pop.nets_of(0), &c, 0, false).weights[0]
     };
