@@ -486,13 +486,8 @@ pub fn td_error(r: f32, v: f32, v_next: f32, dt: f32, tau: f32) -> f32 {
     r + ((1.0 - dt / tau) * v_next - v) / dt
 }
 
-/// σ = σ0 · clip((V1 − V)/(V1 − V0), 0, 1) (SPEC §4.2).
-#[inline]
-pub fn exploration(v: f32, sigma0: f32, v0: f32, v1: f32) -> f32 {
-    sigma0 * exploration_share(v, v0, v1)
-}
-
-/// σ/σ0 = clip((V1 − V)/(V1 − V0), 0, 1): the share of the full exploration at value V.
+/// σ/σ0 = clip((V1 − V)/(V1 − V0), 0, 1): the share of the full exploration at value V, so
+/// that σ = σ0 · share (SPEC §4.2).
 #[inline]
 pub fn exploration_share(v: f32, v0: f32, v1: f32) -> f32 {
     ((v1 - v) / (v1 - v0)).clamp(0.0, 1.0)

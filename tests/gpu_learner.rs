@@ -33,7 +33,7 @@ fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
 
 /// The robot tasks with the commands kept inside the soft stops: the knee's top at 5° (SPEC
 /// §4.2's range; the default goes to 30°, into the stop), the hip's at 205° and the knee's
-/// bottom at −155° (the defaults go to 260° and −190°, past the 210° and −160° stops).
+/// bottom at −155° (the defaults go to about 293° and −220°, past the 210° and −160° stops).
 /// These tests compare trajectories step by
 /// step; pressing into the stop (2000 N·m/rad) amplifies f32 rounding: with the default
 /// range, one learning step differs by 1.0e-5 in the plant, and after 150 strongly exploring

@@ -183,9 +183,10 @@ fn squash_and_exploration_schedule() {
     assert!((squash(1e-3) - 1e-3).abs() < 1e-8);
     assert!(squash(1e6) < 1.0 && squash(1e6) > 0.999);
     assert!((squash(-2.0) + squash(2.0)).abs() < 1e-7);
-    assert_eq!(learner::exploration(-5.0, 0.5, -1.0, 0.0), 0.5);
-    assert_eq!(learner::exploration(0.5, 0.5, -1.0, 0.0), 0.0);
-    assert!((learner::exploration(-0.25, 0.5, -1.0, 0.0) - 0.125).abs() < 1e-7);
+    let sigma = |v: f32| 0.5 * learner::exploration_share(v, -1.0, 0.0);
+    assert_eq!(sigma(-5.0), 0.5);
+    assert_eq!(sigma(0.5), 0.0);
+    assert!((sigma(-0.25) - 0.125).abs() < 1e-7);
 }
 
 /// With learning off, a learner's δ on the drift trajectory equals the formula evaluated with
@@ -662,19 +663,22 @@ fn the_reused_critic_basis_gives_the_fresh_value_bit_for_bit() {
 
 #[test]
 fn the_actors_delta_is_clipped_and_scaled_by_the_exploration_share() {
-    use standup::learner::{actor_delta, exploration, exploration_share};
+    use standup::learner::{actor_delta, exploration_share};
     assert_eq!(actor_delta(7.0, 0.5, 5.0, true), 2.5);
     assert_eq!(actor_delta(-7.0, 0.5, 5.0, false), -5.0);
     assert_eq!(actor_delta(3.0, 0.25, 0.0, true), 0.75);
     assert_eq!(actor_delta(3.0, 0.25, 0.0, false), 3.0);
     assert_eq!(actor_delta(-30.0, 0.0, 5.0, true), 0.0);
-    // σ = σ0 · share, bit for bit: the share is the schedule's clip((V1 − V)/(V1 − V0), 0, 1).
-    for v in [-3.0f32, -1.7, -0.4, 0.0, 0.6] {
-        let share = exploration_share(v, -2.0, 0.0);
-        assert_eq!(4.0 * share, exploration(v, 4.0, -2.0, 0.0), "V = {v}");
-        assert!((0.0..=1.0).contains(&share));
+    // The share is the schedule's clip((V1 − V)/(V1 − V0), 0, 1).
+    for (v, share) in [
+        (-3.0f32, 1.0),
+        (-1.5, 0.75),
+        (-0.5, 0.25),
+        (0.0, 0.0),
+        (0.6, 0.0),
+    ] {
+        assert_eq!(exploration_share(v, -2.0, 0.0), share, "V = {v}");
     }
-    assert_eq!(exploration_share(-1.5, -2.0, 0.0), 0.75);
 }
 
 /// One learner after `steps` steps on the drift task, whose reward falls as x grows.

@@ -304,11 +304,10 @@ impl Experiment {
 /// | Δt 0.02 s / 0.005 s | 1 / 0 | 1.61 / 1.48 |
 /// | e_max 0.5 (880 critic units on average) / e_max 2 (82: nearer the paper's 261) | 2 / 0 | 1.51 / 0.54: they sit |
 ///
-/// (These two rows of scratch switches predate the options above; the clip there was the
-/// same as `actor_delta_max`, the scaling the same as `actor_sigma_scaled`.) An actor trace
-/// hands a fall's penalty back to the swing that began the rise, and the
-/// learners stop swinging: without a trace, the rises survive because the actor's credit for
-/// the fall stops short of the swing.
+/// The first two rows ran as switches in the learner before `actor_sigma_scaled` and
+/// `actor_delta_max` existed; they computed the same. An actor trace hands a fall's penalty
+/// back to the swing that began the rise, and the learners stop swinging: without a trace,
+/// the rises survive because the actor's credit for the fall stops short of the swing.
 fn robot_learner(l: &mut Hyper) {
     l.tau = 2.0;
     l.kappa = 0.3;

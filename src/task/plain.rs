@@ -50,7 +50,8 @@ pub struct PlainParams {
     pub hip_mid: f32,
     pub hip_up: f32,
     pub hip_down: f32,
-    /// Set-point map of the knee, as for the hip: seated −120°, range [−155°, 30°].
+    /// Set-point map of the knee, as for the hip: seated −120°, range [−220°, 30°] (the bottom
+    /// past the −160° stop: `hip_mid`, (3)).
     ///
     /// Departure from SPEC §4.2 (c), measured: the top of the range is 30°, past the knee's
     /// soft stop at 5° (SPEC: 5°), so that the actor can lock the knee straight against the
