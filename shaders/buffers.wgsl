@@ -56,6 +56,7 @@ struct LearnerParams {
     eta_m: f32,
     actor_delta_max: f32,
     actor_sigma_scaled: u32,
+    completion_bootstrap: u32,
     mu: array<f32, 8>,
 }
 

@@ -270,8 +270,18 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     if tr.end == END_FAILED {
         v_next = p.v_fail;
     } else if tr.end == END_SUBTASK_DONE {
-        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0.
+        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
+        // `completion_bootstrap` the next sub-task's value of x_{k+1} (src/learner.rs).
         v_next = 0.0;
+        if p.completion_bootstrap != 0u && subtask + 1u < tc.n_subtasks {
+            let next = task_pair_of(l.state, subtask + 1u);
+            let count = (*ctr).units[2u * next];
+            v_next = p.v_init;
+            if count > 0u {
+                v_next = gsbf_evaluate(critic_shape(), critic_offset(l, next), count, x_next,
+                                       basis_next).y[0];
+            }
+        }
     } else {
         v_next = gsbf_evaluate(critic_shape(), c0, (*ctr).units[2u * pair], x_next, basis_next).y[0];
     }

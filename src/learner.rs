@@ -106,6 +106,11 @@ pub struct Hyper {
     /// Doya's rule): Δw^A = η_A Δt δ n b^A, which also moves the actor where σ = 0 and no
     /// perturbation was made.
     pub actor_sigma_scaled: bool,
+    /// At a sub-task's completion, the finished critic bootstraps from the next sub-task's
+    /// critic, V_next(x_{k+1}) (SPEC §6.3's alternative; a next pair with no units yet gives
+    /// `v_init`), so that a sub-task learns which completions the next one can go on from.
+    /// Off (SPEC §6.3's default): the best achievable value, 0.
+    pub completion_bootstrap: bool,
     /// e_max, allocation error threshold.
     pub e_max: f32,
     /// a_min, allocation activation threshold (SPEC: e^{−0.5}).
@@ -155,6 +160,7 @@ impl Default for Hyper {
             delta_max: 0.0,
             actor_delta_max: 0.0,
             actor_sigma_scaled: false,
+            completion_bootstrap: false,
             e_max: 0.1,
             a_min: (-0.5f32).exp(),
             mu: Vec::new(),
@@ -356,6 +362,8 @@ pub struct Params {
     pub actor_delta_max: f32,
     /// Scale the actor's update by σ/σ0.
     pub actor_sigma_scaled: bool,
+    /// Bootstrap a finished sub-task from the next sub-task's critic.
+    pub completion_bootstrap: bool,
     /// e_max.
     pub e_max: f32,
     /// a_min.
@@ -417,6 +425,7 @@ impl Params {
             delta_max: h.delta_max,
             actor_delta_max: h.actor_delta_max,
             actor_sigma_scaled: h.actor_sigma_scaled,
+            completion_bootstrap: h.completion_bootstrap,
             e_max: h.e_max,
             a_min: h.a_min,
             mu,
@@ -911,7 +920,21 @@ pub fn step<T: Task + ?Sized>(
     let mut max_next = None;
     let v_next = match tr.end {
         StepEnd::Failed => p.v_fail,
-        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0.
+        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
+        // `completion_bootstrap` the next sub-task's value of x_{k+1}.
+        StepEnd::SubtaskDone if p.completion_bootstrap && subtask + 1 < lay.n_subtasks => {
+            let next = task.pair_of(&l.state[..lay.plant_len], subtask + 1);
+            let count = l.ctr.units[2 * next];
+            if count == 0 {
+                p.v_init
+            } else {
+                let (cn, _, _) = lay.pair_offsets(next);
+                let critic = lay.critic.view(&l.nets[cn..], count);
+                let mut vn = [0.0f32];
+                eval(p, &critic, x_next, basis_next, &mut vn);
+                vn[0]
+            }
+        }
         StepEnd::SubtaskDone => 0.0,
         StepEnd::Running | StepEnd::Timeout => {
             let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);

@@ -2,7 +2,7 @@
 //! next pair takes over from that state, on the CPU and the GPU backends alike.
 
 use standup::gpu::GpuContext;
-use standup::learner::{Hyper, Schedule};
+use standup::learner::{self, Hyper, Schedule};
 use standup::population::gpu::GpuBackend;
 use standup::population::{cpu::CpuBackend, Backend, Event, LearnerSpec, Population};
 use standup::robot::{self, batch, Plant, RobotParams, Switches};
@@ -179,5 +179,106 @@ fn the_final_reward_width_and_success_rule_apply_on_both_backends() {
         let (kg, rg) = outcome(&mut pop, &mut gpu);
         assert_eq!(kg, k, "{what}: gpu successes");
         assert!((rg - r).abs() < 1e-3, "{what}: gpu return {rg}, cpu {r}");
+    }
+}
+
+/// Pair 1's critic given one unit at the start posture, weight `w`: a one-unit softmax network
+/// outputs its weight exactly, everywhere.
+fn with_next_critic(pop: &mut Population<Hierarchical>, w: f32) {
+    let lay = pop.layout;
+    for i in 0..pop.len() {
+        let x: Vec<f32> = pop.state[i * lay.state_len() + lay.plant_len..][..lay.dim].to_vec();
+        let l = pop.learner_mut(i);
+        let (c1, _, _) = lay.pair_offsets(1);
+        let mut g = lay.critic.view_mut(&mut l.nets[c1..], &mut l.ctr.units[2]);
+        assert!(g.add_unit(&x, &[0.1; 6], &[w]));
+    }
+}
+
+/// Learners that complete sub-task 1 at their first step and sub-task 2 at their second,
+/// with the critic learning and nothing else.
+fn bootstrapping(
+    n: u32,
+    completion_bootstrap: bool,
+    next_value: Option<f32>,
+) -> Population<Hierarchical> {
+    let specs: Vec<LearnerSpec> = (0..n)
+        .map(|seed| {
+            let mut s = still(seed);
+            s.hyper.eta_v = 1.0;
+            s.hyper.v_init = -0.6;
+            s.hyper.completion_bootstrap = completion_bootstrap;
+            s
+        })
+        .collect();
+    let mut pop = Population::new(task(), &specs).unwrap();
+    if let Some(w) = next_value {
+        with_next_critic(&mut pop, w);
+    }
+    pop
+}
+
+/// SPEC §6.3: a finished sub-task's critic bootstraps from 0, or with
+/// `completion_bootstrap` from the next sub-task's value of the state it hands over (V_init
+/// when the next pair has no unit yet).
+#[test]
+fn a_completion_bootstraps_from_zero_or_from_the_next_critic() {
+    for (on, next, expect) in [
+        (false, Some(-0.37), 0.0),
+        (true, Some(-0.37), -0.37),
+        (true, None, -0.6),
+    ] {
+        let mut pop = bootstrapping(1, on, next);
+        let lay = pop.layout;
+        let p = pop.params[0];
+        let task = pop.task.clone();
+        let info = learner::step(&task, &lay, &p, &mut pop.learner_mut(0)).expect("running");
+        assert_eq!(
+            info.subtask_reached,
+            Some(1),
+            "sub-task 1 completes at step 1"
+        );
+        assert_eq!(info.v_next, expect, "bootstrap {on}, next critic {next:?}");
+        let td = learner::td_error(info.reward, info.v, expect, p.dt, p.tau);
+        assert!((info.delta - td).abs() < 1e-5 * (1.0 + td.abs()));
+    }
+}
+
+/// The bootstrap runs the same on the GPU: two completions, then learning steps in the final
+/// sub-task, agree with the CPU; and the option changes what pair 0's critic learns.
+#[test]
+fn the_completion_bootstrap_agrees_between_backends() {
+    let steps = 4;
+    let mut cpu = bootstrapping(4, true, Some(-0.37));
+    CpuBackend::new(2).unwrap().run(&mut cpu, steps);
+    let mut gpu = bootstrapping(4, true, Some(-0.37));
+    let ctx = GpuContext::new().expect("a GPU adapter (lavapipe in CI)");
+    let mut g = GpuBackend::new(ctx, &gpu).unwrap();
+    g.run(&mut gpu, steps);
+    g.sync_to_host(&mut gpu);
+    for (a, b) in cpu.counters.iter().zip(gpu.counters.iter_mut()) {
+        assert!((a.trial_return - b.trial_return).abs() < 1e-6);
+        b.trial_return = a.trial_return;
+    }
+    assert_eq!(cpu.counters, gpu.counters);
+    let worst = cpu
+        .nets
+        .iter()
+        .zip(&gpu.nets)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "networks differ by {worst:e}");
+    let mut off = bootstrapping(4, false, Some(-0.37));
+    CpuBackend::new(2).unwrap().run(&mut off, steps);
+    let lay = cpu.layout;
+    let (c0, t0, _) = lay.pair_offsets(0);
+    let nl = lay.nets_len();
+    for i in 0..4 {
+        let critic0 = i * nl + c0..i * nl + t0;
+        assert_ne!(
+            cpu.nets[critic0.clone()],
+            off.nets[critic0],
+            "learner {i}: pair 0's critic learns the same with and without the bootstrap"
+        );
     }
 }

@@ -137,6 +137,9 @@ impl Experiment {
         ) {
             robot_learner(&mut e.learner);
         }
+        if matches!(task, "hierarchical" | "hierarchical-learned") {
+            hierarchical_learner(&mut e.learner);
+        }
         if task == "hierarchical-learned" {
             // The budget of the journal follow-up's learned upper level: about 750 trials.
             e.schedule.trials = 750;
@@ -320,6 +323,38 @@ fn robot_learner(l: &mut Hyper) {
     l.v_fail = Some(-1.8);
     l.k_max_critic = 1000;
     l.k_max_actor = 1000;
+}
+
+/// The sub-goal tasks' changes to [`robot_learner`]: η_A 40, κ 0.6 s and the finished
+/// sub-task bootstrapping from the next sub-task's critic ([`Hyper::completion_bootstrap`]).
+///
+/// `standup train --task hierarchical --seeds 0..64` (300 trials), with the sub-goals
+/// (205°, −150°, −23°), (211°, −155°, 5°), (0, 0, 0), the final reward at σ_s 4 and the head
+/// rule (`HierarchicalParams::subgoals`); each row adds to the one above:
+///
+/// | learner | successes | held | median trials to success |
+/// |---|---|---|---|
+/// | [`robot_learner`] (the plain task's) | 0 (0.7-m trunk: 4) | 30 (0.7 m) | |
+/// | η_A 40 | 20 | 45 | 194 |
+/// | κ 0.6 s | 23 | 50 | 184 |
+/// | **completion bootstrap (the defaults)** | **26** | **55** | **200** |
+///
+/// On fresh seeds the defaults give 25/64 (seeds 64..128) and 21/64 (128..192), 72 of 192 in
+/// all (0.38, the paper's 5 of 13); without the bootstrap 25/64 and 14/64 there. Other values
+/// at the row of η_A 40 (successes of 64): η_A 30 / 50 / 80: 11 / 15 / 7; κ 0.1 / 0.8 / 1.0:
+/// 9 / 19 / 20; σ0 1.25 / 2: 16 / 16; τ_n 0.25 / 1: 7 / 14; η_V 0.5 / 2: 13 / 15; the actor's
+/// δ clip ±1 / ±4: 15 / 15; τ 1 / 4: 1 / 0. At the defaults, on seeds 0..64 and 64..128:
+/// σ0 2: 30 and 21; σ0 1.25: 17 and 16; the δ clip ±3: 27 and 17; η_A 50: 24 and 25 (the
+/// defaults: 26 and 25). Before η_A 40 (0.6-m trunk): V1 0.5 or 1.0 (noise also where V is
+/// high): 8 and 8 against 8; V_fail −2.5 / −3: 4 / 0.
+///
+/// η_A 40 lets the final sub-task's actor learn the catch from the few trials that reach it;
+/// the longer trace and the bootstrap hand the final sub-task's falls back to the roll, which
+/// then completes in states the final sub-task can stand up from (held 55 against 45).
+fn hierarchical_learner(l: &mut Hyper) {
+    l.eta_a = 40.0;
+    l.kappa = 0.6;
+    l.completion_bootstrap = true;
 }
 
 /// Merge `src` into `dst`; keys must exist in `dst` (so typos are reported, not ignored).

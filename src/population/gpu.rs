@@ -145,6 +145,7 @@ pub struct GpuParams {
     pub eta_m: f32,
     pub actor_delta_max: f32,
     pub actor_sigma_scaled: u32,
+    pub completion_bootstrap: u32,
     pub mu: [f32; MAX_DIM],
 }
 
@@ -177,6 +178,7 @@ impl GpuParams {
             eta_m: p.eta_m,
             actor_delta_max: p.actor_delta_max,
             actor_sigma_scaled: p.actor_sigma_scaled as u32,
+            completion_bootstrap: p.completion_bootstrap as u32,
             mu: p.mu,
         }
     }
@@ -696,6 +698,6 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 560 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 560);
-// `LearnerParams` (33 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 132);
+// `LearnerParams` (34 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 136);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);

@@ -6,11 +6,13 @@
 //!   form (c)); −1 and the end of the trial on a fall, charged to the active sub-task.
 //! * Sub-tasks 1 and 2 complete the step their reward exceeds −0.1 (a): the step ends with
 //!   [`StepEnd::SubtaskDone`], and the next sub-task's pair takes over from that state.
+//!   The finished sub-task's critic sees 0 there, or with `learner.completion_bootstrap`
+//!   (on in these tasks' defaults) the next sub-task's value of that state.
 //! * Sub-task 3 (upright) runs until the trial's 10 s are up.
-//! * Success: sub-task 3 is active at the end, no fall, and its reward stayed above −0.1
-//!   during the final second (SPEC §3.6); or, with `success = "head"` ([`FinalRule::Head`]),
-//!   the head stayed at standing height, the plain task's rule. `final_sigma_s` gives the
-//!   final sub-task a reward width of its own.
+//! * Success: sub-task 3 is active at the end, no fall, and during the final second the head
+//!   stayed at standing height (the default, `success = "head"`, [`FinalRule::Head`]: the
+//!   plain task's rule) or, with `success = "tube"`, its reward stayed above −0.1 (SPEC
+//!   §3.6). `final_sigma_s` gives the final sub-task a reward width of its own (default 4).
 //!
 //! The sub-goal sequence and the actor–critic pair of each sub-task are data in each
 //! learner's plant state, written at every trial start from the task's parameters. Task
@@ -36,9 +38,46 @@ pub struct HierarchicalParams {
     /// Table 2 lost sub-goals 1 and 2. Defaults (c), by measurement: sub-goal 1 is the
     /// feet-in crouch (205°, −150°, −23°): hip and heel on the floor, the knee folded and the
     /// trunk thrown forward, the posture the servo reaches from x(0) holding set-points
-    /// (201°, −155°) (`standup simulate --target 201,-155`), and the first keyframe of the
-    /// only rise found (`tests/fixtures/standup_controller.json`); sub-goal 2 is SPEC §6.2's
-    /// balanced crouch (120°, −120°, 30°), hip lifted to 0.43 m; then upright (0, 0, 0).
+    /// (201°, −155°) (`standup simulate --target 201,-155`); sub-goal 2 is the same crouch
+    /// rolled onto the foot, (211°, −155°, 5°): the shank upright, the trunk against the hip's
+    /// stop and the centre of mass over the sole, the posture the flight-free rise of
+    /// `tests/fixtures/flightfree_trunk07_controller.json` passes at 0.73 s (0.7-m trunk); then
+    /// upright (0, 0, 0), with its own reward width `final_sigma_s` 4 and the head rule.
+    ///
+    /// The search that found them: `standup train --task hierarchical --seeds 0..64` (300
+    /// trials) with `--set` per row, the plain task's learner unless noted (each row a change
+    /// to the one above; "held" = the head at 0.9 l for 1 s in some trial):
+    ///
+    /// | sub-goals 1; 2 (deg) | trunk | final σ_s, rule | learner | successes | held |
+    /// |---|---|---|---|---|---|
+    /// | (205, −150, −23); (120, −120, 30) (the earlier defaults) | 0.5 m | 1, tube | plain's | 0 | 1 |
+    /// | the same | 0.5 m | 3, head | plain's | 0 | 1 |
+    /// | the same | 0.7 m | 3, head | plain's | 0 | 0 |
+    /// | (205, −150, −23); (211, −155, 5) | 0.7 m | 3, head | plain's | 1 | 26 |
+    /// | the same | 0.7 m | 4, head | plain's | 4 | 30 |
+    /// | the same | 0.6 m | 4, head | plain's | 8 | 41 |
+    /// | the same | 0.6 m | 4, head | η_A 40 | 20 | 44 |
+    /// | the same | 0.5 m | 4, head | η_A 40 | 20 | 45 |
+    /// | **the defaults** | **0.5 m** | **4, head** | **η_A 40, κ 0.6, bootstrap** | **24** | **52** |
+    ///
+    /// The last row is the task's learner (`hierarchical_learner` in
+    /// src/population/experiment.rs, which has its own sweep); on seeds 64..128 and 128..192
+    /// it gives 23 and 22, 69 of 192 in all (0.36). With the tube rule in place of the head
+    /// rule the row of η_A 40 at 0.5 m gives the same 20 runs (at σ_s 4 the final tube holds
+    /// every standing posture). Other values at that row (0.5 m, η_A 40): sub-goal 2 at θp
+    /// 2° / 8° / 12°: 1 / 15 / 7; at hip 208° / 214°: 19 / 14; at knee −152° / −158°: 17 / 9;
+    /// (220, −160, 5): 17; (200, −150, 5): 2; (211, −157, 0): 2; (205, −150, 10): 1; σ_s 0.75
+    /// / 1.25: 9 / 1; final σ_s 3 / 5: 12 / 8. With the plain learner (0.7 m): sub-goals
+    /// (211, −155, 5); (70, −130, 50), (100, −145, 45) or (40, −100, 45) (the roll as sub-task
+    /// 1, then the rise's postures): 0, 0, 1 success (held 8–14); sub-goal 1 at the trunk
+    /// thrown forward on the floor, (211, −157, −25): 1 (held 30). A set-point map of the final
+    /// sub-task centred on upright (a scratch switch): 0 and 2 against 8 (0.6 m). Seeds vary
+    /// by about ±4 successes in 64 from one population to the next: a change of the sub-goals
+    /// by 10⁻⁴ rad (rounding) moved the defaults' 26 to 24.
+    ///
+    /// Everything below was measured with the earlier learner and set-point map (σ0 4, no
+    /// actor options, the hip's range ending at 205°) and the earlier sub-goal 2 default
+    /// (120°, −120°, 30°).
     ///
     /// Measured with the robot tasks' learner defaults, seeds 0..8 per candidate (a harness
     /// giving each learner of one population its own sequence), 300 trials; "reached k" =
@@ -126,11 +165,14 @@ pub struct HierarchicalParams {
     /// (a), and for (θp, θ̇p) the same as the joint angles (c, SPEC §6.1).
     pub mu: [f32; 6],
     /// σ_s of the final sub-task's reward alone (rad); absent: `sigma_s`. It widens the
-    /// final tube with it. Measured alone, the final sub-task learns from a crouch only with
-    /// a wide final reward (see `sigma_s`).
+    /// final tube with it. Default 4 (c): from the rolled crouch, three to four radians from
+    /// upright, a bell of width 1 is flat (F ≈ −1) and gives the final sub-task no direction
+    /// (measurements at `subgoals` and `sigma_s`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub final_sigma_s: Option<f32>,
-    /// The success rule of the final sub-task (absent: `tube`).
+    /// The success rule of the final sub-task (absent from a record: `tube`, SPEC §3.6).
+    /// Default `head` (c): the plain task's rule, so that both experiments count the same
+    /// thing as standing; at `final_sigma_s` 4 the tube would also pass a deep crouch.
     #[serde(default, skip_serializing_if = "FinalRule::is_tube")]
     pub success: FinalRule,
 }
@@ -162,14 +204,14 @@ impl Default for HierarchicalParams {
         HierarchicalParams {
             subgoals: [
                 [205.0 * deg, -150.0 * deg, -23.0 * deg],
-                [120.0 * deg, -120.0 * deg, 30.0 * deg],
+                [211.0 * deg, -155.0 * deg, 5.0 * deg],
                 [0.0, 0.0, 0.0],
             ],
             sigma_s: 1.0,
             completion_reward: -0.1,
             mu: [2.3, 0.18, 2.3, 0.18, 2.3, 0.18],
-            final_sigma_s: None,
-            success: FinalRule::Tube,
+            final_sigma_s: Some(4.0),
+            success: FinalRule::Head,
         }
     }
 }
@@ -455,24 +497,32 @@ mod tests {
     }
 
     #[test]
-    fn the_final_options_are_config_keys_and_absent_from_default_records() {
+    fn the_final_options_are_config_keys_and_records_read_back_as_written() {
         use crate::population::experiment::Experiment;
         let e = Experiment::load("hierarchical", None, &[]).unwrap();
-        let v = serde_json::to_value(&e.hierarchical).unwrap();
-        // Left out at their defaults, so that earlier runs keep their config hashes.
-        assert!(
-            v.get("final_sigma_s").is_none() && v.get("success").is_none(),
-            "{v}"
-        );
-        let sets = [
-            "hierarchical.final_sigma_s=3".to_string(),
-            "hierarchical.success=head".to_string(),
-        ];
-        let e = Experiment::load("hierarchical", None, &sets).unwrap();
-        assert_eq!(e.hierarchical.final_sigma_s, Some(3.0));
+        assert_eq!(e.hierarchical.final_sigma_s, Some(4.0));
         assert_eq!(e.hierarchical.success, FinalRule::Head);
         let v = serde_json::to_value(&e.hierarchical).unwrap();
         assert_eq!(v["success"], "head");
+        let sets = [
+            "hierarchical.final_sigma_s=3".to_string(),
+            "hierarchical.success=tube".to_string(),
+        ];
+        let e = Experiment::load("hierarchical", None, &sets).unwrap();
+        assert_eq!(e.hierarchical.final_sigma_s, Some(3.0));
+        assert_eq!(e.hierarchical.success, FinalRule::Tube);
+        // A record leaves the SPEC's tube rule out, and an absent key reads back as the tube
+        // rule and the common σ_s: records written before these defaults read as they ran.
+        let v = serde_json::to_value(&e.hierarchical).unwrap();
+        assert!(v.get("success").is_none(), "{v}");
+        let back: HierarchicalParams = serde_json::from_value(v).unwrap();
+        assert_eq!(back, e.hierarchical);
+        let mut old = serde_json::to_value(HierarchicalParams::default()).unwrap();
+        let o = old.as_object_mut().unwrap();
+        o.remove("final_sigma_s");
+        o.remove("success");
+        let back: HierarchicalParams = serde_json::from_value(old).unwrap();
+        assert_eq!((back.final_sigma_s, back.success), (None, FinalRule::Tube));
         let bad = ["hierarchical.final_sigma_s=0".to_string()];
         let err = Experiment::load("hierarchical", None, &bad).unwrap_err();
         assert!(
