@@ -36,11 +36,16 @@ pub const CHOICES: usize = 2;
 #[serde(deny_unknown_fields, default)]
 pub struct UpperParams {
     /// Candidate sub-goal postures (θs1, θs2, θsp), rad. At most 7 (one actor–critic pair
-    /// each, plus the final posture's, within the learner's 8 pairs). Defaults: the five
-    /// statically balanced postures of the fixed-sub-goal search (doc comment of
-    /// [`crate::task::hierarchical::HierarchicalParams::subgoals`]): the feet-in crouch
-    /// (205°, −150°, −23°), (150°, −140°, 40°), the balanced crouch (120°, −120°, 30°),
-    /// (90°, −90°, 25°) and SPEC §6.2's half-rise (60°, −60°, 20°).
+    /// each, plus the final posture's, within the learner's 8 pairs). Defaults: the fixed
+    /// task's sub-goal 2, the feet-in crouch rolled onto the foot (211°, −155°, 5°), and four
+    /// postures of the earlier fixed-sub-goal search (doc comment of
+    /// [`crate::task::hierarchical::HierarchicalParams::subgoals`]): (150°, −140°, 40°), the
+    /// balanced crouch (120°, −120°, 30°), (90°, −90°, 25°) and SPEC §6.2's half-rise
+    /// (60°, −60°, 20°). The fixed task's sub-goal 1, the feet-in crouch (205°, −150°, −23°),
+    /// lies 29° from the rolled crouch, inside the 2ρ = 37° the candidates must keep apart;
+    /// with it in place of the rolled crouch (the earlier default), `standup train --task
+    /// hierarchical-learned --seeds 0..64` gives 1/64 (held 4) within 750 trials, with these
+    /// 22/64 (held 35).
     pub candidates: Vec<[f32; 3]>,
     /// Step size α.
     pub alpha: f32,
@@ -60,7 +65,7 @@ impl Default for UpperParams {
         let c = |a: f32, b: f32, p: f32| [a * deg, b * deg, p * deg];
         UpperParams {
             candidates: vec![
-                c(205.0, -150.0, -23.0),
+                c(211.0, -155.0, 5.0),
                 c(150.0, -140.0, 40.0),
                 c(120.0, -120.0, 30.0),
                 c(90.0, -90.0, 25.0),

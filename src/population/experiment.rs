@@ -325,8 +325,9 @@ fn robot_learner(l: &mut Hyper) {
     l.k_max_actor = 1000;
 }
 
-/// The sub-goal tasks' changes to [`robot_learner`]: η_A 40, κ 0.6 s and the finished
-/// sub-task bootstrapping from the next sub-task's critic ([`Hyper::completion_bootstrap`]).
+/// The sub-goal tasks' changes to [`robot_learner`]: η_A 40, κ 0.6 s, τ_n 0.7 s and the
+/// finished sub-task bootstrapping from the next sub-task's critic
+/// ([`Hyper::completion_bootstrap`]).
 ///
 /// `standup train --task hierarchical --seeds 0..64` (300 trials), with the sub-goals
 /// (205°, −150°, −23°), (211°, −155°, 5°), (0, 0, 0), the final reward at σ_s 4 and the head
@@ -337,10 +338,15 @@ fn robot_learner(l: &mut Hyper) {
 /// | [`robot_learner`] (the plain task's) | 0 (0.7-m trunk: 4) | 30 (0.7 m) | |
 /// | η_A 40 | 20 | 45 | 194 |
 /// | κ 0.6 s | 23 | 50 | 184 |
-/// | **completion bootstrap (the defaults)** | **26** | **55** | **200** |
+/// | completion bootstrap | 24 | 52 | 200 |
+/// | **τ_n 0.7 s (the defaults)** | **27** | **52** | **183** |
 ///
-/// On fresh seeds the defaults give 25/64 (seeds 64..128) and 21/64 (128..192), 72 of 192 in
-/// all (0.38, the paper's 5 of 13); without the bootstrap 25/64 and 14/64 there. Other values
+/// Over seeds 0..256 in blocks of 64: with τ_n 0.7, 27 / 27 / 26 / 20 (100 of 256, 0.39, the
+/// paper's 5 of 13); with τ_n 0.5, 24 / 23 / 22 / 16 (85 of 256). Before τ_n (a scratch
+/// switch in place of the option, which rounded the sub-goals differently, see
+/// `HierarchicalParams::subgoals`): with the bootstrap 26 / 25 / 21 on seeds 0..192, without
+/// it 23 / 25 / 14. On seeds 0..128 at the bootstrap row: K_max 2000: 49 (against 47);
+/// final σ_s 3.5 / 4.5: 42 / 45. Other values
 /// at the row of η_A 40 (successes of 64): η_A 30 / 50 / 80: 11 / 15 / 7; κ 0.1 / 0.8 / 1.0:
 /// 9 / 19 / 20; σ0 1.25 / 2: 16 / 16; τ_n 0.25 / 1: 7 / 14; η_V 0.5 / 2: 13 / 15; the actor's
 /// δ clip ±1 / ±4: 15 / 15; τ 1 / 4: 1 / 0. At the defaults, on seeds 0..64 and 64..128:
@@ -354,6 +360,7 @@ fn robot_learner(l: &mut Hyper) {
 fn hierarchical_learner(l: &mut Hyper) {
     l.eta_a = 40.0;
     l.kappa = 0.6;
+    l.tau_n = 0.7;
     l.completion_bootstrap = true;
 }
 

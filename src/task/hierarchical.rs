@@ -58,11 +58,11 @@ pub struct HierarchicalParams {
     /// | the same | 0.6 m | 4, head | plain's | 8 | 41 |
     /// | the same | 0.6 m | 4, head | η_A 40 | 20 | 44 |
     /// | the same | 0.5 m | 4, head | η_A 40 | 20 | 45 |
-    /// | **the defaults** | **0.5 m** | **4, head** | **η_A 40, κ 0.6, bootstrap** | **24** | **52** |
+    /// | **the defaults** | **0.5 m** | **4, head** | **η_A 40, κ 0.6, τ_n 0.7, bootstrap** | **27** | **52** |
     ///
     /// The last row is the task's learner (`hierarchical_learner` in
-    /// src/population/experiment.rs, which has its own sweep); on seeds 64..128 and 128..192
-    /// it gives 23 and 22, 69 of 192 in all (0.36). With the tube rule in place of the head
+    /// src/population/experiment.rs, which has its own sweep); on seeds 64..128, 128..192 and
+    /// 192..256 it gives 27, 26 and 20, 100 of 256 in all (0.39). With the tube rule in place of the head
     /// rule the row of η_A 40 at 0.5 m gives the same 20 runs (at σ_s 4 the final tube holds
     /// every standing posture). Other values at that row (0.5 m, η_A 40): sub-goal 2 at θp
     /// 2° / 8° / 12°: 1 / 15 / 7; at hip 208° / 214°: 19 / 14; at knee −152° / −158°: 17 / 9;
@@ -73,7 +73,7 @@ pub struct HierarchicalParams {
     /// thrown forward on the floor, (211, −157, −25): 1 (held 30). A set-point map of the final
     /// sub-task centred on upright (a scratch switch): 0 and 2 against 8 (0.6 m). Seeds vary
     /// by about ±4 successes in 64 from one population to the next: a change of the sub-goals
-    /// by 10⁻⁴ rad (rounding) moved the defaults' 26 to 24.
+    /// by 10⁻⁴ rad (rounding) moved 26 successes to 24 (before τ_n 0.7).
     ///
     /// Everything below was measured with the earlier learner and set-point map (σ0 4, no
     /// actor options, the hip's range ending at 205°) and the earlier sub-goal 2 default
