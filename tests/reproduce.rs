@@ -96,6 +96,23 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
             .collect()
     };
     assert_eq!(strip_wall(&again), strip_wall(&stdout));
+    // Runs of another configuration in the same directory (kept from earlier defaults) are
+    // not counted: a successful run of a different config hash leaves the table as it was.
+    let runs = out.join("plain/runs.jsonl");
+    let first = lines.lines().next().unwrap();
+    let mut other: serde_json::Value = serde_json::from_str(first).unwrap();
+    let hash = other["config_hash"].as_str().unwrap().to_string();
+    other["config_hash"] = "0123456789abcdef".into();
+    other["run_id"] = other["run_id"]
+        .as_str()
+        .unwrap()
+        .replace(&hash, "0123456789abcdef")
+        .into();
+    other["success"] = true.into();
+    other["trials_to_success"] = 1.into();
+    std::fs::write(&runs, format!("{lines}{other}\n")).unwrap();
+    let mixed = quick(&out, &[]);
+    assert_eq!(strip_wall(&mixed), strip_wall(&stdout));
 }
 
 #[test]

@@ -71,7 +71,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Bench(a) => bench::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Feasibility(a) => feasibility::run(&a),
-        Command::Train(a) => train::run(&a),
+        Command::Train(a) => train::run(&a).map(|_| ()),
         Command::Sweep(a) => sweep::run(&a),
         Command::Merge(a) => merge::run(&a),
         Command::Table(a) => table::run(&a),

@@ -265,7 +265,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         }
         let start = Instant::now();
         let resume = dir.join("runs.jsonl").exists();
-        train::run(&TrainArgs {
+        let hash = train::run(&TrainArgs {
             task: e.task.to_string(),
             out: dir.clone(),
             seeds: Some(format!("0..{}", e.runs)),
@@ -283,7 +283,9 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         let wall = start.elapsed().as_secs_f64();
         let records: Vec<RunRecord> = results::read_records(&dir.join("runs.jsonl"))?
             .into_iter()
-            .filter(|r| r.seed < e.runs && budget(r) == Some(e.trials))
+            // Only this configuration's runs: a directory kept from earlier defaults also holds
+            // runs of other configurations.
+            .filter(|r| r.config_hash == hash && r.seed < e.runs && budget(r) == Some(e.trials))
             .collect();
         let group = report::summarise(&records, &[])?.into_iter().next();
         let pictures = pictures(&dir, &records)?;

@@ -508,7 +508,8 @@ pub fn build_task(e: &Experiment) -> crate::Result<Box<dyn AnyTask>> {
 }
 
 /// Run `standup train`.
-pub fn run(a: &TrainArgs) -> crate::Result<()> {
+/// Train; returns the config hash of the runs (the same for every seed).
+pub fn run(a: &TrainArgs) -> crate::Result<String> {
     if !TASKS.contains(&a.task.as_str()) {
         return Err(crate::Error::bad(format!(
             "--task {}: unknown; one of {}",
@@ -559,15 +560,15 @@ pub fn run(a: &TrainArgs) -> crate::Result<()> {
         backend,
     };
     let recs = task.train(&e, &seeds, &opts)?;
+    let hash = results::config_hash(&params);
     if !a.quiet {
         let k = recs.iter().filter(|r| r.success).count();
         eprintln!(
-            "{}: {k}/{} new runs succeeded (config {}); table in {}",
+            "{}: {k}/{} new runs succeeded (config {hash}); table in {}",
             a.task,
             recs.len(),
-            results::config_hash(&params),
             Path::new(dir).join("table.md").display()
         );
     }
-    Ok(())
+    Ok(hash)
 }

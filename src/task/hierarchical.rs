@@ -119,7 +119,10 @@ pub struct HierarchicalParams {
     /// 16 × 150), the final pair balances in 6/16 runs (a finer μ for θp and θ̇p, 8 and 0.5:
     /// also 6/16).
     pub subgoals: [[f32; 3]; N_SUBTASKS],
-    /// σ_s, the width of the sub-goal reward (rad) (c).
+    /// σ_s, the width of the sub-goal reward (rad) (c), for sub-tasks 1 and 2 (the final one
+    /// has `final_sigma_s`). It stays 1.0: at the row of η_A 40 in the table at `subgoals`,
+    /// 0.75 and 1.25 gave 9 and 1 successes against 20. The rest of this comment was measured
+    /// with the earlier learner, map and sub-goal 2.
     ///
     /// The final sub-task, measured alone (a harness over the library's population, 16 seeds
     /// × 300 trials; the robot placed at rest in the crouch (120°, −120°, 30°) with no settle,
