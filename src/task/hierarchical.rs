@@ -59,6 +59,8 @@ pub struct HierarchicalParams {
     /// | the same | 0.6 m | 4, head | η_A 40 | 20 | 44 |
     /// | the same | 0.5 m | 4, head | η_A 40 | 20 | 45 |
     /// | **the defaults** | **0.5 m** | **4, head** | **η_A 40, κ 0.6, τ_n 0.7, bootstrap** | **27** | **52** |
+    /// | SPEC §6.2's (120, −120, 30); (60, −60, 20) | 0.5 m | 4, head | the defaults' | 0 | 4 |
+    /// | the earlier (205, −150, −23); (120, −120, 30) | 0.5 m | 4, head | the defaults' | 0 | 3 |
     ///
     /// The last row is the task's learner (`hierarchical_learner` in
     /// src/population/experiment.rs, which has its own sweep); on seeds 64..128, 128..192 and
