@@ -49,7 +49,9 @@ fn a_replay_reproduces_the_recorded_final_evaluation() {
     let tmp = tempfile::tempdir().unwrap();
     for (task, trials) in [
         ("plain", "8"),
-        ("hierarchical", "8"),
+        // After 4–8 trials every greedy hierarchical policy of seeds 0..3 holds on to the
+        // 10 s; after 12 one of them falls, so the runs end differently (checked below).
+        ("hierarchical", "12"),
         ("hierarchical-learned", "8"),
         ("pendulum", "5"),
     ] {
