@@ -195,7 +195,8 @@ impl Experiment {
 }
 
 /// The learner defaults of the robot tasks (`plain`, `grid`, `hierarchical`): SPEC §9 with
-/// the changes below, found by sweeping the learner on the plain task.
+/// the changes below, found by sweeping the learner on the plain task. The sub-goal tasks
+/// change three more values and add one option ([`hierarchical_learner`]).
 ///
 /// The last changes, which made the plain task learn: σ0 1.5 (was 4), the actor's own δ clip
 /// at ±2 ([`Hyper::actor_delta_max`]) and its step scaled by σ/σ0
