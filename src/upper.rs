@@ -53,7 +53,14 @@ pub struct UpperParams {
     pub gamma: f32,
     /// Trace decay λ.
     pub lambda: f32,
-    /// Probability of a random choice, ε.
+    /// Probability of a random choice, ε. Default 0: the choices are greedy, and the
+    /// exploration comes from `q_init` 0, above every outcome but a success (rewards −1 …
+    /// −1/3), so that untried sub-goals are tried first. `standup train --task
+    /// hierarchical-learned` (750 trials), seeds 0..64 / 64..128 / 128..192: ε 0: 32 / 25 / 23
+    /// successes (80 of 192, 0.42); ε 0.1 (the earlier default): 24 / 17 / 22 (63 of 192). On
+    /// seeds 0..64 only: ε 0.02 / 0.05 / 0.2: 30 / 28 / 28; ε 0.02 with α 0.3: 31; α 0.3: 26;
+    /// q_init 0.5: 23. The fixed sequence of the upper level's usual plan, the rolled crouch
+    /// twice, gives 38/64 over the same 750 trials (`hierarchical` with those sub-goals).
     pub epsilon: f32,
     /// Initial Q value of every (state, action).
     pub q_init: f32,
@@ -74,7 +81,7 @@ impl Default for UpperParams {
             alpha: 0.1,
             gamma: 1.0,
             lambda: 0.9,
-            epsilon: 0.1,
+            epsilon: 0.0,
             q_init: 0.0,
         }
     }
