@@ -45,7 +45,7 @@ pub struct UpperParams {
     /// lies 29° from the rolled crouch, inside the 2ρ = 37° the candidates must keep apart;
     /// with it in place of the rolled crouch (the earlier default), `standup train --task
     /// hierarchical-learned --seeds 0..64` gives 1/64 (held 4) within 750 trials, with these
-    /// 22/64 (held 35).
+    /// 22/64 (held 35), both at ε 0.1; at ε 0 (the default, see `epsilon`) 32/64.
     pub candidates: Vec<[f32; 3]>,
     /// Step size α.
     pub alpha: f32,
