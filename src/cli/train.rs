@@ -507,8 +507,7 @@ pub fn build_task(e: &Experiment) -> crate::Result<Box<dyn AnyTask>> {
     })
 }
 
-/// Run `standup train`.
-/// Train; returns the config hash of the runs (the same for every seed).
+/// Run `standup train`; returns the config hash of its runs (the same for every seed).
 pub fn run(a: &TrainArgs) -> crate::Result<String> {
     if !TASKS.contains(&a.task.as_str()) {
         return Err(crate::Error::bad(format!(

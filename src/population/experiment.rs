@@ -347,17 +347,17 @@ fn robot_learner(l: &mut Hyper) {
 /// switch in place of the option, which rounded the sub-goals differently, see
 /// `HierarchicalParams::subgoals`): with the bootstrap 26 / 25 / 21 on seeds 0..192, without
 /// it 23 / 25 / 14. On seeds 0..128 at the bootstrap row: K_max 2000: 49 (against 47);
-/// final σ_s 3.5 / 4.5: 42 / 45. Other values
-/// at the row of η_A 40 (successes of 64): η_A 30 / 50 / 80: 11 / 15 / 7; κ 0.1 / 0.8 / 1.0:
-/// 9 / 19 / 20; σ0 1.25 / 2: 16 / 16; τ_n 0.25 / 1: 7 / 14; η_V 0.5 / 2: 13 / 15; the actor's
-/// δ clip ±1 / ±4: 15 / 15; τ 1 / 4: 1 / 0. At the defaults, on seeds 0..64 and 64..128:
-/// σ0 2: 30 and 21; σ0 1.25: 17 and 16; the δ clip ±3: 27 and 17; η_A 50: 24 and 25 (the
-/// defaults: 26 and 25). Before η_A 40 (0.6-m trunk): V1 0.5 or 1.0 (noise also where V is
-/// high): 8 and 8 against 8; V_fail −2.5 / −3: 4 / 0.
+/// final σ_s 3.5 / 4.5: 42 / 45. Other values at the row of η_A 40 (successes of 64): η_A
+/// 30 / 50 / 80: 11 / 15 / 7; κ 0.1 / 0.8 / 1.0: 9 / 19 / 20; σ0 1.25 / 2: 16 / 16; τ_n
+/// 0.25 / 1: 7 / 14; η_V 0.5 / 2: 13 / 15; the actor's δ clip ±1 / ±4: 15 / 15; τ 1 / 4:
+/// 1 / 0. At the bootstrap row (the scratch switch), on seeds 0..64 and 64..128: σ0 2: 30
+/// and 21; σ0 1.25: 17 and 16; the δ clip ±3: 27 and 17; η_A 50: 24 and 25 (the row itself:
+/// 26 and 25). Before η_A 40 (0.6-m trunk): V1 0.5 or 1.0 (noise also where V is high): 8
+/// and 8 against 8; V_fail −2.5 / −3: 4 / 0.
 ///
 /// η_A 40 lets the final sub-task's actor learn the catch from the few trials that reach it;
-/// the longer trace and the bootstrap hand the final sub-task's falls back to the roll, which
-/// then completes in states the final sub-task can stand up from (held 55 against 45).
+/// the longer trace and the bootstrap hand the final sub-task's falls back to the roll, so
+/// that it completes in states the final sub-task can stand up from (held 50 → 52).
 fn hierarchical_learner(l: &mut Hyper) {
     l.eta_a = 40.0;
     l.kappa = 0.6;
