@@ -3,21 +3,21 @@
 //! lower level (one actor–critic pair per candidate, plus one for the final upright posture)
 //! learns to reach them. It runs on the CPU, between trials, for both backends.
 //!
-//! * **States**: the posture at a sub-task boundary, as the nearest entry of {x(0)} ∪
-//!   candidates. State 0 is x(0) (trial start); state 1 + c is candidate c. A sub-task
-//!   completes when its reward exceeds the completion level, i.e. inside a ball of radius
-//!   ρ = σ_s √(−ln(1 + r_c)) around its sub-goal (0.325 σ_s at r_c = −0.1), and
-//!   [`UpperParams::validate`] requires the candidates to lie more than 2ρ apart, so the
-//!   posture at the end of sub-task "reach c" is nearest to c: the state after choosing c is
-//!   1 + c, known when the choice is made. Both choices of a trial are therefore drawn at its
-//!   start (the second from state 1 + first choice), which is exactly what choosing at the
-//!   boundary would do, and the kernels need no upper-level code.
-//! * **Actions**: a candidate index. Choosing the candidate just reached completes the next
-//!   sub-task at once (one intermediate sub-goal instead of two).
+//! * **States**: where the trial stands at a sub-task boundary: state 0 is x(0) (trial
+//!   start), state 1 + c the sub-goal c just reached. A sub-task completes when its reward
+//!   exceeds the completion level, i.e. inside a ball of radius ρ = σ_s √(−ln(1 + r_c))
+//!   around its sub-goal (0.325 σ_s at r_c = −0.1), so the state after choosing c is 1 + c,
+//!   known when the choice is made. Both choices of a trial are therefore drawn at its start
+//!   (the second from state 1 + first choice), which is exactly what choosing at the boundary
+//!   would do, and the kernels need no upper-level code. [`UpperParams::validate`] keeps the
+//!   candidates more than ρ apart, so that none completes another's sub-task where it stands.
+//! * **Actions**: a candidate index. Choosing the candidate just reached is a *skip*: the
+//!   next sub-task completes at once (one intermediate sub-goal instead of two).
 //! * **Reward**: 0 for a completed sub-task; at the trial's end +1 for a success, else
-//!   k / 3 − 1 with k the sub-tasks completed (a fall or a timeout before sub-goal 1 scores −1,
-//!   a trial that ends in the final sub-task without success −1/3). A choice that never took
-//!   effect (its sub-task was never reached) is not updated.
+//!   k / 3 − 1 with k the sub-tasks completed, a skip not counted ([`credited`]): a fall or a
+//!   timeout before sub-goal 1 scores −1, a trial that ends in the final sub-task after two
+//!   sub-goals without success −1/3, after a skip −2/3. A choice that never took effect (its
+//!   sub-task was never reached) is not updated.
 //! * **Update** (Sutton & Barto, Watkins's Q(λ), accumulating traces): δ = r + γ max_a' Q(s', a')
 //!   − Q(s, a) (no bootstrap at the end), e(s, a) += 1, Q += α δ e, then e ← γλ e if the next
 //!   action was greedy, else e ← 0.
@@ -36,18 +36,38 @@ pub const CHOICES: usize = 2;
 #[serde(deny_unknown_fields, default)]
 pub struct UpperParams {
     /// Candidate sub-goal postures (θs1, θs2, θsp), rad. At most 7 (one actor–critic pair
-    /// each, plus the final posture's, within the learner's 8 pairs). Defaults: the fixed
-    /// task's sub-goal 2, the feet-in crouch rolled onto the foot (211°, −155°, 5°), and four
-    /// postures of the earlier fixed-sub-goal search (doc comment of
-    /// [`crate::task::hierarchical::HierarchicalParams::subgoals`]): (150°, −140°, 40°), the
-    /// balanced crouch (120°, −120°, 30°), (90°, −90°, 25°) and SPEC §6.2's half-rise
-    /// (60°, −60°, 20°). The fixed task's sub-goal 1, the feet-in crouch (205°, −150°, −23°),
-    /// lies 29° from the rolled crouch, inside the 2ρ = 37° the candidates must keep apart;
-    /// with it in place of the rolled crouch (the earlier default), `standup train --task
-    /// hierarchical-learned --seeds 0..64` gives 1/64 (held 4) within 750 trials, with these
-    /// 22/64 (held 35), both at ε 0.1; at ε 0 (the default, see `epsilon`) 32/64.
+    /// each, plus the final posture's, within the learner's 8 pairs). Defaults: the feet-in
+    /// crouch on the floor (205°, −150°, −23°), the same crouch rolled onto the foot
+    /// (211°, −155°, 5°) (the fixed task's sub-goals 1 and 2, 29° apart) and a posture of the
+    /// rise, (150°, −140°, 40°). The upper level is not told their order: in 48 of 64 runs it
+    /// settles on the fixed task's sequence, floor crouch then rolled crouch.
+    ///
+    /// `standup train --task hierarchical-learned` (750 trials, ε 0, α 0.1), successes on
+    /// seeds 0..64 / 64..128 / 128..192 / 192..256; "five" are the rolled crouch,
+    /// (150°, −140°, 40°), the balanced crouch (120°, −120°, 30°), (90°, −90°, 25°) and SPEC
+    /// §6.2's half-rise (60°, −60°, 20°); "six" the five and the floor crouch:
+    ///
+    /// | candidates | a skip (see [`credited`]) | q_init | successes |
+    /// |---|---|---|---|
+    /// | five (the earlier defaults; 2ρ apart) | counted | 0 | 32 / 25 / 23 |
+    /// | five | not counted | 0 | 10 |
+    /// | six | counted | 0 | 12 |
+    /// | six | not counted | 0 | 27 |
+    /// | six | not counted | −0.5 | 35 / 34 / 21 |
+    /// | the defaults and the balanced crouch | not counted | 0 | 36 |
+    /// | **the defaults** | not counted | 0 | **35 / 40 / 26 / 33** (134 of 256) |
+    /// | the defaults, each angle rounded to 10⁻⁷ rad | not counted | 0 | 40 / 40 / 30 |
+    /// | the defaults | not counted | −0.5 | 36 |
+    ///
+    /// At α 0.2 (the default, see `alpha`) the defaults give 39 / 32 / 29 / 39 (139 of 256).
+    /// With the skip counted, a plan that picks one candidate twice scores −1/3 as soon as
+    /// that candidate is reached, so the floor crouch twice (from which the final sub-task
+    /// rarely succeeds) wins over the floor crouch then the rolled crouch. The fixed task
+    /// (`hierarchical`, 750 trials) gives 44 / 55 / 46 on the same seeds.
     pub candidates: Vec<[f32; 3]>,
-    /// Step size α.
+    /// Step size α. Default 0.2: with the default candidates, seeds 0..64 and 128..192,
+    /// α 0.05 / 0.1 / 0.2 / 0.3 give 26 + 28 / 35 + 26 / 39 + 29 / 33 + 31 successes within 750
+    /// trials; over seeds 0..256, α 0.1 gives 134 and α 0.2 139.
     pub alpha: f32,
     /// Discount per decision γ.
     pub gamma: f32,
@@ -55,12 +75,12 @@ pub struct UpperParams {
     pub lambda: f32,
     /// Probability of a random choice, ε. Default 0: the choices are greedy, and the
     /// exploration comes from `q_init` 0, above every outcome but a success (rewards −1 …
-    /// −1/3), so that untried sub-goals are tried first. `standup train --task
+    /// −1/3), so that untried sub-goals are tried first. Measured with the earlier five
+    /// candidates and a counted skip (see `candidates`), `standup train --task
     /// hierarchical-learned` (750 trials), seeds 0..64 / 64..128 / 128..192: ε 0: 32 / 25 / 23
     /// successes (80 of 192, 0.42); ε 0.1 (the earlier default): 24 / 17 / 22 (63 of 192). On
     /// seeds 0..64 only: ε 0.02 / 0.05 / 0.2: 30 / 28 / 28; ε 0.02 with α 0.3: 31; α 0.3: 26;
-    /// q_init 0.5: 23. The fixed sequence of the upper level's usual plan, the rolled crouch
-    /// twice, gives 38/64 over the same 750 trials (`hierarchical` with those sub-goals).
+    /// q_init 0.5: 23.
     pub epsilon: f32,
     /// Initial Q value of every (state, action).
     pub q_init: f32,
@@ -72,13 +92,11 @@ impl Default for UpperParams {
         let c = |a: f32, b: f32, p: f32| [a * deg, b * deg, p * deg];
         UpperParams {
             candidates: vec![
+                c(205.0, -150.0, -23.0),
                 c(211.0, -155.0, 5.0),
                 c(150.0, -140.0, 40.0),
-                c(120.0, -120.0, 30.0),
-                c(90.0, -90.0, 25.0),
-                c(60.0, -60.0, 20.0),
             ],
-            alpha: 0.1,
+            alpha: 0.2,
             gamma: 1.0,
             lambda: 0.9,
             epsilon: 0.0,
@@ -109,12 +127,12 @@ impl UpperParams {
         for a in 0..n {
             for b in a + 1..n {
                 let d = distance(self.candidates[a], self.candidates[b]);
-                if d <= 2.0 * radius {
+                if d <= radius {
                     return Err(crate::Error::bad(format!(
                         "upper.candidates {a} and {b} are {d:.3} rad apart; they must be more \
-                         than twice the completion radius ({:.3} rad at hierarchical.sigma_s = \
-                         {sigma_s}), so that a reached sub-goal names its state",
-                        2.0 * radius
+                         than the completion radius ({radius:.3} rad at hierarchical.sigma_s = \
+                         {sigma_s}) apart, so that neither completes the other's sub-task \
+                         where it stands"
                     )));
                 }
             }
@@ -156,12 +174,24 @@ fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
 }
 
 /// The upper-level reward at a trial's end: +1 for a success, else k / n − 1 for k of n
-/// sub-tasks completed.
+/// sub-tasks credited ([`credited`]).
 pub fn end_reward(success: bool, completed: usize, n_subtasks: usize) -> f32 {
     if success {
         1.0
     } else {
         completed as f32 / n_subtasks as f32 - 1.0
+    }
+}
+
+/// The sub-tasks a trial's plan is credited with, of `completed`: a skip (the second choice
+/// repeats the first, so its sub-task completes where the first ended) is no sub-task of its
+/// own; in a trial that does not succeed it counts as not completed, so that a skip is worth
+/// no more than a second sub-goal that is not reached. A successful trial keeps its count.
+pub fn credited(plan: Plan, completed: usize, success: bool) -> usize {
+    if !success && plan[1] == plan[0] && completed >= CHOICES {
+        CHOICES - 1
+    } else {
+        completed
     }
 }
 
@@ -371,8 +401,9 @@ impl Scheduler {
         more: bool,
     ) -> Option<Vec<f32>> {
         let n_sub = CHOICES + 1;
-        let end = end_reward(success, self.completed[i], n_sub);
-        let (plan, done) = (self.plans[i], self.completed[i]);
+        let plan = self.plans[i];
+        let done = credited(plan, self.completed[i], success);
+        let end = end_reward(success, done, n_sub);
         self.q[i].update(&self.params, plan, done, end);
         more.then(|| self.plan_trial(i, trial + 1))
     }
@@ -409,8 +440,12 @@ mod tests {
     fn the_default_candidates_are_valid() {
         UpperParams::default().validate(1.0, -0.1).unwrap();
         let mut p = UpperParams::default();
-        p.candidates.push([2.1, -2.1, 0.5]); // 8.6° from (120, −120, 30)
+        // 17.2° from (150, −140, 40), inside its completion radius of 18.6°.
+        p.candidates.push([2.618, -2.443, 0.398]);
         let e = p.validate(1.0, -0.1).unwrap_err().to_string();
-        assert!(e.contains("candidates 2 and 5"), "{e}");
+        assert!(e.contains("candidates 2 and 3"), "{e}");
+        // The two crouches, 29° apart, are allowed.
+        let d = distance(p.candidates[0], p.candidates[1]);
+        assert!(d > completion_radius(1.0, -0.1) && d < 0.55, "{d}");
     }
 }

@@ -12,7 +12,7 @@ use standup::robot::{self, batch, Plant, RobotParams, Switches};
 use standup::task::hierarchical::{plan_words, Hierarchical, HierarchicalParams, PLAN_OFFSET};
 use standup::task::plain::PlainParams;
 use standup::task::Task;
-use standup::upper::{end_reward, plan_subgoals, QLambda, UpperParams};
+use standup::upper::{credited, end_reward, plan_subgoals, QLambda, Scheduler, UpperParams};
 
 fn params(alpha: f32, gamma: f32, lambda: f32, epsilon: f32) -> UpperParams {
     UpperParams {
@@ -121,6 +121,48 @@ fn q_lambda_learns_the_values_of_a_small_problem() {
         // The optimum: sub-goal 0 (likely reached), then 1 (reached and most successful).
         assert_eq!(q.greedy_plan(), [0, 1], "λ {lambda}");
     }
+}
+
+/// A skip (the candidate just reached, chosen again) completes its sub-task at once and is no
+/// sub-task of its own: a trial that ends in the final sub-task after a skip scores −2/3, as
+/// one that never reached its second sub-goal; after two sub-goals −1/3; a success +1 either
+/// way. Otherwise a skip would be worth more than any second sub-goal not yet learned.
+#[test]
+fn a_skip_earns_no_credit_of_its_own() {
+    let p = params(0.5, 1.0, 0.0, 0.0);
+    let n = p.candidates.len();
+    // Learner 0's trial 0 with plan (0, second), forced by Q; both sub-goals are reached.
+    // Returns Q(c0, second) after the update.
+    let run = |second: usize, success: bool| -> f32 {
+        let mut s = Scheduler::new(&p, [0.0; 3], &[5]);
+        s.q[0].q[0] = 0.1; // Q(x0, 0)
+        s.q[0].q[n + second] = 0.1; // Q(c0, second)
+        let words = s.plan_trial(0, 0);
+        let pairs: Vec<u32> = words[10..13].iter().map(|w| w.to_bits()).collect();
+        assert_eq!(pairs, [0, second as u32, n as u32]);
+        s.subtask_reached(0, 1);
+        s.subtask_reached(0, 2);
+        assert!(s.trial_ended(0, 0, success, false).is_none());
+        s.q[0].row(1)[second]
+    };
+    let after = |end: f32| 0.1 + 0.5 * (end - 0.1);
+    for (second, success, end) in [
+        (0, false, -2.0 / 3.0),
+        (1, false, -1.0 / 3.0),
+        (0, true, 1.0),
+        (1, true, 1.0),
+    ] {
+        let q = run(second, success);
+        assert!(
+            close(q, after(end)),
+            "plan (0, {second}), success {success}: Q(c0, {second}) = {q}, want {}",
+            after(end)
+        );
+    }
+    assert_eq!(credited([2, 2], 2, false), 1);
+    assert_eq!(credited([2, 2], 1, false), 1);
+    assert_eq!(credited([2, 1], 2, false), 2);
+    assert_eq!(credited([2, 2], 2, true), 2);
 }
 
 #[test]
@@ -337,11 +379,13 @@ fn the_upper_level_learns_the_same_on_both_backends() {
             "one plan per trial"
         );
         assert!(uc.q_start.iter().all(|q| (-1.0..=1.0).contains(q)));
+        // The upper level explores: q_init 0 lies above every outcome but a success, so a
+        // learner that has not succeeded tries every candidate first.
+        assert!(
+            c.success || uc.recent_first.iter().all(|&k| k > 0),
+            "seed {}: first choices {:?}",
+            c.seed,
+            uc.recent_first
+        );
     }
-    // The upper level explores: not every learner's first choices are the same.
-    let firsts: std::collections::HashSet<Vec<u32>> = cpu
-        .iter()
-        .map(|r| r.upper.as_ref().unwrap().recent_first.clone())
-        .collect();
-    assert!(firsts.len() > 1, "{firsts:?}");
 }

@@ -20,7 +20,7 @@ use std::time::Instant;
 /// Flags of `standup train`.
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
-    /// Task: pendulum | plain | grid | hierarchical.
+    /// Task: pendulum | plain | grid | hierarchical | hierarchical-learned.
     #[arg(long)]
     pub task: String,
     /// Output directory (created if missing).
@@ -41,7 +41,8 @@ pub struct TrainArgs {
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// TOML configuration file (sections learner, schedule, pendulum).
+    /// TOML configuration file (sections learner, schedule, pendulum, robot, plain,
+    /// hierarchical, upper).
     #[arg(long)]
     pub config: Option<String>,
     /// Override one configuration value, e.g. --set learner.eta_v=2 (repeatable).
