@@ -176,4 +176,12 @@ fn extended_reproduce_adds_the_rows_beyond_the_paper() {
         .map(|p| p.split(' ').next().unwrap().parse::<usize>().unwrap())
         .sum();
     assert_eq!(listed, 4, "{plans}");
+    // Each plan's successes, summed, are the learned runs' successes.
+    let won: usize = plans
+        .split(" succeeded)")
+        .filter_map(|p| p.rsplit('(').next()?.parse::<usize>().ok())
+        .sum();
+    let recs =
+        standup::results::read_records(&out.join("hierarchical-learned/runs.jsonl")).unwrap();
+    assert_eq!(won, recs.iter().filter(|r| r.success).count(), "{plans}");
 }

@@ -206,7 +206,8 @@ struct Outcome {
 
 /// The greedy plans the runs' upper levels ended with, most common first.
 fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
-    let mut counts: Vec<(String, usize)> = Vec::new();
+    // (plan, runs, of which succeeded)
+    let mut counts: Vec<(String, usize, usize)> = Vec::new();
     for r in records {
         let Some(u) = &r.upper else { continue };
         let text = u
@@ -215,9 +216,10 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
             .map(|g| format!("({:.0}°, {:.0}°, {:.0}°)", g[0], g[1], g[2]))
             .collect::<Vec<_>>()
             .join(" → ");
-        match counts.iter_mut().find(|(t, _)| *t == text) {
-            Some((_, n)) => *n += 1,
-            None => counts.push((text, 1)),
+        let won = r.success as usize;
+        match counts.iter_mut().find(|(t, ..)| *t == text) {
+            Some((_, n, w)) => (*n, *w) = (*n + 1, *w + won),
+            None => counts.push((text, 1, won)),
         }
     }
     if counts.is_empty() {
@@ -226,7 +228,10 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
     counts.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
     let list: Vec<String> = counts
         .iter()
-        .map(|(t, n)| format!("{t} → upright: {n} runs"))
+        .map(|(t, n, w)| {
+            let runs = if *n == 1 { "run" } else { "runs" };
+            format!("{t} → upright: {n} {runs} ({w} succeeded)")
+        })
         .collect();
     Some(format!(
         "{label}, sub-goals 1 and 2 the upper level settled on (greedy at the end): {}.",
