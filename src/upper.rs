@@ -67,7 +67,8 @@ pub struct UpperParams {
     pub candidates: Vec<[f32; 3]>,
     /// Step size α. Default 0.2: with the default candidates, seeds 0..64 and 128..192,
     /// α 0.05 / 0.1 / 0.2 / 0.3 give 26 + 28 / 35 + 26 / 39 + 29 / 33 + 31 successes within 750
-    /// trials; over seeds 0..256, α 0.1 gives 134 and α 0.2 139.
+    /// trials; over seeds 0..256, α 0.1 gives 134 and α 0.2 139. At α 0.2, on the same two
+    /// blocks, ε 0.05 gives 38 + 32 and λ 0 37 + 30, against 39 + 29 for the defaults.
     pub alpha: f32,
     /// Discount per decision γ.
     pub gamma: f32,
