@@ -137,9 +137,11 @@ fn a_skip_earns_no_credit_of_its_own() {
         let mut s = Scheduler::new(&p, [0.0; 3], &[5]);
         s.q[0].q[0] = 0.1; // Q(x0, 0)
         s.q[0].q[n + second] = 0.1; // Q(c0, second)
+        let (goals, pairs) = plan_subgoals(&p, [0, second], [0.0; 3]);
+        let want = plan_words(goals, pairs);
         let words = s.plan_trial(0, 0);
-        let pairs: Vec<u32> = words[10..13].iter().map(|w| w.to_bits()).collect();
-        assert_eq!(pairs, [0, second as u32, n as u32]);
+        let bits = |w: &[f32]| w.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&words), bits(&want), "plan (0, {second}) expected");
         s.subtask_reached(0, 1);
         s.subtask_reached(0, 2);
         assert!(s.trial_ended(0, 0, success, false).is_none());
