@@ -34,6 +34,7 @@ pub mod rng;
 pub mod robot;
 pub mod sweep;
 pub mod task;
+pub mod train;
 pub mod upper;
 
 pub use error::{Error, Result};

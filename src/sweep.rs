@@ -30,13 +30,13 @@
 //! grouped by the former, in order of first appearance, and each group is cut into
 //! populations of at most `max_learners`.
 
-use crate::cli::train::{build_task, AnyTask, RunSpec};
 use crate::learner::{Counters, Hyper, Layout, Params};
 use crate::population::experiment::{is_optional, Experiment, OPTIONAL_KEYS, TASKS};
 use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
 use crate::population::{Event, LearnerSpec};
 use crate::results;
 use crate::task::Task;
+use crate::train::{build_task, AnyTask, RunSpec};
 use rand::{Rng, SeedableRng};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -539,7 +539,7 @@ fn parse_seeds(path: &Path, v: Option<&toml::Value>) -> crate::Result<Vec<u32>> 
     let seeds: Vec<u32> = match v {
         None => (0..16).collect(),
         Some(toml::Value::String(s)) => {
-            crate::cli::train::parse_seeds(s).map_err(|_| bad(v.expect("present")))?
+            crate::train::parse_seeds(s).map_err(|_| bad(v.expect("present")))?
         }
         Some(toml::Value::Integer(n)) if *n >= 1 && *n <= u32::MAX as i64 => {
             (0..*n as u32).collect()

@@ -1,6 +1,5 @@
 //! Doya's pendulum swing-up (SPEC §10): plant, learning, determinism, `standup train`.
 
-use standup::cli::train::{train, RunOptions};
 use standup::learner::{status, Basis};
 use standup::population::cpu::CpuBackend;
 use standup::population::experiment::Experiment;
@@ -8,6 +7,7 @@ use standup::population::{Backend, LearnerSpec, Population};
 use standup::results::RunRecord;
 use standup::task::pendulum::{wrap, Pendulum};
 use standup::task::{StepEnd, Task};
+use standup::train::{train, RunOptions};
 use std::process::Command;
 
 #[test]

@@ -1,10 +1,10 @@
 //! Experiment 1 (task `plain`) through the trainer and the command line: determinism, run
 //! records, tables, resume, bad configuration.
 
-use standup::cli::train::{train, RunOptions};
 use standup::population::experiment::Experiment;
 use standup::results::{read_records, RunRecord};
 use standup::task::plain::Plain;
+use standup::train::{train, RunOptions};
 use std::process::Command;
 
 fn strip(r: &RunRecord) -> serde_json::Value {

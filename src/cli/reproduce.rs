@@ -241,7 +241,7 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
 
 /// Run `standup reproduce`.
 pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
-    train::BackendChoice::parse(&a.backend)?;
+    crate::train::BackendChoice::parse(&a.backend)?;
     if a.seeds == Some(0) {
         return Err(crate::Error::bad("--seeds 0: must be ≥ 1"));
     }

@@ -2,10 +2,10 @@
 //! (or of one shard of it), as few populations as fit; writes `DIR/runs.jsonl` and
 //! `DIR/table.md` (CLI.md). The file format is in [`crate::sweep`].
 
-use crate::cli::train::{BackendChoice, RunOptions, RunSpec};
 use crate::gpu::GpuContext;
 use crate::results;
 use crate::sweep::{describe, Memory, Plan, PlannedRun, Shard, HOST_BUDGET_BYTES};
+use crate::train::{BackendChoice, RunOptions, RunSpec};
 use clap::Args;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -56,17 +56,6 @@ pub fn shard_of(flag: Option<&str>) -> crate::Result<Shard> {
     }
 }
 
-/// The GPU a population would run on, if any: its limits and name.
-fn gpu_for(choice: BackendChoice) -> Option<GpuContext> {
-    match choice {
-        BackendChoice::Cpu => None,
-        BackendChoice::Gpu => GpuContext::new().ok(),
-        BackendChoice::Auto => GpuContext::new()
-            .ok()
-            .filter(|c| c.info.device_type != wgpu::DeviceType::Cpu),
-    }
-}
-
 /// Run `standup sweep`.
 pub fn run(a: &SweepArgs) -> crate::Result<()> {
     let shard = shard_of(a.shard.as_deref())?;
@@ -88,7 +77,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
     }
     let plan = Plan::load(&a.sweep, &overrides)?;
     let memory = plan.memory()?;
-    let gpu = gpu_for(choice);
+    let gpu = crate::train::gpu_for(choice, true).ok().flatten();
     let host_max = memory.max_host(HOST_BUDGET_BYTES).max(1);
     let gpu_max = gpu.as_ref().map(|c| memory.max_gpu(&c.limits, None).max(1));
     let max_learners = a
