@@ -57,6 +57,8 @@ struct LearnerParams {
     actor_delta_max: f32,
     actor_sigma_scaled: u32,
     completion_bootstrap: u32,
+    // A learner waits at the end of every eval_every-th trial for the host's evaluation.
+    eval_every: u32,
     mu: array<f32, 8>,
 }
 

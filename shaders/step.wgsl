@@ -75,8 +75,10 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if ctr.status != STATUS_RUNNING {
             break;
         }
-        // A planned task waits for its scheduler: the rest of this call is skipped.
-        if info.trial_ended && tc.planned != 0u {
+        // A planned task waits for its scheduler, and a learner due for a greedy evaluation
+        // for the host: the rest of this call is skipped.
+        let eval_due = p.eval_every != 0u && ctr.trial % p.eval_every == 0u;
+        if info.trial_ended && (tc.planned != 0u || eval_due) {
             done = max(done, tc.call_steps);
             break;
         }

@@ -149,6 +149,9 @@ fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>,
         trials: u32::MAX,
         stop_at_success: false,
         chunk: 1,
+        // The bench runs no evaluations (`train`'s cost of them is reported apart).
+        eval_every: 0,
+        ..Default::default()
     };
     let specs = (0..n as u32)
         .map(|seed| crate::population::LearnerSpec {

@@ -111,6 +111,12 @@ pub struct Hyper {
     /// `v_init`), so that a sub-task learns which completions the next one can go on from.
     /// Off (SPEC §6.3's default): the best achievable value, 0.
     pub completion_bootstrap: bool,
+    /// η_I, self-imitation rate: after a successful trial, the actor is moved towards the
+    /// commands that trial executed (pre-squash A + σn at each of its states) by
+    /// `imitate_epochs` LMS passes at this rate; 0 = off (SPEC).
+    pub imitate: f32,
+    /// Passes of the self-imitation over a successful trial.
+    pub imitate_epochs: u32,
     /// e_max, allocation error threshold.
     pub e_max: f32,
     /// a_min, allocation activation threshold (SPEC: e^{−0.5}).
@@ -161,6 +167,8 @@ impl Default for Hyper {
             actor_delta_max: 0.0,
             actor_sigma_scaled: false,
             completion_bootstrap: false,
+            imitate: 0.0,
+            imitate_epochs: 1,
             e_max: 0.1,
             a_min: (-0.5f32).exp(),
             mu: Vec::new(),
@@ -210,6 +218,7 @@ impl Hyper {
             ("e_max", self.e_max),
             ("eta_c", self.eta_c),
             ("eta_m", self.eta_m),
+            ("imitate", self.imitate),
         ];
         for (n, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
@@ -311,25 +320,85 @@ impl Hyper {
     }
 }
 
-/// How a learner's run is scheduled (per learner, like [`Hyper`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// How a learner's run is scheduled and judged (per learner, like [`Hyper`]).
+///
+/// Two readings of a run: the paper's, a *successful trial* (one training trial, exploration
+/// noise on, that meets the task's success rule), and *learned*: at a greedy evaluation
+/// (noise and learning off) the policy stands from x(0) and from at least
+/// `learned_fraction` of the `eval_starts + 1` starts ([`crate::evaluate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Schedule {
     /// Trial budget.
     pub trials: u32,
-    /// End the run at the first successful trial (the trial ends when the criterion is met).
+    /// End the run at the first successful trial (the trial ends when the criterion is met):
+    /// the paper's reading. Off by default: a run goes on learning until it has learned.
     pub stop_at_success: bool,
     /// T: unit-allocation requests are applied every T control steps (1 = the paper's rule).
     pub chunk: u32,
+    /// Greedy evaluation every this many trials (and at the end of the run); 0: only at the
+    /// end.
+    pub eval_every: u32,
+    /// Perturbed starts of an evaluation, N, besides x(0).
+    pub eval_starts: u32,
+    /// Largest shift of each angle of the seated pose (rad) for a perturbed start, drawn
+    /// uniformly before the settle phase from the run's seed (3° by default).
+    pub eval_perturb: f32,
+    /// A run has learned at the first evaluation where it stands from x(0) and from at
+    /// least this fraction of all N + 1 starts.
+    pub learned_fraction: f32,
+    /// End the run at the evaluation where it has learned.
+    pub stop_when_learned: bool,
 }
 
 impl Default for Schedule {
     fn default() -> Self {
         Schedule {
             trials: 300,
-            stop_at_success: true,
+            stop_at_success: false,
             chunk: 1,
+            eval_every: 10,
+            eval_starts: 10,
+            eval_perturb: 3.0f32.to_radians(),
+            learned_fraction: 0.8,
+            stop_when_learned: true,
         }
+    }
+}
+
+impl Schedule {
+    /// Check the values; messages name the key.
+    pub fn validate(&self) -> crate::Result<()> {
+        if self.chunk == 0 || self.trials == 0 {
+            return Err(crate::Error::bad(format!(
+                "schedule: chunk = {} and trials = {} must be ≥ 1",
+                self.chunk, self.trials
+            )));
+        }
+        if self.eval_starts > 1000 {
+            return Err(crate::Error::bad(format!(
+                "schedule.eval_starts = {}: must be at most 1000",
+                self.eval_starts
+            )));
+        }
+        if !(self.eval_perturb.is_finite() && (0.0..=0.5).contains(&self.eval_perturb)) {
+            return Err(crate::Error::bad(format!(
+                "schedule.eval_perturb = {}: must be in [0, 0.5] rad",
+                self.eval_perturb
+            )));
+        }
+        if !(self.learned_fraction.is_finite() && (0.0..=1.0).contains(&self.learned_fraction)) {
+            return Err(crate::Error::bad(format!(
+                "schedule.learned_fraction = {}: must be in [0, 1]",
+                self.learned_fraction
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether the greedy evaluation is due when `trials` trials have ended (the run goes on).
+    pub fn eval_due(&self, trials: u32) -> bool {
+        self.eval_every > 0 && trials > 0 && trials % self.eval_every == 0
     }
 }
 
@@ -364,6 +433,10 @@ pub struct Params {
     pub actor_sigma_scaled: bool,
     /// Bootstrap a finished sub-task from the next sub-task's critic.
     pub completion_bootstrap: bool,
+    /// η_I (0 = off).
+    pub imitate: f32,
+    /// Self-imitation passes.
+    pub imitate_epochs: u32,
     /// e_max.
     pub e_max: f32,
     /// a_min.
@@ -426,6 +499,8 @@ impl Params {
             actor_delta_max: h.actor_delta_max,
             actor_sigma_scaled: h.actor_sigma_scaled,
             completion_bootstrap: h.completion_bootstrap,
+            imitate: h.imitate,
+            imitate_epochs: h.imitate_epochs,
             e_max: h.e_max,
             a_min: h.a_min,
             mu,
@@ -540,6 +615,9 @@ pub mod status {
     pub const BUDGET: u32 = 2;
     /// A non-finite value appeared; stopped.
     pub const DIVERGED: u32 = 3;
+    /// Stopped by its driver at the greedy evaluation where it had learned
+    /// ([`super::Schedule::stop_when_learned`]).
+    pub const LEARNED: u32 = 4;
 }
 
 /// A learner's counters and running sums (plain old data: one block per learner in the
@@ -606,6 +684,8 @@ pub struct Layout {
     pub critic: Shape,
     /// Actor network sizes.
     pub actor: Shape,
+    /// Control steps of a trial's record in the scratch (self-imitation; 0 = none kept).
+    pub traj_steps: usize,
 }
 
 impl Layout {
@@ -640,7 +720,24 @@ impl Layout {
                 capacity: k_actor,
                 periodic: task.periodic_inputs(),
             },
+            traj_steps: 0,
         })
+    }
+
+    /// The same layout keeping a record of `steps` control steps per trial in the scratch.
+    pub fn with_trajectory(self, steps: usize) -> Layout {
+        Layout {
+            traj_steps: steps,
+            ..self
+        }
+    }
+
+    /// f32s of one recorded step: x (dim), the executed pre-squash command (n_act), the pair.
+    fn traj_words(&self) -> usize {
+        self.dim + self.n_act + 1
+    }
+    fn traj_offset(&self) -> usize {
+        self.cache_offset() + CACHE_WORDS
     }
 
     fn pair_len(&self) -> usize {
@@ -652,7 +749,7 @@ impl Layout {
     }
     /// f32s of scratch per learner.
     pub fn scratch_len(&self) -> usize {
-        2 * self.critic.capacity + self.actor.capacity + CACHE_WORDS
+        2 * self.critic.capacity + self.actor.capacity + CACHE_WORDS + self.traj_steps * self.traj_words()
     }
     fn cache_offset(&self) -> usize {
         2 * self.critic.capacity + self.actor.capacity
@@ -900,6 +997,17 @@ pub fn step<T: Task + ?Sized>(
     let v = v[0];
     let share = exploration_share(v, p.v0, p.v1);
     let sigma = p.sigma0 * share;
+    let k = l.ctr.step as usize;
+    if p.imitate > 0.0 && k < lay.traj_steps {
+        // The record follows the cache words in the scratch (`Layout::traj_offset`).
+        let o = CACHE_WORDS + k * lay.traj_words();
+        let rec = &mut cache[o..o + lay.traj_words()];
+        rec[..d].copy_from_slice(x);
+        for j in 0..na {
+            rec[d + j] = a[j] + sigma * noise[j];
+        }
+        rec[d + na] = f32::from_bits(pair as u32);
+    }
 
     // 2. Command and plant step.
     let mut u = [0.0f32; MAX_ACT];
@@ -1063,6 +1171,9 @@ pub fn step<T: Task + ?Sized>(
         _ => None,
     };
     if how.is_some() {
+        if success && p.imitate > 0.0 {
+            imitate(lay, p, l);
+        }
         end_trial(p, l, success);
     }
     // Leave b(x_{k+1}) for the next step when it will be the next critic basis: same trial,
@@ -1105,6 +1216,34 @@ fn cached_basis(
             .zip(&cache[4..4 + x.len()])
             .all(|(a, b)| a.to_bits() == b.to_bits());
     fresh.then_some(cache[3])
+}
+
+/// Self-imitation ([`Hyper::imitate`]): move each actor towards the commands the trial just
+/// ended executed at its recorded states, `imitate_epochs` LMS passes in step order.
+fn imitate(lay: &Layout, p: &Params, l: &mut LearnerMut) {
+    let (d, na) = (lay.dim, lay.n_act);
+    let steps = (l.ctr.step as usize).min(lay.traj_steps);
+    let ka = lay.actor.capacity;
+    let (head, traj) = l.scratch.split_at_mut(lay.traj_offset());
+    let basis = &mut head[2 * lay.critic.capacity..2 * lay.critic.capacity + ka];
+    for _ in 0..p.imitate_epochs {
+        for k in 0..steps {
+            let rec = &traj[k * lay.traj_words()..(k + 1) * lay.traj_words()];
+            let pair = rec[d + na].to_bits() as usize;
+            let (_, _, a0) = lay.pair_offsets(pair);
+            let mut y = [0.0f32; MAX_ACT];
+            let view = lay.actor.view(&l.nets[a0..], l.ctr.units[2 * pair + 1]);
+            eval(p, &view, &rec[..d], basis, &mut y[..na]);
+            let mut err = [0.0f32; MAX_ACT];
+            for j in 0..na {
+                err[j] = rec[d + j] - y[j];
+            }
+            let mut actor = lay
+                .actor
+                .view_mut(&mut l.nets[a0..], &mut l.ctr.units[2 * pair + 1]);
+            actor.lms(basis, &err[..na], p.imitate);
+        }
+    }
 }
 
 fn end_trial(p: &Params, l: &mut LearnerMut, success: bool) {

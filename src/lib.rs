@@ -20,6 +20,7 @@
 pub mod bench;
 pub mod cli;
 pub mod error;
+pub mod evaluate;
 pub mod feasibility;
 pub mod gpu;
 pub mod gsbf;

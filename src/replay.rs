@@ -14,67 +14,10 @@ use crate::robot::{batch, Plant, RobotState};
 use crate::task::hierarchical::Hierarchical;
 use crate::task::pendulum::Pendulum;
 use crate::task::plain::{Plain, PlainState, PLAIN_STATE_LEN};
-use crate::task::{StepEnd, Task};
-use serde::{Deserialize, Serialize};
+use crate::task::Task;
 use std::path::Path;
 
-/// How an evaluation trial ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EvalEnd {
-    /// The plant failed (the robot fell; the pendulum over-rotated).
-    Failed,
-    /// The trial's time ran out.
-    Timeout,
-    /// A value became non-finite.
-    Diverged,
-}
-
-/// The outcome of one noise-free trial with fixed networks.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Evaluation {
-    /// How the trial ended.
-    pub end: EvalEnd,
-    /// Whether the task's success criterion was met (for the robot: it stood up).
-    pub success: bool,
-    /// Control steps the trial lasted.
-    pub steps: u32,
-    /// The trial's length, steps × Δt (s).
-    pub seconds: f64,
-    /// The control step (1-based) at which the success criterion was first met.
-    pub success_step: Option<u32>,
-    /// The control step (1-based) at which each later sub-task became active (hierarchical).
-    pub subtask_steps: Vec<u32>,
-}
-
-impl Evaluation {
-    /// One line for people, e.g. `stood up; timeout at 10.00 s`.
-    pub fn describe(&self, dt: f64) -> String {
-        let end = match self.end {
-            EvalEnd::Failed => "failed",
-            EvalEnd::Timeout => "timeout",
-            EvalEnd::Diverged => "diverged",
-        };
-        let mut s = format!(
-            "{}; {end} at {:.2} s ({} steps)",
-            if self.success {
-                "succeeded"
-            } else {
-                "did not succeed"
-            },
-            self.seconds,
-            self.steps
-        );
-        for (k, st) in self.subtask_steps.iter().enumerate() {
-            s.push_str(&format!(
-                "; sub-goal {} reached at {:.2} s",
-                k + 1,
-                *st as f64 * dt
-            ));
-        }
-        s
-    }
-}
+pub use crate::evaluate::{EvalEnd, Evaluation, Frame};
 
 /// A task rebuilt from a run's `params`, with what the pictures need.
 #[derive(Debug, Clone)]
@@ -205,21 +148,6 @@ pub fn rebuild(
     Ok((rt, Params::new(&h, schedule)))
 }
 
-/// One recorded control step of a replay.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
-    /// Control steps since the trial start (0: the initial state).
-    pub step: u32,
-    /// Time since the trial start (s).
-    pub t: f64,
-    /// The active sub-task (0-based) when this state was reached.
-    pub subtask: u32,
-    /// The commands u applied during the step that led here (zeros for step 0).
-    pub command: Vec<f32>,
-    /// The task's plant state.
-    pub plant: Vec<f32>,
-}
-
 impl Frame {
     /// The robot's state (robot tasks: the plant state starts with a [`PlainState`]).
     pub fn robot(&self) -> Option<RobotState> {
@@ -256,21 +184,10 @@ impl Replay {
     }
 }
 
-/// Evaluate fixed networks for one trial: the actor's output without noise, no learning.
-/// `networks[2p]` is pair p's critic, `networks[2p + 1]` its actor. With `record`, every
-/// state is returned as a [`Frame`].
-pub fn evaluate(
-    rt: &ReplayTask,
-    p: &Params,
-    infos: &[NetworkInfo],
-    networks: &[NetworkData],
-    seed: u32,
-    eval_trial: u32,
-    record: bool,
-) -> crate::Result<(Evaluation, Vec<Frame>)> {
-    let task = rt.task();
+/// Check that saved networks fit the task: 2 per actor–critic pair, with its inputs and
+/// outputs.
+fn check_networks(task: &dyn Task, infos: &[NetworkInfo], networks: &[NetworkData]) -> crate::Result<()> {
     let (d, na, pairs) = (task.obs_dim(), task.act_dim(), task.n_pairs());
-    let n_subtasks = task.n_subtasks();
     if infos.len() != 2 * pairs || networks.len() != infos.len() {
         return Err(crate::Error::bad(format!(
             "the policy holds {} networks; the {} task needs {}",
@@ -291,98 +208,89 @@ pub fn evaluate(
             )));
         }
     }
-    let actor = |pair: usize| {
-        let (i, n) = (&infos[2 * pair + 1], &networks[2 * pair + 1]);
-        GsbfView {
-            shape: Shape {
-                dim: d,
-                n_out: na,
-                capacity: i.units as usize,
-                periodic: i.periodic,
-            },
-            count: i.units as usize,
-            centres: &n.centres,
-            mu: &n.mu,
-            weights: &n.weights,
-        }
-    };
+    Ok(())
+}
+
+/// The actor of pair `pair` among saved networks (checked by [`check_networks`]).
+fn saved_actor<'a>(
+    task: &dyn Task,
+    infos: &'a [NetworkInfo],
+    networks: &'a [NetworkData],
+    pair: usize,
+) -> GsbfView<'a> {
+    let (i, n) = (&infos[2 * pair + 1], &networks[2 * pair + 1]);
+    GsbfView {
+        shape: Shape {
+            dim: task.obs_dim(),
+            n_out: task.act_dim(),
+            capacity: i.units as usize,
+            periodic: i.periodic,
+        },
+        count: i.units as usize,
+        centres: &n.centres,
+        mu: &n.mu,
+        weights: &n.weights,
+    }
+}
+
+/// Evaluate fixed networks for one trial: the actor's output without noise, no learning
+/// ([`crate::evaluate::episode`]), from the start of trial `eval_trial`.
+/// `networks[2p]` is pair p's critic, `networks[2p + 1]` its actor. With `record`, every
+/// state is returned as a [`Frame`].
+pub fn evaluate(
+    rt: &ReplayTask,
+    p: &Params,
+    infos: &[NetworkInfo],
+    networks: &[NetworkData],
+    seed: u32,
+    eval_trial: u32,
+    record: bool,
+) -> crate::Result<(Evaluation, Vec<Frame>)> {
+    let task = rt.task();
+    check_networks(task, infos, networks)?;
+    let actor = |pair: usize| saved_actor(task, infos, networks, pair);
     let max_units = infos.iter().map(|i| i.units as usize).max().unwrap_or(0);
     let mut basis = vec![0.0f32; max_units.max(1)];
     let mut state = vec![0.0f32; task.state_len()];
     task.reset(seed, eval_trial, &mut state);
-    let dt = p.dt;
-    let limit = 2 * (task.trial_seconds() / dt).ceil() as u32 + 10;
     let mut frames = Vec::new();
-    if record {
-        frames.push(Frame {
-            step: 0,
-            t: 0.0,
-            subtask: 0,
-            command: vec![0.0; na],
-            plant: state.clone(),
-        });
-    }
-    let (mut subtask, mut steps) = (0usize, 0u32);
-    let mut success_step = None;
-    let mut subtask_steps = Vec::new();
-    let mut x = [0.0f32; learner::MAX_DIM];
-    let end = loop {
-        task.observe(&state, subtask, &mut x[..d]);
-        let mut a = [0.0f32; learner::MAX_ACT];
-        let pair = task.pair_of(&state, subtask);
-        learner::eval(p, &actor(pair), &x[..d], &mut basis, &mut a[..na]);
-        let mut u = [0.0f32; learner::MAX_ACT];
-        for j in 0..na {
-            let (m, h) = task.action_map(j);
-            u[j] = m + h * learner::squash_with(p.squash, a[j]);
-        }
-        let tr = task.advance(&mut state, &u[..na], subtask, dt);
-        steps += 1;
-        if tr.success && success_step.is_none() {
-            success_step = Some(steps);
-        }
-        let finite = u[..na].iter().all(|v| v.is_finite()) && state.iter().all(|v| v.is_finite());
-        let mut end = match tr.end {
-            StepEnd::Running => None,
-            StepEnd::Failed => Some(EvalEnd::Failed),
-            StepEnd::Timeout => Some(EvalEnd::Timeout),
-            StepEnd::SubtaskDone if subtask + 1 < n_subtasks => {
-                subtask += 1;
-                subtask_steps.push(steps);
-                None
-            }
-            // A last sub-task that reports completion ends the trial like a timeout.
-            StepEnd::SubtaskDone => Some(EvalEnd::Timeout),
-        };
-        if !finite {
-            end = Some(EvalEnd::Diverged);
-        } else if end.is_none() && steps >= limit {
-            end = Some(EvalEnd::Timeout);
-        }
-        if record {
-            frames.push(Frame {
-                step: steps,
-                t: steps as f64 * dt as f64,
-                subtask: subtask as u32,
-                command: u[..na].to_vec(),
-                plant: state.clone(),
-            });
-        }
-        if let Some(e) = end {
-            break e;
-        }
-    };
-    Ok((
-        Evaluation {
-            end,
-            success: success_step.is_some(),
-            steps,
-            // Rounded to the microsecond: Δt is an f32 (0.01 is 0.009999999776).
-            seconds: (steps as f64 * dt as f64 * 1e6).round() / 1e6,
-            success_step,
-            subtask_steps,
-        },
-        frames,
+    let evaluation = crate::evaluate::episode(
+        task,
+        p,
+        &actor,
+        &mut state,
+        &mut basis,
+        record.then_some(&mut frames),
+    );
+    Ok((evaluation, frames))
+}
+
+/// Assess a saved policy as training does ([`crate::evaluate::assess`], every start tried):
+/// from x(0) and `starts` perturbed starts (default: the run's `schedule.eval_starts`), each
+/// shifted by up to the run's `schedule.eval_perturb`.
+pub fn assess_policy(
+    policy: &Policy,
+    starts: Option<u32>,
+) -> crate::Result<crate::evaluate::Assessment> {
+    let h = &policy.header;
+    let what = format!("policy {}", h.run_id);
+    let (rt, p) = rebuild(&h.task, &h.params, &what)?;
+    let rt = rt.with_plan(h.plan, &what)?;
+    let task = rt.task();
+    check_networks(task, &h.networks, &policy.networks)?;
+    let n = starts.unwrap_or(p.schedule.eval_starts);
+    let states = crate::evaluate::starts(task, h.seed, n, p.schedule.eval_perturb);
+    let actor = |pair: usize| saved_actor(task, &h.networks, &policy.networks, pair);
+    let max_units = h.networks.iter().map(|i| i.units as usize).max().unwrap_or(0);
+    let mut basis = vec![0.0f32; max_units.max(1)];
+    Ok(crate::evaluate::assess(
+        task,
+        &p,
+        &actor,
+        &states,
+        &|_| {},
+        &mut basis,
+        true,
     ))
 }
 

@@ -32,7 +32,9 @@ pub struct RunRecord {
     pub units: BTreeMap<String, u32>,
     /// Allocation requests refused because the network was at capacity (0 for most runs).
     pub capacity_refusals: BTreeMap<String, u32>,
-    /// `succeeded`, `budget` or `diverged`.
+    /// How the run ended: `learned` (stopped at the evaluation where it had learned),
+    /// `succeeded` (its budget ended after a successful trial, or it stopped at one), `budget`
+    /// or `diverged`.
     pub outcome: String,
     /// Control step at which the run diverged.
     pub diverged_at_step: Option<u32>,
@@ -56,6 +58,29 @@ pub struct RunRecord {
     /// that did not succeed; standing, the head is at l (1.5 m with the default links).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub best_head: Option<f32>,
+    /// Whether the run learned: at a greedy evaluation its policy stood from x(0) and from
+    /// at least `schedule.learned_fraction` of the starts ([`crate::evaluate`]). Absent in
+    /// records of earlier versions, which were not evaluated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned: Option<bool>,
+    /// Trials run before the evaluation at which the run learned.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trials_to_learned: Option<u32>,
+    /// The last evaluation's share of starts that stood, of `schedule.eval_starts + 1`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stand_fraction: Option<f32>,
+    /// Whether the last evaluation stood from x(0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stands_from_x0: Option<bool>,
+    /// Every evaluation of the run: (trials run, starts that stood, starts tried). An
+    /// evaluation whose start from x(0) failed tries no other start (it cannot have learned),
+    /// except the last, which tries all `schedule.eval_starts + 1`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub evaluations: Vec<[u32; 3]>,
+    /// Which policy `--save-policies` saved: `final`, the networks at the end of the run
+    /// (the ones that learned, for a run that stopped when it learned).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub saved_policy: Option<String>,
     /// Robot tasks: the longest time the head stayed at or above the standing height
     /// (`plain.stand_fraction` · l) in one trial (s). A success holds it for the trial's final
     /// `plain.stand_seconds` (the hierarchical task's default success rule asks for its final
@@ -99,6 +124,7 @@ pub fn outcome(c: &Counters) -> &'static str {
     match c.status {
         status::SUCCEEDED => "succeeded",
         status::DIVERGED => "diverged",
+        status::LEARNED => "learned",
         _ => "budget",
     }
 }

@@ -20,6 +20,9 @@ pub mod stream {
     pub const INITIAL_STATE: u32 = 0x200;
     /// The upper level's choices (task `hierarchical-learned`, CPU only).
     pub const UPPER: u32 = 0x300;
+    /// The shifts of a greedy evaluation's perturbed start (trial = the start's index,
+    /// stream + the angle's index).
+    pub const EVAL_START: u32 = 0x400;
 }
 
 /// `lowbias32` integer hash (Wellons' hash-prospector): a bijection on u32 with low bias.

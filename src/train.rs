@@ -209,12 +209,15 @@ pub fn train<T: GpuTask + 'static>(
 /// until every learner has finished; returns the records in the order the learners finished
 /// (ties in population order), each appended to `opts.out/runs.jsonl` as it finishes.
 /// `opts.skip` is not consulted: the caller chooses the runs.
+///
+/// Every learner is assessed greedily ([`crate::evaluate`]) at the end of every
+/// `schedule.eval_every`-th trial, where it waits for the driver, and when its run ends; a
+/// learner that has learned stops there when `schedule.stop_when_learned`.
 pub fn run_population<T: GpuTask + 'static>(
     task: T,
     runs: &[RunSpec],
     opts: &RunOptions,
 ) -> crate::Result<Vec<RunRecord>> {
-    let name = task.name();
     let specs: Vec<LearnerSpec> = runs.iter().map(|r| r.learner.clone()).collect();
     let mut pop = Population::new(task, &specs)?;
     // A learned upper level plans every learner's first trial before the backend takes the
@@ -230,32 +233,15 @@ pub fn run_population<T: GpuTask + 'static>(
         }
     }
     let mut backend = open_backend(opts.backend, opts.threads, &pop, !opts.progress)?;
-    let adapter = backend.adapter();
-    let backend_name = backend.name();
     let mut appender = match &opts.out {
         Some(dir) => Some(Appender::open(&dir.join("runs.jsonl"))?),
         None => None,
     };
     let mut trial_log = match (&opts.out, opts.log_trials) {
-        (Some(dir), true) => Some(std::io::BufWriter::new(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(dir.join("trials.jsonl"))?,
-        )),
+        (Some(dir), true) => Some(TrialLog::open(&dir.join("trials.jsonl"), pop.layout.n_pairs)?),
         _ => None,
     };
-    let bar = if opts.progress {
-        indicatif::ProgressBar::new(pop.len() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} learners finished, {msg}, ETA {eta}",
-        )
-        .expect("valid template"),
-    );
+    let bar = progress_bar(opts.progress, pop.len());
     let start = Instant::now();
     // Δt of each learner (a population may mix them); a call advances about one trial of the
     // learner with the smallest step.
@@ -266,11 +252,18 @@ pub fn run_population<T: GpuTask + 'static>(
     } else {
         ((pop.task.trial_seconds() / dt_min as f32).ceil() as u32).max(1)
     };
+    let ctx = RecordContext {
+        backend: backend.name(),
+        adapter: backend.adapter(),
+        start,
+    };
     let mut recorded = vec![false; pop.len()];
     // Per learner: the best trial's peak head (m) and longest hold (control steps).
     let mut best: Vec<Option<crate::task::Progress>> = vec![None; pop.len()];
+    let mut judges: Vec<Judge> = (0..pop.len()).map(|_| Judge::default()).collect();
+    let mut eval_seconds = 0.0;
     let mut out = Vec::new();
-    let mut successes = 0;
+    let (mut successes, mut learned) = (0, 0);
     while !pop.all_finished() {
         backend.run(&mut pop, steps_per_call);
         let sim: f64 = pop
@@ -280,96 +273,67 @@ pub fn run_population<T: GpuTask + 'static>(
             .map(|(c, dt)| c.total_steps as f64 * dt)
             .sum::<f64>();
         bar.set_message(format!(
-            "{successes} succeeded, {:.0} sim-s/s",
+            "{learned} learned, {successes} with a successful trial, {:.0} sim-s/s",
             sim / start.elapsed().as_secs_f64().max(1e-9)
         ));
         let events = pop.take_events();
-        for (i, ev) in &events {
-            if let Event::TrialEnded {
-                progress: Some(p), ..
-            } = ev
-            {
-                let b = best[*i].get_or_insert(*p);
-                b.peak_head = b.peak_head.max(p.peak_head);
-                b.hold_steps = b.hold_steps.max(p.hold_steps);
-            }
-        }
+        note_progress(&events, &mut best);
         if let Some(s) = upper.as_mut() {
-            for (i, ev) in &events {
-                match *ev {
-                    Event::SubtaskReached { subtask, .. } => s.subtask_reached(*i, subtask),
-                    Event::TrialEnded { trial, success, .. } => {
-                        let more = !pop.finished(*i);
-                        if let Some(w) = s.trial_ended(*i, trial, success, more) {
-                            let o = crate::task::hierarchical::PLAN_OFFSET;
-                            backend.write_plant(&mut pop, *i, o, &w);
-                        }
-                    }
-                    Event::Diverged { .. } => {}
-                }
-            }
+            plan_next_trials(s, &events, &mut pop, backend.as_mut());
         }
         if let Some(w) = trial_log.as_mut() {
-            let names = results::network_names(pop.layout.n_pairs);
-            for (i, ev) in &events {
-                let mut line = serde_json::json!({"run_id": runs[*i].run_id, "event": ev});
-                if let Event::TrialEnded {
-                    units, progress, ..
-                } = ev
-                {
-                    // Units per network when the trial ended.
-                    let units: serde_json::Map<String, serde_json::Value> = names
-                        .iter()
-                        .enumerate()
-                        .map(|(k, n)| (n.clone(), units[k].into()))
-                        .collect();
-                    line["units"] = units.into();
-                    if let Some(p) = progress {
-                        line["peak_head"] = micro(p.peak_head as f64).into();
-                        line["hold_seconds"] = hold_seconds(p, dts[*i]).into();
-                    }
-                }
-                writeln!(w, "{line}")?;
-            }
-            w.flush()?;
+            w.write_events(runs, &events, &dts)?;
         }
+        // Greedy evaluations: learners waiting at an evaluation trial, and learners whose run
+        // has just ended.
+        let t0 = Instant::now();
+        let mut due: Vec<usize> = events
+            .iter()
+            .filter_map(|(i, ev)| match ev {
+                Event::TrialEnded { trial, .. }
+                    if !pop.finished(*i) && pop.params[*i].schedule.eval_due(trial + 1) =>
+                {
+                    Some(*i)
+                }
+                _ => None,
+            })
+            .collect();
+        due.extend((0..pop.len()).filter(|&i| pop.finished(i) && !recorded[i]));
+        due.sort_unstable();
+        due.dedup();
+        let assessed = assess_learners(&pop, backend.as_ref(), upper.as_ref(), &mut judges, &due);
+        for (i, a) in due.iter().zip(assessed) {
+            let trials = pop.counters[*i].trial;
+            let sched = pop.params[*i].schedule;
+            let j = &mut judges[*i];
+            j.curve.push([trials, a.stands, a.tried]);
+            if j.learned_at.is_none() && crate::evaluate::learned(&sched, &a) {
+                j.learned_at = Some(trials);
+                learned += 1;
+                if sched.stop_when_learned && !pop.finished(*i) {
+                    backend.finish(&mut pop, *i, status::LEARNED);
+                }
+            }
+            if let Some(w) = trial_log.as_mut() {
+                w.write_evaluation(&runs[*i].run_id, trials, &a)?;
+            }
+            j.last = Some(a);
+        }
+        eval_seconds += t0.elapsed().as_secs_f64();
         for i in 0..pop.len() {
             if recorded[i] || !pop.finished(i) {
                 continue;
             }
             recorded[i] = true;
-            let c = pop.counters[i];
-            let (success, tts, t3, trials, units, refusals, outcome, div) =
-                results::from_counters(&c, pop.layout.n_pairs);
-            successes += success as u32;
-            let mut rec = RunRecord {
-                run_id: runs[i].run_id.clone(),
-                task: name.to_string(),
-                seed: c.seed,
-                config_hash: runs[i].config_hash.clone(),
-                params: (*runs[i].params).clone(),
-                success,
-                trials_to_success: tts,
-                trials_to_three: t3,
-                trials,
-                units,
-                capacity_refusals: refusals,
-                outcome: outcome.to_string(),
-                diverged_at_step: div,
-                sim_seconds: c.total_steps as f64 * dts[i],
-                wall_seconds: start.elapsed().as_secs_f64(),
-                backend: backend_name.into(),
-                adapter: adapter.clone(),
-                version: env!("CARGO_PKG_VERSION").into(),
-                final_eval: None,
-                upper: upper.as_ref().map(|s| s.record(i)),
-                best_head: best[i].map(|p| p.peak_head),
-                longest_hold: best[i].map(|p| hold_seconds(&p, dts[i]) as f32),
-            };
+            let mut rec = record(&pop, i, &runs[i], &ctx, &judges[i], best[i], dts[i]);
+            rec.upper = upper.as_ref().map(|s| s.record(i));
+            successes += rec.success as u32;
             if let (true, Some(dir)) = (opts.save_policies, &opts.out) {
                 let nets = backend.learner_nets(&pop, i);
+                let c = pop.counters[i];
                 let eval = crate::replay::save_final(dir, &pop.layout, &nets, &c, &rec)?;
                 rec.final_eval = Some(eval);
+                rec.saved_policy = Some("final".into());
             }
             if let Some(a) = appender.as_mut() {
                 a.append(&rec)?;
@@ -380,7 +344,268 @@ pub fn run_population<T: GpuTask + 'static>(
     }
     bar.finish_and_clear();
     debug_assert!(pop.counters.iter().all(|c| c.status != status::RUNNING));
+    if opts.progress && !out.is_empty() {
+        let wall = start.elapsed().as_secs_f64();
+        eprintln!(
+            "standup: greedy evaluations took {eval_seconds:.1} s of {wall:.1} s ({:.1} %)",
+            100.0 * eval_seconds / wall.max(1e-9)
+        );
+    }
     Ok(out)
+}
+
+/// A learner's greedy evaluations so far.
+#[derive(Debug, Default)]
+struct Judge {
+    /// Its start states (x(0) and the perturbed ones), made at its first evaluation.
+    starts: Option<Vec<Vec<f32>>>,
+    /// (trials run, starts that stood, starts tried) per evaluation.
+    curve: Vec<[u32; 3]>,
+    /// Trials run at the evaluation where it learned.
+    learned_at: Option<u32>,
+    /// The latest assessment.
+    last: Option<crate::evaluate::Assessment>,
+}
+
+/// Assess learners `due` (in parallel), each with its networks as they are now; makes their
+/// start states first where missing. A learned upper level's learners follow its greedy plan.
+fn assess_learners<T: GpuTask>(
+    pop: &Population<T>,
+    backend: &dyn Backend<T>,
+    upper: Option<&crate::upper::Scheduler>,
+    judges: &mut [Judge],
+    due: &[usize],
+) -> Vec<crate::evaluate::Assessment> {
+    use rayon::prelude::*;
+    let task = &pop.task;
+    let missing: Vec<usize> = due
+        .iter()
+        .copied()
+        .filter(|&i| judges[i].starts.is_none())
+        .collect();
+    let made: Vec<Vec<Vec<f32>>> = missing
+        .par_iter()
+        .map(|&i| {
+            let s = pop.params[i].schedule;
+            crate::evaluate::starts(task, pop.counters[i].seed, s.eval_starts, s.eval_perturb)
+        })
+        .collect();
+    for (i, s) in missing.into_iter().zip(made) {
+        judges[i].starts = Some(s);
+    }
+    // The networks leave the backend one learner at a time (a GPU reads them back).
+    let nets: Vec<Vec<f32>> = due.iter().map(|&i| backend.learner_nets(pop, i)).collect();
+    let plans: Vec<Option<Vec<f32>>> = due
+        .iter()
+        .map(|&i| upper.map(|s| s.greedy_words(i)))
+        .collect();
+    let lay = pop.layout;
+    let judges = &*judges;
+    due.par_iter()
+        .zip(&nets)
+        .zip(&plans)
+        .map(|((&i, nets), plan)| {
+            let ctr = pop.counters[i];
+            let actor = |pair: usize| crate::learner::network(&lay, nets, &ctr, pair, true);
+            let prepare = |state: &mut [f32]| {
+                if let Some(w) = plan {
+                    let o = crate::task::hierarchical::PLAN_OFFSET;
+                    state[o..o + w.len()].copy_from_slice(w);
+                }
+            };
+            let mut basis = vec![0.0f32; lay.actor.capacity.max(1)];
+            let starts = judges[i].starts.as_deref().expect("made above");
+            // A run's last assessment tries every start (its record's stand_fraction).
+            let full = pop.finished(i);
+            crate::evaluate::assess(
+                task,
+                &pop.params[i],
+                &actor,
+                starts,
+                &prepare,
+                &mut basis,
+                full,
+            )
+        })
+        .collect()
+}
+
+/// What every record of a population shares.
+struct RecordContext {
+    backend: &'static str,
+    adapter: String,
+    start: Instant,
+}
+
+/// The record of finished learner i.
+fn record<T: Task>(
+    pop: &Population<T>,
+    i: usize,
+    run: &RunSpec,
+    ctx: &RecordContext,
+    judge: &Judge,
+    best: Option<crate::task::Progress>,
+    dt: f64,
+) -> RunRecord {
+    let c = pop.counters[i];
+    let (success, tts, t3, trials, units, refusals, outcome, div) =
+        results::from_counters(&c, pop.layout.n_pairs);
+    let last = judge.last.as_ref();
+    RunRecord {
+        run_id: run.run_id.clone(),
+        task: pop.task.name().to_string(),
+        seed: c.seed,
+        config_hash: run.config_hash.clone(),
+        params: (*run.params).clone(),
+        success,
+        trials_to_success: tts,
+        trials_to_three: t3,
+        trials,
+        units,
+        capacity_refusals: refusals,
+        outcome: outcome.to_string(),
+        diverged_at_step: div,
+        sim_seconds: c.total_steps as f64 * dt,
+        wall_seconds: ctx.start.elapsed().as_secs_f64(),
+        backend: ctx.backend.into(),
+        adapter: ctx.adapter.clone(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        final_eval: None,
+        upper: None,
+        learned: Some(judge.learned_at.is_some()),
+        trials_to_learned: judge.learned_at,
+        stand_fraction: last.map(|a| a.stand_fraction()),
+        stands_from_x0: last.map(|a| a.from_x0.success),
+        evaluations: judge.curve.clone(),
+        saved_policy: None,
+        best_head: best.map(|p| p.peak_head),
+        longest_hold: best.map(|p| hold_seconds(&p, dt) as f32),
+    }
+}
+
+/// Keep each learner's best trial progress (peak head, longest hold).
+fn note_progress(events: &[(usize, Event)], best: &mut [Option<crate::task::Progress>]) {
+    for (i, ev) in events {
+        if let Event::TrialEnded {
+            progress: Some(p), ..
+        } = ev
+        {
+            let b = best[*i].get_or_insert(*p);
+            b.peak_head = b.peak_head.max(p.peak_head);
+            b.hold_steps = b.hold_steps.max(p.hold_steps);
+        }
+    }
+}
+
+/// Feed a learned upper level the events, and write each next trial's plan.
+fn plan_next_trials<T: GpuTask>(
+    s: &mut crate::upper::Scheduler,
+    events: &[(usize, Event)],
+    pop: &mut Population<T>,
+    backend: &mut dyn Backend<T>,
+) {
+    for (i, ev) in events {
+        match *ev {
+            Event::SubtaskReached { subtask, .. } => s.subtask_reached(*i, subtask),
+            Event::TrialEnded { trial, success, .. } => {
+                let more = !pop.finished(*i);
+                if let Some(w) = s.trial_ended(*i, trial, success, more) {
+                    let o = crate::task::hierarchical::PLAN_OFFSET;
+                    backend.write_plant(pop, *i, o, &w);
+                }
+            }
+            Event::Diverged { .. } => {}
+        }
+    }
+}
+
+/// The progress bar of a population (hidden without `show`).
+fn progress_bar(show: bool, n: usize) -> indicatif::ProgressBar {
+    let bar = if show {
+        indicatif::ProgressBar::new(n as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} learners finished, {msg}, ETA {eta}",
+        )
+        .expect("valid template"),
+    );
+    bar
+}
+
+/// `trials.jsonl`: one line per event and per greedy evaluation.
+struct TrialLog {
+    w: std::io::BufWriter<std::fs::File>,
+    names: Vec<String>,
+}
+
+impl TrialLog {
+    fn open(path: &std::path::Path, n_pairs: usize) -> crate::Result<TrialLog> {
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        Ok(TrialLog {
+            w: std::io::BufWriter::new(f),
+            names: results::network_names(n_pairs),
+        })
+    }
+
+    fn write_events(
+        &mut self,
+        runs: &[RunSpec],
+        events: &[(usize, Event)],
+        dts: &[f64],
+    ) -> crate::Result<()> {
+        for (i, ev) in events {
+            let mut line = serde_json::json!({"run_id": runs[*i].run_id, "event": ev});
+            if let Event::TrialEnded {
+                units, progress, ..
+            } = ev
+            {
+                // Units per network when the trial ended.
+                let units: serde_json::Map<String, serde_json::Value> = self
+                    .names
+                    .iter()
+                    .enumerate()
+                    .map(|(k, n)| (n.clone(), units[k].into()))
+                    .collect();
+                line["units"] = units.into();
+                if let Some(p) = progress {
+                    line["peak_head"] = micro(p.peak_head as f64).into();
+                    line["hold_seconds"] = hold_seconds(p, dts[*i]).into();
+                }
+            }
+            writeln!(self.w, "{line}")?;
+        }
+        self.w.flush()?;
+        Ok(())
+    }
+
+    /// A greedy evaluation after `trials` trials.
+    fn write_evaluation(
+        &mut self,
+        run_id: &str,
+        trials: u32,
+        a: &crate::evaluate::Assessment,
+    ) -> crate::Result<()> {
+        let line = serde_json::json!({
+            "run_id": run_id,
+            "event": {
+                "event": "evaluation",
+                "trials": trials,
+                "from_x0": a.from_x0.success,
+                "stands": a.stands,
+                "starts": a.starts,
+                "tried": a.tried,
+            },
+        });
+        writeln!(self.w, "{line}")?;
+        self.w.flush()?;
+        Ok(())
+    }
 }
 
 /// A hold of `p.hold_steps` control steps of `dt` seconds, in seconds.

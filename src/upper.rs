@@ -409,6 +409,12 @@ impl Scheduler {
         more.then(|| self.plan_trial(i, trial + 1))
     }
 
+    /// The plant words of learner i's greedy plan (the one a greedy evaluation follows).
+    pub fn greedy_words(&self, i: usize) -> Vec<f32> {
+        let (goals, pairs) = plan_subgoals(&self.params, self.q[i].greedy_plan(), self.last);
+        crate::task::hierarchical::plan_words(goals, pairs)
+    }
+
     /// Learner i's record.
     pub fn record(&self, i: usize) -> UpperRecord {
         let q = &self.q[i];

@@ -22,6 +22,7 @@ macro_rules! out {
 }
 
 pub mod bench;
+pub mod evaluate;
 pub mod feasibility;
 pub mod merge;
 pub mod plot;
@@ -61,6 +62,9 @@ pub enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Re-simulate a saved policy without exploration; trajectory and pictures.
     Replay(replay::ReplayArgs),
+    /// Re-assess every saved policy of a run directory greedily, from x(0) and perturbed
+    /// starts.
+    Evaluate(evaluate::EvaluateArgs),
     /// Learning curves of a run directory (SVG and PNG).
     Plot(plot::PlotArgs),
 }
@@ -77,6 +81,7 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Table(a) => table::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
         Command::Replay(a) => replay::run(&a),
+        Command::Evaluate(a) => evaluate::run(&a),
         Command::Plot(a) => plot::run(&a),
     }
 }

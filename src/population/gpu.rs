@@ -146,6 +146,9 @@ pub struct GpuParams {
     pub actor_delta_max: f32,
     pub actor_sigma_scaled: u32,
     pub completion_bootstrap: u32,
+    /// [`crate::learner::Schedule::eval_every`]: a learner waits at the end of every such
+    /// trial for its driver's greedy evaluation.
+    pub eval_every: u32,
     pub mu: [f32; MAX_DIM],
 }
 
@@ -179,6 +182,7 @@ impl GpuParams {
             actor_delta_max: p.actor_delta_max,
             actor_sigma_scaled: p.actor_sigma_scaled as u32,
             completion_bootstrap: p.completion_bootstrap as u32,
+            eval_every: p.schedule.eval_every,
             mu: p.mu,
         }
     }
@@ -315,6 +319,12 @@ impl GpuBackend {
     /// fixed grid (CPU-only).
     pub fn new<T: GpuTask>(ctx: GpuContext, pop: &Population<T>) -> crate::Result<GpuBackend> {
         let n = pop.len();
+        if let Some(i) = pop.params.iter().position(|p| p.imitate > 0.0) {
+            return Err(crate::Error::bad(format!(
+                "learner {i}: learner.imitate > 0: self-imitation runs on the CPU backend \
+                 (--backend cpu)"
+            )));
+        }
         if let Some(i) = pop.params.iter().position(|p| p.grid) {
             return Err(crate::Error::bad(format!(
                 "learner {i}: learner.basis = \"grid\": fixed-grid networks run on the CPU \
@@ -660,6 +670,17 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         );
     }
 
+    fn finish(&mut self, pop: &mut Population<T>, i: usize, status: u32) {
+        self.check(pop);
+        pop.counters[i].status = status;
+        let size = std::mem::size_of::<Counters>();
+        self.ctx.queue.write_buffer(
+            &self.counters,
+            (i * size) as u64,
+            bytemuck::bytes_of(&pop.counters[i]),
+        );
+    }
+
     fn run(&mut self, pop: &mut Population<T>, steps: u32) {
         self.check(pop);
         if self.n == 0 || steps == 0 {
@@ -698,6 +719,6 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 560 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 560);
-// `LearnerParams` (34 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 136);
+// `LearnerParams` (35 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 140);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);

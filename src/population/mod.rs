@@ -102,18 +102,20 @@ impl<T: Task> Population<T> {
         let mut params = Vec::with_capacity(learners.len());
         for s in learners {
             let h = s.hyper.resolve(&task)?;
-            if s.schedule.chunk == 0 || s.schedule.trials == 0 {
-                return Err(crate::Error::bad(format!(
-                    "schedule: chunk = {} and trials = {} must be ≥ 1",
-                    s.schedule.chunk, s.schedule.trials
-                )));
-            }
+            s.schedule.validate()?;
             params.push(Params::new(&h, s.schedule));
             hypers.push(h);
         }
         let kc = hypers.iter().map(|h| h.k_max_critic).max().unwrap_or(1) as usize;
         let ka = hypers.iter().map(|h| h.k_max_actor).max().unwrap_or(1) as usize;
-        let layout = Layout::new(&task, kc, ka)?;
+        // Self-imitation keeps a record of each trial: as many steps as the longest trial.
+        let traj = params
+            .iter()
+            .filter(|p| p.imitate > 0.0)
+            .map(|p| (task.trial_seconds() / p.dt).ceil() as usize + 2)
+            .max()
+            .unwrap_or(0);
+        let layout = Layout::new(&task, kc, ka)?.with_trajectory(traj);
         let n = learners.len();
         let mut pop = Population {
             task,
@@ -207,6 +209,12 @@ pub trait Backend<T: Task> {
     fn write_plant(&mut self, pop: &mut Population<T>, i: usize, offset: usize, words: &[f32]) {
         pop.write_plant(i, offset, words);
     }
+    /// End learner i's run with `status` between calls (a driver's decision, e.g.
+    /// [`learner::status::LEARNED`]). A backend that keeps the counters elsewhere writes them
+    /// there too.
+    fn finish(&mut self, pop: &mut Population<T>, i: usize, status: u32) {
+        pop.counters[i].status = status;
+    }
 }
 
 /// Advance one learner by up to `steps` control steps, applying its allocation requests every
@@ -255,8 +263,9 @@ pub fn run_learner<T: Task + ?Sized>(
         if l.ctr.status != learner::status::RUNNING {
             break;
         }
-        // A planned task waits for its scheduler to write the next trial's plan.
-        if info.trial_end.is_some() && task.planned() {
+        // A planned task waits for its scheduler to write the next trial's plan, and a learner
+        // due for a greedy evaluation waits for its driver.
+        if info.trial_end.is_some() && (task.planned() || p.schedule.eval_due(l.ctr.trial)) {
             break;
         }
     }

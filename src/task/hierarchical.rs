@@ -416,13 +416,11 @@ impl Task for Hierarchical {
     }
     fn reset(&self, seed: u32, trial: u32, s: &mut [f32]) {
         self.base.reset(seed, trial, s);
-        let planned = self.upper.is_some();
-        let st = self.state_mut(s);
-        if !planned {
-            st.subgoals = self.params.subgoals;
-            st.pairs = self.pairs;
-        }
-        st.final_steps = 0;
+        self.reset_goals(s);
+    }
+    fn eval_start(&self, seed: u32, k: u32, perturb: f32, s: &mut [f32]) {
+        self.base.eval_start(seed, k, perturb, s);
+        self.reset_goals(s);
     }
     fn progress(&self, s: &[f32]) -> Option<Progress> {
         self.base.progress(s)
@@ -432,6 +430,25 @@ impl Task for Hierarchical {
         obs[..6].copy_from_slice(&[o.theta1, o.dtheta1, o.theta2, o.dtheta2, o.pitch, o.dpitch]);
     }
     fn advance(&self, s: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition {
+        self.advance_goals(s, action, subtask, dt)
+    }
+}
+
+impl Hierarchical {
+    /// The sub-task bookkeeping of a trial's start: the fixed task's sub-goals and pairs (a
+    /// planned task keeps the plan its scheduler wrote).
+    fn reset_goals(&self, s: &mut [f32]) {
+        let planned = self.upper.is_some();
+        let st = self.state_mut(s);
+        if !planned {
+            st.subgoals = self.params.subgoals;
+            st.pairs = self.pairs;
+        }
+        st.final_steps = 0;
+    }
+
+    /// One control step of the sub-task `subtask` ([`Task::advance`]).
+    fn advance_goals(&self, s: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition {
         // The plain step moves the robot, counts steps and detects falls and the timeout.
         let base = self.base.advance(s, action, subtask, dt);
         let completion = self.params.completion_reward;

@@ -107,6 +107,14 @@ pub trait Task: Sync + Send {
     fn trial_seconds(&self) -> f32;
     /// Put the plant in its initial state for a trial.
     fn reset(&self, seed: u32, trial: u32, state: &mut [f32]);
+    /// Start `k` of a greedy evaluation ([`crate::evaluate`]): k = 0 is the first trial's
+    /// start, x(0); k ≥ 1 is x(0) with each angle of the start pose shifted by up to
+    /// ±`perturb` rad, drawn from (seed, k) ([`crate::rng::stream::EVAL_START`]). A task
+    /// without such a pose gives x(0) for every k.
+    fn eval_start(&self, seed: u32, k: u32, perturb: f32, state: &mut [f32]) {
+        let _ = (k, perturb);
+        self.reset(seed, 0, state);
+    }
     /// The network input for the active sub-task.
     fn observe(&self, state: &[f32], subtask: usize, obs: &mut [f32]);
     /// Advance one control step of `dt` seconds holding `action`.

@@ -187,6 +187,14 @@ impl Task for Pendulum {
         s[ix::THETA] = theta0;
         s[ix::THETA_START] = theta0;
     }
+    fn eval_start(&self, seed: u32, k: u32, perturb: f32, s: &mut [f32]) {
+        self.reset(seed, 0, s);
+        if k > 0 {
+            let u = crate::rng::uniform(seed, k, 0, crate::rng::stream::EVAL_START);
+            s[ix::THETA] += perturb * (2.0 * u - 1.0);
+            s[ix::THETA_START] = s[ix::THETA];
+        }
+    }
     fn observe(&self, s: &[f32], _subtask: usize, obs: &mut [f32]) {
         obs[0] = wrap(s[ix::THETA]);
         obs[1] = s[ix::OMEGA];

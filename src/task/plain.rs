@@ -209,6 +209,21 @@ impl Plain {
         ]
     }
 
+    /// The seated start pose of x(0) with its angles (hip, knee, pitch) shifted by `shift`
+    /// (rad), placed on the floor and settled as x(0) is ([`robot::settle`]).
+    pub fn shifted_start(&self, shift: [f32; 3]) -> RobotState {
+        let r = &self.robot;
+        let mut st = robot::place(
+            &self.plant,
+            r.initial_hip as f32 + shift[0],
+            r.initial_knee as f32 + shift[1],
+            r.initial_pitch as f32 + shift[2],
+            0.0,
+        );
+        robot::settle(&self.plant, &mut st, r.settle_time);
+        st
+    }
+
     /// The robot's observables in a plant state slice.
     pub fn observation(&self, s: &[f32]) -> batch::Observation {
         batch::observe(&self.plant, &self.state(s).robot)
@@ -244,6 +259,17 @@ impl Task for Plain {
     fn reset(&self, _seed: u32, _trial: u32, s: &mut [f32]) {
         *self.state_mut(s) = PlainState {
             robot: self.start,
+            ..Default::default()
+        };
+    }
+    fn eval_start(&self, seed: u32, k: u32, perturb: f32, s: &mut [f32]) {
+        let robot = if k == 0 {
+            self.start
+        } else {
+            self.shifted_start(eval_shift(seed, k, perturb))
+        };
+        *self.state_mut(s) = PlainState {
+            robot,
             ..Default::default()
         };
     }
@@ -299,6 +325,15 @@ impl Task for Plain {
             success: timeout && st.high_steps >= hold,
         }
     }
+}
+
+/// The shifts (hip, knee, pitch) of perturbed evaluation start `k` of the run with `seed`:
+/// uniform in ±`perturb` rad each.
+pub fn eval_shift(seed: u32, k: u32, perturb: f32) -> [f32; 3] {
+    std::array::from_fn(|j| {
+        let u = crate::rng::uniform(seed, k, 0, crate::rng::stream::EVAL_START + j as u32);
+        perturb * (2.0 * u - 1.0)
+    })
 }
 
 #[cfg(test)]
