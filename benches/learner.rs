@@ -76,6 +76,8 @@ fn bench_step(c: &mut Criterion) {
                 trials: u32::MAX,
                 stop_at_success: false,
                 chunk: 1,
+                eval_every: 0,
+                ..Default::default()
             },
         };
         let mut pop = Population::new(Oscillator6, &[spec]).unwrap();

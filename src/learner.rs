@@ -749,7 +749,10 @@ impl Layout {
     }
     /// f32s of scratch per learner.
     pub fn scratch_len(&self) -> usize {
-        2 * self.critic.capacity + self.actor.capacity + CACHE_WORDS + self.traj_steps * self.traj_words()
+        2 * self.critic.capacity
+            + self.actor.capacity
+            + CACHE_WORDS
+            + self.traj_steps * self.traj_words()
     }
     fn cache_offset(&self) -> usize {
         2 * self.critic.capacity + self.actor.capacity

@@ -930,11 +930,13 @@ impl Chart {
     }
 }
 
-/// The learning curves of a run directory: (file stem, chart). `return` (the return ∫ r dt
-/// per trial, median and interquartile band over runs; the trial length for a log written
-/// before returns were recorded), `success` (the fraction of all runs that succeeded by each
-/// trial, runs that never did counted as failures) and `units` (median units per network over
-/// trials, where the log has them).
+/// The learning curves of a run directory: (file stem, chart). From `runs.jsonl` alone:
+/// `success` (the fraction of all runs with a successful trial by each trial, the paper's
+/// count) and `learned` (the fraction of runs that had learned by each trial, and the mean
+/// share of evaluation starts that stood). From `trials.jsonl` too (`train --log-trials`),
+/// where it exists: `return` (the return ∫ r dt per trial, median and interquartile band
+/// over runs), `success_rate` (the share of runs whose trial t succeeded, in windows of
+/// trials: the per-trial learning curve), `head` and `hold` (robot tasks), and `units`.
 pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     let records = crate::results::read_records(&run_dir.join("runs.jsonl"))?;
     if records.is_empty() {
@@ -943,6 +945,16 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
             run_dir.display()
         )));
     }
+    let mut charts = vec![success_chart(&records), learned_chart(&records)];
+    let log = run_dir.join("trials.jsonl");
+    if log.exists() {
+        charts.extend(trial_charts(&records, &log)?);
+    }
+    Ok(charts)
+}
+
+/// The charts that need a trial log.
+fn trial_charts(records: &[RunRecord], log: &Path) -> crate::Result<Vec<(String, Chart)>> {
     let dt_of: BTreeMap<String, f64> = records
         .iter()
         .map(|r| {
@@ -950,8 +962,7 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
             (r.run_id.clone(), dt)
         })
         .collect();
-    let trials = read_trials(&run_dir.join("trials.jsonl"), &dt_of)?;
-    let n_runs = records.len();
+    let trials = read_trials(log, &dt_of)?;
     let mut charts = Vec::new();
     let has_return = trials.values().flatten().any(|t| t.ret.is_some());
     let stem = "return";
@@ -970,7 +981,7 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
                 Chart {
                     title: format!(
                         "{}: {what}per trial, median and IQR over {} runs",
-                        task_of(&records),
+                        task_of(records),
                         trials.len()
                     ),
                     x_label: "trial".into(),
@@ -985,48 +996,26 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
             )
         };
     charts.push(per_trial(stem, "", label, &value));
+    charts.push(success_rate_chart(records, &trials));
     // How near the trials came to standing (robot tasks).
     if trials.values().flatten().any(|t| t.peak_head.is_some()) {
-        charts.push(per_trial(
-            "head",
-            "highest head ",
-            "peak head height (m)",
-            &|t| t.peak_head,
-        ));
-        charts.push(per_trial(
-            "hold",
-            "longest hold at standing height ",
-            "hold (s)",
-            &|t| t.hold_seconds,
-        ));
-    }
-    let curve = crate::report::success_curve(records.iter());
-    let budget = records.iter().map(|r| r.trials).max().unwrap_or(1);
-    let mut pts = vec![(0.0, 0.0)];
-    for (t, f) in &curve {
-        let last = pts.last().map(|p| p.1).unwrap_or(0.0);
-        pts.push((*t as f64, last));
-        pts.push((*t as f64, *f));
-    }
-    let end = pts.last().map(|p| p.1).unwrap_or(0.0);
-    pts.push((budget as f64, end));
-    charts.push((
-        "success".into(),
-        Chart {
-            title: format!(
-                "{}: runs succeeded by trial ({n_runs} runs)",
-                task_of(&records)
+        for (stem, what, y, f) in [
+            (
+                "head",
+                "highest head ",
+                "peak head height (m)",
+                (|t: &TrialPoint| t.peak_head) as fn(&TrialPoint) -> Option<f64>,
             ),
-            x_label: "trial".into(),
-            y_label: "fraction of runs".into(),
-            series: vec![Series {
-                name: "succeeded".into(),
-                colour: CURVE_COLOURS[0],
-                points: pts,
-                band: vec![],
-            }],
-        },
-    ));
+            (
+                "hold",
+                "longest hold at standing height ",
+                "hold (s)",
+                |t: &TrialPoint| t.hold_seconds,
+            ),
+        ] {
+            charts.push(per_trial(stem, what, y, &f));
+        }
+    }
     let mut names: Vec<String> = trials
         .values()
         .flatten()
@@ -1050,16 +1039,155 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     charts.push((
         "units".into(),
         Chart {
-            title: format!(
-                "{}: units per network (median over runs)",
-                task_of(&records)
-            ),
+            title: format!("{}: units per network (median over runs)", task_of(records)),
             x_label: "trial".into(),
             y_label: "units".into(),
             series,
         },
     ));
     Ok(charts)
+}
+
+/// Trials per window of the per-trial success rate.
+pub const RATE_WINDOW: u32 = 10;
+
+/// The per-trial success rate: per window of [`RATE_WINDOW`] trials, the share of the trials
+/// run in it (by every run still learning) that succeeded.
+fn success_rate_chart(
+    records: &[RunRecord],
+    trials: &BTreeMap<String, Vec<TrialPoint>>,
+) -> (String, Chart) {
+    let mut bins: BTreeMap<u32, (u32, u32)> = BTreeMap::new();
+    for t in trials.values().flatten() {
+        let b = bins.entry(t.trial / RATE_WINDOW).or_default();
+        b.0 += t.success as u32;
+        b.1 += 1;
+    }
+    let points = bins
+        .iter()
+        .map(|(b, (k, n))| {
+            (
+                ((b * RATE_WINDOW) as f64 + RATE_WINDOW as f64 / 2.0),
+                *k as f64 / (*n).max(1) as f64,
+            )
+        })
+        .collect();
+    (
+        "success_rate".into(),
+        Chart {
+            title: format!(
+                "{}: successful trials per trial run (windows of {RATE_WINDOW} trials, {} runs)",
+                task_of(records),
+                trials.len()
+            ),
+            x_label: "trial".into(),
+            y_label: "share of trials that succeeded".into(),
+            series: vec![Series {
+                name: "with exploration".into(),
+                colour: CURVE_COLOURS[0],
+                points,
+                band: vec![],
+            }],
+        },
+    )
+}
+
+/// A step curve through (trial, fraction) points, from (0, 0) to the budget.
+fn step_points(curve: &[(u32, f64)], budget: u32) -> Vec<(f64, f64)> {
+    let mut pts = vec![(0.0, 0.0)];
+    for (t, f) in curve {
+        let last = pts.last().map(|p| p.1).unwrap_or(0.0);
+        pts.push((*t as f64, last));
+        pts.push((*t as f64, *f));
+    }
+    let end = pts.last().map(|p| p.1).unwrap_or(0.0);
+    pts.push((budget as f64, end));
+    pts
+}
+
+/// The fraction of runs with a successful trial by each trial (the paper's count).
+fn success_chart(records: &[RunRecord]) -> (String, Chart) {
+    let curve = crate::report::success_curve(records.iter());
+    let budget = records.iter().map(|r| r.trials).max().unwrap_or(1);
+    (
+        "success".into(),
+        Chart {
+            title: format!(
+                "{}: runs with a successful trial, by trial ({} runs)",
+                task_of(records),
+                records.len()
+            ),
+            x_label: "trial".into(),
+            y_label: "fraction of runs".into(),
+            series: vec![Series {
+                name: "a successful trial".into(),
+                colour: CURVE_COLOURS[0],
+                points: step_points(&curve, budget),
+                band: vec![],
+            }],
+        },
+    )
+}
+
+/// The fraction of evaluated runs that had learned by each trial, and the mean share of
+/// evaluation starts that stood at each evaluation trial (an evaluation cut short after a
+/// failure from x(0) counts its untried starts as not standing).
+fn learned_chart(records: &[RunRecord]) -> (String, Chart) {
+    let evaluated: Vec<&RunRecord> = records.iter().filter(|r| r.learned.is_some()).collect();
+    let n = evaluated.len().max(1) as f64;
+    let mut t: Vec<u32> = evaluated
+        .iter()
+        .filter_map(|r| r.trials_to_learned)
+        .collect();
+    t.sort_unstable();
+    let mut curve: Vec<(u32, f64)> = Vec::new();
+    for (i, &s) in t.iter().enumerate() {
+        let f = (i + 1) as f64 / n;
+        match curve.last_mut() {
+            Some(last) if last.0 == s => last.1 = f,
+            _ => curve.push((s, f)),
+        }
+    }
+    let budget = records.iter().map(|r| r.trials).max().unwrap_or(1);
+    let mut stands: BTreeMap<u32, (f64, u32)> = BTreeMap::new();
+    for r in &evaluated {
+        let starts = r.params["schedule"]["eval_starts"].as_u64().unwrap_or(0) as f64 + 1.0;
+        for e in &r.evaluations {
+            let s = stands.entry(e[0]).or_default();
+            s.0 += e[1] as f64 / starts;
+            s.1 += 1;
+        }
+    }
+    (
+        "learned".into(),
+        Chart {
+            title: format!(
+                "{}: greedy evaluations ({} of {} runs evaluated)",
+                task_of(records),
+                evaluated.len(),
+                records.len()
+            ),
+            x_label: "trial".into(),
+            y_label: "fraction".into(),
+            series: vec![
+                Series {
+                    name: "runs learned".into(),
+                    colour: CURVE_COLOURS[0],
+                    points: step_points(&curve, budget),
+                    band: vec![],
+                },
+                Series {
+                    name: "starts that stood (mean)".into(),
+                    colour: CURVE_COLOURS[1 % CURVE_COLOURS.len()],
+                    points: stands
+                        .iter()
+                        .map(|(t, (sum, k))| (*t as f64, sum / (*k).max(1) as f64))
+                        .collect(),
+                    band: vec![],
+                },
+            ],
+        },
+    )
 }
 
 fn task_of(records: &[RunRecord]) -> String {

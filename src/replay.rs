@@ -186,7 +186,11 @@ impl Replay {
 
 /// Check that saved networks fit the task: 2 per actor–critic pair, with its inputs and
 /// outputs.
-fn check_networks(task: &dyn Task, infos: &[NetworkInfo], networks: &[NetworkData]) -> crate::Result<()> {
+fn check_networks(
+    task: &dyn Task,
+    infos: &[NetworkInfo],
+    networks: &[NetworkData],
+) -> crate::Result<()> {
     let (d, na, pairs) = (task.obs_dim(), task.act_dim(), task.n_pairs());
     if infos.len() != 2 * pairs || networks.len() != infos.len() {
         return Err(crate::Error::bad(format!(
@@ -281,7 +285,12 @@ pub fn assess_policy(
     let n = starts.unwrap_or(p.schedule.eval_starts);
     let states = crate::evaluate::starts(task, h.seed, n, p.schedule.eval_perturb);
     let actor = |pair: usize| saved_actor(task, &h.networks, &policy.networks, pair);
-    let max_units = h.networks.iter().map(|i| i.units as usize).max().unwrap_or(0);
+    let max_units = h
+        .networks
+        .iter()
+        .map(|i| i.units as usize)
+        .max()
+        .unwrap_or(0);
     let mut basis = vec![0.0f32; max_units.max(1)];
     Ok(crate::evaluate::assess(
         task,

@@ -82,6 +82,20 @@ pub struct Group {
     pub longest_hold_median: Option<f64>,
     /// Robot tasks: median over runs of the run's highest head (m).
     pub best_head_median: Option<f64>,
+    /// Runs with greedy evaluations (records of earlier versions have none: "not evaluated").
+    pub evaluated: usize,
+    /// Evaluated runs that learned (a robust greedy policy, [`crate::evaluate`]).
+    pub learned: usize,
+    /// learned / evaluated and its Wilson 95% interval (0 when none was evaluated).
+    pub learned_rate: f64,
+    pub learned_low: f64,
+    pub learned_high: f64,
+    /// Trials to learned over the runs that learned: median and quartiles.
+    pub learned_median: Option<f64>,
+    pub learned_q1: Option<f64>,
+    pub learned_q3: Option<f64>,
+    /// Median over evaluated runs of the last evaluation's stand_fraction.
+    pub stand_fraction_median: Option<f64>,
 }
 
 fn ordered_map<S: serde::Serializer>(kv: &[(String, String)], s: S) -> Result<S::Ok, S::Error> {
@@ -192,6 +206,19 @@ fn summarise_group(key: Vec<(String, String)>, rs: &[&RunRecord]) -> Group {
         v.sort_by(f64::total_cmp);
         (!v.is_empty()).then(|| quantile(&v, 0.5))
     };
+    let evaluated: Vec<&&RunRecord> = rs.iter().filter(|r| r.learned.is_some()).collect();
+    let learned = evaluated.iter().filter(|r| r.learned == Some(true)).count();
+    let (llo, lhi) = if evaluated.is_empty() {
+        (0.0, 0.0)
+    } else {
+        wilson(learned, evaluated.len())
+    };
+    let mut tl: Vec<f64> = rs
+        .iter()
+        .filter_map(|r| r.trials_to_learned.map(f64::from))
+        .collect();
+    tl.sort_by(f64::total_cmp);
+    let ql = |p: f64| (!tl.is_empty()).then(|| quantile(&tl, p));
     Group {
         key,
         runs: n,
@@ -215,6 +242,25 @@ fn summarise_group(key: Vec<(String, String)>, rs: &[&RunRecord]) -> Group {
         best_head_median: median_of(
             rs.iter()
                 .filter_map(|r| r.best_head)
+                .map(f64::from)
+                .collect(),
+        ),
+        evaluated: evaluated.len(),
+        learned,
+        learned_rate: if evaluated.is_empty() {
+            0.0
+        } else {
+            learned as f64 / evaluated.len() as f64
+        },
+        learned_low: llo,
+        learned_high: lhi,
+        learned_median: ql(0.5),
+        learned_q1: ql(0.25),
+        learned_q3: ql(0.75),
+        stand_fraction_median: median_of(
+            evaluated
+                .iter()
+                .filter_map(|r| r.stand_fraction)
                 .map(f64::from)
                 .collect(),
         ),
@@ -264,6 +310,32 @@ pub fn trials_text(g: &Group) -> String {
     )
 }
 
+/// The learned cell: `12/64, 0.19 (0.11–0.30)`, or `not evaluated` for records of earlier
+/// versions; runs not evaluated are left out of the count.
+pub fn learned_text(g: &Group) -> String {
+    if g.evaluated == 0 {
+        return "not evaluated".into();
+    }
+    let mut s = format!(
+        "{}/{}, {:.2} ({:.2}–{:.2})",
+        g.learned, g.evaluated, g.learned_rate, g.learned_low, g.learned_high
+    );
+    if g.evaluated < g.runs {
+        let _ = write!(s, "; {} not evaluated", g.runs - g.evaluated);
+    }
+    s
+}
+
+/// The trials-to-learned cell: median [q1, q3] over the runs that learned.
+pub fn learned_trials_text(g: &Group) -> String {
+    format!(
+        "{} [{}, {}]",
+        opt(g.learned_median),
+        opt(g.learned_q1),
+        opt(g.learned_q3)
+    )
+}
+
 /// The units cell: per network, mean (min–max).
 pub fn units_text(u: &BTreeMap<String, UnitStats>) -> String {
     u.iter()
@@ -304,12 +376,13 @@ pub fn to_markdown_with(groups: &[Group], wall: bool) -> String {
         let _ = write!(s, "| {k} ");
     }
     s.push_str(
-        "| runs | successes | rate (95% CI) | trials to success: median [IQR] | median, all runs \
+        "| runs | learned (95% CI) | trials to learned: median [IQR] | successes (a successful \
+         trial) | rate (95% CI) | trials to success: median [IQR] | median, all runs \
          (censored) | units: mean (min–max) | diverged | held (longest hold, median s) | sim s \
          / run |",
     );
     s.push_str(if wall { " wall s |\n" } else { "\n" });
-    s.push_str(&"|---".repeat(keys.len() + 9 + wall as usize));
+    s.push_str(&"|---".repeat(keys.len() + 11 + wall as usize));
     s.push_str("|\n");
     for g in groups {
         for (_, v) in &g.key {
@@ -317,8 +390,10 @@ pub fn to_markdown_with(groups: &[Group], wall: bool) -> String {
         }
         let _ = write!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
             g.runs,
+            learned_text(g),
+            learned_trials_text(g),
             g.successes,
             rate_text(g),
             trials_text(g),
@@ -378,6 +453,13 @@ pub fn to_csv_with(groups: &[Group], wall: bool) -> String {
             "held",
             "longest_hold_median",
             "best_head_median",
+            "evaluated",
+            "learned",
+            "learned_rate",
+            "learned_low",
+            "learned_high",
+            "trials_to_learned_median",
+            "stand_fraction_median",
         ]
         .map(String::from),
     );
@@ -408,6 +490,14 @@ pub fn to_csv_with(groups: &[Group], wall: bool) -> String {
             g.longest_hold_median
                 .map_or(String::new(), |v| format!("{v:.3}")),
             g.best_head_median
+                .map_or(String::new(), |v| format!("{v:.3}")),
+            g.evaluated.to_string(),
+            g.learned.to_string(),
+            format!("{:.6}", g.learned_rate),
+            format!("{:.6}", g.learned_low),
+            format!("{:.6}", g.learned_high),
+            o(g.learned_median),
+            g.stand_fraction_median
                 .map_or(String::new(), |v| format!("{v:.3}")),
         ]);
         if wall {

@@ -238,7 +238,10 @@ pub fn run_population<T: GpuTask + 'static>(
         None => None,
     };
     let mut trial_log = match (&opts.out, opts.log_trials) {
-        (Some(dir), true) => Some(TrialLog::open(&dir.join("trials.jsonl"), pop.layout.n_pairs)?),
+        (Some(dir), true) => Some(TrialLog::open(
+            &dir.join("trials.jsonl"),
+            pop.layout.n_pairs,
+        )?),
         _ => None,
     };
     let bar = progress_bar(opts.progress, pop.len());

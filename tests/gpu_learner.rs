@@ -26,6 +26,8 @@ fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
                 trials,
                 stop_at_success: true,
                 chunk,
+                eval_every: 0,
+                ..Default::default()
             },
         })
         .collect()

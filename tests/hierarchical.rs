@@ -39,6 +39,8 @@ fn still(seed: u32) -> LearnerSpec {
             trials: 1,
             stop_at_success: false,
             chunk: 1,
+            eval_every: 0,
+            ..Default::default()
         },
     }
 }

@@ -100,6 +100,8 @@ fn spec(seed: u32, hyper: Hyper, trials: u32) -> LearnerSpec {
             trials,
             stop_at_success: false,
             chunk: 1,
+            eval_every: 0,
+            ..Default::default()
         },
     }
 }

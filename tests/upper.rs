@@ -221,6 +221,8 @@ fn learned_population() -> Population<Hierarchical> {
                 trials: 5,
                 stop_at_success: false,
                 chunk: 1,
+                eval_every: 0,
+                ..Default::default()
             },
         })
         .collect();

@@ -206,8 +206,8 @@ struct Outcome {
 
 /// The greedy plans the runs' upper levels ended with, most common first.
 fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
-    // (plan, runs, of which succeeded)
-    let mut counts: Vec<(String, usize, usize)> = Vec::new();
+    // (plan, runs, of which had a successful trial, of which learned)
+    let mut counts: Vec<(String, usize, usize, usize)> = Vec::new();
     for r in records {
         let Some(u) = &r.upper else { continue };
         let text = u
@@ -217,9 +217,10 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
             .collect::<Vec<_>>()
             .join(" → ");
         let won = r.success as usize;
+        let learned = (r.learned == Some(true)) as usize;
         match counts.iter_mut().find(|(t, ..)| *t == text) {
-            Some((_, n, w)) => (*n, *w) = (*n + 1, *w + won),
-            None => counts.push((text, 1, won)),
+            Some((_, n, w, l)) => (*n, *w, *l) = (*n + 1, *w + won, *l + learned),
+            None => counts.push((text, 1, won, learned)),
         }
     }
     if counts.is_empty() {
@@ -228,9 +229,9 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
     counts.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
     let list: Vec<String> = counts
         .iter()
-        .map(|(t, n, w)| {
+        .map(|(t, n, w, l)| {
             let runs = if *n == 1 { "run" } else { "runs" };
-            format!("{t} → upright: {n} {runs} ({w} succeeded)")
+            format!("{t} → upright: {n} {runs} ({w} with a successful trial, {l} learned)")
         })
         .collect();
     Some(format!(
@@ -294,7 +295,16 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             .collect();
         let group = report::summarise(&records, &[])?.into_iter().next();
         let pictures = pictures(&dir, &records)?;
-        let notes = settled_plans(e.label, &records).into_iter().collect();
+        let mut notes: Vec<String> = settled_plans(e.label, &records).into_iter().collect();
+        if !records.iter().any(|r| r.learned == Some(true)) {
+            notes.push(format!(
+                "{}: no run learned (no greedy policy stood from x(0) and from {:.0} % of the \
+                 starts), so no film strip is drawn; the learning curves are in {}.",
+                e.label,
+                100.0 * crate::learner::Schedule::default().learned_fraction,
+                dir.join("pictures").display()
+            ));
+        }
         outcomes.push(Outcome {
             group,
             wall_seconds: wall,
@@ -315,11 +325,11 @@ fn budget(r: &RunRecord) -> Option<u32> {
         .and_then(|t| u32::try_from(t).ok())
 }
 
-/// The best run (fewest trials to success; else the lowest seed) and the median successful
-/// run, replayed and drawn, with the learning curves of the experiment.
+/// The best learned run (fewest trials to learned) and the median learned run, replayed and
+/// drawn, with the learning curves of the experiment. No film strip when no run learned.
 fn pictures(dir: &Path, records: &[RunRecord]) -> crate::Result<Vec<PathBuf>> {
-    let mut ok: Vec<&RunRecord> = records.iter().filter(|r| r.success).collect();
-    ok.sort_by_key(|r| (r.trials_to_success, r.seed));
+    let mut ok: Vec<&RunRecord> = records.iter().filter(|r| r.learned == Some(true)).collect();
+    ok.sort_by_key(|r| (r.trials_to_learned, r.seed));
     let mut chosen: Vec<&RunRecord> = Vec::new();
     if let Some(best) = ok.first() {
         chosen.push(best);
@@ -327,8 +337,6 @@ fn pictures(dir: &Path, records: &[RunRecord]) -> crate::Result<Vec<PathBuf>> {
         if median.run_id != best.run_id {
             chosen.push(median);
         }
-    } else if let Some(first) = records.iter().min_by_key(|r| r.seed) {
-        chosen.push(first);
     }
     let pics = dir.join("pictures");
     let mut paths = Vec::new();
@@ -346,10 +354,11 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
     let mut s = String::new();
     s.push_str("# standup reproduce: Morimoto & Doya (1998), Table 3\n\n");
     s.push_str(
-        "| experiment | source | runs | successes | rate (Wilson 95%) | trials to success: median \
-         [IQR] | units per network: mean (min–max) | time |\n",
+        "| experiment | source | runs | learned (Wilson 95%) | trials to learned: median [IQR] \
+         | a successful trial | rate (Wilson 95%) | trials to success: median [IQR] | units per \
+         network: mean (min–max) | time |\n",
     );
-    s.push_str("|---|---|---|---|---|---|---|---|\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for (e, o) in exps.iter().zip(outcomes) {
         let (runs, succ, rate) = match e.paper_runs {
             PaperRuns::Known(k, n) => {
@@ -365,16 +374,18 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | paper | {runs} | {succ} | {rate} | {} | {} | {} |",
+            "| {} | paper | {runs} | — | — | {succ} | {rate} | {} | {} | {} |",
             e.label, e.paper_trials, e.paper_units, e.paper_time
         );
         match &o.group {
             Some(g) => {
                 let _ = writeln!(
                     s,
-                    "| {} | standup | {} | {} | {} | {} | {} | {:.0} s wall |",
+                    "| {} | standup | {} | {} | {} | {} | {} | {} | {} | {:.0} s wall |",
                     e.label,
                     g.runs,
+                    report::learned_text(g),
+                    report::learned_trials_text(g),
                     g.successes,
                     report::rate_text(g),
                     report::trials_text(g),
@@ -385,7 +396,7 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
             None => {
                 let _ = writeln!(
                     s,
-                    "| {} | standup | 0 | — | — | — | — | {:.0} s wall |",
+                    "| {} | standup | 0 | — | — | — | — | — | — | {:.0} s wall |",
                     e.label, o.wall_seconds
                 );
             }
@@ -398,7 +409,11 @@ fn comparison(exps: &[Experiment], outcomes: &[Outcome]) -> String {
         .collect();
     s.push_str(&budgets.join("; "));
     s.push_str(
-        ". A run succeeds when a trial meets the success rule within the budget (SPEC §3.6).\n",
+        ". Two readings of a run: it *learned* when, at a greedy evaluation (exploration and \
+         learning off, every `schedule.eval_every` trials and at the end), its policy stood \
+         from x(0) and from at least `schedule.learned_fraction` of x(0) and the perturbed \
+         starts; it had *a successful trial* (the paper's count) when one training trial, \
+         exploration on, met the success rule within the budget.\n",
     );
     // How near the runs came: a hold of the success's length in some trial, whether or not
     // that trial ended standing (the runs.jsonl fields longest_hold and best_head).
