@@ -20,6 +20,13 @@ impl Error {
         Error::BadInput(msg.into())
     }
 
+    /// A failed read or write of a file the user named (an output directory, a run file):
+    /// the path and the system's reason, as bad input, since the fix is the user's (free
+    /// space, a file where a directory should be, permissions).
+    pub fn io(path: &std::path::Path, e: std::io::Error) -> Self {
+        Error::BadInput(format!("{}: {e}", path.display()))
+    }
+
     /// Whether this is a write to a closed pipe: the reader stopped reading (`| head`), which
     /// ends the command quietly rather than as a failure.
     pub fn is_broken_pipe(&self) -> bool {

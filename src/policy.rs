@@ -244,13 +244,5 @@ impl Policy {
 /// Write bytes to a temporary file beside `path` and rename it into place, so that a reader
 /// never sees a half-written file and an old file survives a failed write.
 pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    if let Err(e) = std::fs::write(&tmp, bytes) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e.into());
-    }
-    std::fs::rename(&tmp, path)?;
-    Ok(())
+    crate::report::write_bytes_atomic(path, bytes)
 }

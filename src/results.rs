@@ -154,20 +154,74 @@ pub fn read_ids(path: &Path) -> crate::Result<HashSet<String>> {
     Ok(read_records(path)?.into_iter().map(|r| r.run_id).collect())
 }
 
-/// All records of a `runs.jsonl` (empty when the file does not exist). A torn last line (a
-/// killed writer) is skipped; any other bad line is an error.
+/// The one rule for the last line of a JSON-lines file that has no final newline (a writer
+/// stopped after the line, before its newline, or in the middle of it): it is a line when it
+/// parses as a whole entry (`complete`), and is completed with a newline before anything is
+/// appended; otherwise it is torn, is not counted, and is cut before appending. Reader
+/// ([`read_records`]) and appender ([`Appender::open`]) both follow it, so a run counted as
+/// done on `--resume` is never cut, and a cut run is rerun.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tail {
+    /// Empty, or ends with a newline.
+    Terminated,
+    /// The last line lacks its newline but is a whole entry.
+    Unterminated,
+    /// The last line is part of an entry, from this byte offset to the end.
+    Torn(usize),
+}
+
+/// Classify the end of `bytes` by [`Tail`]'s rule; `complete` says whether a line is a whole
+/// entry.
+pub fn tail_of(bytes: &[u8], complete: impl Fn(&[u8]) -> bool) -> Tail {
+    if bytes.is_empty() || bytes.last() == Some(&b'\n') {
+        return Tail::Terminated;
+    }
+    let start = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let line = &bytes[start..];
+    if line.iter().all(u8::is_ascii_whitespace) || !complete(line) {
+        Tail::Torn(start)
+    } else {
+        Tail::Unterminated
+    }
+}
+
+/// Whether a line is a whole run record.
+fn is_record(line: &[u8]) -> bool {
+    serde_json::from_slice::<RunRecord>(line).is_ok()
+}
+
+/// The note on stderr for a torn last line that a command leaves out.
+fn note_torn(path: &Path) {
+    eprintln!(
+        "standup: {}: the last line is incomplete (its writer stopped mid-line); it is left out",
+        path.display()
+    );
+}
+
+/// All records of a `runs.jsonl` (empty when the file does not exist). A last line without
+/// its newline counts when it is a whole record; a torn one ([`Tail`]) is left out with a
+/// note on stderr; any other bad line is an error.
 pub fn read_records(path: &Path) -> crate::Result<Vec<RunRecord>> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(e.into()),
+        Err(e) => return Err(crate::Error::io(path, e)),
     };
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    let mut out = Vec::with_capacity(lines.len());
-    for (i, line) in lines.iter().enumerate() {
+    let tail = tail_of(text.as_bytes(), is_record);
+    let body = match tail {
+        Tail::Torn(start) => {
+            note_torn(path);
+            &text[..start]
+        }
+        _ => &text[..],
+    };
+    let mut out = Vec::new();
+    for (i, line) in body.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
         match serde_json::from_str::<RunRecord>(line) {
             Ok(r) => out.push(r),
-            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {}
             Err(e) => {
                 return Err(crate::Error::bad(format!(
                     "{}: line {}: {e}",
@@ -180,35 +234,105 @@ pub fn read_records(path: &Path) -> crate::Result<Vec<RunRecord>> {
     Ok(out)
 }
 
+/// Bring the end of a JSON-lines file into [`Tail`]'s rule before appending to it: complete
+/// an unterminated whole entry with its newline, cut a torn one. No other line is touched.
+fn repair_tail(
+    file: &mut std::fs::File,
+    path: &Path,
+    complete: impl Fn(&[u8]) -> bool,
+) -> crate::Result<()> {
+    let text = std::fs::read(path).map_err(|e| crate::Error::io(path, e))?;
+    match tail_of(&text, complete) {
+        Tail::Terminated => {}
+        Tail::Unterminated => file
+            .write_all(b"\n")
+            .and_then(|_| file.flush())
+            .map_err(|e| crate::Error::io(path, e))?,
+        Tail::Torn(start) => {
+            note_torn(path);
+            file.set_len(start as u64)
+                .map_err(|e| crate::Error::io(path, e))?;
+        }
+    }
+    Ok(())
+}
+
 /// Appends records to a `runs.jsonl`, one flushed line each.
 #[derive(Debug)]
 pub struct Appender {
     file: std::fs::File,
+    path: std::path::PathBuf,
 }
 
 impl Appender {
-    /// Open (create) for appending. A torn last line (a writer killed mid-line) is cut off
-    /// first: it is not a record, and its run, absent from the complete lines, runs again. No
-    /// complete line is ever touched.
+    /// Open (create) for appending, the end repaired by [`Tail`]'s rule first: a whole last
+    /// record without its newline gets it (the run is done, as [`read_records`] counts it); a
+    /// torn last line is cut (it is not a record, and its run, absent from the complete
+    /// lines, runs again). No complete line is ever touched.
     pub fn open(path: &Path) -> crate::Result<Self> {
-        let file = std::fs::OpenOptions::new()
+        let mut file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
-            .open(path)?;
-        let text = std::fs::read(path)?;
-        if !text.is_empty() && text.last() != Some(&b'\n') {
-            let keep = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-            file.set_len(keep as u64)?;
-        }
-        Ok(Appender { file })
+            .open(path)
+            .map_err(|e| crate::Error::io(path, e))?;
+        repair_tail(&mut file, path, is_record)?;
+        Ok(Appender {
+            file,
+            path: path.to_path_buf(),
+        })
     }
 
     /// Append one record and flush it.
     pub fn append(&mut self, r: &RunRecord) -> crate::Result<()> {
         let mut line = serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?;
         line.push('\n');
-        self.file.write_all(line.as_bytes())?;
-        self.file.flush()?;
-        Ok(())
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|_| self.file.flush())
+            .map_err(|e| crate::Error::io(&self.path, e))
     }
+}
+
+/// Whether a line is a whole `trials.jsonl` entry: a JSON object with a `run_id`.
+fn is_trial_line(line: &[u8]) -> bool {
+    serde_json::from_slice::<serde_json::Value>(line)
+        .is_ok_and(|v| v.get("run_id").is_some_and(|id| id.is_string()))
+}
+
+/// Make a `trials.jsonl` agree with its `runs.jsonl` before a resumed run appends to it: keep
+/// the lines of the runs in `done` (the run ids recorded in runs.jsonl), drop those of runs
+/// that never finished (they run again from trial 0 and log their trials anew), and repair
+/// the end by [`Tail`]'s rule. Rewritten atomically, and only when something changes. A
+/// missing file is left missing.
+pub fn reconcile_trial_log(path: &Path, done: &HashSet<String>) -> crate::Result<()> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(crate::Error::io(path, e)),
+    };
+    let tail = tail_of(&bytes, is_trial_line);
+    let body = match tail {
+        Tail::Torn(start) => {
+            note_torn(path);
+            &bytes[..start]
+        }
+        _ => &bytes[..],
+    };
+    let text = String::from_utf8_lossy(body);
+    let mut kept = String::with_capacity(text.len() + 1);
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_str(line)
+            .map_err(|e| crate::Error::bad(format!("{}: line {}: {e}", path.display(), i + 1)))?;
+        if v["run_id"].as_str().is_some_and(|id| done.contains(id)) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    if kept.as_bytes() != bytes.as_slice() {
+        crate::report::write_atomic(path, &kept)?;
+    }
+    Ok(())
 }
