@@ -9,7 +9,8 @@
 //! - [`learner`]: continuous-time TD actor–critic.
 //! - [`task`]: what is rewarded (pendulum, plain, …).
 //! - [`population`]: population buffers and backends.
-//! - [`results`], [`report`]: run records and tables.
+//! - [`results`], [`report`]: run records and tables; [`lock`]: one writer per output
+//!   directory.
 //! - [`policy`], [`replay`], [`plot`]: saved networks, their replay, and pictures.
 //! - [`sweep`]: sweep files, their expansion into learner-runs, shards and populations.
 //! - [`cli`]: the command-line interface (thin; every command calls the library).
@@ -24,6 +25,7 @@ pub mod feasibility;
 pub mod gpu;
 pub mod gsbf;
 pub mod learner;
+pub mod lock;
 pub mod plot;
 pub mod policy;
 pub mod population;

@@ -5,7 +5,9 @@
 //! wall time and the adapter, which say where and how fast it ran, aside) it is an error
 //! naming both files, and nothing is written. `OUT/runs.jsonl`, when it exists, is one of the
 //! inputs, so merging again is a no-op. Records are written sorted by (task, config hash,
-//! seed): the output does not depend on the order of the inputs.
+//! seed): the output does not depend on the order of the inputs. The output directory is
+//! locked for the merge ([`crate::lock`]), so a running job there makes it refuse, and both
+//! files are written whole (temporary file and rename).
 
 use crate::report;
 use crate::results::{self, RunRecord};
@@ -102,6 +104,20 @@ fn same_dir(a: &Path, b: &Path) -> bool {
 
 /// Run `standup merge`.
 pub fn run(a: &MergeArgs) -> crate::Result<()> {
+    for d in &a.dirs {
+        if !d.join("runs.jsonl").is_file() {
+            return Err(crate::Error::bad(format!(
+                "{}: no runs.jsonl here (merge takes directories written by sweep or train)",
+                d.display()
+            )));
+        }
+    }
+    std::fs::create_dir_all(&a.out)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", a.out.display())))?;
+    // A running train or sweep on --out would append after the merge read its runs.jsonl,
+    // and the merged file would replace those lines: refuse it, and take the directory
+    // until the merge is written.
+    let _lock = crate::lock::DirLock::acquire(&a.out)?;
     let mut inputs: Vec<PathBuf> = Vec::new();
     let out_runs = a.out.join("runs.jsonl");
     if out_runs.exists() {
@@ -109,12 +125,6 @@ pub fn run(a: &MergeArgs) -> crate::Result<()> {
     }
     for d in &a.dirs {
         let p = d.join("runs.jsonl");
-        if !p.is_file() {
-            return Err(crate::Error::bad(format!(
-                "{}: no runs.jsonl here (merge takes directories written by sweep or train)",
-                d.display()
-            )));
-        }
         if out_runs.exists() && same_dir(d, &a.out) {
             continue;
         }
@@ -126,8 +136,6 @@ pub fn run(a: &MergeArgs) -> crate::Result<()> {
         text.push_str(&serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?);
         text.push('\n');
     }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", a.out.display())))?;
     report::write_atomic(&out_runs, &text)?;
     report::write_table(&a.out)?;
     if !a.quiet {

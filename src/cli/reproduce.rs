@@ -255,6 +255,10 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             "results/reproduce"
         })
     });
+    std::fs::create_dir_all(&out)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", out.display())))?;
+    // One reproduce per directory; each experiment's train also locks its own folder.
+    let _lock = crate::lock::DirLock::acquire(&out)?;
     let exps = experiments(a);
     let mut outcomes = Vec::new();
     for e in &exps {

@@ -104,14 +104,19 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
     drop(gpu);
     let dir = a.out.as_deref().expect("checked above");
     let runs_path = dir.join("runs.jsonl");
+    std::fs::create_dir_all(dir)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
+    // One writer per directory, for the whole command.
+    let _lock = crate::lock::DirLock::acquire(dir)?;
     if runs_path.exists() && !a.resume {
         return Err(crate::Error::bad(format!(
             "{} exists; pass --resume to skip the runs it holds, or choose another --out",
             runs_path.display()
         )));
     }
-    std::fs::create_dir_all(dir)
-        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
+    // runs.jsonl exists from here on, empty for a shard with no runs (so that merging every
+    // shard's directory works however many shards there are), its end repaired.
+    drop(results::Appender::open(&runs_path)?);
     let skip: HashSet<String> = if a.resume {
         results::read_ids(&runs_path)?
     } else {

@@ -1,6 +1,7 @@
 //! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
 //! `DIR/table.md`. The driver itself is [`crate::train`].
 
+use crate::lock::DirLock;
 use crate::population::experiment::{Experiment, TASKS};
 use crate::results;
 use crate::train::{build_task, parse_seeds, BackendChoice, RunOptions};
@@ -82,19 +83,23 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     let params = task.params(&e)?;
     let dir = a.out.as_path();
     let runs = dir.join("runs.jsonl");
+    std::fs::create_dir_all(dir)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
+    // One writer per directory, for the whole command.
+    let _lock = DirLock::acquire(dir)?;
     if runs.exists() && !a.resume {
         return Err(crate::Error::bad(format!(
             "{} exists; pass --resume to skip the runs it holds, or choose another --out",
             runs.display()
         )));
     }
-    std::fs::create_dir_all(dir)
-        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
     let skip = if a.resume {
         results::read_ids(&runs)?
     } else {
         Default::default()
     };
+    // The trial log holds only runs of runs.jsonl before anything is appended to it.
+    results::reconcile_trial_log(&dir.join("trials.jsonl"), &skip)?;
     let opts = RunOptions {
         out: Some(dir.to_path_buf()),
         threads: a.threads,
