@@ -102,6 +102,23 @@ fn same_dir(a: &Path, b: &Path) -> bool {
     }
 }
 
+/// The input files of a merge into `out`: `out/runs.jsonl` when it exists, then each
+/// directory's (the output directory itself once).
+fn input_files(a: &MergeArgs) -> Vec<PathBuf> {
+    let mut inputs: Vec<PathBuf> = Vec::new();
+    let out_runs = a.out.join("runs.jsonl");
+    if out_runs.exists() {
+        inputs.push(out_runs.clone());
+    }
+    for d in &a.dirs {
+        if out_runs.exists() && same_dir(d, &a.out) {
+            continue;
+        }
+        inputs.push(d.join("runs.jsonl"));
+    }
+    inputs
+}
+
 /// Run `standup merge`.
 pub fn run(a: &MergeArgs) -> crate::Result<()> {
     for d in &a.dirs {
@@ -112,25 +129,33 @@ pub fn run(a: &MergeArgs) -> crate::Result<()> {
             )));
         }
     }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", a.out.display())))?;
     // A running train or sweep on --out would append after the merge read its runs.jsonl,
-    // and the merged file would replace those lines: refuse it, and take the directory
-    // until the merge is written.
-    let _lock = crate::lock::DirLock::acquire(&a.out)?;
-    let mut inputs: Vec<PathBuf> = Vec::new();
-    let out_runs = a.out.join("runs.jsonl");
-    if out_runs.exists() {
-        inputs.push(out_runs.clone());
-    }
-    for d in &a.dirs {
-        let p = d.join("runs.jsonl");
-        if out_runs.exists() && same_dir(d, &a.out) {
-            continue;
+    // and the merged file would replace those lines: refuse it, and hold the directory from
+    // before its runs.jsonl is read until the merge is written. A directory that does not
+    // exist yet is made only once the inputs are known to merge (a conflict writes nothing),
+    // and its runs.jsonl, if one appeared meanwhile, read once it is held.
+    let early = if a.out.is_dir() {
+        Some(crate::lock::DirLock::acquire(&a.out)?)
+    } else {
+        None
+    };
+    let mut inputs = input_files(a);
+    let (mut records, mut duplicates) = merge_records(&inputs)?;
+    let _lock = match early {
+        Some(l) => l,
+        None => {
+            std::fs::create_dir_all(&a.out)
+                .map_err(|err| crate::Error::bad(format!("--out {}: {err}", a.out.display())))?;
+            let l = crate::lock::DirLock::acquire(&a.out)?;
+            if a.out.join("runs.jsonl").exists() {
+                // Written by another process in the meantime: it is an input too.
+                inputs = input_files(a);
+                (records, duplicates) = merge_records(&inputs)?;
+            }
+            l
         }
-        inputs.push(p);
-    }
-    let (records, duplicates) = merge_records(&inputs)?;
+    };
+    let out_runs = a.out.join("runs.jsonl");
     let mut text = String::new();
     for r in &records {
         text.push_str(&serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?);
