@@ -229,6 +229,16 @@ impl Hyper {
                 )));
             }
         }
+        for (n, v) in [
+            ("v_init", Some(self.v_init)),
+            ("v0", self.v0),
+            ("v1", self.v1),
+            ("v_fail", self.v_fail),
+        ] {
+            if let Some(v) = v.filter(|v| !v.is_finite()) {
+                return bad(n, v, "a finite number");
+            }
+        }
         let mut h = self.clone();
         let (r_min, r_max) = task.reward_range();
         h.v0 = Some(self.v0.unwrap_or(r_min * self.tau));

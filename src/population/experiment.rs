@@ -179,11 +179,15 @@ impl Experiment {
         for s in sets {
             apply_set(&mut table, s)?;
         }
+        check_finite(&table, "")?;
         let e: Experiment = table
             .try_into()
             .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
         e.pendulum.validate()?;
         e.robot.validate()?;
+        if e.task != "pendulum" {
+            check_substeps(e.learner.dt, e.robot.dt_sim)?;
+        }
         e.plain.validate()?;
         e.hierarchical.validate()?;
         if e.task == "hierarchical-learned" {
@@ -192,6 +196,61 @@ impl Experiment {
         }
         Ok(e)
     }
+}
+
+/// Refuse NaN and ±∞ anywhere in a configuration (every numeric value of every section, in
+/// arrays too): no parameter means anything at them, and many would run on silently. The
+/// message names the key.
+fn check_finite(v: &toml::Value, path: &str) -> crate::Result<()> {
+    match v {
+        toml::Value::Float(x) if !x.is_finite() => Err(crate::Error::bad(format!(
+            "{path} = {x}: must be a finite number"
+        ))),
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                check_finite(v, &p)?;
+            }
+            Ok(())
+        }
+        toml::Value::Array(a) => {
+            for (i, v) in a.iter().enumerate() {
+                check_finite(v, &format!("{path}[{i}]"))?;
+            }
+            Ok(())
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Most physics sub-steps per control step (`learner.dt / robot.dt_sim`): beyond it a trial
+/// takes hours of wall time for nothing the default 10 would not show.
+pub const MAX_SUBSTEPS: f64 = 10_000.0;
+
+/// A control step must be a whole number of physics sub-steps: the plant advances
+/// round(Δt / dt_sim) sub-steps per control step ([`crate::robot::substeps_per_control`]), so
+/// any other ratio would silently run the physics faster or slower than the learner's clock.
+/// Tolerance 1e-6 relative (Δt is an f32).
+pub fn check_substeps(dt: f32, dt_sim: f64) -> crate::Result<()> {
+    let ratio = dt as f64 / dt_sim;
+    let n = ratio.round();
+    if n < 1.0 || (ratio - n).abs() > 1e-6 * ratio {
+        return Err(crate::Error::bad(format!(
+            "learner.dt = {dt} is not a whole multiple of robot.dt_sim = {dt_sim} (ratio \
+             {ratio}); choose them so that learner.dt / robot.dt_sim is an integer ≥ 1"
+        )));
+    }
+    if n > MAX_SUBSTEPS {
+        return Err(crate::Error::bad(format!(
+            "learner.dt = {dt}, robot.dt_sim = {dt_sim}: {n} physics sub-steps per control \
+             step; at most {MAX_SUBSTEPS} (raise robot.dt_sim)"
+        )));
+    }
+    Ok(())
 }
 
 /// The learner defaults of the robot tasks (`plain`, `grid`, `hierarchical`): SPEC §9 with

@@ -220,6 +220,17 @@ impl Default for RobotParams {
     }
 }
 
+/// Smallest physics sub-step `robot.dt_sim` (s): a bound so that a typo cannot make every
+/// trial take days.
+pub const MIN_DT_SIM: f64 = 1e-6;
+
+/// Longest settle phase `robot.settle_time` (s), for the same reason.
+pub const MAX_SETTLE_TIME: f64 = 100.0;
+
+/// Most sub-steps of the settle phase (`settle_time / dt_sim`): 10^7, a few seconds of wall
+/// time.
+pub const MAX_SETTLE_STEPS: f64 = 1e7;
+
 impl RobotParams {
     /// Total length l = trunk + thigh + shank (m); the Exp. 1 reward is (y/l)² − 1.
     pub fn total_length(&self) -> f64 {
@@ -274,6 +285,28 @@ impl RobotParams {
             return Err(crate::Error::bad(format!(
                 "robot.dt_sim = {}: must be at most 0.01 s (contact stiffness needs small steps)",
                 self.dt_sim
+            )));
+        }
+        if self.dt_sim < MIN_DT_SIM {
+            return Err(crate::Error::bad(format!(
+                "robot.dt_sim = {}: must be at least {MIN_DT_SIM} s (smaller steps only cost \
+                 time: RK4 at 1e-3 s is converged)",
+                self.dt_sim
+            )));
+        }
+        if self.settle_time > MAX_SETTLE_TIME {
+            return Err(crate::Error::bad(format!(
+                "robot.settle_time = {}: must be at most {MAX_SETTLE_TIME} s (the robot is at \
+                 rest after about 3 s)",
+                self.settle_time
+            )));
+        }
+        let settle_steps = self.settle_time / self.dt_sim;
+        if settle_steps > MAX_SETTLE_STEPS {
+            return Err(crate::Error::bad(format!(
+                "robot.settle_time = {}, robot.dt_sim = {}: {settle_steps:.0} settle sub-steps; \
+                 at most {MAX_SETTLE_STEPS} (shorten the settle or raise robot.dt_sim)",
+                self.settle_time, self.dt_sim
             )));
         }
         for (lo_name, lo, hi_name, hi) in [

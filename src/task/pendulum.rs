@@ -113,6 +113,12 @@ impl Pendulum {
                 "pendulum.gravity and pendulum.friction must be finite, friction ≥ 0",
             ));
         }
+        if !self.theta0.is_finite() {
+            return Err(crate::Error::bad(format!(
+                "pendulum.theta0 = {}: must be a finite angle in radians",
+                self.theta0
+            )));
+        }
         if self.substeps == 0 || self.substeps > 1000 {
             return Err(crate::Error::bad(format!(
                 "pendulum.substeps = {}: must be in 1..=1000",
