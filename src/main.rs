@@ -1,28 +1,86 @@
 use clap::Parser;
+use std::path::{Path, PathBuf};
+
+/// Name prefix of the private runtime directories below.
+const RUNTIME_PREFIX: &str = "standup-runtime-";
+
+/// A runtime directory this process made for Mesa; removed when dropped (at the end of
+/// `main`, or while a panic unwinds).
+struct RuntimeDir(PathBuf);
+
+impl Drop for RuntimeDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Remove the runtime directories of processes that are gone (killed before they could
+/// remove their own): `standup-runtime-PID` in the temporary directory, a real directory of
+/// this user, with no process PID. Linux only (/proc says which processes exist).
+fn remove_stale_runtime_dirs(tmp: &Path) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(tmp) else {
+        return;
+    };
+    // SAFETY: getuid has no preconditions.
+    let uid = unsafe { libc::getuid() };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(RUNTIME_PREFIX))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        use std::os::unix::fs::MetadataExt;
+        match std::fs::symlink_metadata(e.path()) {
+            Ok(m) if m.is_dir() && m.uid() == uid => {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+            _ => {}
+        }
+    }
+}
 
 /// Mesa's Vulkan and GL drivers print "XDG_RUNTIME_DIR is invalid or not set" when probed
 /// without one (every `--backend auto` run on a machine without a desktop session). Give
-/// them a private directory, as a desktop session would. Done first, while the process has
+/// them a private directory, as a desktop session would, removed again when the process
+/// ends (and, when it was killed first, by the next run). Done first, while the process has
 /// one thread.
-fn ensure_runtime_dir() {
+fn ensure_runtime_dir() -> Option<RuntimeDir> {
     if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
-        return;
+        return None;
     }
-    let dir = std::env::temp_dir().join(format!("standup-runtime-{}", std::process::id()));
+    let tmp = std::env::temp_dir();
+    remove_stale_runtime_dirs(&tmp);
+    let dir = tmp.join(format!("{RUNTIME_PREFIX}{}", std::process::id()));
     if std::fs::create_dir_all(&dir).is_err() {
-        return;
+        return None;
     }
-    #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
         let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
     }
     std::env::set_var("XDG_RUNTIME_DIR", &dir);
+    Some(RuntimeDir(dir))
 }
 
 fn main() {
-    ensure_runtime_dir();
-    let cli = standup::cli::Cli::parse();
+    let runtime = ensure_runtime_dir();
+    // clap exits by itself on --help and on bad flags: clean up first.
+    let cli = match standup::cli::Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            drop(runtime);
+            e.exit()
+        }
+    };
     let code = match standup::cli::run(cli) {
         Ok(()) => 0,
         // The reader closed the pipe: what it wanted it has; nothing to report.
@@ -32,15 +90,7 @@ fn main() {
             e.exit_code()
         }
     };
-    if let Some(dir) = std::env::var_os("XDG_RUNTIME_DIR") {
-        let dir = std::path::PathBuf::from(dir);
-        if dir.starts_with(std::env::temp_dir())
-            && dir
-                .file_name()
-                .is_some_and(|n| n.to_string_lossy().starts_with("standup-runtime-"))
-        {
-            let _ = std::fs::remove_dir(&dir);
-        }
-    }
+    // `exit` runs no destructors.
+    drop(runtime);
     std::process::exit(code);
 }

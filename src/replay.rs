@@ -495,7 +495,17 @@ pub fn replay(dir: &Path, run_id: &str) -> crate::Result<Replay> {
             path.display()
         )));
     }
-    replay_policy(&Policy::read(&path)?)
+    let policy = Policy::read(&path)?;
+    // A file copied or renamed under another run's name would replay under its own id.
+    if policy.header.run_id != run_id {
+        return Err(crate::Error::bad(format!(
+            "--run {run_id}: {} holds the policy of run {}, not {run_id} (the file name must \
+             be the run id of its header)",
+            path.display(),
+            policy.header.run_id
+        )));
+    }
+    replay_policy(&policy)
 }
 
 /// The run ids with a saved policy in `dir`, sorted.
