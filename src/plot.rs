@@ -95,6 +95,9 @@ pub struct Group {
     pub items: Vec<Item>,
 }
 
+/// Most pixels of a PNG picture: 5·10^7 (150 MB of RGB).
+pub const MAX_PIXELS: u64 = 50_000_000;
+
 /// A picture in world coordinates.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
@@ -195,10 +198,17 @@ impl Scene {
         out
     }
 
-    /// The scene as PNG bytes (RGB, 8 bits).
+    /// The scene as PNG bytes (RGB, 8 bits); a picture of more than [`MAX_PIXELS`] is refused
+    /// (its buffer alone would take gigabytes).
     pub fn to_png(&self) -> crate::Result<Vec<u8>> {
         register_font();
         let (w, h) = self.size();
+        if w as u64 * h as u64 > MAX_PIXELS {
+            return Err(crate::Error::bad(format!(
+                "the picture would be {w} × {h} pixels, more than {MAX_PIXELS}; choose a \
+                 smaller --spacing"
+            )));
+        }
         let mut buf = vec![255u8; w as usize * h as usize * 3];
         {
             let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -650,13 +660,11 @@ pub fn animation_svg(r: &Replay) -> String {
 /// Write text to `path` through a temporary file.
 pub fn write_text(path: &Path, text: &str) -> crate::Result<()> {
     write_bytes_atomic(path, text.as_bytes())
-        .map_err(|e| crate::Error::bad(format!("{}: cannot write: {e}", path.display())))
 }
 
 /// Write bytes to `path` through a temporary file.
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> crate::Result<()> {
     write_bytes_atomic(path, bytes)
-        .map_err(|e| crate::Error::bad(format!("{}: cannot write: {e}", path.display())))
 }
 
 /// Replay run `run_id` of `run_dir` and write its pictures into `out_dir`:
@@ -724,7 +732,14 @@ pub fn read_trials(
     for (i, line) in lines.iter().enumerate() {
         let v: serde_json::Value = match serde_json::from_str(line) {
             Ok(v) => v,
-            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => break,
+            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {
+                eprintln!(
+                    "standup: {}: the last line is incomplete (its writer stopped mid-line); it \
+                     is left out",
+                    path.display()
+                );
+                break;
+            }
             Err(e) => {
                 return Err(crate::Error::bad(format!(
                     "{}: line {}: {e}",

@@ -51,6 +51,41 @@ pub const VALUE_KINDS: &[&str] = &["values", "linear", "log", "uniform", "log_un
 /// 24 GiB, the host memory the largest-population figure is given for.
 pub const HOST_BUDGET_BYTES: u64 = 24 << 30;
 
+/// Most learner-runs one sweep (or one `train`) expands to: 10^7. The run list alone takes
+/// about 100 bytes a run, and no machine trains that many in one command.
+pub const MAX_RUNS: u64 = 10_000_000;
+
+/// Most configurations of a sweep (the product of its axes' lengths) and most values of one
+/// axis: 10^5. Each configuration is a validated experiment (about 0.1 ms each), counted
+/// before any is built.
+pub const MAX_CONFIGS: u64 = 100_000;
+
+/// The host memory this machine has free now (`MemAvailable` of /proc/meminfo), or None where
+/// it cannot be read.
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib.saturating_mul(1024))
+}
+
+/// Refuse a population of `learners` learners of `per_learner` host bytes each that does
+/// not fit in the memory free now (it would abort the process when the allocation fails).
+/// `what` names the request in the message.
+pub fn check_population_memory(what: &str, learners: u64, per_learner: u64) -> crate::Result<()> {
+    let need = learners.saturating_mul(per_learner);
+    match available_memory() {
+        Some(free) if need > free => Err(crate::Error::bad(format!(
+            "{what}: {learners} learners need {:.1} GiB ({per_learner} bytes each), but this \
+             machine has {:.1} GiB free; at most {} learners fit in one population",
+            need as f64 / (1u64 << 30) as f64,
+            free as f64 / (1u64 << 30) as f64,
+            free / per_learner.max(1)
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// One swept key and its values, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Axis {
@@ -425,7 +460,13 @@ fn axis_values(
     };
     let (lo, hi) = pair(path, key, kind, spec_v)?;
     let count = match table.get("count") {
-        Some(toml::Value::Integer(c)) if *c >= 0 => *c as usize,
+        Some(toml::Value::Integer(c)) if *c >= 0 && *c as u64 <= MAX_CONFIGS => *c as usize,
+        Some(toml::Value::Integer(c)) if *c >= 0 => {
+            return Err(bad_file(
+                path,
+                format!("sweep.{key}: count = {c}: at most {MAX_CONFIGS} values per axis"),
+            ))
+        }
         Some(c) => {
             return Err(bad_file(
                 path,
@@ -538,8 +579,18 @@ fn parse_seeds(path: &Path, v: Option<&toml::Value>) -> crate::Result<Vec<u32>> 
     };
     let seeds: Vec<u32> = match v {
         None => (0..16).collect(),
-        Some(toml::Value::String(s)) => {
-            crate::train::parse_seeds(s).map_err(|_| bad(v.expect("present")))?
+        Some(toml::Value::String(s)) => crate::train::parse_seeds(s).map_err(|e| {
+            if e.to_string().contains("at most") {
+                bad_file(path, format!("seeds = \"{s}\": at most {MAX_RUNS} seeds"))
+            } else {
+                bad(v.expect("present"))
+            }
+        })?,
+        Some(toml::Value::Integer(n)) if *n >= 1 && *n as u64 > MAX_RUNS => {
+            return Err(bad_file(
+                path,
+                format!("seeds = {n}: at most {MAX_RUNS} seeds"),
+            ))
         }
         Some(toml::Value::Integer(n)) if *n >= 1 && *n <= u32::MAX as i64 => {
             (0..*n as u32).collect()
@@ -660,8 +711,10 @@ impl Plan {
         for (key, spec) in &specs {
             let d = default_at(&defaults, key, path, "sweep")?;
             let values = axis_values(path, key, d, spec)?;
+            // By text, so that a long axis is checked in linear time.
+            let mut first: HashMap<String, usize> = HashMap::with_capacity(values.len());
             for (i, v) in values.iter().enumerate() {
-                if let Some(j) = values[..i].iter().position(|w| w == v) {
+                if let Some(&j) = first.get(&v.to_string()) {
                     return Err(bad_file(
                         path,
                         format!(
@@ -672,13 +725,40 @@ impl Plan {
                         ),
                     ));
                 }
+                first.insert(v.to_string(), i);
             }
             axes.push(Axis {
                 key: key.clone(),
                 values,
             });
         }
-        let n_configs: usize = axes.iter().map(|a| a.values.len()).product();
+        // Counted before anything is built: a product of long axes is refused, not expanded.
+        let n_configs = axes
+            .iter()
+            .try_fold(1u64, |n, a| n.checked_mul(a.values.len() as u64))
+            .filter(|&n| n <= MAX_CONFIGS)
+            .ok_or_else(|| {
+                let lens: Vec<String> = axes.iter().map(|a| a.values.len().to_string()).collect();
+                bad_file(
+                    path,
+                    format!(
+                        "{} configurations ({}): at most {MAX_CONFIGS}",
+                        axes.iter().map(|a| a.values.len() as f64).product::<f64>(),
+                        lens.join(" × ")
+                    ),
+                )
+            })? as usize;
+        let total_runs = n_configs as u64 * seeds.len() as u64;
+        if total_runs > MAX_RUNS {
+            return Err(bad_file(
+                path,
+                format!(
+                    "{n_configs} configurations × {} seeds = {total_runs} learner-runs: at most \
+                     {MAX_RUNS}",
+                    seeds.len()
+                ),
+            ));
+        }
         let mut configs: Vec<Configuration> = Vec::with_capacity(n_configs);
         let mut by_hash: HashMap<String, usize> = HashMap::new();
         let mut task_name = String::new();

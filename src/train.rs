@@ -29,6 +29,13 @@ pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
     if a >= b {
         return Err(bad());
     }
+    if (b - a) as u64 > crate::sweep::MAX_RUNS {
+        return Err(crate::Error::bad(format!(
+            "--seeds {s}: {} seeds; at most {}",
+            b - a,
+            crate::sweep::MAX_RUNS
+        )));
+    }
     Ok((a..b).collect())
 }
 

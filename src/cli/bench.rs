@@ -69,6 +69,9 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
     if let Some(&t) = threads.iter().find(|&&t| t == 0) {
         return Err(crate::Error::bad(format!("--threads {t}: must be >= 1")));
     }
+    for &t in &threads {
+        crate::population::cpu::check_threads(t)?;
+    }
     if !a.json {
         outln!(
             "{:<8} {:<4} {:>8} {:>7} {:>14} {:>7}  adapter",

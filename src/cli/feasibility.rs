@@ -96,6 +96,21 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
     if a.keyframes == 0 {
         return Err(crate::Error::bad("--keyframes 0: need at least 1"));
     }
+    if a.evals == 0 {
+        return Err(crate::Error::bad("--evals 0: need at least 1"));
+    }
+    if a.population == 0 {
+        return Err(crate::Error::bad("--population 0: need at least 1"));
+    }
+    for (flag, r) in [("--hip-range", a.hip_range), ("--knee-range", a.knee_range)] {
+        if let Some([lo, hi]) = r {
+            if lo >= hi {
+                return Err(crate::Error::bad(format!(
+                    "{flag} {lo},{hi}: need lo < hi (degrees)"
+                )));
+            }
+        }
+    }
     let plant = Plant::new(&params, Switches::default());
     let start = feasibility::start_state(&params, &plant, a.start);
     if let Some(path) = &a.replay {

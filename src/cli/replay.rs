@@ -52,11 +52,16 @@ pub fn run(a: &ReplayArgs) -> crate::Result<()> {
     }
     let r = crate::replay::replay(&a.dir, &a.run)?;
     let strip = (a.svg.is_some() || a.png.is_some()).then(|| plot::film_strip(&r, a.spacing));
+    // The PNG first: a picture too large to draw is refused before any file is written.
+    let png = match (&a.png, &strip) {
+        (Some(_), Some(s)) => Some(s.to_png()?),
+        _ => None,
+    };
     if let (Some(p), Some(s)) = (&a.svg, &strip) {
         plot::write_text(p, &s.to_svg())?;
     }
-    if let (Some(p), Some(s)) = (&a.png, &strip) {
-        plot::write_bytes(p, &s.to_png()?)?;
+    if let (Some(p), Some(bytes)) = (&a.png, &png) {
+        plot::write_bytes(p, bytes)?;
     }
     if let Some(p) = &a.animate {
         plot::write_text(p, &plot::animation_svg(&r))?;

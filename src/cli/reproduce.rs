@@ -242,6 +242,7 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
 /// Run `standup reproduce`.
 pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     crate::train::BackendChoice::parse(&a.backend)?;
+    crate::population::cpu::check_threads(a.threads)?;
     if a.seeds == Some(0) {
         return Err(crate::Error::bad("--seeds 0: must be ≥ 1"));
     }

@@ -60,6 +60,7 @@ pub fn shard_of(flag: Option<&str>) -> crate::Result<Shard> {
 pub fn run(a: &SweepArgs) -> crate::Result<()> {
     let shard = shard_of(a.shard.as_deref())?;
     let choice = BackendChoice::parse(&a.backend)?;
+    crate::population::cpu::check_threads(a.threads)?;
     let mut overrides = Vec::new();
     if let Some(t) = a.trials {
         if t == 0 {
@@ -78,7 +79,11 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
     let plan = Plan::load(&a.sweep, &overrides)?;
     let memory = plan.memory()?;
     let gpu = crate::train::gpu_for(choice, true).ok().flatten();
-    let host_max = memory.max_host(HOST_BUDGET_BYTES).max(1);
+    // The default population size fits in 24 GiB and in the memory free now.
+    let budget = crate::sweep::available_memory()
+        .unwrap_or(HOST_BUDGET_BYTES)
+        .min(HOST_BUDGET_BYTES);
+    let host_max = memory.max_host(budget).max(1);
     let gpu_max = gpu.as_ref().map(|c| memory.max_gpu(&c.limits, None).max(1));
     let max_learners = a
         .max_learners
@@ -102,6 +107,13 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         return Ok(());
     }
     drop(gpu);
+    if let Some(largest) = pops.iter().map(Vec::len).max() {
+        crate::sweep::check_population_memory(
+            &format!("population of {largest} learners (max_learners {max_learners})"),
+            largest as u64,
+            memory.host,
+        )?;
+    }
     let dir = a.out.as_deref().expect("checked above");
     let runs_path = dir.join("runs.jsonl");
     std::fs::create_dir_all(dir)

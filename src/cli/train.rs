@@ -64,6 +64,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         )));
     }
     let backend = BackendChoice::parse(&a.backend)?;
+    crate::population::cpu::check_threads(a.threads)?;
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
         (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
@@ -81,6 +82,14 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     // directory.
     let task = build_task(&e)?;
     let params = task.params(&e)?;
+    // The whole population is allocated at once: refuse one that cannot fit.
+    let memory = crate::sweep::Memory::of(task.as_task(), std::slice::from_ref(&e.learner))?;
+    let what = match (&a.seeds, a.learners) {
+        (Some(s), _) => format!("--seeds {s}"),
+        (None, Some(n)) => format!("--learners {n}"),
+        (None, None) => "the default seeds".to_string(),
+    };
+    crate::sweep::check_population_memory(&what, seeds.len() as u64, memory.host)?;
     let dir = a.out.as_path();
     let runs = dir.join("runs.jsonl");
     std::fs::create_dir_all(dir)

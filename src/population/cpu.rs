@@ -16,9 +16,28 @@ pub struct CpuBackend {
     threads: usize,
 }
 
+/// The most worker threads a backend takes: 4 per core (at least 16). More only cost memory
+/// and scheduling, and a huge count would try to start that many threads.
+pub fn max_threads() -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (4 * cores).max(16)
+}
+
+/// Check a `--threads` value (0: one per core) against [`max_threads`].
+pub fn check_threads(threads: usize) -> crate::Result<()> {
+    let max = max_threads();
+    if threads > max {
+        return Err(crate::Error::bad(format!(
+            "--threads {threads}: at most {max} on this machine (4 per core; 0: one per core)"
+        )));
+    }
+    Ok(())
+}
+
 impl CpuBackend {
     /// A backend with `threads` worker threads (0: one per core).
     pub fn new(threads: usize) -> crate::Result<Self> {
+        check_threads(threads)?;
         let threads = if threads == 0 {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         } else {
