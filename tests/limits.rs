@@ -226,6 +226,18 @@ fn oversized_requests_are_refused_before_allocating() {
         ]),
         &["--seeds 0..4000000000"],
     );
+    refused(
+        &standup(&[
+            "train",
+            "--task",
+            "pendulum",
+            "--learners",
+            "4000000000",
+            "--out",
+            o,
+        ]),
+        &["--learners 4000000000", "at most"],
+    );
     // Within the seed limit, but not within this machine's memory (the plain task's
     // learners take about 120 kB each: ten million of them over a terabyte).
     let need = 10_000_000u64 * 100_000;

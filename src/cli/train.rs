@@ -68,6 +68,12 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
         (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
+        (None, Some(n)) if n as u64 > crate::sweep::MAX_RUNS => {
+            return Err(crate::Error::bad(format!(
+                "--learners {n}: at most {}",
+                crate::sweep::MAX_RUNS
+            )))
+        }
         (None, Some(n)) => (0..n).collect(),
         (None, None) => (0..16).collect(),
     };
