@@ -190,10 +190,10 @@ fn is_record(line: &[u8]) -> bool {
     serde_json::from_slice::<RunRecord>(line).is_ok()
 }
 
-/// The note on stderr for a torn last line that a command leaves out.
-fn note_torn(path: &Path) {
+/// The note on stderr for a torn last line: the file, and `what` is done with the line.
+fn note_torn(path: &Path, what: &str) {
     eprintln!(
-        "standup: {}: the last line is incomplete (its writer stopped mid-line); it is left out",
+        "standup: {}: the last line is incomplete (its writer stopped mid-line); {what}",
         path.display()
     );
 }
@@ -210,7 +210,7 @@ pub fn read_records(path: &Path) -> crate::Result<Vec<RunRecord>> {
     let tail = tail_of(text.as_bytes(), is_record);
     let body = match tail {
         Tail::Torn(start) => {
-            note_torn(path);
+            note_torn(path, "it is left out");
             &text[..start]
         }
         _ => &text[..],
@@ -249,7 +249,7 @@ fn repair_tail(
             .and_then(|_| file.flush())
             .map_err(|e| crate::Error::io(path, e))?,
         Tail::Torn(start) => {
-            note_torn(path);
+            note_torn(path, "it is cut, and its run runs again");
             file.set_len(start as u64)
                 .map_err(|e| crate::Error::io(path, e))?;
         }
@@ -313,7 +313,7 @@ pub fn reconcile_trial_log(path: &Path, done: &HashSet<String>) -> crate::Result
     let tail = tail_of(&bytes, is_trial_line);
     let body = match tail {
         Tail::Torn(start) => {
-            note_torn(path);
+            note_torn(path, "it is cut");
             &bytes[..start]
         }
         _ => &bytes[..],
