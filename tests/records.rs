@@ -445,3 +445,28 @@ fn an_empty_shard_writes_an_empty_runs_file_and_merges() {
     ok(&standup(&args));
     assert_eq!(id_counts(&merged.join("runs.jsonl")).len(), 4);
 }
+
+/// `plot` leaves out a torn last line of trials.jsonl, and says so on stderr.
+#[test]
+fn plot_notes_a_torn_last_line_of_the_trial_log() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("r");
+    ok(&train(&out, "0..2", &["--log-trials"]));
+    let trials = out.join("trials.jsonl");
+    let log = read(&trials);
+    let last = log.trim_end().lines().last().unwrap();
+    let cut = log.len() - 1 - last.len() / 2;
+    std::fs::write(&trials, &log[..cut]).unwrap();
+    let o = standup(&[
+        "plot",
+        out.to_str().unwrap(),
+        "--out",
+        t.path().join("plots").to_str().unwrap(),
+    ]);
+    ok(&o);
+    let e = stderr(&o);
+    assert!(
+        e.contains("trials.jsonl") && e.contains("incomplete"),
+        "{e}"
+    );
+}
