@@ -64,7 +64,19 @@ impl DirLock {
                     path.display()
                 )));
             }
-            return Err(crate::Error::io(&path, err));
+            if matches!(
+                err.raw_os_error(),
+                Some(libc::ENOLCK) | Some(libc::EOPNOTSUPP) | Some(libc::ENOSYS)
+            ) {
+                // A file system without locks (some network mounts): better to run unguarded
+                // than not at all.
+                eprintln!(
+                    "standup: {}: cannot lock ({err}); going on without the lock",
+                    path.display()
+                );
+            } else {
+                return Err(crate::Error::io(&path, err));
+            }
         }
         let stamp = format!("{} {}\n", std::process::id(), host_name());
         file.set_len(0)
