@@ -5,7 +5,9 @@
 //! wall time and the adapter, which say where and how fast it ran, aside) it is an error
 //! naming both files, and nothing is written. `OUT/runs.jsonl`, when it exists, is one of the
 //! inputs, so merging again is a no-op. Records are written sorted by (task, config hash,
-//! seed): the output does not depend on the order of the inputs.
+//! seed): the output does not depend on the order of the inputs. The output directory is
+//! locked for the merge ([`crate::lock`]), so a running job there makes it refuse, and both
+//! files are written whole (temporary file and rename).
 
 use crate::report;
 use crate::results::{self, RunRecord};
@@ -100,34 +102,65 @@ fn same_dir(a: &Path, b: &Path) -> bool {
     }
 }
 
-/// Run `standup merge`.
-pub fn run(a: &MergeArgs) -> crate::Result<()> {
+/// The input files of a merge into `out`: `out/runs.jsonl` when it exists, then each
+/// directory's (the output directory itself once).
+fn input_files(a: &MergeArgs) -> Vec<PathBuf> {
     let mut inputs: Vec<PathBuf> = Vec::new();
     let out_runs = a.out.join("runs.jsonl");
     if out_runs.exists() {
         inputs.push(out_runs.clone());
     }
     for d in &a.dirs {
-        let p = d.join("runs.jsonl");
-        if !p.is_file() {
+        if out_runs.exists() && same_dir(d, &a.out) {
+            continue;
+        }
+        inputs.push(d.join("runs.jsonl"));
+    }
+    inputs
+}
+
+/// Run `standup merge`.
+pub fn run(a: &MergeArgs) -> crate::Result<()> {
+    for d in &a.dirs {
+        if !d.join("runs.jsonl").is_file() {
             return Err(crate::Error::bad(format!(
                 "{}: no runs.jsonl here (merge takes directories written by sweep or train)",
                 d.display()
             )));
         }
-        if out_runs.exists() && same_dir(d, &a.out) {
-            continue;
-        }
-        inputs.push(p);
     }
-    let (records, duplicates) = merge_records(&inputs)?;
+    // A running train or sweep on --out would append after the merge read its runs.jsonl,
+    // and the merged file would replace those lines: refuse it, and hold the directory from
+    // before its runs.jsonl is read until the merge is written. A directory that does not
+    // exist yet is made only once the inputs are known to merge (a conflict writes nothing),
+    // and its runs.jsonl, if one appeared meanwhile, read once it is held.
+    let early = if a.out.is_dir() {
+        Some(crate::lock::DirLock::acquire(&a.out)?)
+    } else {
+        None
+    };
+    let mut inputs = input_files(a);
+    let (mut records, mut duplicates) = merge_records(&inputs)?;
+    let _lock = match early {
+        Some(l) => l,
+        None => {
+            std::fs::create_dir_all(&a.out)
+                .map_err(|err| crate::Error::bad(format!("--out {}: {err}", a.out.display())))?;
+            let l = crate::lock::DirLock::acquire(&a.out)?;
+            if a.out.join("runs.jsonl").exists() {
+                // Written by another process in the meantime: it is an input too.
+                inputs = input_files(a);
+                (records, duplicates) = merge_records(&inputs)?;
+            }
+            l
+        }
+    };
+    let out_runs = a.out.join("runs.jsonl");
     let mut text = String::new();
     for r in &records {
         text.push_str(&serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?);
         text.push('\n');
     }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", a.out.display())))?;
     report::write_atomic(&out_runs, &text)?;
     report::write_table(&a.out)?;
     if !a.quiet {

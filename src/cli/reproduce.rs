@@ -243,6 +243,7 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
 /// Run `standup reproduce`.
 pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     crate::train::BackendChoice::parse(&a.backend)?;
+    crate::population::cpu::check_threads(a.threads)?;
     if a.seeds == Some(0) {
         return Err(crate::Error::bad("--seeds 0: must be ≥ 1"));
     }
@@ -256,6 +257,10 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             "results/reproduce"
         })
     });
+    std::fs::create_dir_all(&out)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", out.display())))?;
+    // One reproduce per directory; each experiment's train also locks its own folder.
+    let _lock = crate::lock::DirLock::acquire(&out)?;
     let exps = experiments(a);
     let mut outcomes = Vec::new();
     for e in &exps {

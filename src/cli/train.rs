@@ -1,6 +1,7 @@
 //! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
 //! `DIR/table.md`. The driver itself is [`crate::train`].
 
+use crate::lock::DirLock;
 use crate::population::experiment::{Experiment, TASKS};
 use crate::results;
 use crate::train::{build_task, parse_seeds, BackendChoice, RunOptions};
@@ -63,9 +64,16 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         )));
     }
     let backend = BackendChoice::parse(&a.backend)?;
+    crate::population::cpu::check_threads(a.threads)?;
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
         (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
+        (None, Some(n)) if n as u64 > crate::sweep::MAX_RUNS => {
+            return Err(crate::Error::bad(format!(
+                "--learners {n}: at most {}",
+                crate::sweep::MAX_RUNS
+            )))
+        }
         (None, Some(n)) => (0..n).collect(),
         (None, None) => (0..16).collect(),
     };
@@ -80,21 +88,33 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     // directory.
     let task = build_task(&e)?;
     let params = task.params(&e)?;
+    // The whole population is allocated at once: refuse one that cannot fit.
+    let memory = crate::sweep::Memory::of(task.as_task(), std::slice::from_ref(&e.learner))?;
+    let what = match (&a.seeds, a.learners) {
+        (Some(s), _) => format!("--seeds {s}"),
+        (None, Some(n)) => format!("--learners {n}"),
+        (None, None) => "the default seeds".to_string(),
+    };
+    crate::sweep::check_population_memory(&what, seeds.len() as u64, memory.host)?;
     let dir = a.out.as_path();
     let runs = dir.join("runs.jsonl");
+    std::fs::create_dir_all(dir)
+        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
+    // One writer per directory, for the whole command.
+    let _lock = DirLock::acquire(dir)?;
     if runs.exists() && !a.resume {
         return Err(crate::Error::bad(format!(
             "{} exists; pass --resume to skip the runs it holds, or choose another --out",
             runs.display()
         )));
     }
-    std::fs::create_dir_all(dir)
-        .map_err(|err| crate::Error::bad(format!("--out {}: {err}", dir.display())))?;
     let skip = if a.resume {
         results::read_ids(&runs)?
     } else {
         Default::default()
     };
+    // The trial log holds only runs of runs.jsonl before anything is appended to it.
+    results::reconcile_trial_log(&dir.join("trials.jsonl"), &skip)?;
     let opts = RunOptions {
         out: Some(dir.to_path_buf()),
         threads: a.threads,
