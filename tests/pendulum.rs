@@ -135,15 +135,19 @@ fn same_seed_same_result_alone_or_in_a_population_on_1_or_2_threads() {
 }
 
 /// The learner's proof: learners swing up from hanging and hold (|θ| < π/4 for 10 s) within
-/// 300 trials. Each learner stops at its first success. The target is at least 12 of 16; with
-/// the defaults (15 × 15 grid, see `Experiment::for_task`) all 16 succeed, trials to success
-/// median 46 [IQR 38, 64], all within 158, so the bounds (12 of 16, median ≤ 150) leave room
-/// for floating-point differences between platforms without hiding a regression.
+/// 300 trials, in a training trial (the paper's reading) and greedily: a run has learned when
+/// its policy, noise and learning off, swings up from the hanging start and from 80 % of 10
+/// starts shifted by up to 3°; it stops there. The targets are at least 12 of 16 for each;
+/// with the defaults (15 × 15 grid, see `Experiment::for_task`) all 16 have a successful
+/// trial (median 46 [IQR 38, 64], all within 158) and all 16 learn, so the bounds (12 of 16,
+/// medians ≤ 150 and ≤ 200) leave room for floating-point differences between platforms
+/// without hiding a regression.
 #[test]
 fn pendulum_learns_to_swing_up_and_hold() {
     let e = Experiment::for_task("pendulum");
     assert_eq!(e.schedule.trials, 300);
-    assert!(e.schedule.stop_at_success);
+    assert!(!e.schedule.stop_at_success);
+    assert!(e.schedule.stop_when_learned);
     let seeds: Vec<u32> = (0..16).collect();
     let recs = train(
         Pendulum::default(),
@@ -172,6 +176,26 @@ fn pendulum_learns_to_swing_up_and_hold() {
     );
     assert!(recs.iter().all(|r| r.outcome != "diverged"));
     assert!(ok.iter().all(|&t| (1..=300).contains(&t)));
+    let mut learned: Vec<u32> = recs.iter().filter_map(|r| r.trials_to_learned).collect();
+    assert!(
+        learned.len() >= 12,
+        "{} of 16 learned: {recs:?}",
+        learned.len()
+    );
+    learned.sort_unstable();
+    assert!(
+        learned[learned.len() / 2] <= 200,
+        "trials to learned {learned:?}"
+    );
+    for r in recs.iter().filter(|r| r.learned == Some(true)) {
+        assert_eq!(r.outcome, "learned");
+        assert_eq!(
+            Some(r.trials),
+            r.trials_to_learned,
+            "a run stops where it learned"
+        );
+        assert!(r.stand_fraction.unwrap() >= 0.8 && r.stands_from_x0 == Some(true));
+    }
 }
 
 fn standup(args: &[&str]) -> std::process::Output {
