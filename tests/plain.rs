@@ -148,6 +148,9 @@ fn runs_and_trials_record_the_peak_head_and_the_longest_hold() {
             "robot.initial_knee=0",
             "--set",
             "robot.initial_pitch=0",
+            // All 60 trials, also after the greedy policy has learned (within 30 trials).
+            "--set",
+            "schedule.stop_when_learned=false",
             "--log-trials",
             "--quiet",
         ],

@@ -255,7 +255,7 @@ fn cpu_and_gpu_trial_logs_agree() {
 }
 
 #[test]
-fn plot_without_a_trial_log_is_refused_with_exit_2() {
+fn plot_without_a_trial_log_draws_the_charts_of_the_records() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("p");
     let d = dir.to_str().unwrap();
@@ -274,13 +274,21 @@ fn plot_without_a_trial_log_is_refused_with_exit_2() {
         d,
     ]);
     assert!(out.status.success());
+    // From runs.jsonl alone: the charts it holds, and a word on the ones that need the log.
     let out = standup(&["plot", d]);
-    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("trials.jsonl") && err.contains("--log-trials"),
         "{err}"
     );
+    for f in ["success.svg", "learned.svg", "success.png", "learned.png"] {
+        assert!(dir.join("plots").join(f).exists(), "{f}");
+    }
     assert!(!dir.join("plots").join("return.svg").exists());
     let out = standup(&["plot", tmp.path().join("nothing").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));

@@ -36,8 +36,11 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
     assert_eq!(stdout, written, "the printed table is the written one");
     // One paper row and one measured row per experiment, with the paper's figures.
     for (label, paper) in [
-        ("Exp. 1: plain", "| 15 | 5 | 0.33 (0.15–0.58) |"),
-        ("Exp. 2: hierarchical", "| 13 | 5 | 0.38 (0.18–0.64) |"),
+        ("Exp. 1: plain", "| 15 | — | — | 5 | 0.33 (0.15–0.58) |"),
+        (
+            "Exp. 2: hierarchical",
+            "| 13 | — | — | 5 | 0.38 (0.18–0.64) |",
+        ),
     ] {
         let paper_row = stdout
             .lines()
@@ -74,10 +77,9 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .collect();
         for want in [
-            "-strip.svg",
-            "-strip.png",
-            "-motion.svg",
             "success.svg",
+            "learned.svg",
+            "success_rate.svg",
             "units.svg",
         ] {
             assert!(
@@ -85,6 +87,20 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
                 "{task}: no *{want} in {pics:?}"
             );
         }
+        // Film strips are drawn of learned runs only, and the report says when there are none.
+        let learned = lines.lines().any(|l| l.contains("\"learned\":true"));
+        let strips = pics.iter().any(|p| p.ends_with("-strip.svg"));
+        assert_eq!(learned, strips, "{task}: {pics:?}");
+        let label = if task == "plain" {
+            "Exp. 1: plain"
+        } else {
+            "Exp. 2: hierarchical"
+        };
+        assert_eq!(
+            !learned,
+            stdout.contains(&format!("{label}: no run learned")),
+            "{stdout}"
+        );
     }
     // Running it again resumes: nothing is trained twice, the table is the same.
     let again = quick(&out, &[]);

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 /// Flags of `standup plot`.
 #[derive(Debug, Clone, Args)]
 pub struct PlotArgs {
-    /// Run directory of `standup train --log-trials`.
+    /// Run directory of `standup train` (with `--log-trials` for the per-trial charts).
     pub dir: PathBuf,
     /// Output folder (default DIR/plots).
     #[arg(long)]
@@ -22,6 +22,14 @@ pub fn run(a: &PlotArgs) -> crate::Result<()> {
         )));
     }
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("plots"));
+    let log = a.dir.join("trials.jsonl");
+    if !log.exists() {
+        eprintln!(
+            "standup: {} is absent: drawing the charts of runs.jsonl only; the return, \
+             success-rate, head, hold and units charts need `train --log-trials`",
+            log.display()
+        );
+    }
     for p in crate::plot::write_learning_curves(&a.dir, &out)? {
         outln!("{}", p.display());
     }
