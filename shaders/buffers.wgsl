@@ -59,6 +59,9 @@ struct LearnerParams {
     completion_bootstrap: u32,
     // A learner waits at the end of every eval_every-th trial for the host's evaluation.
     eval_every: u32,
+    // η_I and passes of the self-imitation after a successful trial (0: off).
+    imitate: f32,
+    imitate_epochs: u32,
     mu: array<f32, 8>,
 }
 
@@ -116,7 +119,8 @@ struct TaskConsts {
     final_sigma_s: f32,
     // 1: the final sub-task's success rule is the head height (FinalRule::Head).
     head_success: u32,
-    _pad1: u32,
+    // Control steps of a trial's record in the scratch (self-imitation; Layout::traj_steps).
+    traj_steps: u32,
     _pad2: u32,
     _pad3: u32,
 }

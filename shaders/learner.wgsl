@@ -252,6 +252,18 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     let a = ev_a.y;
     let share = exploration_share(v, p.v0, p.v1);
     let sigma = p.sigma0 * share;
+    // The trial's record for self-imitation: x_k, the executed pre-squash command, the pair.
+    let k_rec = (*ctr).step;
+    if p.imitate > 0.0 && k_rec < tc.traj_steps {
+        let o = traj_offset(l) + k_rec * traj_words();
+        for (var i = 0u; i < tc.dim; i++) {
+            scratch[o + i] = x[i];
+        }
+        for (var j = 0u; j < na; j++) {
+            scratch[o + tc.dim + j] = a[j] + sigma * noise[j];
+        }
+        scratch[o + tc.dim + na] = bitcast<f32>(pair);
+    }
 
     // 2. Command and plant step.
     var u: array<f32, MAX_ACT>;
@@ -393,12 +405,51 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
         ended = false;
     }
     if ended {
+        if success && p.imitate > 0.0 {
+            imitate(l, p, ctr);
+        }
         end_trial(p, ctr, success);
     }
     info.trial_ended = ended;
     info.how = how;
     info.success = success;
     return info;
+}
+
+// Words of the scratch before a trial's record: the bases and the cache (src/learner.rs
+// `Layout::traj_offset`, CACHE_WORDS = 4 + MAX_DIM).
+fn traj_offset(l: Learner) -> u32 {
+    return l.scratch + 2u * tc.critic_cap + tc.actor_cap + 4u + MAX_DIM;
+}
+
+fn traj_words() -> u32 {
+    return tc.dim + tc.n_act + 1u;
+}
+
+// Self-imitation (src/learner.rs `imitate`): each actor moved towards the commands the trial
+// just ended executed at its recorded states, `imitate_epochs` LMS passes in step order.
+fn imitate(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
+    let steps = min((*ctr).step, tc.traj_steps);
+    let basis_a = l.scratch + 2u * tc.critic_cap;
+    let na = tc.n_act;
+    for (var e = 0u; e < p.imitate_epochs; e++) {
+        for (var k = 0u; k < steps; k++) {
+            let o = traj_offset(l) + k * traj_words();
+            var x: array<f32, MAX_DIM>;
+            for (var i = 0u; i < tc.dim; i++) {
+                x[i] = scratch[o + i];
+            }
+            let pair = bitcast<u32>(scratch[o + tc.dim + na]);
+            let a0 = actor_offset(l, pair);
+            let count = (*ctr).units[2u * pair + 1u];
+            let ev = gsbf_evaluate(actor_shape(), a0, count, x, basis_a);
+            var err: array<f32, MAX_ACT>;
+            for (var j = 0u; j < na; j++) {
+                err[j] = scratch[o + tc.dim + j] - ev.y[j];
+            }
+            gsbf_lms(actor_shape(), a0, count, basis_a, false, err, p.imitate);
+        }
+    }
 }
 
 fn end_trial(p: LearnerParams, ctr: ptr<function, Counters>, success: bool) {

@@ -113,7 +113,8 @@ pub struct Hyper {
     pub completion_bootstrap: bool,
     /// η_I, self-imitation rate: after a successful trial, the actor is moved towards the
     /// commands that trial executed (pre-squash A + σn at each of its states) by
-    /// `imitate_epochs` LMS passes at this rate; 0 = off (SPEC).
+    /// `imitate_epochs` LMS passes at this rate; 0 = off (the paper). Measured in
+    /// docs/learning.md: 3 of 64 runs learned with η_I 1 and 10 passes, against 0–1 without.
     pub imitate: f32,
     /// Passes of the self-imitation over a successful trial.
     pub imitate_epochs: u32,
@@ -347,7 +348,8 @@ pub struct Schedule {
     /// T: unit-allocation requests are applied every T control steps (1 = the paper's rule).
     pub chunk: u32,
     /// Greedy evaluation every this many trials (and at the end of the run); 0: only at the
-    /// end.
+    /// end. At 20, evaluations cost 9 % of the hierarchical task's training time (64 seeds ×
+    /// 300 trials; 13 % at 10, of which 6 % is the last evaluation of every run).
     pub eval_every: u32,
     /// Perturbed starts of an evaluation, N, besides x(0).
     pub eval_starts: u32,
@@ -367,7 +369,7 @@ impl Default for Schedule {
             trials: 300,
             stop_at_success: false,
             chunk: 1,
-            eval_every: 10,
+            eval_every: 20,
             eval_starts: 10,
             eval_perturb: 3.0f32.to_radians(),
             learned_fraction: 0.8,

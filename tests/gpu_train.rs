@@ -102,3 +102,73 @@ fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("learner.basis = \"grid\""), "{err}");
 }
+
+#[test]
+fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
+    // A pendulum whose every trial succeeds (any angle counts as upright): after every trial
+    // the actor is moved towards the commands it executed, on both backends. Trials of 2 s:
+    // over 20-s trials, imitation at rate 1 amplifies the backends' last-bit differences
+    // until the runs part (unit counts 9 against 17).
+    let sets = |imitate: &str| {
+        vec![
+            "--set".to_string(),
+            "learner.basis=adaptive".into(),
+            "--set".into(),
+            "pendulum.upright=4".into(),
+            "--set".into(),
+            "pendulum.hold_seconds=0.1".into(),
+            "--set".into(),
+            "pendulum.trial_seconds=2".into(),
+            "--set".into(),
+            "schedule.stop_when_learned=false".into(),
+            "--set".into(),
+            format!("learner.imitate={imitate}"),
+            "--set".into(),
+            "learner.imitate_epochs=2".into(),
+        ]
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str, backend: &str, imitate: &str| {
+        let s = sets(imitate);
+        let extra: Vec<&str> = s.iter().map(String::as_str).collect();
+        let dir = tmp.path().join(name);
+        let o = train_task(&dir, "pendulum", backend, &extra);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mut r = read_records(&dir.join("runs.jsonl")).unwrap();
+        r.sort_by_key(|r| r.seed);
+        r
+    };
+    let (g, c, off) = (
+        run("g", "gpu", "1"),
+        run("c", "cpu", "1"),
+        run("o", "cpu", "0"),
+    );
+    assert_eq!(g.len(), 6);
+    let mut changed = 0;
+    for ((a, b), z) in g.iter().zip(&c).zip(&off) {
+        assert_eq!(a.backend, "gpu");
+        assert_eq!((a.trials, b.trials), (4, 4));
+        assert_eq!(a.trials_to_success, Some(1));
+        // The same networks grow on both: unit counts within a unit or two per network.
+        for (n, &k) in &b.units {
+            assert!(
+                a.units[n].abs_diff(k) <= 2,
+                "seed {}: {n} {} vs {k}",
+                a.seed,
+                a.units[n]
+            );
+        }
+        assert!(
+            (a.sim_seconds - b.sim_seconds).abs() <= 0.05 * b.sim_seconds + 0.05,
+            "seed {}: {} vs {}",
+            a.seed,
+            a.sim_seconds,
+            b.sim_seconds
+        );
+        changed += (b.units != z.units || b.sim_seconds != z.sim_seconds) as u32;
+    }
+    assert!(
+        changed >= 2,
+        "imitation changes what the runs do ({changed} of 6)"
+    );
+}

@@ -113,7 +113,9 @@ pub struct TaskConsts {
     pub final_sigma_s: f32,
     /// 1: the final sub-task's success rule is the head height (`FinalRule::Head`).
     pub head_success: u32,
-    pub _pad: [u32; 3],
+    /// [`Layout::traj_steps`]: the steps of a trial's record in the scratch.
+    pub traj_steps: u32,
+    pub _pad: [u32; 2],
 }
 
 /// A learner's [`Params`] as the shader reads them (`LearnerParams` in `shaders/buffers.wgsl`).
@@ -149,6 +151,9 @@ pub struct GpuParams {
     /// [`crate::learner::Schedule::eval_every`]: a learner waits at the end of every such
     /// trial for its driver's greedy evaluation.
     pub eval_every: u32,
+    /// η_I of the self-imitation (0: off) and its passes ([`crate::learner::Hyper::imitate`]).
+    pub imitate: f32,
+    pub imitate_epochs: u32,
     pub mu: [f32; MAX_DIM],
 }
 
@@ -183,6 +188,8 @@ impl GpuParams {
             actor_sigma_scaled: p.actor_sigma_scaled as u32,
             completion_bootstrap: p.completion_bootstrap as u32,
             eval_every: p.schedule.eval_every,
+            imitate: p.imitate,
+            imitate_epochs: p.imitate_epochs,
             mu: p.mu,
         }
     }
@@ -281,6 +288,7 @@ pub fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskConsts {
     c.nets_len = lay.nets_len() as u32;
     c.scratch_len = lay.scratch_len() as u32;
     c.state_len = lay.state_len() as u32;
+    c.traj_steps = lay.traj_steps as u32;
     c.n_learners = n as u32;
     c
 }
@@ -319,12 +327,6 @@ impl GpuBackend {
     /// fixed grid (CPU-only).
     pub fn new<T: GpuTask>(ctx: GpuContext, pop: &Population<T>) -> crate::Result<GpuBackend> {
         let n = pop.len();
-        if let Some(i) = pop.params.iter().position(|p| p.imitate > 0.0) {
-            return Err(crate::Error::bad(format!(
-                "learner {i}: learner.imitate > 0: self-imitation runs on the CPU backend \
-                 (--backend cpu)"
-            )));
-        }
         if let Some(i) = pop.params.iter().position(|p| p.grid) {
             return Err(crate::Error::bad(format!(
                 "learner {i}: learner.basis = \"grid\": fixed-grid networks run on the CPU \
@@ -719,6 +721,6 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 560 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 560);
-// `LearnerParams` (35 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 140);
+// `LearnerParams` (37 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 148);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);
