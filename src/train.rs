@@ -545,10 +545,11 @@ fn progress_bar(show: bool, n: usize) -> indicatif::ProgressBar {
     bar
 }
 
-/// `trials.jsonl`: one line per event and per greedy evaluation.
+/// `trials.jsonl`: one line per event and per greedy evaluation. I/O errors name the file.
 struct TrialLog {
     w: std::io::BufWriter<std::fs::File>,
     names: Vec<String>,
+    path: std::path::PathBuf,
 }
 
 impl TrialLog {
@@ -556,11 +557,22 @@ impl TrialLog {
         let f = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
-            .open(path)?;
+            .open(path)
+            .map_err(|e| crate::Error::io(path, e))?;
         Ok(TrialLog {
             w: std::io::BufWriter::new(f),
             names: results::network_names(n_pairs),
+            path: path.to_path_buf(),
         })
+    }
+
+    /// Write one line.
+    fn line(&mut self, line: &serde_json::Value) -> crate::Result<()> {
+        writeln!(self.w, "{line}").map_err(|e| crate::Error::io(&self.path, e))
+    }
+
+    fn flush(&mut self) -> crate::Result<()> {
+        self.w.flush().map_err(|e| crate::Error::io(&self.path, e))
     }
 
     fn write_events(
@@ -588,10 +600,9 @@ impl TrialLog {
                     line["hold_seconds"] = hold_seconds(p, dts[*i]).into();
                 }
             }
-            writeln!(self.w, "{line}")?;
+            self.line(&line)?;
         }
-        self.w.flush()?;
-        Ok(())
+        self.flush()
     }
 
     /// A greedy evaluation after `trials` trials.
@@ -612,9 +623,8 @@ impl TrialLog {
                 "tried": a.tried,
             },
         });
-        writeln!(self.w, "{line}")?;
-        self.w.flush()?;
-        Ok(())
+        self.line(&line)?;
+        self.flush()
     }
 }
 
