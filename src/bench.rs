@@ -1,8 +1,15 @@
 //! Throughput measurement behind `standup bench` (CLI.md "Speed"): simulated robot-seconds
 //! advanced per wall second, summed over all learners.
+//!
+//! Every mode measures the code that `standup train` runs: `physics` steps the plain task's
+//! plant ([`crate::task::plain::Plain`], scalar [`robot::batch`]) control step by control step
+//! with a fixed command; the learning modes run [`crate::population::run_learner`] with the
+//! task's training hyperparameters, optionally from networks pre-grown to K units
+//! ([`prefill`]), a trial of control steps per call by default (as `train` calls its backend).
 
-use crate::robot::lanes::{self, LANES};
-use crate::robot::{self, Plant, RobotParams, RobotState, Switches};
+use crate::population::{Backend, Event, Population};
+use crate::robot::RobotParams;
+use crate::task::{hierarchical, plain, Task};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -15,8 +22,29 @@ pub struct BenchResult {
     pub adapter: String,
     pub learners: usize,
     pub threads: usize,
+    /// Active units per network at the start of the measurement (0: empty networks, the
+    /// first trials of a run; mode `physics`: 0, no networks).
+    pub units: usize,
+    /// Control steps per backend call.
+    pub steps_per_call: u32,
     pub sim_seconds_per_second: f64,
     pub wall_seconds: f64,
+}
+
+/// What one learning measurement runs.
+#[derive(Clone, Copy, Debug)]
+pub struct LearningBench<'a> {
+    /// plain | hierarchical | hierarchical-learned.
+    pub mode: &'a str,
+    pub learners: usize,
+    /// CPU worker threads (for the GPU: the threads that pre-grow the networks).
+    pub threads: usize,
+    /// Wall seconds of the timed part.
+    pub seconds: f64,
+    /// Pre-grow every network to this many active units (None or 0: start empty).
+    pub units: Option<usize>,
+    /// Control steps per backend call (None: one trial, as `train`).
+    pub steps_per_call: Option<u32>,
 }
 
 /// Call `work` once to warm up, then repeatedly for at least `seconds` of wall time (at least
@@ -40,50 +68,69 @@ pub fn thread_pool(threads: usize) -> crate::Result<rayon::ThreadPool> {
         .map_err(|e| crate::Error::Other(anyhow::anyhow!("cannot start {threads} threads: {e}")))
 }
 
-/// Advance every robot `substeps` physics sub-steps with the shared plant and its own
-/// set-points, on the threads of `pool`, eight robots at a time ([`lanes`]). Robots are split
-/// into contiguous chunks (whole groups of eight), a few per thread.
+/// Control steps `train` gives one backend call: one trial of the task.
+pub fn trial_steps(task: &dyn Task, dt: f64) -> u32 {
+    ((task.trial_seconds() / dt as f32).ceil() as u32).max(1)
+}
+
+/// Advance every robot `steps` control steps of the plain task with the command `u`, on the
+/// threads of `pool`: the plant path of training ([`Task::advance`] then [`Task::observe`],
+/// one robot after the other in contiguous blocks, a few per thread). Trial ends are ignored.
 pub fn advance_all(
     pool: &rayon::ThreadPool,
-    plant: &Plant,
-    states: &mut [RobotState],
-    targets: &[[f32; 2]],
-    substeps: u32,
+    task: &plain::Plain,
+    states: &mut [f32],
+    u: [f32; 2],
+    steps: u32,
+    dt: f32,
 ) {
-    let groups = states.len().div_ceil(LANES);
-    let chunk = LANES * groups.div_ceil(4 * pool.current_num_threads()).max(1);
+    let len = task.state_len();
+    let n = states.len() / len;
+    let block = n.div_ceil(4 * pool.current_num_threads()).max(1);
     pool.install(|| {
-        states
-            .par_chunks_mut(chunk)
-            .zip(targets.par_chunks(chunk))
-            .for_each(|(st, tg)| {
-                for (s, t) in st.chunks_mut(LANES).zip(tg.chunks(LANES)) {
-                    lanes::advance(plant, s, t, substeps);
+        states.par_chunks_mut(block * len).for_each(|st| {
+            let mut obs = [0.0f32; 6];
+            for s in st.chunks_exact_mut(len) {
+                for _ in 0..steps {
+                    task.advance(s, &u, 0, dt);
+                    task.observe(s, 0, &mut obs);
                 }
-            })
+            }
+        })
     });
 }
 
-/// Mode `physics` on the CPU: the servo holds the seated initial state, no learning.
-pub fn physics_cpu(learners: usize, threads: usize, seconds: f64) -> crate::Result<BenchResult> {
-    let p = RobotParams::default();
-    let plant = Plant::new(&p, Switches::default());
-    let start = robot::initial_state(&p, &plant);
-    let mut states = vec![start; learners];
-    let targets = vec![robot::initial_target(&p); learners];
+/// Mode `physics` on the CPU: the plain task's plant under a command that holds the initial
+/// set-points (u = 0), no learning, `steps_per_call` control steps per call (default one
+/// trial).
+pub fn physics_cpu(
+    learners: usize,
+    threads: usize,
+    seconds: f64,
+    steps_per_call: Option<u32>,
+) -> crate::Result<BenchResult> {
+    let hyper = crate::population::experiment::Experiment::for_task("plain").learner;
+    let dt = hyper.dt as f64;
+    let task = plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?;
+    let len = task.state_len();
+    let mut states = vec![0.0f32; learners * len];
+    for s in states.chunks_exact_mut(len) {
+        task.reset(0, 0, s);
+    }
     let pool = thread_pool(threads)?;
-    // One call advances every robot 0.1 s, so per-call overhead is negligible at any size.
-    let per_call = robot::substeps_per_control(0.1, p.dt_sim);
+    let per_call = steps_per_call.unwrap_or_else(|| trial_steps(&task, dt));
     let (calls, wall) = timed(seconds, || {
-        advance_all(&pool, &plant, &mut states, &targets, per_call)
+        advance_all(&pool, &task, &mut states, [0.0; 2], per_call, dt as f32)
     });
-    let sim = calls as f64 * per_call as f64 * p.dt_sim * learners as f64;
+    let sim = calls as f64 * per_call as f64 * dt * learners as f64;
     Ok(BenchResult {
         mode: "physics".into(),
         backend: "cpu".into(),
         adapter: cpu_adapter_name(threads),
         learners,
         threads,
+        units: 0,
+        steps_per_call: per_call,
         sim_seconds_per_second: sim / wall,
         wall_seconds: wall,
     })
@@ -103,12 +150,14 @@ pub fn cpu_adapter_name(threads: usize) -> String {
     format!("{model} ({threads} threads)")
 }
 
-/// Mode `physics` on the GPU: the same work as [`physics_cpu`], one dispatch per 0.1 s.
+/// Mode `physics` on the GPU: the robot shader alone (the GPU's plant), servo holding the
+/// seated start, 0.1 s (10 control steps) per dispatch.
 pub fn physics_gpu(
     ctx: crate::gpu::GpuContext,
     learners: usize,
     seconds: f64,
 ) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
+    use crate::robot::{self, Plant, Switches};
     let p = RobotParams::default();
     let plant = Plant::new(&p, Switches::default());
     let start = robot::initial_state(&p, &plant);
@@ -133,6 +182,8 @@ pub fn physics_gpu(
             adapter,
             learners,
             threads: 0,
+            units: 0,
+            steps_per_call: 10,
             sim_seconds_per_second: sim / wall,
             wall_seconds: wall,
         },
@@ -142,7 +193,7 @@ pub fn physics_gpu(
 
 /// The learners of the learning modes: seeds 0..n, the task's default hyperparameters (those
 /// `standup train --task MODE` uses), an unlimited budget (learners restart trials as they
-/// fall and never stop); and the control step Δt.
+/// fall and never stop), no greedy evaluations; and the control step Δt.
 fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>, f64) {
     let hyper = crate::population::experiment::Experiment::for_task(mode).learner;
     let schedule = crate::learner::Schedule {
@@ -163,129 +214,229 @@ fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>,
     (specs, hyper.dt as f64)
 }
 
-/// Modes `plain` and `hierarchical` on the CPU: full learning steps (physics sub-steps, both
-/// networks, TD updates, unit allocation) with the default hyperparameters; learners restart
-/// trials as they fall and never stop (an unlimited budget).
-pub fn learning_cpu(
-    mode: &str,
-    learners: usize,
-    threads: usize,
-    seconds: f64,
-) -> crate::Result<BenchResult> {
-    use crate::population::{cpu::CpuBackend, Backend, Population};
-    use crate::task::{hierarchical, plain};
-    let (specs, dt) = learning_specs(mode, learners);
-    let mut backend = CpuBackend::new(threads)?;
-    fn measure<T: crate::task::Task>(
-        backend: &mut CpuBackend,
-        pop: &mut Population<T>,
-        seconds: f64,
-        dt: f64,
-    ) -> (f64, f64) {
-        let per_call = 100u32;
-        let (calls, wall) = timed(seconds, || {
-            backend.run(pop, per_call);
-            pop.take_events();
-        });
-        (
-            calls as f64 * per_call as f64 * dt * pop.len() as f64 / wall,
-            wall,
-        )
+/// Pre-grow every network of every learner to `k` active units (at most its K_max) with the
+/// CPU backend: the learners train with allocation forced on every step (e_max = 0,
+/// a_min = 1, K_max = k), so the units lie along the trajectories they visit and the weights
+/// have learned as they grew; pairs that no trial reached (later sub-tasks) take a copy of a
+/// full pair. Then the training hyperparameters are restored and allocation requests dropped (a
+/// copied pair's trace starts afresh when its sub-task begins). Deterministic: the same population gives the same networks.
+pub fn prefill<T: Task>(
+    backend: &mut crate::population::cpu::CpuBackend,
+    pop: &mut Population<T>,
+    upper: &mut Option<crate::upper::Scheduler>,
+    k: usize,
+) {
+    let saved = pop.params.clone();
+    let lay = pop.layout;
+    let kc = k.min(lay.critic.capacity) as u32;
+    let ka = k.min(lay.actor.capacity) as u32;
+    for p in &mut pop.params {
+        p.e_max = 0.0;
+        p.a_min = 1.0;
+        p.k_max_critic = kc.min(p.k_max_critic);
+        p.k_max_actor = ka.min(p.k_max_actor);
     }
-    let robot = RobotParams::default();
-    let (rate, wall) = match mode {
-        "plain" => {
-            let task = plain::Plain::new(plain::PlainParams::default(), robot, dt)?;
-            measure(
-                &mut backend,
-                &mut Population::new(task, &specs)?,
-                seconds,
-                dt,
-            )
-        }
-        _ => {
-            let task = hierarchical::Hierarchical::new(
-                hierarchical::HierarchicalParams::default(),
-                plain::PlainParams::default(),
-                robot,
-                dt,
-            )?;
-            measure(
-                &mut backend,
-                &mut Population::new(task, &specs)?,
-                seconds,
-                dt,
-            )
-        }
+    let full = |c: &crate::learner::Counters, p: &crate::learner::Params, pair: usize| {
+        c.units[2 * pair] >= p.k_max_critic && c.units[2 * pair + 1] >= p.k_max_actor
     };
-    Ok(BenchResult {
-        mode: mode.into(),
-        backend: "cpu".into(),
-        adapter: cpu_adapter_name(threads),
-        learners,
-        threads,
-        sim_seconds_per_second: rate,
-        wall_seconds: wall,
-    })
+    // Each step adds at most one unit per network: k + a few trials' worth of steps suffice.
+    let limit = 8 * (k as u32 + 1000);
+    let mut done = 0;
+    while done < limit {
+        backend.run(pop, 100);
+        done += 100;
+        let events = pop.take_events();
+        if let Some(s) = upper.as_mut() {
+            plan_next_trials(s, &events, pop, backend);
+        }
+        let all = pop
+            .counters
+            .iter()
+            .zip(&pop.params)
+            .all(|(c, p)| (0..lay.n_pairs).any(|q| full(c, p, q)));
+        if all {
+            break;
+        }
+    }
+    let ln = lay.nets_len();
+    for (i, p) in saved.into_iter().enumerate() {
+        let ctr = &mut pop.counters[i];
+        let nets = &mut pop.nets[i * ln..(i + 1) * ln];
+        // The fullest pair (the first of the fullest) fills the pairs left short.
+        let best = (0..lay.n_pairs)
+            .max_by_key(|&q| (ctr.units[2 * q] + ctr.units[2 * q + 1], usize::MAX - q))
+            .unwrap_or(0);
+        let (bc, _, ba) = lay.pair_offsets(best);
+        for q in 0..lay.n_pairs {
+            let (c0, _, a0) = lay.pair_offsets(q);
+            if q != best && !full(ctr, &pop.params[i], q) {
+                nets.copy_within(bc..bc + lay.critic.len(), c0);
+                nets.copy_within(ba..ba + lay.actor.len(), a0);
+                ctr.units[2 * q] = ctr.units[2 * best];
+                ctr.units[2 * q + 1] = ctr.units[2 * best + 1];
+            }
+        }
+        ctr.request = [0; crate::learner::MAX_NETS];
+        ctr.refused = [0; crate::learner::MAX_NETS];
+        pop.params[i] = p;
+    }
 }
 
-/// Modes `plain` and `hierarchical` on the GPU: the same work as [`learning_cpu`] (full
-/// learning steps, unlimited budget), 10 control steps (one dispatch) per call, counters and
-/// events read back after each call as a training run does. (Fewer steps per call than the
-/// CPU's 100, so that one call stays short on a software adapter.)
+/// A learned upper level's planning between calls, as `train` does it.
+fn plan_next_trials<T: Task>(
+    s: &mut crate::upper::Scheduler,
+    events: &[(usize, Event)],
+    pop: &mut Population<T>,
+    backend: &mut dyn Backend<T>,
+) {
+    for (i, ev) in events {
+        match *ev {
+            Event::SubtaskReached { subtask, .. } => s.subtask_reached(*i, subtask),
+            Event::TrialEnded { trial, success, .. } => {
+                if let Some(w) = s.trial_ended(*i, trial, success, true) {
+                    backend.write_plant(pop, *i, hierarchical::PLAN_OFFSET, &w);
+                }
+            }
+            Event::Diverged { .. } => {}
+        }
+    }
+}
+
+/// The task of a learning mode.
+fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
+    let e = crate::population::experiment::Experiment::for_task(mode);
+    if mode == "hierarchical-learned" {
+        hierarchical::Hierarchical::learned(e.hierarchical, e.upper, e.plain, e.robot, dt)
+    } else {
+        hierarchical::Hierarchical::new(e.hierarchical, e.plain, e.robot, dt)
+    }
+}
+
+/// A learned upper level's scheduler with every learner's first trial planned.
+fn scheduler<T: Task>(pop: &mut Population<T>) -> Option<crate::upper::Scheduler> {
+    let (p, last) = pop.task.upper().map(|(p, last)| (p.clone(), last))?;
+    let seeds: Vec<u32> = pop.counters.iter().map(|c| c.seed).collect();
+    let mut s = crate::upper::Scheduler::new(&p, last, &seeds);
+    for i in 0..pop.len() {
+        let w = s.plan_trial(i, 0);
+        pop.write_plant(i, hierarchical::PLAN_OFFSET, &w);
+    }
+    Some(s)
+}
+
+/// Time `backend` on `pop`: `per_call` control steps per call, events taken (and a learned
+/// upper level's plans written) after each call, as `train` does; returns (sim-s/s, wall s).
+/// Simulated time is counted from the learners' own step counters (a planned learner waits at
+/// each trial end for its next plan, so a call may advance it fewer than `per_call` steps).
+fn drive<T: Task>(
+    backend: &mut dyn Backend<T>,
+    pop: &mut Population<T>,
+    upper: &mut Option<crate::upper::Scheduler>,
+    per_call: u32,
+    seconds: f64,
+    dt: f64,
+) -> (f64, f64) {
+    let steps = |pop: &Population<T>| {
+        pop.counters
+            .iter()
+            .map(|c| c.total_steps as u64)
+            .sum::<u64>()
+    };
+    let mut first = None;
+    let (_, wall) = timed(seconds, || {
+        backend.run(pop, per_call);
+        let events = pop.take_events();
+        if let Some(s) = upper.as_mut() {
+            plan_next_trials(s, &events, pop, backend);
+        }
+        // The first call is the warm-up, outside the timed part.
+        first.get_or_insert_with(|| steps(pop));
+    });
+    let done = steps(pop) - first.unwrap_or(0);
+    (done as f64 * dt / wall, wall)
+}
+
+fn result(b: &LearningBench, backend: &str, adapter: String, per_call: u32) -> BenchResult {
+    BenchResult {
+        mode: b.mode.into(),
+        backend: backend.into(),
+        adapter,
+        learners: b.learners,
+        threads: if backend == "cpu" { b.threads } else { 0 },
+        units: b.units.unwrap_or(0),
+        steps_per_call: per_call,
+        sim_seconds_per_second: 0.0,
+        wall_seconds: 0.0,
+    }
+}
+
+/// The learning modes on the CPU: full learning steps (physics sub-steps, both networks, TD
+/// updates, unit allocation) with the task's training hyperparameters, from networks of
+/// `units` units; learners restart trials as they fall and never stop.
+pub fn learning_cpu(b: &LearningBench) -> crate::Result<BenchResult> {
+    use crate::population::cpu::CpuBackend;
+    fn go<T: Task>(b: &LearningBench, task: T) -> crate::Result<BenchResult> {
+        let (specs, dt) = learning_specs(b.mode, b.learners);
+        let mut backend = CpuBackend::new(b.threads)?;
+        let per_call = b.steps_per_call.unwrap_or_else(|| trial_steps(&task, dt));
+        let mut pop = Population::new(task, &specs)?;
+        let mut upper = scheduler(&mut pop);
+        if let Some(k) = b.units.filter(|&k| k > 0) {
+            prefill(&mut backend, &mut pop, &mut upper, k);
+        }
+        let (rate, wall) = drive(&mut backend, &mut pop, &mut upper, per_call, b.seconds, dt);
+        let mut r = result(b, "cpu", cpu_adapter_name(b.threads), per_call);
+        r.sim_seconds_per_second = rate;
+        r.wall_seconds = wall;
+        Ok(r)
+    }
+    let dt = learning_specs(b.mode, 0).1;
+    match b.mode {
+        "plain" => go(
+            b,
+            plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?,
+        ),
+        m => go(b, hier_task(m, dt)?),
+    }
+}
+
+/// The learning modes on the GPU: the same work as [`learning_cpu`] (networks pre-grown on
+/// the CPU, then uploaded), counters and events read back after each call as a training run
+/// does.
 pub fn learning_gpu(
     ctx: crate::gpu::GpuContext,
-    mode: &str,
-    learners: usize,
-    seconds: f64,
+    b: &LearningBench,
 ) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
+    use crate::population::cpu::CpuBackend;
     use crate::population::gpu::{GpuBackend, GpuTask};
-    use crate::population::{Backend, Population};
-    use crate::task::{hierarchical, plain};
-    let (specs, dt) = learning_specs(mode, learners);
-    let adapter = ctx.adapter_name();
-    fn measure<T: GpuTask>(
+    fn go<T: GpuTask>(
         ctx: crate::gpu::GpuContext,
-        pop: &mut Population<T>,
-        seconds: f64,
-        dt: f64,
-    ) -> crate::Result<(f64, f64, crate::gpu::GpuContext)> {
-        let mut backend = GpuBackend::new(ctx, pop)?;
-        let per_call = 10u32;
+        b: &LearningBench,
+        task: T,
+    ) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
+        let (specs, dt) = learning_specs(b.mode, b.learners);
+        let adapter = ctx.adapter_name();
+        let per_call = b.steps_per_call.unwrap_or_else(|| trial_steps(&task, dt));
+        let mut pop = Population::new(task, &specs)?;
+        let mut upper = scheduler(&mut pop);
+        if let Some(k) = b.units.filter(|&k| k > 0) {
+            prefill(&mut CpuBackend::new(b.threads)?, &mut pop, &mut upper, k);
+        }
+        let mut backend = GpuBackend::new(ctx, &pop)?;
         // The warm-up call compiles the pipeline.
-        let (calls, wall) = timed(seconds, || {
-            backend.run(pop, per_call);
-            pop.take_events();
-        });
-        let rate = calls as f64 * per_call as f64 * dt * pop.len() as f64 / wall;
-        Ok((rate, wall, backend.into_context()))
+        let (rate, wall) = drive(&mut backend, &mut pop, &mut upper, per_call, b.seconds, dt);
+        let mut r = result(b, "gpu", adapter, per_call);
+        r.sim_seconds_per_second = rate;
+        r.wall_seconds = wall;
+        Ok((r, backend.into_context()))
     }
-    let robot = RobotParams::default();
-    let (rate, wall, ctx) = match mode {
-        "plain" => {
-            let task = plain::Plain::new(plain::PlainParams::default(), robot, dt)?;
-            measure(ctx, &mut Population::new(task, &specs)?, seconds, dt)?
-        }
-        _ => {
-            let task = hierarchical::Hierarchical::new(
-                hierarchical::HierarchicalParams::default(),
-                plain::PlainParams::default(),
-                robot,
-                dt,
-            )?;
-            measure(ctx, &mut Population::new(task, &specs)?, seconds, dt)?
-        }
-    };
-    Ok((
-        BenchResult {
-            mode: mode.into(),
-            backend: "gpu".into(),
-            adapter,
-            learners,
-            threads: 0,
-            sim_seconds_per_second: rate,
-            wall_seconds: wall,
-        },
-        ctx,
-    ))
+    let dt = learning_specs(b.mode, 0).1;
+    match b.mode {
+        "plain" => go(
+            ctx,
+            b,
+            plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?,
+        ),
+        m => go(ctx, b, hier_task(m, dt)?),
+    }
 }

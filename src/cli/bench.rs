@@ -12,7 +12,8 @@ pub struct BenchArgs {
     /// auto | cpu | gpu (default: every backend this machine has).
     #[arg(long)]
     pub backend: Option<String>,
-    /// Comma-separated modes: physics, plain, hierarchical (default: every mode).
+    /// Comma-separated modes: physics, plain, hierarchical, hierarchical-learned (default:
+    /// every mode).
     #[arg(long, value_delimiter = ',')]
     pub mode: Vec<String>,
     /// Comma-separated population sizes.
@@ -21,13 +22,20 @@ pub struct BenchArgs {
     /// Comma-separated CPU thread counts (default: 1 and all cores).
     #[arg(long, value_delimiter = ',')]
     pub threads: Vec<usize>,
+    /// Comma-separated unit counts: learning modes start from networks pre-grown to K active
+    /// units per network (0: empty networks, a run's first trials).
+    #[arg(long, value_delimiter = ',', default_values_t = [0usize])]
+    pub units: Vec<usize>,
+    /// Control steps per backend call (default: one trial, as `standup train` calls it).
+    #[arg(long)]
+    pub steps_per_call: Option<u32>,
     /// Wall seconds per measurement.
     #[arg(long, default_value_t = 2.0, value_parser = crate::cli::simulate::parse_positive)]
     pub seconds: f64,
 }
 
 /// Modes that exist.
-pub const MODES: [&str; 3] = ["physics", "plain", "hierarchical"];
+pub const MODES: [&str; 4] = ["physics", "plain", "hierarchical", "hierarchical-learned"];
 
 /// Run `standup bench`.
 pub fn run(a: &BenchArgs) -> crate::Result<()> {
@@ -58,6 +66,9 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
     if let Some(&n) = a.learners.iter().find(|&&n| n == 0) {
         return Err(crate::Error::bad(format!("--learners {n}: must be >= 1")));
     }
+    if a.steps_per_call == Some(0) {
+        return Err(crate::Error::bad("--steps-per-call 0: must be >= 1"));
+    }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = if a.threads.is_empty() {
         let mut t = vec![1, cores];
@@ -74,11 +85,13 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
     }
     if !a.json {
         outln!(
-            "{:<8} {:<4} {:>8} {:>7} {:>14} {:>7}  adapter",
+            "{:<20} {:<4} {:>8} {:>7} {:>5} {:>5} {:>14} {:>7}  adapter",
             "mode",
             "bk",
             "learners",
             "threads",
+            "units",
+            "steps",
             "sim-s/s",
             "wall-s"
         );
@@ -99,33 +112,45 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
         None
     };
     for mode in &modes {
-        for &n in &a.learners {
-            if want_cpu {
-                for &t in &threads {
-                    let r = match mode.as_str() {
-                        "physics" => bench::physics_cpu(n, t, a.seconds)?,
-                        m => bench::learning_cpu(m, n, t, a.seconds)?,
-                    };
-                    print_result(&r, a.json)?;
+        // Physics has no networks: one row per size, whatever --units.
+        let units: &[usize] = if mode == "physics" { &[0] } else { &a.units };
+        for &k in units {
+            for &n in &a.learners {
+                let b = bench::LearningBench {
+                    mode,
+                    learners: n,
+                    threads: cores,
+                    seconds: a.seconds,
+                    units: Some(k),
+                    steps_per_call: a.steps_per_call,
+                };
+                if want_cpu {
+                    for &t in &threads {
+                        let r = match mode.as_str() {
+                            "physics" => bench::physics_cpu(n, t, a.seconds, a.steps_per_call)?,
+                            _ => bench::learning_cpu(&bench::LearningBench { threads: t, ..b })?,
+                        };
+                        print_result(&r, a.json)?;
+                    }
                 }
-            }
-            if let Some(ctx) = gpu.take() {
-                if mode == "physics" {
-                    let (r, ctx) = bench::physics_gpu(ctx, n, a.seconds)?;
-                    print_result(&r, a.json)?;
-                    gpu = Some(ctx);
-                    continue;
-                }
-                // A population too large for the adapter's buffers is reported and skipped
-                // (the context is opened again for the next size).
-                match bench::learning_gpu(ctx, mode, n, a.seconds) {
-                    Ok((r, ctx)) => {
+                if let Some(ctx) = gpu.take() {
+                    if mode == "physics" {
+                        let (r, ctx) = bench::physics_gpu(ctx, n, a.seconds)?;
                         print_result(&r, a.json)?;
                         gpu = Some(ctx);
+                        continue;
                     }
-                    Err(e) => {
-                        eprintln!("standup: {mode} on the GPU with {n} learners: {e}");
-                        gpu = Some(crate::gpu::GpuContext::new()?);
+                    // A population too large for the adapter's buffers is reported and skipped
+                    // (the context is opened again for the next size).
+                    match bench::learning_gpu(ctx, &b) {
+                        Ok((r, ctx)) => {
+                            print_result(&r, a.json)?;
+                            gpu = Some(ctx);
+                        }
+                        Err(e) => {
+                            eprintln!("standup: {mode} on the GPU with {n} learners: {e}");
+                            gpu = Some(crate::gpu::GpuContext::new()?);
+                        }
                     }
                 }
             }
@@ -142,11 +167,13 @@ fn print_result(r: &BenchResult, json: bool) -> crate::Result<()> {
         );
     } else {
         outln!(
-            "{:<8} {:<4} {:>8} {:>7} {:>14.1} {:>7.2}  {}",
+            "{:<20} {:<4} {:>8} {:>7} {:>5} {:>5} {:>14.1} {:>7.2}  {}",
             r.mode,
             r.backend,
             r.learners,
             r.threads,
+            r.units,
+            r.steps_per_call,
             r.sim_seconds_per_second,
             r.wall_seconds,
             r.adapter
