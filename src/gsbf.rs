@@ -167,13 +167,7 @@ impl<'a> GsbfView<'a> {
         let x = &x[..d];
         let basis = &mut basis[..k];
         let lmax = self.log_activations(x, basis);
-        let mut sum = 0.0f32;
-        for l in basis.iter_mut() {
-            let z = *l - lmax;
-            // Below EXP_ZERO, e^z rounds to 0 in f32: the skip changes no value.
-            *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
-            sum += *l;
-        }
+        let sum = exp_shifted_sum(basis, lmax);
         let inv = 1.0 / sum;
         for b in basis.iter_mut() {
             let v = *b * inv;
@@ -185,31 +179,78 @@ impl<'a> GsbfView<'a> {
 
     /// y = Σ_k w_k b_k from a basis `evaluate` wrote for these units (the weights may have
     /// changed since), summed in unit order. Units cut to b = 0 add an exact 0 (finite weights).
+    ///
+    /// Blocks of [`LANES`] units whose basis is all 0 are skipped: with finite weights each of
+    /// their terms is ±0, and y + (±0) = y for every y the sum can hold (it starts at +0 and
+    /// round-to-nearest never makes −0 from a sum with a +0 operand), so the result is
+    /// bit-identical to the full sum. A non-finite weight in a skipped block (whose term would
+    /// be NaN) sends the evaluation to the full sum, [`GsbfView::output_from_basis_ref`].
     pub fn output_from_basis(&self, basis: &[f32], y: &mut [f32]) {
         let no = self.shape.n_out;
         let k = self.count;
         let basis = &basis[..k];
+        let full = k / LANES * LANES;
         match no {
             1 => {
+                let w = &self.weights[..k];
                 let mut y0 = 0.0f32;
-                for (&b, &w) in basis.iter().zip(&self.weights[..k]) {
+                let mut bad = false;
+                for (bc, wc) in basis[..full]
+                    .chunks_exact(LANES)
+                    .zip(w[..full].chunks_exact(LANES))
+                {
+                    if all_zero(bc) {
+                        bad |= !all_finite(wc);
+                        continue;
+                    }
+                    for j in 0..LANES {
+                        y0 += wc[j] * bc[j];
+                    }
+                }
+                for (&b, &w) in basis[full..].iter().zip(&w[full..]) {
                     y0 += w * b;
                 }
+                if bad {
+                    return self.output_from_basis_ref(basis, y);
+                }
                 y[0] = y0;
-                return;
             }
             2 => {
+                let w = &self.weights[..2 * k];
                 let (mut y0, mut y1) = (0.0f32, 0.0f32);
-                for (&b, w) in basis.iter().zip(self.weights[..2 * k].chunks_exact(2)) {
+                let mut bad = false;
+                for (bc, wc) in basis[..full]
+                    .chunks_exact(LANES)
+                    .zip(w[..2 * full].chunks_exact(2 * LANES))
+                {
+                    if all_zero(bc) {
+                        bad |= !all_finite(wc);
+                        continue;
+                    }
+                    for j in 0..LANES {
+                        y0 += wc[2 * j] * bc[j];
+                        y1 += wc[2 * j + 1] * bc[j];
+                    }
+                }
+                for (&b, w) in basis[full..].iter().zip(w[2 * full..].chunks_exact(2)) {
                     y0 += w[0] * b;
                     y1 += w[1] * b;
                 }
+                if bad {
+                    return self.output_from_basis_ref(basis, y);
+                }
                 y[0] = y0;
                 y[1] = y1;
-                return;
             }
-            _ => {}
+            _ => self.output_from_basis_ref(basis, y),
         }
+    }
+
+    /// The reference form of [`GsbfView::output_from_basis`]: every unit's term, in unit order.
+    pub fn output_from_basis_ref(&self, basis: &[f32], y: &mut [f32]) {
+        let no = self.shape.n_out;
+        let k = self.count;
+        let basis = &basis[..k];
         y[..no].fill(0.0);
         for (&b, w) in basis.iter().zip(self.weights[..no * k].chunks_exact(no)) {
             for j in 0..no {
@@ -257,6 +298,9 @@ impl<'a> GsbfView<'a> {
         let (head, tail) = out.split_at_mut(blocks * B);
         let cb = self.centres[..blocks * B * D].chunks_exact(B * D);
         let mb = self.mu[..blocks * B * D].chunks_exact(B * D);
+        // Per-lane maxima, combined at the end: every l is −0 or below (or NaN, which max
+        // ignores), so the maximum does not depend on the order it is taken in.
+        let mut lanes_max = [f32::NEG_INFINITY; B];
         for ((l, c), m) in head.chunks_exact_mut(B).zip(cb).zip(mb) {
             let mut s = [0.0f32; B];
             for i in 0..D {
@@ -267,8 +311,11 @@ impl<'a> GsbfView<'a> {
             }
             for j in 0..B {
                 l[j] = -0.5 * s[j];
-                lmax = lmax.max(l[j]);
+                lanes_max[j] = lanes_max[j].max(l[j]);
             }
+        }
+        for m in lanes_max {
+            lmax = lmax.max(m);
         }
         let centres = self.centres[blocks * B * D..k * D].chunks_exact(D);
         let mu = self.mu[blocks * B * D..k * D].chunks_exact(D);
@@ -547,6 +594,247 @@ impl<'a> GsbfMut<'a> {
         *self.count = total as u32;
         Ok(())
     }
+}
+
+/// Units per block of the vectorised passes.
+pub const LANES: usize = 8;
+
+/// Whether every value of the block is +0 (a cut basis value), by its bits.
+#[inline(always)]
+fn all_zero(b: &[f32]) -> bool {
+    b.iter().fold(0u32, |a, &v| a | v.to_bits()) == 0
+}
+
+/// Whether every value is finite.
+#[inline(always)]
+fn all_finite(w: &[f32]) -> bool {
+    w.iter().fold(true, |a, &v| a & v.is_finite())
+}
+
+/// e^(v − lmax) in place for every entry, returning their sum in entry order (the softmax
+/// denominator of [`GsbfView::evaluate`]). Bit-identical to [`exp_shifted_sum_ref`]: a block
+/// whose entries all lie below [`EXP_ZERO`] is set to 0 without adding (each would add +0 to a
+/// sum ≥ +0), and the rest take [`exp_block`], which equals `f32::exp` lane by lane.
+pub fn exp_shifted_sum(v: &mut [f32], lmax: f32) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if fast_exp_available() {
+        // SAFETY: the CPU has AVX2 and FMA (checked by `fast_exp_available`).
+        return unsafe { exp_shifted_sum_fma(v, lmax) };
+    }
+    exp_shifted_sum_ref(v, lmax)
+}
+
+/// The reference form of [`exp_shifted_sum`]: `f32::exp` unit by unit.
+pub fn exp_shifted_sum_ref(v: &mut [f32], lmax: f32) -> f32 {
+    let mut sum = 0.0f32;
+    for l in v.iter_mut() {
+        let z = *l - lmax;
+        // Below EXP_ZERO, e^z rounds to 0 in f32: the skip changes no value.
+        *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
+        sum += *l;
+    }
+    sum
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn exp_shifted_sum_fma(v: &mut [f32], lmax: f32) -> f32 {
+    let mut sum = 0.0f32;
+    let full = v.len() / LANES * LANES;
+    let (head, tail) = v.split_at_mut(full);
+    for c in head.chunks_exact_mut(LANES) {
+        let mut z = [0.0f32; LANES];
+        let mut live = false;
+        for j in 0..LANES {
+            z[j] = c[j] - lmax;
+            // NaN counts as live (its exp is NaN, as in the reference).
+            live |= !(z[j] < EXP_ZERO);
+        }
+        if !live {
+            c.fill(0.0);
+            continue;
+        }
+        let e = exp_lanes(&z);
+        for j in 0..LANES {
+            c[j] = e[j];
+            sum += e[j];
+        }
+    }
+    for l in tail.iter_mut() {
+        let z = *l - lmax;
+        *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
+        sum += *l;
+    }
+    sum
+}
+
+// glibc's `expf` (sysdeps/ieee754/flt-32/e_expf.c, glibc ≥ 2.27, as compiled into its FMA
+// variant `__expf_fma`): e^x = 2^(k/32) · 2^(r/32), k = round(32 x / ln 2), a cubic in r, in
+// double precision, rounded once to f32. Constants as the library holds them.
+/// 32/ln 2.
+const EXP_INV_LN2_N: f64 = f64::from_bits(0x40471547652b82fe);
+/// 1.5 · 2^52: adding it rounds to an integer.
+const EXP_SHIFT: f64 = f64::from_bits(0x4338000000000000);
+const EXP_C0: f64 = f64::from_bits(0x3ebc6af84b912394);
+const EXP_C1: f64 = f64::from_bits(0x3f2ebfce50fac4f3);
+const EXP_C2: f64 = f64::from_bits(0x3f962e42ff0c52d6);
+/// 2^(i/32) with i·2^47 taken off the bits (added back with k).
+const EXP_T: [u64; 32] = [
+    0x3ff0000000000000,
+    0x3fefd9b0d3158574,
+    0x3fefb5586cf9890f,
+    0x3fef9301d0125b51,
+    0x3fef72b83c7d517b,
+    0x3fef54873168b9aa,
+    0x3fef387a6e756238,
+    0x3fef1e9df51fdee1,
+    0x3fef06fe0a31b715,
+    0x3feef1a7373aa9cb,
+    0x3feedea64c123422,
+    0x3feece086061892d,
+    0x3feebfdad5362a27,
+    0x3feeb42b569d4f82,
+    0x3feeab07dd485429,
+    0x3feea47eb03a5585,
+    0x3feea09e667f3bcd,
+    0x3fee9f75e8ec5f74,
+    0x3feea11473eb0187,
+    0x3feea589994cce13,
+    0x3feeace5422aa0db,
+    0x3feeb737b0cdc5e5,
+    0x3feec49182a3f090,
+    0x3feed503b23e255d,
+    0x3feee89f995ad3ad,
+    0x3feeff76f2fb5e47,
+    0x3fef199bdd85529c,
+    0x3fef3720dcef9069,
+    0x3fef5818dcfba487,
+    0x3fef7c97337b9b5f,
+    0x3fefa4afa2a490da,
+    0x3fefd0765b6e4540,
+];
+/// The inputs glibc's main path serves: [log 2^-149, log 2^128) in f32 (below, it
+/// underflows through a separate path; above, it overflows).
+const EXP_LO: f32 = -103.278_93; // -0x1.9d1d9ep6
+const EXP_HI: f32 = 88.722_83; // 0x1.62e42ep6
+
+/// glibc's main path for one input in [`EXP_LO`, `EXP_HI`] (the fused steps where the
+/// library's FMA build fuses them).
+#[inline(always)]
+fn expf_core(x: f32) -> f32 {
+    let xd = x as f64;
+    let kd = EXP_INV_LN2_N.mul_add(xd, EXP_SHIFT);
+    let ki = kd.to_bits();
+    let kd = kd - EXP_SHIFT;
+    let r = EXP_INV_LN2_N.mul_add(xd, -kd);
+    let s = f64::from_bits(EXP_T[(ki & 31) as usize].wrapping_add(ki << 47));
+    let z = r.mul_add(EXP_C0, EXP_C1);
+    let r2 = r * r;
+    let y = r.mul_add(EXP_C2, 1.0);
+    (z.mul_add(r2, y) * s) as f32
+}
+
+/// e^z lane by lane, equal to `f32::exp` bit for bit: glibc's main path, vectorisable, for
+/// lanes in range, 0 below [`EXP_ZERO`], and `f32::exp` itself for the rest (a narrow band
+/// near underflow, overflow, NaN). Call only with FMA enabled (the fused steps must fuse).
+#[inline(always)]
+fn exp_lanes(z: &[f32; LANES]) -> [f32; LANES] {
+    let mut e = [0.0f32; LANES];
+    let mut odd = false;
+    for j in 0..LANES {
+        let x = z[j];
+        let inr = x >= EXP_LO && x <= EXP_HI;
+        odd |= !inr & !(x < EXP_ZERO);
+        let v = expf_core(if inr { x } else { 0.0 });
+        e[j] = if inr { v } else { 0.0 };
+    }
+    if odd {
+        for j in 0..LANES {
+            let x = z[j];
+            if !(x >= EXP_LO && x <= EXP_HI || x < EXP_ZERO) {
+                e[j] = x.exp();
+            }
+        }
+    }
+    e
+}
+
+/// e^z of each lane, equal to `f32::exp` bit for bit: vectorised where the CPU has AVX2 and
+/// FMA and the C library's `expf` is glibc's (checked once, [`fast_exp_available`]), else
+/// `f32::exp` lane by lane.
+pub fn exp_block(z: &[f32; LANES]) -> [f32; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if fast_exp_available() {
+        // SAFETY: the CPU has AVX2 and FMA.
+        return unsafe { exp_block_fma(z) };
+    }
+    z.map(f32::exp)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn exp_block_fma(z: &[f32; LANES]) -> [f32; LANES] {
+    exp_lanes(z)
+}
+
+/// Whether the vectorised exp is in use: the CPU has AVX2 and FMA, and [`exp_lanes`] equals
+/// this process's `f32::exp` on a spread of inputs over the whole range (about 200,000 values
+/// and the edges). Decided once; afterwards one atomic load.
+pub fn fast_exp_available() -> bool {
+    use std::sync::atomic::{AtomicU8, Ordering};
+    static STATE: AtomicU8 = AtomicU8::new(0);
+    match STATE.load(Ordering::Relaxed) {
+        1 => true,
+        2 => false,
+        _ => {
+            let ok = fast_exp_self_check();
+            STATE.store(if ok { 1 } else { 2 }, Ordering::Relaxed);
+            ok
+        }
+    }
+}
+
+fn fast_exp_self_check() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            return false;
+        }
+        let mut z = [0.0f32; LANES];
+        let mut n = 0;
+        let mut ok = true;
+        let mut check = |v: f32, z: &mut [f32; LANES], n: &mut usize| {
+            z[*n] = v;
+            *n += 1;
+            if *n == LANES {
+                // SAFETY: AVX2 and FMA were detected above.
+                let e = unsafe { exp_block_fma(z) };
+                ok &= e
+                    .iter()
+                    .zip(z.iter())
+                    .all(|(a, b)| a.to_bits() == b.exp().to_bits());
+                *n = 0;
+            }
+        };
+        // Every 2^12-th f32 between −110 and 89 (both signs of the bit patterns), and the
+        // edges of the main path.
+        for bits in (0u32..0x42b4_0000).step_by(1 << 12) {
+            check(f32::from_bits(bits), &mut z, &mut n);
+            let neg = f32::from_bits(bits | 0x8000_0000);
+            if neg > -110.0 {
+                check(neg, &mut z, &mut n);
+            }
+        }
+        for v in [EXP_LO, EXP_HI, EXP_ZERO, -0.0, 0.0, -1e-30, -88.0, -87.5] {
+            check(v, &mut z, &mut n);
+        }
+        while n != 0 {
+            check(-1.0, &mut z, &mut n);
+        }
+        ok
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 /// One network that owns its buffer: for tests, benches and tools. Populations use
