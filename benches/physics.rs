@@ -1,7 +1,7 @@
 //! Criterion benchmark of the batched physics sub-step (f32 form), per robot and integrator.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use standup::robot::{self, batch, lanes, Integrator, Plant, RobotParams, Switches};
+use standup::robot::{self, batch, Integrator, Plant, RobotParams, Switches};
 
 fn substep(c: &mut Criterion) {
     let mut g = c.benchmark_group("batched_substep");
@@ -28,22 +28,6 @@ fn substep(c: &mut Criterion) {
             },
         );
     }
-    // The eight-lane form on the same 1024 robots (RK4).
-    let p = RobotParams::default();
-    let plant = Plant::new(&p, Switches::default());
-    let start = robot::initial_state(&p, &plant);
-    let mut states = vec![start; n];
-    let targets = vec![robot::initial_target(&p); n];
-    g.bench_with_input(BenchmarkId::new("Rk4Lanes", n), &n, |b, _| {
-        b.iter(|| {
-            for (s, t) in states
-                .chunks_mut(lanes::LANES)
-                .zip(targets.chunks(lanes::LANES))
-            {
-                lanes::advance(&plant, s, t, 1);
-            }
-        })
-    });
     g.finish();
 }
 

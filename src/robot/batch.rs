@@ -19,8 +19,12 @@
 //!   are close at equal cost; in the smooth phases RK4 is far better;
 //! * cost (criterion `batched_substep`, 1024 robots, one thread, medians): RK4 270 ns and
 //!   semi-implicit Euler 129 ns per robot-sub-step on an idle machine (ratio 2.1); 1.29 µs
-//!   and 0.48 µs when the other core was busy (ratio 2.7). The eight-lane form
-//!   ([`super::lanes`]) runs RK4 at 118 ns per robot-sub-step in the same run.
+//!   and 0.48 µs when the other core was busy (ratio 2.7).
+//!
+//! Training steps each learner's plant on its own with this form, so it is the plant path
+//! `standup bench --mode physics` measures. (An eight-robot SIMD form was removed: nothing in
+//! training ran it, and its polynomial sin/cos differs from `sincosf` in the last bits, so
+//! training could not switch to it without changing every result.)
 //!
 //! The learners' reward depends on fast transients through contact and on long smooth
 //! swings; RK4 keeps energy and is accurate to 1e-3 rad through both. A population that

@@ -6,7 +6,6 @@
 //! - [`batch`]: f32 over `Pod` structs, what the population backends run and the shaders mirror.
 
 pub mod batch;
-pub mod lanes;
 pub mod params;
 pub mod reference;
 
