@@ -1,0 +1,285 @@
+//! The CPU step's vectorised kernels against their scalar references (bit for bit), and the
+//! determinism of full-network populations: the same results for 1 and 2 threads and for a
+//! learner alone and in a population.
+
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use standup::gsbf::{self, Gsbf, BASIS_CUTOFF, LANES};
+use standup::learner::{Hyper, Schedule};
+use standup::population::cpu::CpuBackend;
+use standup::population::experiment::Experiment;
+use standup::population::{Backend, LearnerSpec, Population};
+use standup::task::plain::Plain;
+
+/// Whether two f32 are the same value bit for bit (any NaN equals any NaN).
+fn same(a: f32, b: f32) -> bool {
+    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+}
+
+#[test]
+fn the_block_exp_equals_f32_exp_bit_for_bit() {
+    eprintln!("vectorised exp in use: {}", gsbf::fast_exp_available());
+    let mut z = [0.0f32; LANES];
+    let mut n = 0;
+    let mut checked = 0u64;
+    let mut run = |v: f32, z: &mut [f32; LANES], n: &mut usize| {
+        z[*n] = v;
+        *n += 1;
+        if *n == LANES {
+            let e = gsbf::exp_block(z);
+            for j in 0..LANES {
+                assert!(same(e[j], z[j].exp()), "exp({:e})", z[j]);
+            }
+            checked += LANES as u64;
+            *n = 0;
+        }
+    };
+    // Every 16th f32 from 0 to 89 and from −0 to −110 (the range the softmax sees and past
+    // both ends of glibc's main path), then the special values.
+    for bits in (0u32..0x42b2_0000).step_by(16) {
+        run(f32::from_bits(bits), &mut z, &mut n);
+    }
+    for bits in (0x8000_0000u32..0xc2dc_0000).step_by(16) {
+        run(f32::from_bits(bits), &mut z, &mut n);
+    }
+    for v in [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::MIN_POSITIVE,
+        -f32::MIN_POSITIVE,
+        1e-45,
+        -1e-45,
+        88.72284,
+        88.72283,
+        -103.27893,
+        -103.27894,
+        -103.97208,
+        -105.0,
+        -1e30,
+        1e30,
+        0.0,
+    ] {
+        run(v, &mut z, &mut n);
+    }
+    while n != 0 {
+        run(-0.5, &mut z, &mut n);
+    }
+    assert!(checked > 50_000_000);
+}
+
+#[test]
+fn the_shifted_exp_sum_equals_the_reference_bit_for_bit() {
+    let mut rng = StdRng::seed_from_u64(3);
+    for len in [0usize, 1, 7, 8, 9, 64, 203, 1000] {
+        for spread in [1.0f32, 30.0, 200.0, 2000.0] {
+            let mut v: Vec<f32> = (0..len).map(|_| -rng.random::<f32>() * spread).collect();
+            if len > 20 {
+                // Whole blocks far away, entries in the underflow band, −∞, −0.
+                for x in &mut v[8..16] {
+                    *x = -500.0;
+                }
+                v[3] = -104.0;
+                v[17] = f32::NEG_INFINITY;
+                v[18] = -0.0;
+            }
+            let lmax = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let (mut a, mut b) = (v.clone(), v.clone());
+            let sa = gsbf::exp_shifted_sum(&mut a, lmax);
+            let sb = gsbf::exp_shifted_sum_ref(&mut b, lmax);
+            assert!(same(sa, sb), "len {len} spread {spread}: {sa} vs {sb}");
+            for (x, y) in a.iter().zip(&b) {
+                assert!(same(*x, *y));
+            }
+        }
+    }
+}
+
+/// A 6-input network of `k` units spread over a box, weights in ±2.
+fn network(rng: &mut StdRng, k: usize, n_out: usize) -> Gsbf {
+    let mut g = Gsbf::new(6, n_out, 1000);
+    for _ in 0..k {
+        let c: Vec<f32> = (0..6).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let m: Vec<f32> = (0..6).map(|_| rng.random_range(0.5..8.0)).collect();
+        let w: Vec<f32> = (0..n_out).map(|_| rng.random_range(-2.0..2.0)).collect();
+        assert!(g.view_mut().add_unit(&c, &m, &w));
+    }
+    g
+}
+
+/// The evaluation written out unit by unit with `f32::exp`, as SPEC §4.3 and the module docs
+/// state it: the reference every vectorised path must equal.
+fn reference(g: &Gsbf, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
+    let v = g.view();
+    let d = v.shape.dim;
+    let k = v.count;
+    let mut lmax = f32::NEG_INFINITY;
+    for u in 0..k {
+        basis[u] = gsbf::log_activation(x, &v.centres[u * d..][..d], &v.mu[u * d..][..d], 0);
+        lmax = lmax.max(basis[u]);
+    }
+    let mut sum = 0.0f32;
+    for b in &mut basis[..k] {
+        let z = *b - lmax;
+        *b = if z < -105.0 { 0.0 } else { z.exp() };
+        sum += *b;
+    }
+    let inv = 1.0 / sum;
+    for b in &mut basis[..k] {
+        let q = *b * inv;
+        *b = if q < BASIS_CUTOFF { 0.0 } else { q };
+    }
+    let no = v.shape.n_out;
+    y[..no].fill(0.0);
+    for u in 0..k {
+        for j in 0..no {
+            y[j] += v.weights[u * no + j] * basis[u];
+        }
+    }
+    lmax.exp()
+}
+
+#[test]
+fn full_network_evaluation_equals_the_unit_by_unit_reference_bit_for_bit() {
+    let mut rng = StdRng::seed_from_u64(11);
+    for (k, n_out) in [(1000, 1), (1000, 2), (999, 2), (250, 1), (13, 2)] {
+        let g = network(&mut rng, k, n_out);
+        let (mut b1, mut b2) = (vec![0.0; 1000], vec![0.0; 1000]);
+        let (mut y1, mut y2) = ([0.0; 2], [0.0; 2]);
+        let mut cut = 0;
+        for _ in 0..40 {
+            let x: Vec<f32> = (0..6).map(|_| rng.random_range(-1.2..1.2)).collect();
+            let a1 = g.view().evaluate(&x, &mut b1, &mut y1);
+            let a2 = reference(&g, &x, &mut b2, &mut y2);
+            assert!(same(a1, a2));
+            for u in 0..k {
+                assert!(same(b1[u], b2[u]), "K {k} unit {u}");
+            }
+            for j in 0..n_out {
+                assert!(
+                    same(y1[j], y2[j]),
+                    "K {k} output {j}: {} vs {}",
+                    y1[j],
+                    y2[j]
+                );
+            }
+            cut += b1[..k]
+                .chunks(LANES)
+                .filter(|c| c.iter().all(|&b| b == 0.0))
+                .count();
+        }
+        if k >= 250 {
+            assert!(
+                cut > 0,
+                "K {k}: no block of cut units, the skip went untested"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_output_skip_falls_back_to_the_full_sum_on_a_non_finite_weight() {
+    let mut rng = StdRng::seed_from_u64(5);
+    let mut g = network(&mut rng, 64, 1);
+    let mut basis = vec![0.0f32; 64];
+    basis[40] = 0.5;
+    let w0 = 2 * 1000 * 6;
+    g.data[w0 + 3] = f32::INFINITY; // in an all-zero block: inf · 0 = NaN in the full sum
+    let (mut y1, mut y2) = ([0.0f32], [0.0f32]);
+    g.view().output_from_basis(&basis, &mut y1);
+    g.view().output_from_basis_ref(&basis, &mut y2);
+    assert!(y1[0].is_nan() && y2[0].is_nan());
+    g.data[w0 + 3] = 1.0;
+    g.view().output_from_basis(&basis, &mut y1);
+    g.view().output_from_basis_ref(&basis, &mut y2);
+    assert!(same(y1[0], y2[0]));
+}
+
+fn specs(seeds: std::ops::Range<u32>, hyper: &Hyper) -> Vec<LearnerSpec> {
+    seeds
+        .map(|seed| LearnerSpec {
+            seed,
+            hyper: hyper.clone(),
+            schedule: Schedule {
+                trials: u32::MAX,
+                stop_at_success: false,
+                chunk: 1,
+                eval_every: 0,
+                ..Default::default()
+            },
+        })
+        .collect()
+}
+
+/// Plain-task learners whose networks fill to K_max = 1000 within the first thousand steps
+/// (allocation on every step), then run full: nets and counters after `steps`.
+fn full_run(seeds: std::ops::Range<u32>, threads: usize, steps: u32) -> (Vec<f32>, Vec<[u32; 2]>) {
+    let e = Experiment::for_task("plain");
+    let hyper = Hyper {
+        e_max: 0.0,
+        a_min: 1.0,
+        ..e.learner.clone()
+    };
+    let task = Plain::new(e.plain.clone(), e.robot.clone(), hyper.dt as f64).unwrap();
+    let mut pop = Population::new(task, &specs(seeds, &hyper)).unwrap();
+    let mut backend = CpuBackend::new(threads).unwrap();
+    let mut done = 0;
+    while done < steps {
+        backend.run(&mut pop, 250);
+        pop.take_events();
+        done += 250;
+    }
+    let units = pop
+        .counters
+        .iter()
+        .map(|c| [c.units[0], c.units[1]])
+        .collect();
+    (pop.nets.clone(), units)
+}
+
+#[test]
+fn full_networks_give_the_same_results_for_any_thread_count_and_alone() {
+    let (one, u1) = full_run(0..4, 1, 1500);
+    let (two, u2) = full_run(0..4, 2, 1500);
+    assert!(u1.iter().all(|u| u[0] == 1000 && u[1] == 1000), "{u1:?}");
+    assert_eq!(u1, u2);
+    assert!(one.iter().zip(&two).all(|(a, b)| same(*a, *b)));
+    let (alone, ua) = full_run(2..3, 2, 1500);
+    assert_eq!(ua[0], u1[2]);
+    let per = one.len() / 4;
+    assert!(alone
+        .iter()
+        .zip(&one[2 * per..3 * per])
+        .all(|(a, b)| same(*a, *b)));
+}
+
+#[test]
+fn prefilled_networks_are_deterministic_and_the_same_for_any_thread_count() {
+    let fill = |threads: usize| {
+        let e = Experiment::for_task("hierarchical");
+        let task = standup::task::hierarchical::Hierarchical::new(
+            e.hierarchical.clone(),
+            e.plain.clone(),
+            e.robot.clone(),
+            e.learner.dt as f64,
+        )
+        .unwrap();
+        let mut pop = Population::new(task, &specs(0..3, &e.learner)).unwrap();
+        let mut backend = CpuBackend::new(threads).unwrap();
+        standup::bench::prefill(&mut backend, &mut pop, &mut None, 300);
+        (
+            pop.nets.clone(),
+            pop.counters.iter().map(|c| c.units).collect::<Vec<_>>(),
+            pop.params[0].e_max,
+        )
+    };
+    let (a, ua, e_max) = fill(1);
+    let (b, ub, _) = fill(2);
+    assert_eq!(ua, ub);
+    assert!(a.iter().zip(&b).all(|(x, y)| same(*x, *y)));
+    // Every network of every pair has 300 units, and training's e_max is back.
+    for u in &ua {
+        assert!(u[..6].iter().all(|&k| k == 300), "{u:?}");
+    }
+    assert_eq!(e_max, Experiment::for_task("hierarchical").learner.e_max);
+}
