@@ -1,6 +1,8 @@
 //! One learner step (critic and 2-output actor evaluation, TD update, allocation test) on a
-//! 6-D input, with K = 32, 128, 512 units per network; and one evaluation of the 13,230-unit
-//! fixed grid, generic against separable.
+//! 6-D input, with K = 32, 128, 512, 1000 units per network; one evaluation of the 13,230-unit
+//! fixed grid, generic against separable; and the step's kernels at K = 1000: the block exp
+//! against `f32::exp`, the softmax sum against its scalar reference, a full evaluation, and
+//! the output sum with and without the skip of cut blocks.
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use standup::gsbf::Gsbf;
@@ -61,7 +63,7 @@ impl Task for Oscillator6 {
 
 fn bench_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("learner_step_6d");
-    for k in [32u32, 128, 512] {
+    for k in [32u32, 128, 512, 1000] {
         let hyper = Hyper {
             k_max_critic: k,
             k_max_actor: k,
@@ -145,5 +147,67 @@ fn bench_grid(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_step, bench_grid);
+/// The kernels of one 1000-unit evaluation, vectorised against the scalar reference.
+fn bench_kernels(c: &mut Criterion) {
+    let mut g = c.benchmark_group("gsbf_kernels_1000");
+    let z: Vec<f32> = (0..1000)
+        .map(|i| -((i * 37) % 1000) as f32 * 0.09)
+        .collect();
+    g.bench_function("exp_block", |b| {
+        b.iter(|| {
+            let mut acc = 0.0f32;
+            for c in black_box(&z).chunks_exact(8) {
+                acc += standup::gsbf::exp_block(c.try_into().unwrap())[7];
+            }
+            acc
+        })
+    });
+    g.bench_function("f32_exp", |b| {
+        b.iter(|| black_box(&z).iter().map(|v| v.exp()).sum::<f32>())
+    });
+    let mut v = z.clone();
+    g.bench_function("exp_shifted_sum", |b| {
+        b.iter(|| {
+            v.copy_from_slice(&z);
+            standup::gsbf::exp_shifted_sum(&mut v, 0.0)
+        })
+    });
+    g.bench_function("exp_shifted_sum_ref", |b| {
+        b.iter(|| {
+            v.copy_from_slice(&z);
+            standup::gsbf::exp_shifted_sum_ref(&mut v, 0.0)
+        })
+    });
+    // A 1000-unit 2-output network over the region the plain task visits.
+    let mut net = Gsbf::new(6, 2, 1000);
+    for u in 0..1000 {
+        let f = u as f32 / 1000.0;
+        let x = [
+            3.0 * f - 1.5,
+            (7.0 * f).sin(),
+            1.5 - 3.0 * f,
+            (5.0 * f).cos(),
+            0.1 * f,
+            0.0,
+        ];
+        net.view_mut()
+            .add_unit(&x, &[2.3, 0.18, 2.3, 0.18, 8.0, 0.5], &[0.1 * f, -0.1 * f]);
+    }
+    let x = [0.2f32, 0.5, -0.3, 0.1, 0.05, 0.0];
+    let mut basis = vec![0.0f32; 1000];
+    let mut y = [0.0f32; 2];
+    g.bench_function("evaluate", |b| {
+        b.iter(|| net.view().evaluate(black_box(&x), &mut basis, &mut y))
+    });
+    net.view().evaluate(&x, &mut basis, &mut y);
+    g.bench_function("output_from_basis", |b| {
+        b.iter(|| net.view().output_from_basis(black_box(&basis), &mut y))
+    });
+    g.bench_function("output_from_basis_ref", |b| {
+        b.iter(|| net.view().output_from_basis_ref(black_box(&basis), &mut y))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_step, bench_grid, bench_kernels);
 criterion_main!(benches);

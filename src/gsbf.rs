@@ -648,7 +648,7 @@ unsafe fn exp_shifted_sum_fma(v: &mut [f32], lmax: f32) -> f32 {
         for j in 0..LANES {
             z[j] = c[j] - lmax;
             // NaN counts as live (its exp is NaN, as in the reference).
-            live |= !(z[j] < EXP_ZERO);
+            live |= z[j] >= EXP_ZERO || z[j].is_nan();
         }
         if !live {
             c.fill(0.0);
@@ -671,13 +671,13 @@ unsafe fn exp_shifted_sum_fma(v: &mut [f32], lmax: f32) -> f32 {
 // glibc's `expf` (sysdeps/ieee754/flt-32/e_expf.c, glibc ≥ 2.27, as compiled into its FMA
 // variant `__expf_fma`): e^x = 2^(k/32) · 2^(r/32), k = round(32 x / ln 2), a cubic in r, in
 // double precision, rounded once to f32. Constants as the library holds them.
-/// 32/ln 2.
-const EXP_INV_LN2_N: f64 = f64::from_bits(0x40471547652b82fe);
+/// 32/ln 2 (the bits of the f64; the constants are bit patterns).
+const EXP_INV_LN2_N: u64 = 0x40471547652b82fe;
 /// 1.5 · 2^52: adding it rounds to an integer.
-const EXP_SHIFT: f64 = f64::from_bits(0x4338000000000000);
-const EXP_C0: f64 = f64::from_bits(0x3ebc6af84b912394);
-const EXP_C1: f64 = f64::from_bits(0x3f2ebfce50fac4f3);
-const EXP_C2: f64 = f64::from_bits(0x3f962e42ff0c52d6);
+const EXP_SHIFT: u64 = 0x4338000000000000;
+const EXP_C0: u64 = 0x3ebc6af84b912394;
+const EXP_C1: u64 = 0x3f2ebfce50fac4f3;
+const EXP_C2: u64 = 0x3f962e42ff0c52d6;
 /// 2^(i/32) with i·2^47 taken off the bits (added back with k).
 const EXP_T: [u64; 32] = [
     0x3ff0000000000000,
@@ -722,15 +722,22 @@ const EXP_HI: f32 = 88.722_83; // 0x1.62e42ep6
 /// library's FMA build fuses them).
 #[inline(always)]
 fn expf_core(x: f32) -> f32 {
+    let inv = f64::from_bits(EXP_INV_LN2_N);
+    let shift = f64::from_bits(EXP_SHIFT);
+    let (c0, c1, c2) = (
+        f64::from_bits(EXP_C0),
+        f64::from_bits(EXP_C1),
+        f64::from_bits(EXP_C2),
+    );
     let xd = x as f64;
-    let kd = EXP_INV_LN2_N.mul_add(xd, EXP_SHIFT);
+    let kd = inv.mul_add(xd, shift);
     let ki = kd.to_bits();
-    let kd = kd - EXP_SHIFT;
-    let r = EXP_INV_LN2_N.mul_add(xd, -kd);
+    let kd = kd - shift;
+    let r = inv.mul_add(xd, -kd);
     let s = f64::from_bits(EXP_T[(ki & 31) as usize].wrapping_add(ki << 47));
-    let z = r.mul_add(EXP_C0, EXP_C1);
+    let z = r.mul_add(c0, c1);
     let r2 = r * r;
-    let y = r.mul_add(EXP_C2, 1.0);
+    let y = r.mul_add(c2, 1.0);
     (z.mul_add(r2, y) * s) as f32
 }
 
@@ -743,15 +750,15 @@ fn exp_lanes(z: &[f32; LANES]) -> [f32; LANES] {
     let mut odd = false;
     for j in 0..LANES {
         let x = z[j];
-        let inr = x >= EXP_LO && x <= EXP_HI;
-        odd |= !inr & !(x < EXP_ZERO);
+        let inr = (EXP_LO..=EXP_HI).contains(&x);
+        odd |= !inr & (x >= EXP_ZERO || x.is_nan());
         let v = expf_core(if inr { x } else { 0.0 });
         e[j] = if inr { v } else { 0.0 };
     }
     if odd {
         for j in 0..LANES {
             let x = z[j];
-            if !(x >= EXP_LO && x <= EXP_HI || x < EXP_ZERO) {
+            if !(EXP_LO..=EXP_HI).contains(&x) && (x >= EXP_ZERO || x.is_nan()) {
                 e[j] = x.exp();
             }
         }

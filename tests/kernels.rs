@@ -2,6 +2,8 @@
 //! determinism of full-network populations: the same results for 1 and 2 threads and for a
 //! learner alone and in a population.
 
+#![allow(clippy::needless_range_loop)] // the reference is written unit by unit
+
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use standup::gsbf::{self, Gsbf, BASIS_CUTOFF, LANES};
