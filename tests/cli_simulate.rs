@@ -193,6 +193,46 @@ fn bench_json_lines_follow_the_contract() {
 }
 
 #[test]
+fn bench_rows_name_the_units_and_the_steps_per_call() {
+    let out = standup(&[
+        "bench",
+        "--json",
+        "--backend",
+        "cpu",
+        "--mode",
+        "plain,hierarchical-learned",
+        "--units",
+        "40",
+        "--steps-per-call",
+        "10",
+        "--learners",
+        "2",
+        "--threads",
+        "1",
+        "--seconds",
+        "0.05",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let rows: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2);
+    for (r, mode) in rows.iter().zip(["plain", "hierarchical-learned"]) {
+        assert_eq!(r["mode"], mode);
+        assert_eq!(r["units"], 40);
+        assert_eq!(r["steps_per_call"], 10);
+        assert!(r["sim_seconds_per_second"].as_f64().unwrap() > 0.0);
+    }
+    assert_bad_input(&["bench", "--steps-per-call", "0"], "--steps-per-call 0");
+}
+
+#[test]
 fn robot_parameters_can_be_set_and_bad_ones_are_named() {
     // Upright at rest on the floor: the head is at the sum of the link lengths, so a longer
     // trunk raises it by exactly the difference (less the contact sink, the same in both).
