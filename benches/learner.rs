@@ -120,7 +120,7 @@ fn bench_step(c: &mut Criterion) {
     g.finish();
 }
 
-/// One evaluation of the SPEC §7 grid, (7, 3, 7, 3, 10, 3) = 13,230 units, 2 outputs: the
+/// One evaluation of the docs/model.md §7 grid, (7, 3, 7, 3, 10, 3) = 13,230 units, 2 outputs: the
 /// generic path (every unit) against the separable one (1-D bases, kept products only).
 fn bench_grid(c: &mut Criterion) {
     let mut g = c.benchmark_group("gsbf_evaluate_13230");

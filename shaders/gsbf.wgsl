@@ -50,7 +50,7 @@ fn log_activation(s: Shape, off: u32, u: u32, x: array<f32, MAX_DIM>) -> f32 {
     return -0.5 * acc;
 }
 
-// The allocation rule (SPEC §4.3).
+// The allocation rule (docs/model.md §4.3).
 fn allocation_wanted(error: f32, max_activation: f32, e_max: f32, a_min: f32) -> bool {
     return error > e_max && max_activation < a_min;
 }

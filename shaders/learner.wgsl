@@ -270,7 +270,7 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     if tr.end == END_FAILED {
         v_next = p.v_fail;
     } else if tr.end == END_SUBTASK_DONE {
-        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
+        // docs/model.md §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
         // `completion_bootstrap` the next sub-task's value of x_{k+1} (src/learner.rs).
         v_next = 0.0;
         if p.completion_bootstrap != 0u && subtask + 1u < tc.n_subtasks {
@@ -354,7 +354,7 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
 
     // 7. Trace and noise.
     if tr.end == END_SUBTASK_DONE && subtask + 1u < tc.n_subtasks {
-        // The next pair takes over from x_{k+1}; the noise process is kept (SPEC §11).
+        // The next pair takes over from x_{k+1}; the noise process is kept (docs/model.md §11).
         (*ctr).subtask += 1u;
         (*ctr).best_subtask = max((*ctr).best_subtask, (*ctr).subtask);
         let next = task_pair_of(l.state, subtask + 1u);
@@ -462,7 +462,7 @@ fn apply_request(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, net
     if added {
         (*ctr).units[net] += 1u;
         if is_critic {
-            // The new unit's trace starts at 0 (SPEC §11).
+            // The new unit's trace starts at 0 (docs/model.md §11).
             nets[trace_offset(l, pair) + k] = 0.0;
         }
     } else {

@@ -348,7 +348,7 @@ fn advance(pl: Plant, st: ptr<function, RobotState>, set_point: vec2<f32>, n: u3
     }
 }
 
-// What the learners and logs read off the state (SPEC §3.1).
+// What the learners and logs read off the state (docs/model.md §3.1).
 struct Observation {
     theta1: f32,
     dtheta1: f32,

@@ -1,4 +1,4 @@
-//! Throughput measurement behind `standup bench` (CLI.md "Speed"): simulated robot-seconds
+//! Throughput measurement behind `standup bench` (docs/cli.md): simulated robot-seconds
 //! advanced per wall second, summed over all learners.
 
 use crate::robot::lanes::{self, LANES};

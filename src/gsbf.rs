@@ -1,4 +1,4 @@
-//! Gaussian softmax basis function networks (GSBFN, SPEC §4.3–§4.4), over flat f32 buffers.
+//! Gaussian softmax basis function networks (GSBFN, docs/model.md §4.3–4.4), over flat f32 buffers.
 //!
 //! A network with capacity `K_max`, input dimension `dim` and `n_out` outputs owns one
 //! contiguous region of `Shape::len()` floats:
@@ -22,7 +22,7 @@
 //! "if Σ a = 0 then b = a" fallback is then never needed. The allocation test still uses the raw
 //! max_k a_k = exp(max l), which [`GsbfView::evaluate`] returns.
 
-/// Basis values below this are set to 0 (SPEC §4.3, from Morimoto's code). The remaining
+/// Basis values below this are set to 0 (docs/model.md §4.3, from Morimoto's code). The remaining
 /// values are not renormalised, as in the code, so Σ b_k ≥ 1 − (number cut) × 0.001.
 pub const BASIS_CUTOFF: f32 = 0.001;
 
@@ -44,7 +44,7 @@ pub struct Shape {
     /// K_max: the most units the network can hold.
     pub capacity: usize,
     /// Bit i set: input i is an angle, and x_i − c_i is taken modulo 2π into [−π, π]
-    /// (see [`angle_diff`]). Departure from SPEC §4.3, where no input is periodic: the
+    /// (see [`angle_diff`]). Departure from docs/model.md §4.3, where no input is periodic: the
     /// pendulum's θ is, and its start (θ = π) sits on the wrap; without this the hanging
     /// state is split between units at +π and −π and every crossing makes a spurious
     /// δ ≈ ΔV/Δt. 0 for the robot tasks.
@@ -147,7 +147,7 @@ pub fn log_activation(x: &[f32], centre: &[f32], mu: &[f32], periodic: u32) -> f
     -0.5 * s
 }
 
-/// The allocation rule (SPEC §4.3): add a unit when the error is large and no unit covers x.
+/// The allocation rule (docs/model.md §4.3): add a unit when the error is large and no unit covers x.
 #[inline]
 pub fn allocation_wanted(error: f32, max_activation: f32, e_max: f32, a_min: f32) -> bool {
     error > e_max && max_activation < a_min
@@ -409,7 +409,7 @@ impl<'a> GsbfMut<'a> {
         *self.count as usize
     }
 
-    /// LMS step (SPEC §4.3): w_kj += eta · err_j · b_k, with the basis from the last
+    /// LMS step (docs/model.md §4.3): w_kj += eta · err_j · b_k, with the basis from the last
     /// [`GsbfView::evaluate`] at the input the error belongs to.
     pub fn lms(&mut self, basis: &[f32], err: &[f32], eta: f32) {
         let no = self.shape.n_out;
@@ -456,7 +456,7 @@ impl<'a> GsbfMut<'a> {
         true
     }
 
-    /// Centre and shape learning (SPEC §4.3, gradient descent on E = ½ Σ_j err_j²), for the
+    /// Centre and shape learning (docs/model.md §4.3, gradient descent on E = ½ Σ_j err_j²), for the
     /// basis `basis` and output `y` evaluated at `x`:
     ///
     /// Δc_ki = η_c Σ_j err_j b_k (w_kj − y_j) μ_ki² (x_i − c_ki)
@@ -507,7 +507,7 @@ impl<'a> GsbfMut<'a> {
         }
     }
 
-    /// Fill the network with a fixed grid (SPEC §7): `n[i]` units along input i over
+    /// Fill the network with a fixed grid (docs/model.md §7): `n[i]` units along input i over
     /// `[lo[i], hi[i]]`, width_i = (hi − lo)/(2 n_i), centres lo + width·(2j + 1), μ = 1/width,
     /// weights 0. Input 0 varies slowest. Fails when the grid exceeds the capacity.
     pub fn fill_grid(&mut self, n: &[usize], lo: &[f32], hi: &[f32]) -> crate::Result<()> {
@@ -577,7 +577,7 @@ impl Gsbf {
         }
     }
 
-    /// The preliminary experiment's fixed grid (SPEC §7): (7, 3, 7, 3, 10, 3) = 13,230 units
+    /// The preliminary experiment's fixed grid (docs/model.md §7): (7, 3, 7, 3, 10, 3) = 13,230 units
     /// over (θ1, θ̇1, θ2, θ̇2, d, ḋ), with ranges ±π rad, ±16.7 rad/s, ±π, ±16.7, ±1.25 m, ±6 m/s.
     pub fn preliminary_grid(n_out: usize) -> Self {
         let n = [7, 3, 7, 3, 10, 3];

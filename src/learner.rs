@@ -1,4 +1,4 @@
-//! Continuous-time TD actor–critic (Doya 2000; SPEC §4.1, §4.2, §11) over flat buffers.
+//! Continuous-time TD actor–critic (Doya 2000; docs/model.md §4.1, §4.2, §11) over flat buffers.
 //!
 //! One learner is four slices of its population's buffers ([`LearnerMut`]):
 //!
@@ -11,7 +11,7 @@
 //! * `ctr` ([`Counters`], u32 and one f32): seed, trial and step counters, the trial's return,
 //!   unit counts, status.
 //!
-//! Per control step, in this order (SPEC §11):
+//! Per control step, in this order (docs/model.md §11):
 //! 1. V_k = V(x_k), A_k = A(x_k) with the current weights; σ_k = σ0·clip((V1 − V_k)/(V1 − V0), 0, 1);
 //! 2. command u_j = m_j + h_j s(A_j + σ_k n_j), s(z) = (2/π) atan(πz/2); the plant advances Δt;
 //! 3. V_next = V_fail on failure, 0 on sub-task completion, else V(x_{k+1}) (current weights);
@@ -64,16 +64,16 @@ pub enum NewWeight {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Basis {
-    /// Adaptive allocation (SPEC §4.3): one unit at the first input, more by the allocation rule.
+    /// Adaptive allocation (docs/model.md §4.3): one unit at the first input, more by the allocation rule.
     Adaptive,
-    /// A fixed grid (SPEC §7): every network is filled with [`Hyper::grid_n`] units over
+    /// A fixed grid (docs/model.md §7): every network is filled with [`Hyper::grid_n`] units over
     /// [`Hyper::grid_lo`]..[`Hyper::grid_hi`] at its first use (weights 0, the critic's
     /// [`Hyper::v_init`]), and never allocates.
     Grid,
 }
 
-/// Learning hyperparameters of one learner (SPEC §4, defaults = SPEC §9). Every symbol keeps
-/// its SPEC name. Stored per learner, so one population can hold a sweep.
+/// Learning hyperparameters of one learner (docs/model.md §4; defaults §9). Every symbol keeps
+/// its name in docs/model.md. Stored per learner, so one population can hold a sweep.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Hyper {
@@ -91,35 +91,35 @@ pub struct Hyper {
     pub sigma0: f32,
     /// τ_n, time constant of the low-pass filtered exploration noise (s).
     pub tau_n: f32,
-    /// V0, value at which the exploration reaches σ0. Absent: r_min·τ (SPEC: −τ).
+    /// V0, value at which the exploration reaches σ0. Absent: r_min·τ (−τ).
     pub v0: Option<f32>,
-    /// V1, value at which the exploration stops. Absent: r_max·τ (SPEC: 0).
+    /// V1, value at which the exploration stops. Absent: r_max·τ (0).
     pub v1: Option<f32>,
-    /// V_fail, terminal value of a failing step. Absent: the task's fail reward · τ (SPEC: −τ).
+    /// V_fail, terminal value of a failing step. Absent: the task's fail reward · τ (−τ).
     pub v_fail: Option<f32>,
-    /// δ_max: clip |δ| at this value; 0 = no clip (SPEC default).
+    /// δ_max: clip |δ| at this value; 0 = no clip (the default).
     pub delta_max: f32,
-    /// Clip the δ of the actor's update (not the critic's) at ±this value; 0 = no clip (SPEC).
+    /// Clip the δ of the actor's update (not the critic's) at ±this value; 0 = no clip (the default).
     pub actor_delta_max: f32,
     /// Scale the actor's update by σ(t)/σ0 = clip((V1 − V)/(V1 − V0), 0, 1), the share of
-    /// the full exploration that was added at x_k: Δw^A = η_A Δt δ (σ/σ0) n b^A. Off (SPEC,
+    /// the full exploration that was added at x_k: Δw^A = η_A Δt δ (σ/σ0) n b^A. Off (the default,
     /// Doya's rule): Δw^A = η_A Δt δ n b^A, which also moves the actor where σ = 0 and no
     /// perturbation was made.
     pub actor_sigma_scaled: bool,
     /// At a sub-task's completion, the finished critic bootstraps from the next sub-task's
-    /// critic, V_next(x_{k+1}) (SPEC §6.3's alternative; a next pair with no units yet gives
+    /// critic, V_next(x_{k+1}) (the alternative of docs/model.md §6.3; a next pair with no units yet gives
     /// `v_init`), so that a sub-task learns which completions the next one can go on from.
-    /// Off (SPEC §6.3's default): the best achievable value, 0.
+    /// Off (the default of docs/model.md §6.3): the best achievable value, 0.
     pub completion_bootstrap: bool,
     /// η_I, self-imitation rate: after a successful trial, the actor is moved towards the
     /// commands that trial executed (pre-squash A + σn at each of its states) by
-    /// `imitate_epochs` LMS passes at this rate; 0 = off (SPEC).
+    /// `imitate_epochs` LMS passes at this rate; 0 = off (the default).
     pub imitate: f32,
     /// Passes of the self-imitation over a successful trial.
     pub imitate_epochs: u32,
     /// e_max, allocation error threshold.
     pub e_max: f32,
-    /// a_min, allocation activation threshold (SPEC: e^{−0.5}).
+    /// a_min, allocation activation threshold (default e^{−0.5}).
     pub a_min: f32,
     /// μ, inverse widths of new units, one per input. Empty: the task's default.
     pub mu: Vec<f32>,
@@ -129,22 +129,22 @@ pub struct Hyper {
     pub k_max_actor: u32,
     /// Weight of a new unit.
     pub new_weight: NewWeight,
-    /// η_c, centre learning rate (continuous form); 0 = off (SPEC default).
+    /// η_c, centre learning rate (continuous form); 0 = off (the default).
     pub eta_c: f32,
-    /// η_M, width learning rate (continuous form); 0 = off (SPEC default).
+    /// η_M, width learning rate (continuous form); 0 = off (the default).
     pub eta_m: f32,
-    /// Weight of a critic's first unit, i.e. the initial value estimate (SPEC §4.3: 0). With
+    /// Weight of a critic's first unit, i.e. the initial value estimate (docs/model.md §4.3: 0). With
     /// a grid, the weight of every critic unit.
     pub v_init: f32,
-    /// Adaptive networks (SPEC §5) or fixed grids (SPEC §7).
+    /// Adaptive networks (docs/model.md §5) or fixed grids (docs/model.md §7).
     pub basis: Basis,
     /// The output function s(·) of the actor's command m + h s(A + σn).
     pub squash: Squash,
-    /// Grid units per input (`basis = "grid"`), e.g. (7, 3, 7, 3, 10, 3) for SPEC §7. Each
+    /// Grid units per input (`basis = "grid"`), e.g. (7, 3, 7, 3, 10, 3) for docs/model.md §7. Each
     /// network holds their product; `k_max_critic`/`k_max_actor` are raised to it if smaller.
     pub grid_n: Vec<u32>,
     /// Lower end of each input's grid range: centres lo + w(2j + 1), w = (hi − lo)/(2n),
-    /// μ = 1/w (SPEC §7). For a periodic input, [−π, π) spaces the units evenly round the circle.
+    /// μ = 1/w (docs/model.md §7). For a periodic input, [−π, π) spaces the units evenly round the circle.
     pub grid_lo: Vec<f32>,
     /// Upper end of each input's grid range.
     pub grid_hi: Vec<f32>,
@@ -537,8 +537,8 @@ pub fn squash(z: f32) -> f32 {
     std::f32::consts::FRAC_2_PI * (std::f32::consts::FRAC_PI_2 * z).atan()
 }
 
-/// The output function of kind `code` ([`Squash::code`]): atan (SPEC §4.2), tanh, or the
-/// SPEC's "no squashing" variant, a clip to [−1, 1].
+/// The output function of kind `code` ([`Squash::code`]): atan (docs/model.md §4.2), tanh, or the
+/// the "no squashing" variant, a clip to [−1, 1].
 #[inline]
 pub fn squash_with(code: u32, z: f32) -> f32 {
     match code {
@@ -555,11 +555,11 @@ pub fn squash_with(code: u32, z: f32) -> f32 {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Squash {
-    /// (2/π) atan(π z / 2), SPEC §4.2 (Doya's).
+    /// (2/π) atan(π z / 2), docs/model.md §4.2 (Doya's).
     Atan,
     /// tanh z.
     Tanh,
-    /// clip(z, −1, 1): SPEC §4.2's "no squashing" variant.
+    /// clip(z, −1, 1): the "no squashing" variant of docs/model.md §4.2.
     Clip,
 }
 
@@ -574,14 +574,14 @@ impl Squash {
     }
 }
 
-/// δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt (SPEC §4.1).
+/// δ_k = r_k + ((1 − Δt/τ) V_next − V_k)/Δt (docs/model.md §4.1).
 #[inline]
 pub fn td_error(r: f32, v: f32, v_next: f32, dt: f32, tau: f32) -> f32 {
     r + ((1.0 - dt / tau) * v_next - v) / dt
 }
 
 /// σ/σ0 = clip((V1 − V)/(V1 − V0), 0, 1): the share of the full exploration at value V, so
-/// that σ = σ0 · share (SPEC §4.2).
+/// that σ = σ0 · share (docs/model.md §4.2).
 #[inline]
 pub fn exploration_share(v: f32, v0: f32, v1: f32) -> f32 {
     ((v1 - v) / (v1 - v0)).clamp(0.0, 1.0)
@@ -846,7 +846,7 @@ pub fn init(l: &mut LearnerMut, seed: u32) {
     };
 }
 
-/// Ensure the networks of pair p have a unit: SPEC §4.3 (Morimoto's code): a network starts
+/// Ensure the networks of pair p have a unit: docs/model.md §4.3 (Morimoto's code): a network starts
 /// with one unit at the first input it sees, with weight 0.
 fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f32]) {
     let (c0, _, a0) = lay.pair_offsets(pair);
@@ -1041,7 +1041,7 @@ pub fn step<T: Task + ?Sized>(
     let mut max_next = None;
     let v_next = match tr.end {
         StepEnd::Failed => p.v_fail,
-        // SPEC §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
+        // docs/model.md §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
         // `completion_bootstrap` the next sub-task's value of x_{k+1}.
         StepEnd::SubtaskDone if p.completion_bootstrap && subtask + 1 < lay.n_subtasks => {
             let next = task.pair_of(&l.state[..lay.plant_len], subtask + 1);
@@ -1124,7 +1124,7 @@ pub fn step<T: Task + ?Sized>(
     // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
     if !p.grid && allocation_wanted(delta.abs(), max_c, p.e_max, p.a_min) {
         // Departure: the target uses the discrete TD error Δt·δ (the error of the equivalent
-        // discrete TD, SPEC §4.1), not δ itself. With the continuous δ = ΔV/Δt + ..., a unit
+        // discrete TD, docs/model.md §4.1), not δ itself. With the continuous δ = ΔV/Δt + ..., a unit
         // set to V + δ next to its neighbours makes the next δ about 1/Δt times larger, and
         // the next unit larger still: on the pendulum the weights grew to 1e29 within 60
         // trials. V + Δt δ = r Δt + (1 − Δt/τ) V(x_{k+1}) is the one-step TD target.
@@ -1150,7 +1150,7 @@ pub fn step<T: Task + ?Sized>(
     // 7. Trace and noise.
     let mut subtask_reached = None;
     if tr.end == StepEnd::SubtaskDone && subtask + 1 < lay.n_subtasks {
-        // The next pair takes over from x_{k+1}; the noise process is kept (SPEC §11).
+        // The next pair takes over from x_{k+1}; the noise process is kept (docs/model.md §11).
         l.ctr.subtask += 1;
         l.ctr.best_subtask = l.ctr.best_subtask.max(l.ctr.subtask);
         let next = task.pair_of(&l.state[..lay.plant_len], subtask + 1);
@@ -1311,7 +1311,7 @@ pub fn apply_allocations(lay: &Layout, p: &Params, l: &mut LearnerMut) {
         let mut g = shape.view_mut(&mut l.nets[off..], &mut l.ctr.units[net]);
         if g.add_unit(x, &p.mu[..lay.dim], w) {
             if net % 2 == 0 {
-                // The new unit's trace starts at 0 (SPEC §11).
+                // The new unit's trace starts at 0 (docs/model.md §11).
                 l.nets[t0 + k] = 0.0;
             }
         } else {

@@ -1,7 +1,7 @@
 //! `standup`: Morimoto & Doya (IROS 1998), "Reinforcement learning of dynamic motor
 //! sequence: learning to stand up", reproduced as a population trainer.
 //!
-//! Module map (the paper's parts, see `DESIGN.md`):
+//! Module map (the paper's parts; the model is docs/model.md):
 //! - [`robot`]: the plant — Table 1 parameters, kinematics, equations of motion, contact,
 //!   PD servo, integrator; an f64 reference and the f32 batched form.
 //! - [`rng`]: counter-based randomness shared by every backend.

@@ -1,4 +1,4 @@
-//! Run records: one JSON line per finished learner-run in `runs.jsonl` (CLI.md), appended and
+//! Run records: one JSON line per finished learner-run in `runs.jsonl` (docs/cli.md), appended and
 //! flushed line by line so that a killed run loses nothing that finished.
 
 use crate::learner::{status, Counters};
@@ -24,7 +24,7 @@ pub struct RunRecord {
     pub success: bool,
     /// 1-based index of the first successful trial.
     pub trials_to_success: Option<u32>,
-    /// 1-based index of the trial completing the first 3 consecutive successes (SPEC §3.6).
+    /// 1-based index of the trial completing the first 3 consecutive successes (docs/model.md §3.6).
     pub trials_to_three: Option<u32>,
     /// Trials run.
     pub trials: u32,

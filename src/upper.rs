@@ -44,8 +44,8 @@ pub struct UpperParams {
     ///
     /// `standup train --task hierarchical-learned` (750 trials, ε 0, α 0.1), successes on
     /// seeds 0..64 / 64..128 / 128..192 / 192..256; "five" are the rolled crouch,
-    /// (150°, −140°, 40°), the balanced crouch (120°, −120°, 30°), (90°, −90°, 25°) and SPEC
-    /// §6.2's half-rise (60°, −60°, 20°); "six" the five and the floor crouch:
+    /// (150°, −140°, 40°), the balanced crouch (120°, −120°, 30°), (90°, −90°, 25°) and first-choice
+    /// half-rise (60°, −60°, 20°); "six" the five and the floor crouch:
     ///
     /// | candidates | a skip (see [`credited`]) | q_init | successes |
     /// |---|---|---|---|
@@ -439,7 +439,7 @@ mod tests {
 
     #[test]
     fn completion_radius_matches_the_spec() {
-        // SPEC §6.3: the tube radius at r = −0.1 is 0.325 σ_s.
+        // docs/model.md §6.3: the tube radius at r = −0.1 is 0.325 σ_s.
         assert!((completion_radius(1.0, -0.1) - 0.3246).abs() < 1e-3);
     }
 

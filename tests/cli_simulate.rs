@@ -1,4 +1,4 @@
-//! `standup simulate` and `standup bench` against the CLI contract (CLI.md).
+//! `standup simulate` and `standup bench` against the CLI reference (docs/cli.md).
 
 use std::process::Command;
 

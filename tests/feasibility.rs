@@ -1,4 +1,4 @@
-//! SPEC §3.7: the kept controllers stand the robot up under the committed defaults.
+//! docs/model.md §3.7: the kept controllers stand the robot up under the committed defaults.
 
 use standup::feasibility::{self, Fixture, Start};
 use standup::robot::{batch, standing_height, Plant, RobotParams, Switches};
@@ -32,7 +32,7 @@ fn assert_stands(name: &str, start: Start) {
     );
     assert!(o.stood);
 
-    // The trace agrees, step by step, with the success test of SPEC §3.6.
+    // The trace agrees, step by step, with the success test of docs/model.md §3.6.
     let rows = feasibility::trace(&pl, &st, &f.controller);
     assert_eq!(rows.len(), 1000);
     let last = &rows[900..];

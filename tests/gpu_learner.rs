@@ -33,8 +33,8 @@ fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
         .collect()
 }
 
-/// The robot tasks with the commands kept inside the soft stops: the knee's top at 5° (SPEC
-/// §4.2's range; the default goes to 30°, into the stop), the hip's at 205° and the knee's
+/// The robot tasks with the commands kept inside the soft stops: the knee's top at 5° (the first
+/// choice; the default goes to 30°, into the stop), the hip's at 205° and the knee's
 /// bottom at −155° (the defaults go to about 293° and −220°, past the 210° and −160° stops).
 /// These tests compare trajectories step by
 /// step; pressing into the stop (2000 N·m/rad) amplifies f32 rounding: with the default

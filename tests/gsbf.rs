@@ -1,4 +1,4 @@
-//! GSBF network: basis, LMS, allocation, shape learning, fixed grid (SPEC §4.3, §7).
+//! GSBF network: basis, LMS, allocation, shape learning, fixed grid (docs/model.md §4.3, §7).
 
 use proptest::strategy::Strategy;
 use rand::rngs::StdRng;
@@ -342,7 +342,7 @@ fn preliminary_grid_has_13230_units_over_the_spec_ranges() {
             assert!(v.centres[u * 6 + i].abs() < hi[i]);
         }
     }
-    // SPEC §5: the grid's μ agree with the published (2.3, 0.18, 2.3, 0.18, 8.0, 0.5).
+    // docs/model.md §5: the grid's μ agree with the published (2.3, 0.18, 2.3, 0.18, 8.0, 0.5).
     assert!((expect_mu[0] - 2.3).abs() < 0.1 && (expect_mu[1] - 0.18).abs() < 0.01);
     // First and last centres: the grid corners, half a width inside the range.
     assert!((v.centres[0] + pi * 6.0 / 7.0).abs() < 1e-5);
@@ -434,7 +434,7 @@ fn separable_grid_evaluation_equals_the_generic_one_on_the_preliminary_grid() {
     assert!(dy < 1e-5 && db < 1e-5, "Δy {dy}, Δb {db}");
     // A few dozen of the 13,230 units carry the output.
     assert!((8..=729).contains(&kept), "{kept} units above the cut-off");
-    // The SPEC grid itself (capacity = units).
+    // The paper's grid itself (capacity = units).
     let g = Gsbf::preliminary_grid(2);
     let x = [0.3, -2.0, -1.0, 4.0, 0.2, -1.0];
     let mut b1 = vec![0.0; 13_230];

@@ -220,7 +220,7 @@ fn bootstrapping(
     pop
 }
 
-/// SPEC §6.3: a finished sub-task's critic bootstraps from 0, or with
+/// docs/model.md §6.3: a finished sub-task's critic bootstraps from 0, or with
 /// `completion_bootstrap` from the next sub-task's value of the state it hands over (V_init
 /// when the next pair has no unit yet).
 #[test]

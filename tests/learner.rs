@@ -1,5 +1,5 @@
 //! Continuous-time TD actor–critic: noise process, TD error, critic convergence, allocation
-//! scheduling, divergence (SPEC §4.1, §4.2, §11).
+//! scheduling, divergence (docs/model.md §4.1, §4.2, §11).
 
 use standup::learner::{
     self, noise_coefficient, noise_next, squash, status, td_error, Basis, Hyper, Params, Schedule,
@@ -175,7 +175,7 @@ fn the_output_functions() {
     assert!(squash_with(Squash::Tanh.code(), 1.9) < 0.96);
     assert_eq!(squash_with(Squash::Clip.code(), 0.96), 0.96);
     assert_eq!(squash_with(Squash::Clip.code(), 7.0), 1.0);
-    // The atan code is Doya's squash of SPEC §4.2.
+    // The atan code is Doya's squash of docs/model.md §4.2.
     assert_eq!(squash_with(Squash::Atan.code(), 0.7), squash(0.7));
 }
 
@@ -708,7 +708,7 @@ fn actor_weights_after(hyper: Hyper, steps: u32) -> f32 {
 #[test]
 fn the_scaled_actor_does_not_move_where_nothing_was_explored() {
     // V1 far below every value: σ = 0 at every step, so no noise reaches the commands. Doya's
-    // rule (the SPEC default) still moves the actor by η_A Δt δ n b^A; the scaled rule
+    // rule (the default) still moves the actor by η_A Δt δ n b^A; the scaled rule
     // leaves every weight at 0 (the first unit's 0, and new units' A + Δt·0).
     let base = Hyper {
         v0: Some(-100.0),

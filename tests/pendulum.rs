@@ -1,4 +1,4 @@
-//! Doya's pendulum swing-up (SPEC §10): plant, learning, determinism, `standup train`.
+//! Doya's pendulum swing-up (docs/model.md §10): plant, learning, determinism, `standup train`.
 
 use standup::learner::{status, Basis};
 use standup::population::cpu::CpuBackend;

@@ -1,5 +1,5 @@
 //! The plant against physics: conservation laws, the f64 reference, rest and fall behaviour,
-//! force limits (issue "The robot", SPEC §3).
+//! force limits (docs/model.md §3).
 
 use nalgebra::Vector5;
 use standup::robot::batch::{self, HEAD, HIP};
@@ -176,7 +176,7 @@ fn seated_start_settles_and_stays_at_rest_for_ten_seconds() {
         );
     }
     assert_eq!(st.failure, 0);
-    // It rests on the heel and the hip, as SPEC §3.5 predicts.
+    // It rests on the heel and the hip, as docs/model.md §3.5 says.
     assert_eq!(st.touching & (HEAD | HIP), HIP);
 }
 
@@ -265,7 +265,7 @@ fn torques_stay_within_limits_and_contact_forces_never_pull() {
 
 #[test]
 fn observables_match_the_geometry_of_the_seated_pose() {
-    // SPEC §2.1: at (150°, −120°, −30°) the hip is exactly on the foot's level, 0.5 m behind,
+    // docs/model.md §2: at (150°, −120°, −30°) the hip is exactly on the foot's level, 0.5 m behind,
     // the trunk vertical, the head 0.5 m above the hip, the CoM 1/3 m behind the foot.
     let p = RobotParams::default();
     let pl = Plant::new(&p, Switches::default());

@@ -1,4 +1,4 @@
-//! `standup simulate`: the plant alone, no learning; CSV out (CLI.md "Plant alone").
+//! `standup simulate`: the plant alone, no learning; CSV out (docs/cli.md).
 
 use crate::robot::{self, batch, Plant, RobotParams, Switches};
 use clap::Args;
@@ -8,7 +8,7 @@ use std::io::Write;
 /// radians and SI units.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
-    /// Initial pose θ1,θ2,pitch in degrees (default: the seated state of SPEC §3.5, settled).
+    /// Initial pose θ1,θ2,pitch in degrees (default: the seated state of docs/model.md §3.5, settled).
     /// An explicit pose, velocity or height starts exactly there, with no settle phase.
     #[arg(long, value_parser = parse_list::<3>, allow_hyphen_values = true)]
     pub pose: Option<[f64; 3]>,

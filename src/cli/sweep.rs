@@ -1,6 +1,6 @@
 //! `standup sweep SWEEP.toml --out DIR [--shard i/n] [--resume]`: the learner-runs of a sweep
 //! (or of one shard of it), as few populations as fit; writes `DIR/runs.jsonl` and
-//! `DIR/table.md` (CLI.md). The file format is in [`crate::sweep`].
+//! `DIR/table.md` (docs/cli.md). The file format is in [`crate::sweep`].
 
 use crate::gpu::GpuContext;
 use crate::results;

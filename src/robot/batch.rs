@@ -109,7 +109,7 @@ pub struct RobotState {
     pub touching: u32,
     /// Points that touched during any sub-step since the mask was last cleared.
     pub touched: u32,
-    /// Contacts that count as a fall (SPEC §3.6), since the mask was last cleared.
+    /// Contacts that count as a fall (docs/model.md §3.6), since the mask was last cleared.
     pub failure: u32,
     /// 1 once the hip has risen above `hip_lift_height` in this trial.
     pub hip_lifted: u32,
@@ -280,7 +280,7 @@ fn point_kinematics(pl: &Plant, q: &[f32; 5], qd: &[f32; 5], tr: &Trig, i: usize
     }
 }
 
-/// Servo torque with saturation (SPEC §3.3).
+/// Servo torque with saturation (docs/model.md §3.3).
 #[inline(always)]
 pub fn servo_torque(
     pl: &Plant,
@@ -436,7 +436,7 @@ fn acceleration_at(
 }
 
 /// Stick–slip anchor update after a sub-step (see `reference::Model::update_anchors`), and the
-/// fall bookkeeping of SPEC §3.6: head contact, or hip contact once the hip has lifted off.
+/// fall bookkeeping of docs/model.md §3.6: head contact, or hip contact once the hip has lifted off.
 /// Returns the sines and cosines of the new state's link angles.
 #[inline(always)]
 fn after_substep(pl: &Plant, st: &mut RobotState) -> Trig {
@@ -541,7 +541,7 @@ pub fn advance(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) {
     }
 }
 
-/// What the learners and logs read off the state (SPEC §3.1).
+/// What the learners and logs read off the state (docs/model.md §3.1).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Observation {
     pub theta1: f32,

@@ -1,8 +1,8 @@
 //! The plant only: Table 1 parameters, kinematics, equations of motion, ground contact, PD
-//! servo, integrator (SPEC §2–3). No learning here.
+//! servo, integrator (docs/model.md §2–3). No learning here.
 //!
 //! Two forms of the same equations:
-//! - [`reference`](mod@reference): scalar f64, readable against SPEC, for tests;
+//! - [`reference`](mod@reference): scalar f64, readable against docs/model.md, for tests;
 //! - [`batch`]: f32 over `Pod` structs, what the population backends run and the shaders mirror.
 
 pub mod batch;
@@ -45,7 +45,7 @@ impl Point {
     }
 }
 
-/// The columns of `standup simulate`'s CSV (CLI.md), after `t`.
+/// The columns of `standup simulate`'s CSV (docs/cli.md), after `t`.
 pub const CSV_COLUMNS: &str = "x,y,pitch,theta1,theta2,dx,dy,dpitch,dtheta1,dtheta2,head_height,\
                                com_x,com_y,com_offset,energy,tau1,tau2,contacts";
 
@@ -116,7 +116,7 @@ pub fn place(pl: &Plant, hip: f32, knee: f32, pitch: f32, height: f32) -> RobotS
     st
 }
 
-/// The initial state x(0) of every trial (SPEC §3.5, default A): the seated pose of Table 2
+/// The initial state x(0) of every trial (docs/model.md §3.5): the seated pose of Table 2
 /// placed with its lowest point on the floor, then `settle_time` seconds with the servo
 /// holding the initial joint angles, no learning and no failure checks. Deterministic.
 pub fn initial_state(p: &RobotParams, pl: &Plant) -> RobotState {
@@ -144,7 +144,7 @@ pub fn initial_target(p: &RobotParams) -> [f32; 2] {
     [p.initial_hip as f32, p.initial_knee as f32]
 }
 
-/// Head height at which an Exp. 1 trial counts as standing: 0.9 l (SPEC §3.6).
+/// Head height at which an Exp. 1 trial counts as standing: 0.9 l (docs/model.md §3.6).
 pub fn standing_height(p: &RobotParams) -> f64 {
     0.9 * p.total_length()
 }

@@ -1,8 +1,9 @@
-//! Table 1 of the paper and the simulation choices of SPEC §3, as data.
+//! Table 1 of the paper and the simulation choices of docs/model.md §3, as data.
 //!
-//! Every field has the SPEC default and can be overridden from a config file (`[robot]` table,
-//! radians and SI units). Values marked (c) in SPEC are design choices; where a default here
-//! differs from SPEC, the field's doc says why and what was measured.
+//! Every field can be overridden from a config file (`[robot]` table, radians and SI units).
+//! Values marked (c) are choices made here where the paper is silent or illegible; where a
+//! default differs from the first choice, the field's doc says why and what was measured
+//! (docs/departures.md).
 
 use serde::{Deserialize, Serialize};
 
@@ -16,14 +17,14 @@ pub enum Integrator {
     SemiImplicitEuler,
 }
 
-/// Physical parameters of the robot and of its simulation (SPEC §2–3).
+/// Physical parameters of the robot and of its simulation (docs/model.md §2–3).
 ///
 /// Links: trunk (carries the head), thigh, shank (its free end is the foot). Joint 1 is the
 /// hip (trunk vs thigh), joint 2 the knee (thigh vs shank). Angles in radians.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotParams {
-    /// Trunk length (m). Lost from Table 1; SPEC default 0.5 (c).
+    /// Trunk length (m). Lost from Table 1; default 0.5 (c).
     ///
     /// Kept: plain, 32 seeds × 1000 trials, learners whose head held at or above 0.9 l for 1 s
     /// in some trial: 0.5 m (default) 0/32, 0.4 m 0/32, 0.7 m 2/32; no success in any. In the
@@ -73,7 +74,7 @@ pub struct RobotParams {
     pub shank_length: f64,
     /// Link width (m), Table 1 (a); sets the sole width and the rectangle inertia.
     ///
-    /// A near point foot (SPEC §3.5 alternative B) makes the rise harder, not easier. With
+    /// A near point foot (the alternative to the 0.2-m sole) makes the rise harder, not easier. With
     /// `standup feasibility --hip-range -30,205 --knee-range -155,30 --keyframes 6 --evals
     /// 4000 --seed 1`, the best hip height is 1.25 m at 0.2 m (the best fell at 3.6 s) and
     /// 0.24 m at 0.02 m (it fell at 0.59 s). With the plain learner from seated (16 seeds ×
@@ -103,9 +104,9 @@ pub struct RobotParams {
 
     /// Soft stop: lowest hip angle θ1 (rad) (c).
     pub hip_min: f64,
-    /// Soft stop: highest hip angle θ1 (rad) (c). SPEC §3.4 proposes 170°; default **210°**
+    /// Soft stop: highest hip angle θ1 (rad) (c). The first choice was 170°; default **210°**
     /// (the trunk may swing past the thigh, as planar links built side by side can), the
-    /// first relaxation of SPEC §3.7 under which a rise from the seated x(0) was found
+    /// first relaxation (docs/model.md §3.7) under which a rise from the seated x(0) was found
     /// (`standup feasibility`, cross-entropy search over 6 set-point keyframes plus feedback
     /// on d, ḋ, θp, θ̇p; 10-s trial, head ≥ 0.9 l over the final 1 s, no failure):
     /// * 170° (hip command range [−30°, 160°]): 4,000–8,000 evaluations per search, open loop
@@ -124,7 +125,7 @@ pub struct RobotParams {
     ///   extend and the robot hops twice (0.78 s airborne in all) before it settles on its
     ///   foot, head at 1.41 m.
     ///
-    /// The actor's hip command range of SPEC §4.2 must then reach 205°: m = 87.5°, h = 117.5°.
+    /// The actor's hip command range of docs/model.md §4.2 must then reach 205°: m = 87.5°, h = 117.5°.
     pub hip_max: f64,
     /// Soft stop: lowest knee angle θ2 (rad) (c).
     pub knee_min: f64,
@@ -166,7 +167,7 @@ pub struct RobotParams {
     pub initial_knee: f64,
     /// Initial pitch θp (rad), Table 2 (a/c): −30°.
     pub initial_pitch: f64,
-    /// Settle phase before every trial (s), SPEC §3.5 default A. SPEC proposes 0.5 s (c);
+    /// Settle phase before every trial (s), docs/model.md §3.5. The first choice was 0.5 s (c);
     /// measured (`standup simulate --no-settle`): at 0.5 s the hip still moves at 0.26 rad/s
     /// (the servo lets the trunk sag back from 150° to 141°, an underdamped swing), and all
     /// joint and pitch rates fall below 1e-3 rad/s only after 2.5 s. Default 3 s. The settle
@@ -175,7 +176,7 @@ pub struct RobotParams {
 
     /// Hip lift-off height (m): hip contact is a failure only after the hip rose above it.
     pub hip_lift_height: f64,
-    /// Whether knee contact is a failure (SPEC §3.6 optional rule; off by default).
+    /// Whether knee contact is a failure (docs/model.md §3.6 optional rule; off by default).
     pub fail_on_knee: bool,
 }
 

@@ -1,4 +1,4 @@
-//! The scalar f64 reference of the plant, written to be read against SPEC §3.
+//! The scalar f64 reference of the plant, written to be read against docs/model.md §3.
 //!
 //! Generalised coordinates q = (x_f, y_f, φS, φH, φT): the foot centre (bottom centre of the
 //! shank) and the absolute link angles from vertical, positive toward +x (the robot faces +x).
@@ -12,7 +12,7 @@ use super::params::{Integrator, RobotParams};
 use super::{Point, Switches, POINTS};
 use nalgebra::{Matrix5, Vector2, Vector5};
 
-/// Derived constants of SPEC §3.2.
+/// Derived constants of docs/model.md §3.2.
 #[derive(Clone, Debug)]
 pub struct Model {
     pub p: RobotParams,
@@ -136,7 +136,7 @@ impl Model {
         ([q[4] - q[3], q[3] - q[2]], [qd[4] - qd[3], qd[3] - qd[2]])
     }
 
-    /// Servo torque law of SPEC §3.3 with saturation.
+    /// Servo torque law of docs/model.md §3.3 with saturation.
     pub fn servo(&self, theta: [f64; 2], theta_dot: [f64; 2], target: [f64; 2]) -> [f64; 2] {
         let p = &self.p;
         let kp = [p.hip_kp, p.knee_kp];
@@ -147,7 +147,7 @@ impl Model {
         })
     }
 
-    /// Soft joint-stop torque (SPEC §3.4). Departure: the torque is clipped so that it only
+    /// Soft joint-stop torque (docs/model.md §3.4). Departure: the torque is clipped so that it only
     /// pushes out of the stop, never holds the joint in it (a pure −k·excess − b·θ̇ law pulls
     /// back while the joint leaves the stop fast).
     pub fn stop(&self, theta: [f64; 2], theta_dot: [f64; 2]) -> [f64; 2] {

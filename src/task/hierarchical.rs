@@ -1,8 +1,8 @@
-//! Experiment 2, "hierarchical" (SPEC §6): a fixed sequence of sub-goal postures splits the
+//! Experiment 2, "hierarchical" (docs/model.md §6): a fixed sequence of sub-goal postures splits the
 //! stand-up into three sub-tasks, each with its own actor–critic pair on
 //! (θ1, θ̇1, θ2, θ̇2, θp, θ̇p).
 //!
-//! * Reward of sub-task k: F = exp(−‖Θ − Θs_k‖² / σ_s²) − 1, Θ = (θ1, θ2, θp) in rad (SPEC §6.3,
+//! * Reward of sub-task k: F = exp(−‖Θ − Θs_k‖² / σ_s²) − 1, Θ = (θ1, θ2, θp) in rad (docs/model.md §6.3,
 //!   form (c)); −1 and the end of the trial on a fall, charged to the active sub-task.
 //! * Sub-tasks 1 and 2 complete the step their reward exceeds −0.1 (a): the step ends with
 //!   [`StepEnd::SubtaskDone`], and the next sub-task's pair takes over from that state.
@@ -11,8 +11,8 @@
 //! * Sub-task 3 (upright) runs until the trial's 10 s are up.
 //! * Success: sub-task 3 is active at the end, no fall, and during the final second the head
 //!   stayed at standing height (the default, `success = "head"`, [`FinalRule::Head`]: the
-//!   plain task's rule) or, with `success = "tube"`, its reward stayed above −0.1 (SPEC
-//!   §3.6). `final_sigma_s` gives the final sub-task a reward width of its own (default 4).
+//!   plain task's rule) or, with `success = "tube"`, its reward stayed above −0.1 (docs/model.md
+//!   §6.3). `final_sigma_s` gives the final sub-task a reward width of its own (default 4).
 //!
 //! The sub-goal sequence and the actor–critic pair of each sub-task are data in each
 //! learner's plant state, written at every trial start from the task's parameters. Task
@@ -59,7 +59,7 @@ pub struct HierarchicalParams {
     /// | the same | 0.6 m | 4, head | η_A 40 | 20 | 44 |
     /// | the same | 0.5 m | 4, head | η_A 40 | 20 | 45 |
     /// | **the defaults** | **0.5 m** | **4, head** | **η_A 40, κ 0.6, τ_n 0.7, bootstrap** | **27** | **52** |
-    /// | SPEC §6.2's (120, −120, 30); (60, −60, 20) | 0.5 m | 4, head | the defaults' | 0 | 4 |
+    /// | the first choice (120, −120, 30); (60, −60, 20) | 0.5 m | 4, head | the defaults' | 0 | 4 |
     /// | the earlier (205, −150, −23); (120, −120, 30) | 0.5 m | 4, head | the defaults' | 0 | 3 |
     ///
     /// The last row is the task's learner (`hierarchical_learner` in
@@ -88,7 +88,7 @@ pub struct HierarchicalParams {
     ///
     /// | sub-goals 1; 2 (deg) | σ_s | reached 1 | reached 2 | successes |
     /// |---|---|---|---|---|
-    /// | (120, −120, 30); (60, −60, 20) (SPEC §6.2) | 1.0 | 3/8 | 0/8 | 0 |
+    /// | (120, −120, 30); (60, −60, 20) (the first choice) | 1.0 | 3/8 | 0/8 | 0 |
     /// | (205, −150, −23); (120, −120, 30) | 1.0 | 8/8 | 2/8 | 0 |
     /// | (120, −120, 30); (60, −60, 20) | 1.5 | 5/6 | 2/6 | 0 |
     /// | (205, −150, −23); (120, −120, 30) | 1.5 | 6/6 | 3/6 | 0 |
@@ -100,7 +100,7 @@ pub struct HierarchicalParams {
     /// | (205, −150, −23); (120, −120, 30) | 2.5 | 8/8 | 8/8 | 0 |
     ///
     /// Note: with the sole perpendicular to the shank, a posture with θp ≠ 0 rests on one
-    /// corner of the foot (θp = 30°: the toe), so SPEC §6.2's "statically balanced" check
+    /// corner of the foot (θp = 30°: the toe), so the first choice's "statically balanced" test
     /// (|d| ≤ 0.05 m) does not make (120°, −120°, 30°) a posture the robot can rest in; a
     /// flat foot needs θp = 0, and then only near-upright postures balance. In 64 runs × 750
     /// trials the learners spent most trials in sub-task 2 (its pair filled to 943 units on
@@ -166,8 +166,8 @@ pub struct HierarchicalParams {
     pub sigma_s: f32,
     /// Completion threshold on the reward (a): r > −0.1.
     pub completion_reward: f32,
-    /// Initial inverse widths μ for (θ1, θ̇1, θ2, θ̇2, θp, θ̇p): the joints' values of SPEC §5
-    /// (a), and for (θp, θ̇p) the same as the joint angles (c, SPEC §6.1).
+    /// Initial inverse widths μ for (θ1, θ̇1, θ2, θ̇2, θp, θ̇p): the joints' values of docs/model.md §5
+    /// (a), and for (θp, θ̇p) the same as the joint angles (c, docs/model.md §6.1).
     pub mu: [f32; 6],
     /// σ_s of the final sub-task's reward alone (rad); absent: `sigma_s`. It widens the
     /// final tube with it. Default 4 (c): from the rolled crouch, three to four radians from
@@ -175,7 +175,7 @@ pub struct HierarchicalParams {
     /// (measurements at `subgoals` and `sigma_s`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub final_sigma_s: Option<f32>,
-    /// The success rule of the final sub-task (absent from a record: `tube`, SPEC §3.6).
+    /// The success rule of the final sub-task (absent from a record: `tube`, docs/model.md §3.6).
     /// Default `head` (c): the plain task's rule, so that both experiments count the same
     /// thing as standing; at `final_sigma_s` 4 the tube would also pass a deep crouch.
     #[serde(default, skip_serializing_if = "FinalRule::is_tube")]
@@ -183,12 +183,12 @@ pub struct HierarchicalParams {
 }
 
 /// How the final sub-task judges a success: over the trial's last `plain.stand_seconds`, with
-/// the final sub-task active and no fall (SPEC §3.6), every step must meet the rule.
+/// the final sub-task active and no fall (docs/model.md §3.6), every step must meet the rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FinalRule {
     /// The final reward above the completion level: the posture within the final tube
-    /// (SPEC §3.6, Exp. 2).
+    /// (docs/model.md §3.6, Exp. 2).
     #[default]
     Tube,
     /// The head at or above `plain.stand_fraction` · l: the plain task's rule, so that the
@@ -533,7 +533,7 @@ mod tests {
         let e = Experiment::load("hierarchical", None, &sets).unwrap();
         assert_eq!(e.hierarchical.final_sigma_s, Some(3.0));
         assert_eq!(e.hierarchical.success, FinalRule::Tube);
-        // A record leaves the SPEC's tube rule out, and an absent key reads back as the tube
+        // A record leaves the tube rule out, and an absent key reads back as the tube
         // rule and the common σ_s: records written before these defaults read as they ran.
         let v = serde_json::to_value(&e.hierarchical).unwrap();
         assert!(v.get("success").is_none(), "{v}");

@@ -5,8 +5,8 @@
 //! hidden, nothing global. Each learner's plant state lives at a fixed stride, so the same
 //! step can later run in a WGSL kernel over the same buffer.
 //!
-//! Tasks: [`pendulum`] (SPEC §10, the learner's proving ground), [`plain`] (Exp. 1, and
-//! `grid`, SPEC §7), [`hierarchical`] (Exp. 2, which uses [`StepEnd::SubtaskDone`] and
+//! Tasks: [`pendulum`] (docs/model.md §10, the learner's proving ground), [`plain`] (Exp. 1, and
+//! `grid`, docs/model.md §7), [`hierarchical`] (Exp. 2, which uses [`StepEnd::SubtaskDone`] and
 //! [`Task::n_subtasks`]; with a learned upper level, `hierarchical-learned`, also
 //! [`Task::pair_of`] and [`Task::planned`]).
 
@@ -21,12 +21,12 @@ pub mod plain;
 pub enum StepEnd {
     /// The trial goes on.
     Running = 0,
-    /// Failure: the trial ends with the terminal value V_fail (SPEC §4.1).
+    /// Failure: the trial ends with the terminal value V_fail (docs/model.md §4.1).
     Failed = 1,
     /// The trial's time is up: truncation, the critic bootstraps from V(x_{k+1}).
     Timeout = 2,
     /// The active sub-task is complete (hierarchical tasks): terminal value 0 for its critic,
-    /// the next sub-task's actor–critic takes over from this state (SPEC §6.3).
+    /// the next sub-task's actor–critic takes over from this state (docs/model.md §6.3).
     SubtaskDone = 3,
 }
 
@@ -88,10 +88,10 @@ pub trait Task: Sync + Send {
         None
     }
     /// The range [r_min, r_max] of the running reward. With τ it sets the default noise
-    /// schedule bounds V0 = r_min τ, V1 = r_max τ (SPEC §4.2: −τ and 0 for r ∈ [−1, 0]).
+    /// schedule bounds V0 = r_min τ, V1 = r_max τ (docs/model.md §4.2: −τ and 0 for r ∈ [−1, 0]).
     fn reward_range(&self) -> (f32, f32);
     /// The reward assumed to last for ever after a failure: V_fail = fail_reward · τ
-    /// (SPEC §4.1: −1, i.e. V_fail = −τ).
+    /// (docs/model.md §4.1: −1, i.e. V_fail = −τ).
     fn fail_reward(&self) -> f32 {
         -1.0
     }

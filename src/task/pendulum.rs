@@ -1,12 +1,12 @@
-//! Doya's pendulum swing-up (SPEC §10): the learner's proving ground.
+//! Doya's pendulum swing-up (docs/model.md §10): the learner's proving ground.
 //!
 //! ml² ω̇ = −μ ω + m g l sin θ + u, θ measured from upright (so θ = π hangs down),
 //! |u| ≤ u_max, reward r = cos θ. Trials last 20 s and start hanging at rest (θ = π, ω = 0).
 //!
-//! * Over-rotation (SPEC §10): when the net rotation since the trial start exceeds 5π
+//! * Over-rotation (docs/model.md §10): when the net rotation since the trial start exceeds 5π
 //!   (2.5 turns), the trial ends as a **failure**, with terminal value V_fail = −τ (r = −1
 //!   for ever), the same rule as a fall of the robot. Departure: the ReLe rule "r = −1 for 1 s,
-//!   then end" is not used; SPEC §4.1 explains why a lump penalty can score better than it
+//!   then end" is not used; docs/model.md §4.1 explains why a lump penalty can score better than it
 //!   should, and one failure path keeps the learner code single. "Net rotation" (the unwrapped
 //!   angle's distance from its start) is used rather than ∫|ω| dt, which a pumping swing-up
 //!   would exceed within a few swings.
@@ -22,7 +22,7 @@ use crate::task::{StepEnd, Task, Transition};
 use serde::{Deserialize, Serialize};
 use std::f32::consts::PI;
 
-/// Pendulum parameters (SPEC §10).
+/// Pendulum parameters (docs/model.md §10).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Pendulum {
@@ -48,7 +48,7 @@ pub struct Pendulum {
     pub hold_seconds: f32,
     /// Initial angle from upright (rad).
     pub theta0: f32,
-    /// Start each trial at θ ~ U[−π, π) instead of `theta0` (Doya 2000's protocol, SPEC §10),
+    /// Start each trial at θ ~ U[−π, π) instead of `theta0` (Doya 2000's protocol, docs/model.md §10),
     /// drawn from the counter-based generator (stream `INITIAL_STATE`).
     pub random_start: bool,
 }

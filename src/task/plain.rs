@@ -1,8 +1,8 @@
-//! Experiment 1, "plain" (SPEC §5): one actor–critic on (θ1, θ̇1, θ2, θ̇2, d, ḋ), reward
+//! Experiment 1, "plain" (docs/model.md §5): one actor–critic on (θ1, θ̇1, θ2, θ̇2, d, ḋ), reward
 //! (y/l)² − 1 with y the head height, −1 and the end of the trial on a fall, 10-s trials from
 //! the settled seated state x(0).
 //!
-//! Success (SPEC §3.6, (c)): the trial reaches its end without a fall, and the head stayed at
+//! Success (docs/model.md §3.6, (c)): the trial reaches its end without a fall, and the head stayed at
 //! or above 0.9 l during the final second.
 //!
 //! Plant state (per learner): a [`PlainState`] — the robot's f32 state plus the step count
@@ -26,7 +26,7 @@ pub struct PlainParams {
     /// Set-point map of the hip: the actor's squashed output s ∈ (−1, 1) becomes
     /// θd1 = hip_mid + s · (hip_up if s > 0 else hip_down) (rad).
     ///
-    /// Departures from SPEC §4.2 (c), measured: (1) the range. SPEC proposes 65° ± 95°
+    /// Departures from the first choice (c), measured: (1) the range. The first choice was 65° ± 95°
     /// ([−30°, 160°]); the feasibility study (`robot.hip_max`,
     /// `tests/fixtures/standup_controller.json`) found a rise from the seated start only with
     /// set-points up to 205°, the trunk thrown forward past the thigh. (2) The centre. With a
@@ -53,8 +53,8 @@ pub struct PlainParams {
     /// Set-point map of the knee, as for the hip: seated −120°, range [−220°, 30°] (the bottom
     /// past the −160° stop: `hip_mid`, (3)).
     ///
-    /// Departure from SPEC §4.2 (c), measured: the top of the range is 30°, past the knee's
-    /// soft stop at 5° (SPEC: 5°), so that the actor can lock the knee straight against the
+    /// Departure from the first choice (c), measured: the top of the range is 30°, past the knee's
+    /// soft stop at 5° (first choice: 5°), so that the actor can lock the knee straight against the
     /// stop with any s ≥ 0.8 instead of holding exactly s = 0.96 (the 5° top) with an
     /// atan-squashed output of about 10. Started upright (robot.initial_* = 0; a
     /// balance-only check, 16 seeds × 150 trials, the robot tasks' learner defaults):
@@ -65,7 +65,7 @@ pub struct PlainParams {
     pub knee_mid: f32,
     pub knee_up: f32,
     pub knee_down: f32,
-    /// Initial inverse widths μ of new units for (θ1, θ̇1, θ2, θ̇2, d, ḋ), SPEC §5 (a).
+    /// Initial inverse widths μ of new units for (θ1, θ̇1, θ2, θ̇2, d, ḋ), docs/model.md §5 (a).
     pub mu: [f32; 6],
 }
 
@@ -146,14 +146,14 @@ pub struct Plain {
     pub params: PlainParams,
     pub robot: RobotParams,
     pub plant: Plant,
-    /// x(0): the settled seated state (SPEC §3.5).
+    /// x(0): the settled seated state (docs/model.md §3.5).
     pub start: RobotState,
     /// Sub-steps per control step.
     substeps: u32,
     /// Standing height 0.9 l (m) and 1/l.
     stand_height: f32,
     inv_length: f32,
-    /// `plain`, or `grid` for the fixed-grid baseline (SPEC §7): the same task, learned with
+    /// `plain`, or `grid` for the fixed-grid baseline (docs/model.md §7): the same task, learned with
     /// fixed-grid networks (`learner.basis = "grid"`).
     name: &'static str,
 }
@@ -178,7 +178,7 @@ impl Plain {
         })
     }
 
-    /// The same task under the name `grid`, for the fixed-grid baseline of SPEC §7.
+    /// The same task under the name `grid`, for the fixed-grid baseline of docs/model.md §7.
     pub fn grid(params: PlainParams, robot: RobotParams, dt: f64) -> crate::Result<Plain> {
         Ok(Plain {
             name: "grid",
