@@ -16,27 +16,57 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Parse `A..B` (half-open) into seeds.
+/// Parse seeds, the one syntax of every command and sweep file: a half-open range `A..B`, a
+/// count `N` (seeds `0..N`), or a comma-separated list of distinct seeds `1,5,9`.
 pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
     let bad = || {
         crate::Error::bad(format!(
-            "--seeds {s}: expected a half-open range A..B with A < B, e.g. 0..16"
+            "--seeds {s}: expected a half-open range A..B with A < B (e.g. 0..16), a count N ≥ 1 \
+             (seeds 0..N) or a list of distinct seeds (e.g. 1,5,9)"
         ))
     };
-    let (a, b) = s.split_once("..").ok_or_else(bad)?;
-    let a: u32 = a.trim().parse().map_err(|_| bad())?;
-    let b: u32 = b.trim().parse().map_err(|_| bad())?;
-    if a >= b {
+    let too_many = |n: u64| {
+        crate::Error::bad(format!(
+            "--seeds {s}: {n} seeds; at most {}",
+            crate::sweep::MAX_RUNS
+        ))
+    };
+    let t = s.trim();
+    if let Some((a, b)) = t.split_once("..") {
+        let a: u32 = a.trim().parse().map_err(|_| bad())?;
+        let b: u32 = b.trim().parse().map_err(|_| bad())?;
+        if a >= b {
+            return Err(bad());
+        }
+        if (b - a) as u64 > crate::sweep::MAX_RUNS {
+            return Err(too_many((b - a) as u64));
+        }
+        return Ok((a..b).collect());
+    }
+    if t.contains(',') {
+        let mut out: Vec<u32> = Vec::new();
+        for p in t.split(',') {
+            let v: u32 = p.trim().parse().map_err(|_| bad())?;
+            if out.contains(&v) {
+                return Err(crate::Error::bad(format!(
+                    "--seeds {s}: seed {v} appears twice"
+                )));
+            }
+            out.push(v);
+        }
+        if out.len() as u64 > crate::sweep::MAX_RUNS {
+            return Err(too_many(out.len() as u64));
+        }
+        return Ok(out);
+    }
+    let n: u64 = t.parse().map_err(|_| bad())?;
+    if n == 0 {
         return Err(bad());
     }
-    if (b - a) as u64 > crate::sweep::MAX_RUNS {
-        return Err(crate::Error::bad(format!(
-            "--seeds {s}: {} seeds; at most {}",
-            b - a,
-            crate::sweep::MAX_RUNS
-        )));
+    if n > crate::sweep::MAX_RUNS {
+        return Err(too_many(n));
     }
-    Ok((a..b).collect())
+    Ok((0..n as u32).collect())
 }
 
 /// Options of a training run that do not change its results.

@@ -1,4 +1,4 @@
-//! `standup bench`: throughput of the backends (CLI.md "Speed").
+//! `standup bench`: throughput of the backends (docs/cli.md).
 
 use crate::bench::{self, BenchResult};
 use clap::Args;
@@ -15,8 +15,8 @@ pub struct BenchArgs {
     /// Comma-separated modes: physics, plain, hierarchical (default: every mode).
     #[arg(long, value_delimiter = ',')]
     pub mode: Vec<String>,
-    /// Comma-separated population sizes.
-    #[arg(long, value_delimiter = ',', default_values_t = [1usize, 64, 1024, 4096])]
+    /// Comma-separated population sizes [default: 1,64,1024,4096].
+    #[arg(long, value_delimiter = ',', hide_default_value = true, default_values_t = [1usize, 64, 1024, 4096])]
     pub learners: Vec<usize>,
     /// Comma-separated CPU thread counts (default: 1 and all cores).
     #[arg(long, value_delimiter = ',')]

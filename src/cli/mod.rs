@@ -1,4 +1,4 @@
-//! The command-line interface (`../shared/CLI.md` is the contract). Thin: every command
+//! The command-line interface (the reference is docs/cli.md). Thin: every command
 //! parses its flags, validates them, and calls the library.
 
 use clap::{Parser, Subcommand};
@@ -22,6 +22,7 @@ macro_rules! out {
 }
 
 pub mod bench;
+pub mod config;
 pub mod evaluate;
 pub mod feasibility;
 pub mod merge;
@@ -48,7 +49,7 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Run the robot with no learning; CSV out.
     Simulate(simulate::SimulateArgs),
-    /// Search for a controller that stands the robot up (SPEC §3.7).
+    /// Search for a controller that stands the robot up (docs/model.md §3.7).
     Feasibility(feasibility::FeasibilityArgs),
     /// Train one population of learners.
     Train(train::TrainArgs),
@@ -67,6 +68,8 @@ pub enum Command {
     Evaluate(evaluate::EvaluateArgs),
     /// Learning curves of a run directory (SVG and PNG).
     Plot(plot::PlotArgs),
+    /// Print a task's complete default configuration (TOML, for --config).
+    Config(config::ConfigArgs),
 }
 
 /// Run a parsed command line.
@@ -83,5 +86,6 @@ pub fn run(cli: Cli) -> crate::Result<()> {
         Command::Replay(a) => replay::run(&a),
         Command::Evaluate(a) => evaluate::run(&a),
         Command::Plot(a) => plot::run(&a),
+        Command::Config(a) => config::run(&a),
     }
 }

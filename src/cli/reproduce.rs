@@ -1,5 +1,5 @@
 //! `standup reproduce`: the paper's experiments with its numbers of runs and trials, and the
-//! Table 3 comparison (CLI.md).
+//! Table 3 comparison (docs/cli.md).
 //!
 //! Experiment 1 (`plain`, 15 runs × 2000 trials) and Experiment 2 (`hierarchical`, 13 runs ×
 //! 300 trials), optionally the fixed-grid baseline (`grid`), each trained with the committed
@@ -11,7 +11,7 @@
 //! `--extended` adds the rows beyond the paper, on the same seeds: `hierarchical-learned`
 //! (sub-goals chosen by a Q(λ) upper level, 750 trials) against `hierarchical` with the fixed
 //! sub-goals over the same 750 trials, and plain and hierarchical with centre and shape
-//! learning of the basis functions (SPEC §4.3) at [`SHAPE_RATES`].
+//! learning of the basis functions (docs/model.md §4.3) at [`SHAPE_RATES`].
 
 use crate::cli::train::{self, TrainArgs};
 use crate::report::{self, Group};
@@ -33,10 +33,11 @@ pub struct ReproduceArgs {
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Runs per experiment (seeds 0..N) instead of the paper's 15 and 13.
+    /// Seeds of every experiment instead of the paper's 15 and 13 runs (seeds 0..15, 0..13):
+    /// a range A..B, a count N (0..N) or a list 1,5,9.
     #[arg(long)]
-    pub seeds: Option<u32>,
-    /// Add the fixed-grid baseline of SPEC §7.
+    pub seeds: Option<String>,
+    /// Add the fixed-grid baseline of docs/model.md §7.
     #[arg(long)]
     pub with_grid: bool,
     /// Trial budget of the fixed-grid baseline (the paper reports about 8,000 trials).
@@ -67,7 +68,7 @@ enum PaperRuns {
     Absent,
 }
 
-/// One experiment of the comparison, with the paper's figures (SPEC §8, Table 3).
+/// One experiment of the comparison, with the paper's figures (the paper's Table 3, docs/model.md §8).
 struct Experiment {
     task: &'static str,
     /// Directory under `--out` (the task's name for the paper's rows).
@@ -76,6 +77,8 @@ struct Experiment {
     sets: Vec<String>,
     label: &'static str,
     runs: u32,
+    /// The seeds of its runs (0..runs unless `--seeds` names others).
+    seeds: Vec<u32>,
     trials: u32,
     /// The paper's runs and successes.
     paper_runs: PaperRuns,
@@ -84,7 +87,7 @@ struct Experiment {
     paper_time: &'static str,
 }
 
-fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
+fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
     let mut v = vec![
         Experiment {
             task: "plain",
@@ -92,6 +95,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
             sets: Vec::new(),
             label: "Exp. 1: plain",
             runs: 15,
+            seeds: Vec::new(),
             trials: 2000,
             paper_runs: PaperRuns::Known(5, 15),
             paper_trials: "≈800",
@@ -104,6 +108,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
             sets: Vec::new(),
             label: "Exp. 2: hierarchical",
             runs: 13,
+            seeds: Vec::new(),
             trials: 300,
             paper_runs: PaperRuns::Known(5, 13),
             paper_trials: "≈110",
@@ -116,8 +121,9 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
             task: "grid",
             dir: "grid",
             sets: Vec::new(),
-            label: "fixed grid (SPEC §7)",
+            label: "fixed grid (docs/model.md §7)",
             runs: 15,
+            seeds: Vec::new(),
             trials: a.grid_trials,
             paper_runs: PaperRuns::Lost,
             paper_trials: "≈8,000",
@@ -135,6 +141,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 sets: Vec::new(),
                 label: "learned sub-goals (Q(λ) upper level)",
                 runs: 13,
+                seeds: Vec::new(),
                 trials: 750,
                 paper_runs: PaperRuns::Absent,
                 paper_trials: "≈750 (journal follow-up)",
@@ -147,6 +154,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 sets: Vec::new(),
                 label: "fixed sub-goals, 750 trials",
                 runs: 13,
+                seeds: Vec::new(),
                 trials: 750,
                 paper_runs: PaperRuns::Absent,
                 paper_trials: "—",
@@ -159,6 +167,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 sets: shape.clone(),
                 label: "plain + centre/shape learning",
                 runs: 15,
+                seeds: Vec::new(),
                 trials: 2000,
                 paper_runs: PaperRuns::Absent,
                 paper_trials: "—",
@@ -171,6 +180,7 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 sets: shape,
                 label: "hierarchical + centre/shape learning",
                 runs: 13,
+                seeds: Vec::new(),
                 trials: 300,
                 paper_runs: PaperRuns::Absent,
                 paper_trials: "—",
@@ -188,8 +198,10 @@ fn experiments(a: &ReproduceArgs) -> Vec<Experiment> {
                 _ => 10,
             };
         }
-        if let Some(n) = a.seeds {
-            e.runs = n;
+        e.seeds = (0..e.runs).collect();
+        if let Some(s) = seeds {
+            e.seeds = s.to_vec();
+            e.runs = s.len() as u32;
         }
     }
     v
@@ -244,9 +256,11 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
 pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     crate::train::BackendChoice::parse(&a.backend)?;
     crate::population::cpu::check_threads(a.threads)?;
-    if a.seeds == Some(0) {
-        return Err(crate::Error::bad("--seeds 0: must be ≥ 1"));
-    }
+    let seeds = a
+        .seeds
+        .as_deref()
+        .map(crate::train::parse_seeds)
+        .transpose()?;
     if a.grid_trials == 0 {
         return Err(crate::Error::bad("--grid-trials 0: must be ≥ 1"));
     }
@@ -261,7 +275,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         .map_err(|err| crate::Error::bad(format!("--out {}: {err}", out.display())))?;
     // One reproduce per directory; each experiment's train also locks its own folder.
     let _lock = crate::lock::DirLock::acquire(&out)?;
-    let exps = experiments(a);
+    let exps = experiments(a, seeds.as_deref());
     let mut outcomes = Vec::new();
     for e in &exps {
         let dir = out.join(e.dir);
@@ -279,7 +293,13 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         let hash = train::run(&TrainArgs {
             task: e.task.to_string(),
             out: dir.clone(),
-            seeds: Some(format!("0..{}", e.runs)),
+            seeds: Some(
+                e.seeds
+                    .iter()
+                    .map(u32::to_string)
+                    .collect::<Vec<_>>()
+                    .join(","),
+            ),
             learners: None,
             trials: Some(e.trials),
             backend: a.backend.clone(),
@@ -296,7 +316,9 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             .into_iter()
             // Only this configuration's runs: a directory kept from earlier defaults also holds
             // runs of other configurations.
-            .filter(|r| r.config_hash == hash && r.seed < e.runs && budget(r) == Some(e.trials))
+            .filter(|r| {
+                r.config_hash == hash && e.seeds.contains(&r.seed) && budget(r) == Some(e.trials)
+            })
             .collect();
         let group = report::summarise(&records, &[])?.into_iter().next();
         let pictures = pictures(&dir, &records)?;

@@ -17,7 +17,7 @@ pub struct TrainArgs {
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Seeds as a half-open range A..B (default 0..16).
+    /// Seeds: a half-open range A..B, a count N (0..N) or a list 1,5,9 (default 0..16).
     #[arg(long, conflicts_with = "learners")]
     pub seeds: Option<String>,
     /// Number of learners, seeds 0..N.

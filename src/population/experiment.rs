@@ -70,21 +70,21 @@ impl Default for Experiment {
 }
 
 impl Experiment {
-    /// The defaults for a task: SPEC §9, and for the pendulum SPEC §10 with the changes found
+    /// The defaults for a task: docs/model.md §9, and for the pendulum docs/model.md §10 with the changes found
     /// by tuning on this implementation.
     ///
     /// Pendulum: Doya's 15 × 15 grid on (θ, ω) (`basis = "grid"`, θ periodic over [−π, π),
-    /// ω over [−3π, 3π] rad/s) with τ = 1, κ = 0.1, η_A = 5 (SPEC §10) and three changes:
-    /// η_V = 5 (SPEC 1), σ0 = 1 (SPEC 0.5), τ_n = 0.3 s (SPEC 1). V0/V1 = −τ/+τ (r ∈ [−1, 1]),
+    /// ω over [−3π, 3π] rad/s) with τ = 1, κ = 0.1, η_A = 5 (docs/model.md §10) and three changes:
+    /// η_V = 5 (Doya: 1), σ0 = 1 (Doya: 0.5), τ_n = 0.3 s (Doya: 1). V0/V1 = −τ/+τ (r ∈ [−1, 1]),
     /// no δ clip, V_init = 0. Measured with `standup train --task pendulum --seeds A..B`
     /// (hanging start, 300 trials, a learner stops at its first success; units 225 + 225):
     ///
     /// | grid ω range, settings | seeds | successes | trials to success: median \[IQR\] |
     /// |---|---|---|---|
-    /// | ±2π, SPEC §10 (η_V 1, σ0 0.5, τ_n 1) | 0..16 | 6/16 | 174 [130, 193] |
-    /// | ±5π/4, SPEC §10 | 0..16 | 4/16 | 178 [119, 231] |
-    /// | ±3π, SPEC §10 | 0..16 | 9/16 | 196 [159, 258] |
-    /// | ±4π, SPEC §10 | 0..16 | 8/16 | 178 [72, 196] |
+    /// | ±2π, Doya's values (η_V 1, σ0 0.5, τ_n 1) | 0..16 | 6/16 | 174 [130, 193] |
+    /// | ±5π/4, Doya's values | 0..16 | 4/16 | 178 [119, 231] |
+    /// | ±3π, Doya's values | 0..16 | 9/16 | 196 [159, 258] |
+    /// | ±4π, Doya's values | 0..16 | 8/16 | 178 [72, 196] |
     /// | ±3π, σ0 = 1 | 0..16 | 14/16 | 196 [152, 223] |
     /// | ±3π, τ_n = 0.3 | 0..16 | 14/16 | 135 [120, 162] |
     /// | ±3π, η_V = 5 | 0..16 | 13/16 | 90 [58, 135] |
@@ -145,8 +145,8 @@ impl Experiment {
             e.schedule.trials = 750;
         }
         if task == "grid" {
-            // SPEC §7: (7, 3, 7, 3, 10, 3) units over (θ1, θ̇1, θ2, θ̇2, d, ḋ), ranges (c) from
-            // the μ of SPEC §5: angles [−π, π], angular velocities ±16.7 rad/s, d ±1.25 m,
+            // docs/model.md §7: (7, 3, 7, 3, 10, 3) units over (θ1, θ̇1, θ2, θ̇2, d, ḋ), ranges (c) from
+            // the μ of docs/model.md §5: angles [−π, π], angular velocities ±16.7 rad/s, d ±1.25 m,
             // ḋ ±6 m/s.
             let l = &mut e.learner;
             let pi = std::f32::consts::PI;
@@ -158,16 +158,29 @@ impl Experiment {
         e
     }
 
-    /// Read a TOML file over the task's defaults, then apply `--set` overrides.
+    /// Read a TOML file over the task's defaults, then apply `--set` overrides: the one
+    /// configuration parser of every command (files and `--set` alike; angles may carry a
+    /// `deg` suffix, see [`ANGLE_KEYS`]). Keys of sections the task does not use are refused,
+    /// naming the task's sections ([`sections`]); `task` itself comes from `--task` only.
     pub fn load(task: &str, file: Option<&str>, sets: &[String]) -> crate::Result<Experiment> {
+        if !TASKS.contains(&task) {
+            return Err(crate::Error::bad(format!(
+                "--task {task}: unknown; one of {}",
+                TASKS.join(", ")
+            )));
+        }
         let mut table = toml::Value::try_from(Experiment::for_task(task))
             .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;
+        let allowed = sections(task);
         if let Some(path) = file {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| crate::Error::bad(format!("--config {path}: {e}")))?;
-            let file: toml::Value = toml::from_str(&text)
+            let mut file: toml::Value = toml::from_str(&text)
                 .map_err(|e| crate::Error::bad(format!("--config {path}: {e}")))?;
-            merge(&mut table, file, "")?;
+            let in_file = |e: crate::Error| crate::Error::bad(format!("--config {path}: {e}"));
+            check_sections(&file, task, allowed).map_err(in_file)?;
+            convert_angles(&mut file, "").map_err(in_file)?;
+            merge(&mut table, file, "").map_err(in_file)?;
             if let Some(t) = table.get("task").and_then(|t| t.as_str()) {
                 if t != task {
                     return Err(crate::Error::bad(format!(
@@ -177,9 +190,10 @@ impl Experiment {
             }
         }
         for s in sets {
-            apply_set(&mut table, s)?;
+            apply_set(&mut table, s, task, allowed)?;
         }
         check_finite(&table, "")?;
+        check_angles(&table)?;
         let e: Experiment = table
             .try_into()
             .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
@@ -196,6 +210,180 @@ impl Experiment {
         }
         Ok(e)
     }
+}
+
+/// The configuration sections a task reads; a key of any other section is refused.
+pub fn sections(task: &str) -> &'static [&'static str] {
+    match task {
+        "pendulum" => &["learner", "schedule", "pendulum"],
+        "hierarchical" => &["learner", "schedule", "robot", "plain", "hierarchical"],
+        "hierarchical-learned" => &[
+            "learner",
+            "schedule",
+            "robot",
+            "plain",
+            "hierarchical",
+            "upper",
+        ],
+        _ => &["learner", "schedule", "robot", "plain"],
+    }
+}
+
+/// Keys whose values are angles in radians: in a file or `--set` each number may be written
+/// in degrees instead (`210deg`, `"210deg"` in a file), and every number must lie within
+/// ±2π, so that a value given in degrees without the suffix is caught.
+pub const ANGLE_KEYS: &[&str] = &[
+    "robot.hip_min",
+    "robot.hip_max",
+    "robot.knee_min",
+    "robot.knee_max",
+    "robot.initial_hip",
+    "robot.initial_knee",
+    "robot.initial_pitch",
+    "plain.hip_mid",
+    "plain.hip_up",
+    "plain.hip_down",
+    "plain.knee_mid",
+    "plain.knee_up",
+    "plain.knee_down",
+    "hierarchical.subgoals",
+    "upper.candidates",
+    "pendulum.upright",
+    "pendulum.theta0",
+    "schedule.eval_perturb",
+];
+
+/// Angles in radians that may exceed a turn (a rotation count): `deg` is accepted, no ±2π
+/// bound.
+pub const ROTATION_KEYS: &[&str] = &["pendulum.over_rotation"];
+
+/// Refuse a file's sections that the task does not use, and `task` set to another task.
+fn check_sections(file: &toml::Value, task: &str, allowed: &[&str]) -> crate::Result<()> {
+    if let Some(t) = file.as_table() {
+        for (k, v) in t {
+            if k == "task" || !v.is_table() {
+                continue;
+            }
+            if !allowed.contains(&k.as_str()) {
+                return Err(foreign(k, task, allowed));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A section that `owner` (a task, or `robot` for the commands that read robot keys only)
+/// does not read.
+fn foreign(key: &str, owner: &str, allowed: &[&str]) -> crate::Error {
+    if owner == "robot" {
+        return crate::Error::bad(format!(
+            "`{key}`: only robot.FIELD keys apply here (`standup config plain` lists them)"
+        ));
+    }
+    crate::Error::bad(format!(
+        "`{key}`: task {owner} has no such section (its sections: {}; `standup config {owner}` \
+         prints them all)",
+        allowed.join(", ")
+    ))
+}
+
+/// Degrees to radians in a parsed configuration: every string `"Xdeg"` under an angle key
+/// becomes the number X·π/180.
+fn convert_angles(v: &mut toml::Value, path: &str) -> crate::Result<()> {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, v) in t.iter_mut() {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                convert_angles(v, &p)?;
+            }
+            Ok(())
+        }
+        v if is_angle(path) => deg_strings(v, path),
+        _ => Ok(()),
+    }
+}
+
+fn is_angle(path: &str) -> bool {
+    ANGLE_KEYS.contains(&path) || ROTATION_KEYS.contains(&path)
+}
+
+fn deg_strings(v: &mut toml::Value, path: &str) -> crate::Result<()> {
+    match v {
+        toml::Value::String(s) => {
+            let x = s
+                .trim()
+                .strip_suffix("deg")
+                .and_then(|d| d.trim().parse::<f64>().ok())
+                .ok_or_else(|| {
+                    crate::Error::bad(format!(
+                        "{path} = \"{s}\": expected an angle in radians or degrees (e.g. 210deg)"
+                    ))
+                })?;
+            *v = toml::Value::Float(x.to_radians());
+            Ok(())
+        }
+        toml::Value::Array(a) => a.iter_mut().try_for_each(|v| deg_strings(v, path)),
+        _ => Ok(()),
+    }
+}
+
+/// Rewrite every number written `Xdeg` in a `--set` value as radians, so that arrays of
+/// angles (`[[205deg, -150deg, -23deg], ...]`) parse as TOML.
+fn deg_tokens(raw: &str, key: &str) -> crate::Result<String> {
+    let mut out = String::with_capacity(raw.len());
+    let mut rest = raw;
+    while let Some(i) = rest.find("deg") {
+        let head = &rest[..i];
+        let start = head
+            .rfind(|c: char| !(c.is_ascii_digit() || ".eE+-_".contains(c) || c == ' '))
+            .map_or(0, |j| j + 1);
+        let number = head[start..].trim();
+        let x: f64 = number.parse().map_err(|_| {
+            crate::Error::bad(format!(
+                "--set {key}={raw}: `{number}deg` is not a number of degrees"
+            ))
+        })?;
+        out.push_str(&head[..start]);
+        if head[start..].starts_with(' ') {
+            out.push(' ');
+        }
+        out.push_str(&format!("{:?}", x.to_radians()));
+        rest = &rest[i + 3..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// Every number under an angle key lies within ±2π rad.
+fn check_angles(table: &toml::Value) -> crate::Result<()> {
+    fn numbers(v: &toml::Value, out: &mut Vec<f64>) {
+        match v {
+            toml::Value::Float(x) => out.push(*x),
+            toml::Value::Integer(i) => out.push(*i as f64),
+            toml::Value::Array(a) => a.iter().for_each(|v| numbers(v, out)),
+            _ => {}
+        }
+    }
+    let limit = 2.0 * std::f64::consts::PI;
+    for key in ANGLE_KEYS {
+        let (section, field) = key.split_once('.').expect("dotted");
+        let Some(v) = table.get(section).and_then(|s| s.get(field)) else {
+            continue;
+        };
+        let mut xs = Vec::new();
+        numbers(v, &mut xs);
+        if let Some(x) = xs.iter().find(|x| x.abs() > limit + 1e-9) {
+            return Err(crate::Error::bad(format!(
+                "{key} = {x}: an angle in radians must lie within ±2π (±6.2832); for degrees \
+                 write the value with a deg suffix, e.g. {key}={x}deg"
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Refuse NaN and ±∞ anywhere in a configuration (every numeric value of every section, in
@@ -253,7 +441,7 @@ pub fn check_substeps(dt: f32, dt_sim: f64) -> crate::Result<()> {
     Ok(())
 }
 
-/// The learner defaults of the robot tasks (`plain`, `grid`, `hierarchical`): SPEC §9 with
+/// The learner defaults of the robot tasks (`plain`, `grid`, `hierarchical`): the first choice (docs/model.md §9) with
 /// the changes below, found by sweeping the learner on the plain task. The sub-goal tasks
 /// change three more values and add one option ([`hierarchical_learner`]).
 ///
@@ -296,8 +484,8 @@ pub fn check_substeps(dt: f32, dt_sim: f64) -> crate::Result<()> {
 ///
 /// | settings (each row adds to the one above unless it says otherwise) | N × T | mean best head (m) | rose | successes |
 /// |---|---|---|---|---|
-/// | SPEC §9 (τ 1, κ 0.1, η_V 1, η_A 5, σ0 0.5, τ_n 0.1, V_init 0, V_fail −τ) | 16 × 1000 | 0.57 | 0/16 | 0 |
-/// | SPEC §9, set-point map centred on the feet-in crouch instead of the seated pose | 16 × 1000 | 0.65 | 0/16 | 0 |
+/// | the first choice (τ 1, κ 0.1, η_V 1, η_A 5, σ0 0.5, τ_n 0.1, V_init 0, V_fail −τ) | 16 × 1000 | 0.57 | 0/16 | 0 |
+/// | the first choice, set-point map centred on the feet-in crouch instead of the seated pose | 16 × 1000 | 0.65 | 0/16 | 0 |
 /// | σ0 1, τ_n 1 s | 4 × 600 | 0.66 | 0/4 | 0 |
 /// | V_init −1 | 4 × 600 | 0.74 | 0/4 | 0 |
 /// | V_init −1, σ0 2, τ_n 2, η_A 20, τ 2 | 4 × 1000 | 1.12 | 2/4 | 0 |
@@ -312,7 +500,7 @@ pub fn check_substeps(dt: f32, dt_sim: f64) -> crate::Result<()> {
 /// purpose), −1.4 … −1.9 (alike). What mattered most: a pessimistic start (V_init −1, which
 /// opens the value-scheduled exploration at once), slow large exploration (σ0 4, τ_n 0.5–1 s)
 /// and a failure value no worse than sitting for ever, so that trying to rise is not punished
-/// more than sitting. With SPEC §9 the learners learn to sit (trials last 9–10 s); with these
+/// more than sitting. With the first choice the learners learn to sit (trials last 9–10 s); with these
 /// they keep trying (trials of 1–2 s) and rise to standing height, but none has yet held it to
 /// the end of a trial (longest hold at or above 0.9 l: 1.3 s). K_max 1000: the networks of
 /// the plain task reach 500 units within 500 trials. V_fail is absolute: a config that
@@ -465,9 +653,8 @@ pub fn is_optional(path: &str) -> bool {
 
 fn unknown(path: &str) -> crate::Error {
     crate::Error::bad(format!(
-        "unknown config key `{path}` (sections: learner, schedule, pendulum, robot, plain, \
-         hierarchical, upper; see the Hyper, Schedule, Pendulum, RobotParams, PlainParams, \
-         HierarchicalParams and UpperParams docs)"
+        "unknown config key `{path}` (`standup config TASK` prints every key of a task with its \
+         default)"
     ))
 }
 
@@ -495,37 +682,49 @@ fn coerce(old: &toml::Value, new: toml::Value, path: &str) -> crate::Result<toml
     })
 }
 
-fn apply_set(table: &mut toml::Value, s: &str) -> crate::Result<()> {
+/// Apply one `--set KEY=VALUE` to a configuration table whose task reads the sections
+/// `allowed`.
+fn apply_set(table: &mut toml::Value, s: &str, task: &str, allowed: &[&str]) -> crate::Result<()> {
     let Some((key, raw)) = s.split_once('=') else {
-        return Err(crate::Error::bad(format!(
-            "--set {s}: expected key=value, e.g. --set learner.eta_v=2"
-        )));
+        let example = if task == "robot" {
+            "robot.FIELD=VALUE, e.g. --set robot.friction=1.5"
+        } else {
+            "key=value, e.g. --set learner.eta_v=2"
+        };
+        return Err(crate::Error::bad(format!("--set {s}: expected {example}")));
     };
     let key = key.trim();
     let raw = raw.trim();
-    // Parse the value as TOML; anything that is not a TOML value is taken as a string.
-    let value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    if key == "task" {
+        return Err(crate::Error::bad(format!(
+            "--set {s}: the task cannot be set by --set; use --task"
+        )));
+    }
     let path = if key.contains('.') {
+        let section = key.split('.').next().expect("non-empty");
+        if !allowed.contains(&section) {
+            return Err(crate::Error::bad(format!(
+                "--set {s}: {}",
+                foreign(section, task, allowed)
+            )));
+        }
         key.to_string()
     } else {
-        let sections: Vec<String> = table
-            .as_table()
-            .map(|t| {
-                t.iter()
-                    .filter(|(_, v)| v.as_table().is_some_and(|s| s.contains_key(key)))
-                    .map(|(k, _)| format!("{k}.{key}"))
-                    .collect()
+        let sections: Vec<String> = allowed
+            .iter()
+            .filter(|sec| {
+                table
+                    .get(**sec)
+                    .and_then(|t| t.as_table())
+                    .is_some_and(|t| t.contains_key(key))
             })
-            .unwrap_or_default();
+            .map(|sec| format!("{sec}.{key}"))
+            .collect();
         let optional = format!("learner.{key}");
         match sections.len() {
             1 => sections[0].clone(),
             0 if is_optional(&optional) => optional,
-            0 if table.get(key).is_some() => key.to_string(),
-            0 => return Err(unknown(key)),
+            0 => return Err(crate::Error::bad(format!("--set {s}: {}", unknown(key)))),
             _ => {
                 return Err(crate::Error::bad(format!(
                     "--set {key}: ambiguous, use one of {}",
@@ -534,6 +733,24 @@ fn apply_set(table: &mut toml::Value, s: &str) -> crate::Result<()> {
             }
         }
     };
+    let is_angle_key = is_angle(&path);
+    let raw = if is_angle_key && !raw.starts_with('"') {
+        deg_tokens(raw, &path)?
+    } else if raw.ends_with("deg") && !is_angle_key {
+        return Err(crate::Error::bad(format!(
+            "--set {s}: `{path}` is not an angle; a deg suffix applies only to angles"
+        )));
+    } else {
+        raw.to_string()
+    };
+    // Parse the value as TOML; anything that is not a TOML value is taken as a string.
+    let mut value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    if is_angle_key {
+        deg_strings(&mut value, &path).map_err(|e| crate::Error::bad(format!("--set {s}: {e}")))?;
+    }
     let mut nested = toml::Table::new();
     let mut parts: Vec<&str> = path.split('.').collect();
     let last = parts.pop().expect("non-empty key");
@@ -545,4 +762,163 @@ fn apply_set(table: &mut toml::Value, s: &str) -> crate::Result<()> {
         v = toml::Value::Table(t);
     }
     merge(table, v, "").map_err(|e| crate::Error::bad(format!("--set {s}: {e}")))
+}
+
+/// Apply `--set robot.FIELD=VALUE` overrides to robot parameters alone (`standup simulate`,
+/// `standup feasibility`), with the same parser, units and checks as `standup train --set`.
+pub fn apply_robot_sets(p: &mut RobotParams, sets: &[String]) -> crate::Result<()> {
+    if sets.is_empty() {
+        return Ok(());
+    }
+    let mut robot = toml::Table::new();
+    robot.insert(
+        "robot".into(),
+        toml::Value::try_from(&*p).map_err(|e| crate::Error::Other(anyhow::anyhow!(e)))?,
+    );
+    let mut table = toml::Value::Table(robot);
+    for s in sets {
+        apply_set(&mut table, s, "robot", &["robot"])?;
+    }
+    check_finite(&table, "")?;
+    check_angles(&table)?;
+    let r: RobotParams = table
+        .get("robot")
+        .cloned()
+        .expect("robot section")
+        .try_into()
+        .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
+    r.validate()?;
+    *p = r;
+    Ok(())
+}
+
+/// The complete default configuration of `task` as a commented TOML file, the sections the
+/// task reads only; `standup train --config` reads it unchanged, to the same configuration
+/// (and config hash) as no file at all.
+pub fn default_toml(task: &str) -> crate::Result<String> {
+    if !TASKS.contains(&task) {
+        return Err(crate::Error::bad(format!(
+            "task {task}: unknown; one of {}",
+            TASKS.join(", ")
+        )));
+    }
+    let table = toml::Value::try_from(Experiment::for_task(task))
+        .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;
+    let mut out = format!(
+        "# The default configuration of task `{task}`, complete: every key with its default.\n\
+         # `standup train --task {task} --config FILE` reads this file unchanged; change any\n\
+         # value, or leave keys out to keep their defaults. Units: radians and SI; an angle may\n\
+         # also be written in degrees as a string, e.g. \"210deg\". docs/model.md explains\n\
+         # each key.\n\
+         task = \"{task}\"\n"
+    );
+    for section in sections(task) {
+        let Some(t) = table.get(*section).and_then(|t| t.as_table()) else {
+            continue;
+        };
+        out.push_str(&format!("\n[{section}]\n"));
+        if let Some(note) = SECTION_NOTES.iter().find(|(s, _)| s == section) {
+            out.push_str(&format!("# {}\n", note.1));
+        }
+        for (k, v) in t {
+            let path = format!("{section}.{k}");
+            let mut line = format!("{k} = {}", toml_text(v));
+            if ANGLE_KEYS.contains(&path.as_str()) || ROTATION_KEYS.contains(&path.as_str()) {
+                line.push_str(&format!("  # {}", degrees_text(v)));
+            }
+            out.push_str(&line);
+            out.push('\n');
+        }
+        for key in OPTIONAL_KEYS {
+            if let Some(field) = key.strip_prefix(&format!("{section}.")) {
+                if !t.contains_key(field) {
+                    out.push_str(&format!(
+                        "# {field}: absent by default ({}); set it to override\n",
+                        optional_note(key)
+                    ));
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// One line of explanation per section, printed by [`default_toml`].
+const SECTION_NOTES: &[(&str, &str)] = &[
+    (
+        "learner",
+        "The actor–critic learner (docs/model.md §4, defaults §9, §10).",
+    ),
+    (
+        "schedule",
+        "Trial budget, stopping and greedy evaluation (docs/model.md §3.6).",
+    ),
+    ("pendulum", "The pendulum swing-up (docs/model.md §10)."),
+    (
+        "robot",
+        "The robot and its simulation (docs/model.md §2, §3).",
+    ),
+    (
+        "plain",
+        "Trial, success rule, set-point map and unit widths (docs/model.md §5).",
+    ),
+    (
+        "hierarchical",
+        "Sub-goals and their reward (docs/model.md §6).",
+    ),
+    (
+        "upper",
+        "The learned upper level of `hierarchical-learned` (docs/model.md §6.1).",
+    ),
+];
+
+fn optional_note(key: &str) -> &'static str {
+    match key {
+        "learner.v0" => "r_min · τ",
+        "learner.v1" => "r_max · τ",
+        "learner.v_fail" => "the task's failure reward · τ",
+        "hierarchical.final_sigma_s" => "sigma_s",
+        _ => "the tube rule",
+    }
+}
+
+/// A TOML value as one line; floats in their shortest exact form.
+fn toml_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Float(x) => float_text(*x),
+        toml::Value::Array(a) => format!(
+            "[{}]",
+            a.iter().map(toml_text).collect::<Vec<_>>().join(", ")
+        ),
+        v => v.to_string(),
+    }
+}
+
+/// The shortest text that reads back as `x`: a value an f32 holds exactly in f32 digits
+/// (0.01, not 0.009999999776482582; it reads back into an f32 field exactly), any other in
+/// f64 digits.
+fn float_text(x: f64) -> String {
+    let short = if (x as f32) as f64 == x {
+        format!("{}", x as f32)
+    } else {
+        format!("{x}")
+    };
+    if short.contains(['.', 'e', 'i', 'n']) {
+        short
+    } else {
+        format!("{short}.0")
+    }
+}
+
+/// An angle value in degrees, for a comment.
+fn degrees_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Float(x) => format!("{:.1}°", x.to_degrees()),
+        toml::Value::Integer(i) => format!("{:.1}°", (*i as f64).to_degrees()),
+        toml::Value::Array(a) => format!(
+            "({})",
+            a.iter().map(degrees_text).collect::<Vec<_>>().join(", ")
+        ),
+        _ => String::new(),
+    }
 }

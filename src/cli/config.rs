@@ -1,0 +1,18 @@
+//! `standup config TASK`: the complete default configuration of a task, as a commented TOML
+//! file that `standup train --config` reads unchanged.
+
+use clap::Args;
+
+/// Flags of `standup config`.
+#[derive(Debug, Args)]
+pub struct ConfigArgs {
+    /// Task: pendulum | plain | grid | hierarchical | hierarchical-learned.
+    pub task: String,
+}
+
+/// Run `standup config`.
+pub fn run(a: &ConfigArgs) -> crate::Result<()> {
+    let text = crate::population::experiment::default_toml(&a.task)?;
+    out!("{text}");
+    Ok(())
+}
