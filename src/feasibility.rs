@@ -1,23 +1,23 @@
-//! Feasibility of the rise (SPEC §3.7): can the plant stand up from the seated start at all?
+//! Feasibility of the rise (docs/model.md §3.7): can the plant stand up from the seated start at all?
 //!
 //! Two controller families drive the servo set-points (θd1, θd2) at the control step Δt:
 //! - **open loop**: a schedule of set-point keyframes (step or linear interpolation), the last
 //!   one held to the end of the trial;
 //! - **feedback**: the same keyframes plus a scripted feedback rule. From keyframe
-//!   `feedback.from_keyframe` on, and only once the hip has lifted off (SPEC §3.6), each joint's
+//!   `feedback.from_keyframe` on, and only once the hip has lifted off (docs/model.md §3.6), each joint's
 //!   set-point adds `k_d·d + k_dd·ḋ + k_p·θp + k_dp·θ̇p` (d = CoM offset from the foot centre,
-//!   θp = shank pitch, SPEC §3.1).
+//!   θp = shank pitch, docs/model.md §3.1).
 //!
-//! Set-points are clipped to a command range, by default the actor's range of SPEC §4.2
+//! Set-points are clipped to a command range, by default the actor's range of docs/model.md §4.2
 //! (hip m ± h = 65° ± 95°, knee −75° ± 80°), so a controller found here is one the learner's
 //! actor could output.
 //!
 //! The search is the cross-entropy method over the controller's parameter vector (diagonal
 //! Gaussian, elite refit with smoothing), seeded through `rand`, with each generation evaluated
 //! in parallel by rayon. Every evaluation is one 10-s trial of the f32 plant from a fixed start
-//! state; a trial ends at the first failure contact (SPEC §3.6).
+//! state; a trial ends at the first failure contact (docs/model.md §3.6).
 //!
-//! Success ("stood", SPEC §3.6 Exp. 1): no failure bit in the 10-s trial and head height
+//! Success ("stood", docs/model.md §3.6 Exp. 1): no failure bit in the 10-s trial and head height
 //! ≥ 0.9 l at every control step of the final 1 s.
 
 use crate::robot::{self, batch, Plant, RobotParams, RobotState, Switches};
@@ -27,15 +27,15 @@ use serde::{Deserialize, Serialize};
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
-/// Trial length (s), SPEC §3.6.
+/// Trial length (s), docs/model.md §3.6.
 pub const TRIAL_TIME: f64 = 10.0;
-/// Control step Δt (s), SPEC §9.
+/// Control step Δt (s), docs/model.md §9.
 pub const DT_CONTROL: f64 = 0.01;
 /// Hip height (fraction of shank + thigh) above which the hip counts as lifted in the score.
 const LIFTED_HIP: f64 = 0.25;
 /// CoM offset behind the foot centre (m) that counts as over the sole in the score.
 const OVER_FOOT: f64 = 0.05;
-/// The final window in which the head must stay above 0.9 l (s), SPEC §3.6.
+/// The final window in which the head must stay above 0.9 l (s), docs/model.md §3.6.
 pub const FINAL_WINDOW: f64 = 1.0;
 
 /// One set-point keyframe: held (or interpolated towards the next) for `duration` seconds.
@@ -72,7 +72,7 @@ pub struct CommandRange {
 }
 
 impl CommandRange {
-    /// The actor's output range of SPEC §4.2: hip 65° ± 95°, knee −75° ± 80°.
+    /// The first choice of the actor's output range: hip 65° ± 95°, knee −75° ± 80°.
     pub fn actor_default() -> Self {
         CommandRange {
             hip: [-30.0 * DEG, 160.0 * DEG],
@@ -217,13 +217,54 @@ pub struct Outcome {
     pub score: f64,
 }
 
+impl Outcome {
+    /// The outcome in words and units, for the command line: whether it stood, how the trial
+    /// ended, the highest hip, the lowest head over the final second, the longest airborne
+    /// spell and the search score.
+    pub fn describe(&self) -> String {
+        let ended = match (self.failure, self.fall_time) {
+            (0, _) => "no fall".to_string(),
+            (bits, t) => {
+                let what = if bits == u32::MAX {
+                    "a non-finite state or a flight over the limit".to_string()
+                } else {
+                    let mut parts = Vec::new();
+                    for (bit, name) in [
+                        (crate::robot::batch::HEAD, "head"),
+                        (crate::robot::batch::HIP, "hip"),
+                        (crate::robot::batch::KNEE, "knee"),
+                    ] {
+                        if bits & bit != 0 {
+                            parts.push(name);
+                        }
+                    }
+                    format!("{} contact", parts.join(" and "))
+                };
+                match t {
+                    Some(t) => format!("fell at {t:.2} s ({what})"),
+                    None => format!("failed ({what})"),
+                }
+            }
+        };
+        format!(
+            "stood: {}; {ended}; highest hip {:.2} m; lowest head over the final 1 s {:.2} m; \
+             longest airborne spell {:.2} s; score {:.3}",
+            if self.stood { "yes" } else { "no" },
+            self.max_hip,
+            self.min_head_final,
+            self.longest_flight,
+            self.score
+        )
+    }
+}
+
 /// Which start state a search begins from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Start {
-    /// x(0) of SPEC §3.5: the seated pose, settled.
+    /// x(0) of docs/model.md §3.5: the seated pose, settled.
     Seated,
-    /// The balanced crouch of SPEC §6.2 sub-goal 1, (120°, −120°, 30°), hip lifted, placed on
+    /// The balanced crouch, the first choice of sub-goal 1, (120°, −120°, 30°), hip lifted, placed on
     /// the floor at rest with no settle.
     Crouch,
 }
@@ -550,7 +591,7 @@ pub fn search(
     cfg: &SearchConfig,
     mut progress: impl FnMut(usize, &Outcome, f64),
 ) -> SearchResult {
-    // Knee contact ends a search trial (SPEC §3.6 optional rule), so that kneeling never
+    // Knee contact ends a search trial (docs/model.md §3.6 optional rule), so that kneeling never
     // scores; a controller that stands without it stands under either rule.
     let mut strict = *pl;
     strict.flags |= batch::FLAG_FAIL_ON_KNEE;
@@ -695,27 +736,5 @@ pub struct Fixture {
 /// Set one `RobotParams` field by its config name; `value` is in file units (radians, SI),
 /// or degrees with a `deg` suffix.
 pub fn set_param(p: &mut RobotParams, field: &str, value: &str) -> crate::Result<()> {
-    let mut v = serde_json::to_value(&*p).map_err(|e| crate::Error::Other(e.into()))?;
-    let obj = v
-        .as_object_mut()
-        .expect("RobotParams serialises to an object");
-    if !obj.contains_key(field) {
-        return Err(crate::Error::bad(format!(
-            "robot.{field}: no such field (fields: {})",
-            obj.keys().cloned().collect::<Vec<_>>().join(", ")
-        )));
-    }
-    let parsed: serde_json::Value = if let Some(d) = value.strip_suffix("deg") {
-        let x: f64 = d
-            .trim()
-            .parse()
-            .map_err(|_| crate::Error::bad(format!("robot.{field} = {value}: not a number")))?;
-        serde_json::json!(x * DEG)
-    } else {
-        serde_json::from_str(value).unwrap_or_else(|_| serde_json::Value::String(value.into()))
-    };
-    obj.insert(field.to_string(), parsed);
-    *p = serde_json::from_value(v)
-        .map_err(|e| crate::Error::bad(format!("robot.{field} = {value}: {e}")))?;
-    p.validate()
+    crate::population::experiment::apply_robot_sets(p, &[format!("robot.{field}={value}")])
 }

@@ -170,3 +170,56 @@ fn apply_overrides(p: &mut RobotParams, sets: &[String]) {
         feasibility::set_param(p, k.strip_prefix("robot.").unwrap(), v).unwrap();
     }
 }
+
+/// `standup feasibility` reports in words and units, with no program-internal notation.
+#[test]
+fn the_command_reports_in_words_and_units() {
+    let fixture = format!(
+        "{}/tests/fixtures/standup_controller.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_standup"))
+            .args(args)
+            .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap() + &String::from_utf8(o.stderr).unwrap()
+    };
+    let replay = run(&["feasibility", "--replay", &fixture]);
+    assert!(
+        replay.contains("stood: yes; no fall; highest hip"),
+        "{replay}"
+    );
+    assert!(
+        replay.contains(" m; lowest head over the final 1 s "),
+        "{replay}"
+    );
+    let search = run(&[
+        "feasibility",
+        "--evals",
+        "6",
+        "--population",
+        "3",
+        "--elite",
+        "1",
+        "--progress-every",
+        "1",
+    ]);
+    assert!(
+        search.contains("search from the seated start, feedback controllers, 6 evaluations"),
+        "{search}"
+    );
+    assert!(search.contains("best: stood: no; fell at "), "{search}");
+    assert!(search.contains("no evaluation stood"), "{search}");
+    for internal in ["Some(", "None", "Seated", "Feedback"] {
+        assert!(!search.contains(internal), "{internal} in {search}");
+    }
+    // The help states the defaults the search uses.
+    let help = run(&["feasibility", "--help"]);
+    assert!(
+        help.contains("default −30,160") && help.contains("default −155,5"),
+        "{help}"
+    );
+}

@@ -1,4 +1,4 @@
-//! `standup feasibility`: search for a controller that stands the robot up (SPEC §3.7).
+//! `standup feasibility`: search for a controller that stands the robot up (docs/model.md §3.7).
 
 use crate::feasibility::{self, CommandRange, Family, SearchConfig, SearchSpace, Start};
 use crate::robot::{Plant, RobotParams, Switches};
@@ -7,7 +7,8 @@ use clap::Args;
 /// Flags of `standup feasibility`. Angles on the command line are in degrees.
 #[derive(Debug, Args)]
 pub struct FeasibilityArgs {
-    /// Start state: the settled seated x(0) or the balanced crouch of sub-goal 1.
+    /// Start state: the settled seated x(0), or the balanced crouch (120°, −120°, 30°) with the
+    /// hip lifted, placed at rest.
     #[arg(long, value_enum, default_value_t = Start::Seated)]
     pub start: Start,
     /// Controller family.
@@ -37,10 +38,12 @@ pub struct FeasibilityArgs {
     /// ... and stops at this keyframe (default: acts to the end).
     #[arg(long)]
     pub feedback_to: Option<usize>,
-    /// Hip command range lo,hi (deg; default the actor's range of SPEC §4.2, −30,160).
+    /// Hip command range lo,hi (deg; default −30,160, the actor's first range: the learners'
+    /// map now reaches about 293°, and a rise was found with -30,205).
     #[arg(long, value_parser = super::simulate::parse_list::<2>, allow_hyphen_values = true)]
     pub hip_range: Option<[f64; 2]>,
-    /// Knee command range lo,hi (deg; default −155,5).
+    /// Knee command range lo,hi (deg; default −155,5, the actor's first range; the learners'
+    /// map now spans about −220° to 30°).
     #[arg(long, value_parser = super::simulate::parse_list::<2>, allow_hyphen_values = true)]
     pub knee_range: Option<[f64; 2]>,
     /// Override a robot parameter: `robot.FIELD=VALUE` (file units: rad, SI; or `VALUEdeg`).
@@ -74,18 +77,10 @@ pub struct FeasibilityArgs {
     pub progress_every: usize,
 }
 
-/// Apply `--set robot.FIELD=VALUE` overrides.
+/// Apply `--set robot.FIELD=VALUE` overrides: the configuration parser of `standup train`,
+/// on the robot section alone.
 pub fn apply_sets(p: &mut RobotParams, sets: &[String]) -> crate::Result<()> {
-    for s in sets {
-        let (k, v) = s
-            .split_once('=')
-            .ok_or_else(|| crate::Error::bad(format!("--set {s}: expected robot.FIELD=VALUE")))?;
-        let field = k.trim().strip_prefix("robot.").ok_or_else(|| {
-            crate::Error::bad(format!("--set {s}: only robot.FIELD keys apply here"))
-        })?;
-        feasibility::set_param(p, field, v.trim())?;
-    }
-    Ok(())
+    crate::population::experiment::apply_robot_sets(p, sets)
 }
 
 /// Run `standup feasibility`.
@@ -124,10 +119,7 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         let plant = Plant::new(&params, Switches::default());
         let start = feasibility::start_state(&params, &plant, f.start);
         let o = feasibility::replay(&plant, &start, &f.controller);
-        outln!(
-            "{}",
-            serde_json::to_string(&o).map_err(anyhow::Error::from)?
-        );
+        outln!("replay of {}: {}", path.display(), o.describe());
         let (ok, n) = feasibility::margin(&params, f.start, &f.controller, 2.0 * deg, 8, a.seed);
         outln!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
         if let Some(tp) = &a.trace {
@@ -189,16 +181,27 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         gen += 1;
         if every > 0 && gen % every == 0 {
             eprintln!(
-                "evals {n:6}  gen best {g:.3}  best {:.3} stood {} fall {:?} max hip {:.2} min head(final 1 s) {:.2}",
-                best.score, best.stood, best.fall_time, best.max_hip, best.min_head_final
+                "evaluations {n:6}: this generation's best score {g:.3}; best so far: {}",
+                best.describe()
             );
         }
     });
     let o = &r.outcome;
+    let name = |v: Option<clap::builder::PossibleValue>| {
+        v.map(|v| v.get_name().to_string()).unwrap_or_default()
+    };
+    use clap::ValueEnum as _;
     outln!(
-        "start {:?} family {:?} evals {} best score {:.3} stood {} failure {} fall {:?} max hip {:.3} m min head(final 1 s) {:.3} m longest flight {:.2} s first stood at {:?}",
-        a.start, a.family, r.evals, o.score, o.stood, o.failure, o.fall_time, o.max_hip, o.min_head_final, o.longest_flight, r.first_stood_at
+        "search from the {} start, {} controllers, {} evaluations",
+        name(a.start.to_possible_value()),
+        name(a.family.to_possible_value()),
+        r.evals
     );
+    outln!("best: {}", o.describe());
+    match r.first_stood_at {
+        Some(n) => outln!("first stood at evaluation {n}"),
+        None => outln!("no evaluation stood"),
+    }
     if o.stood {
         let (ok, n) = feasibility::margin(&params, a.start, &r.best, 2.0 * deg, 8, a.seed);
         outln!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
