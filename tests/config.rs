@@ -218,6 +218,22 @@ fn config_prints_every_task_s_defaults_and_train_reads_them_back() {
         let text = String::from_utf8(o.stdout).unwrap();
         assert_eq!(text, default_toml(task).unwrap());
         assert!(text.starts_with('#'), "commented");
+        // Every key says what it is (and its unit where it has one).
+        for line in text
+            .lines()
+            .filter(|l| !l.starts_with(['#', '[']) && l.contains(" = "))
+        {
+            if line.starts_with("task = ") {
+                continue;
+            }
+            assert!(line.contains("  # "), "{task}: no note on `{line}`");
+        }
+        assert!(
+            text.contains(
+                "hip_max = 3.6651914291880923  # rad; hip soft stop, highest angle; 210.0°"
+            ) || *task == "pendulum",
+            "{task}"
+        );
         let file = dir.path().join(format!("{task}.toml"));
         std::fs::write(&file, &text).unwrap();
         let read = Experiment::load(task, Some(file.to_str().unwrap()), &[]).unwrap();

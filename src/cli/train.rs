@@ -32,11 +32,12 @@ pub struct TrainArgs {
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// TOML configuration file (sections learner, schedule, pendulum, robot, plain,
-    /// hierarchical, upper).
+    /// TOML configuration file: any of the task's keys (`standup config TASK` prints them
+    /// all with their defaults); keys of sections the task does not read are refused.
     #[arg(long)]
     pub config: Option<String>,
-    /// Override one configuration value, e.g. --set learner.eta_v=2 (repeatable).
+    /// Override one configuration value, e.g. --set learner.eta_v=2 or --set
+    /// robot.hip_max=200deg (radians and SI, or degrees with deg; repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Skip learner-runs already in DIR/runs.jsonl.

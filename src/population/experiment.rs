@@ -823,8 +823,18 @@ pub fn default_toml(task: &str) -> crate::Result<String> {
         for (k, v) in t {
             let path = format!("{section}.{k}");
             let mut line = format!("{k} = {}", toml_text(v));
+            let mut note: Vec<String> = Vec::new();
+            if let Some((_, n)) = KEY_NOTES.iter().find(|(key, _)| *key == path) {
+                note.push(n.to_string());
+            }
             if ANGLE_KEYS.contains(&path.as_str()) || ROTATION_KEYS.contains(&path.as_str()) {
-                line.push_str(&format!("  # {}", degrees_text(v)));
+                if !note.iter().any(|n| n.starts_with("rad")) {
+                    note.insert(0, "rad".into());
+                }
+                note.push(degrees_text(v));
+            }
+            if !note.is_empty() {
+                line.push_str(&format!("  # {}", note.join("; ")));
             }
             out.push_str(&line);
             out.push('\n');
@@ -842,6 +852,227 @@ pub fn default_toml(task: &str) -> crate::Result<String> {
     }
     Ok(out)
 }
+
+/// One line per key of [`default_toml`]: its unit (where it has one) and what it is.
+const KEY_NOTES: &[(&str, &str)] = &[
+    (
+        "hierarchical.completion_reward",
+        "a sub-task completes when its reward exceeds this",
+    ),
+    (
+        "hierarchical.final_sigma_s",
+        "rad, the final sub-task's reward width",
+    ),
+    (
+        "hierarchical.mu",
+        "inverse widths of new units for (θ1, θ̇1, θ2, θ̇2, θp, θ̇p)",
+    ),
+    (
+        "hierarchical.sigma_s",
+        "rad, reward width of sub-tasks 1 and 2",
+    ),
+    ("hierarchical.subgoals", "(θ1, θ2, θp) of each sub-goal"),
+    (
+        "hierarchical.success",
+        "final rule: \"head\" (standing height) or \"tube\"",
+    ),
+    (
+        "learner.a_min",
+        "allocation: add a unit only where no unit's activation reaches this",
+    ),
+    ("learner.actor_delta_max", "clip on the actor's δ (0: none)"),
+    (
+        "learner.actor_sigma_scaled",
+        "scale the actor's step by σ/σ0",
+    ),
+    (
+        "learner.basis",
+        "\"adaptive\" (allocated units) or \"grid\" (fixed grid)",
+    ),
+    (
+        "learner.completion_bootstrap",
+        "a finished sub-task's critic bootstraps from the next critic (off: 0)",
+    ),
+    ("learner.delta_max", "clip on |δ| (0: none)"),
+    ("learner.dt", "s, control and learning step Δt"),
+    ("learner.e_max", "allocation error threshold"),
+    ("learner.eta_a", "actor learning rate η_A"),
+    ("learner.eta_c", "centre learning rate (0: off)"),
+    ("learner.eta_m", "width learning rate (0: off)"),
+    ("learner.eta_v", "critic learning rate η_V"),
+    (
+        "learner.grid_hi",
+        "grid: upper end of each input's range (rad, rad/s, m, m/s)",
+    ),
+    ("learner.grid_lo", "grid: lower end of each input's range"),
+    (
+        "learner.grid_n",
+        "grid: units per input (empty: adaptive networks)",
+    ),
+    (
+        "learner.imitate",
+        "self-imitation rate after a successful trial (0: off)",
+    ),
+    ("learner.imitate_epochs", "passes of the self-imitation"),
+    ("learner.k_max_actor", "most units per actor"),
+    ("learner.k_max_critic", "most units per critic"),
+    ("learner.kappa", "s, critic trace time constant κ"),
+    (
+        "learner.mu",
+        "inverse widths of new units, per input (empty: the task's)",
+    ),
+    (
+        "learner.new_weight",
+        "weight of a new unit: \"target\" or \"zero\"",
+    ),
+    (
+        "learner.sigma0",
+        "largest exploration amplitude σ0 (before the squash)",
+    ),
+    (
+        "learner.squash",
+        "output function: \"atan\", \"tanh\" or \"clip\"",
+    ),
+    ("learner.tau", "s, discount time constant τ"),
+    ("learner.tau_n", "s, exploration noise time constant τ_n"),
+    ("learner.v_fail", "terminal value of a failing step"),
+    (
+        "learner.v_init",
+        "initial value estimate (a critic's first unit's weight)",
+    ),
+    ("pendulum.friction", "N·m·s/rad, viscous friction μ"),
+    ("pendulum.gravity", "m/s²"),
+    (
+        "pendulum.hold_seconds",
+        "s upright that make a trial successful",
+    ),
+    ("pendulum.length", "m"),
+    ("pendulum.mass", "kg"),
+    (
+        "pendulum.over_rotation",
+        "rad, net rotation that ends a trial as a failure",
+    ),
+    (
+        "pendulum.random_start",
+        "start each trial at a uniform random angle",
+    ),
+    ("pendulum.substeps", "RK4 sub-steps per control step"),
+    ("pendulum.theta0", "rad from upright, the start angle"),
+    ("pendulum.trial_seconds", "s"),
+    ("pendulum.u_max", "N·m, torque limit"),
+    ("pendulum.upright", "rad, |θ| below this counts as upright"),
+    (
+        "plain.hip_down",
+        "hip set-point span below the centre (s < 0)",
+    ),
+    ("plain.hip_mid", "hip set-point at s = 0"),
+    (
+        "plain.hip_up",
+        "hip set-point span above the centre (s > 0)",
+    ),
+    ("plain.knee_down", "knee set-point span below the centre"),
+    ("plain.knee_mid", "knee set-point at s = 0"),
+    ("plain.knee_up", "knee set-point span above the centre"),
+    (
+        "plain.mu",
+        "inverse widths of new units for (θ1, θ̇1, θ2, θ̇2, d, ḋ)",
+    ),
+    (
+        "plain.stand_fraction",
+        "standing head height, as a share of the total length",
+    ),
+    (
+        "plain.stand_seconds",
+        "s at standing height at the end of a successful trial",
+    ),
+    ("plain.trial_seconds", "s"),
+    ("robot.contact_damping", "N·s/m, ground normal damping"),
+    ("robot.contact_stiffness", "N/m, ground normal stiffness"),
+    ("robot.dt_sim", "s, physics sub-step"),
+    ("robot.fail_on_knee", "knee contact is a failure"),
+    ("robot.friction", "Coulomb friction coefficient μ"),
+    (
+        "robot.friction_damping",
+        "N·s/m, tangential (stick) damping",
+    ),
+    (
+        "robot.friction_stiffness",
+        "N/m, tangential (stick) stiffness",
+    ),
+    ("robot.gravity", "m/s²"),
+    ("robot.hip_kd", "N·m·s/rad, hip velocity gain"),
+    ("robot.hip_kp", "N·m/rad, hip position gain"),
+    (
+        "robot.hip_lift_height",
+        "m, hip contact fails only after the hip rose above this",
+    ),
+    ("robot.hip_max", "hip soft stop, highest angle"),
+    ("robot.hip_min", "hip soft stop, lowest angle"),
+    ("robot.hip_torque_max", "N·m"),
+    ("robot.initial_hip", "seated start, hip angle"),
+    ("robot.initial_knee", "seated start, knee angle"),
+    ("robot.initial_pitch", "seated start, shank pitch"),
+    (
+        "robot.integrator",
+        "integrator of the sub-step: \"rk4\" or \"semi_implicit_euler\"",
+    ),
+    ("robot.knee_kd", "N·m·s/rad, knee velocity gain"),
+    ("robot.knee_kp", "N·m/rad, knee position gain"),
+    ("robot.knee_max", "knee soft stop, highest angle"),
+    ("robot.knee_min", "knee soft stop, lowest angle"),
+    ("robot.knee_torque_max", "N·m"),
+    ("robot.link_width", "m, width of every link (the sole)"),
+    (
+        "robot.settle_time",
+        "s, settle phase before the first trial",
+    ),
+    ("robot.shank_length", "m"),
+    ("robot.shank_mass", "kg"),
+    ("robot.stop_damping", "N·m·s/rad, soft-stop damping"),
+    ("robot.stop_stiffness", "N·m/rad, soft-stop stiffness"),
+    ("robot.thigh_length", "m"),
+    ("robot.thigh_mass", "kg"),
+    ("robot.trunk_length", "m"),
+    ("robot.trunk_mass", "kg"),
+    (
+        "schedule.chunk",
+        "control steps between unit allocations (1: every step)",
+    ),
+    (
+        "schedule.eval_every",
+        "trials between greedy evaluations (0: at the end only)",
+    ),
+    (
+        "schedule.eval_perturb",
+        "rad, largest shift of each start angle of a perturbed start",
+    ),
+    (
+        "schedule.eval_starts",
+        "perturbed starts per evaluation, besides x(0)",
+    ),
+    (
+        "schedule.learned_fraction",
+        "share of all starts that must stand to count as learned",
+    ),
+    (
+        "schedule.stop_at_success",
+        "end a run at its first successful trial",
+    ),
+    (
+        "schedule.stop_when_learned",
+        "end a run at the evaluation where it has learned",
+    ),
+    ("schedule.trials", "trial budget per run"),
+    ("upper.alpha", "Q(λ) step size"),
+    (
+        "upper.candidates",
+        "(θ1, θ2, θp) the upper level picks sub-goals 1 and 2 from",
+    ),
+    ("upper.epsilon", "probability of a random choice"),
+    ("upper.gamma", "discount per decision"),
+    ("upper.lambda", "trace decay"),
+    ("upper.q_init", "initial Q value"),
+];
 
 /// One line of explanation per section, printed by [`default_toml`].
 const SECTION_NOTES: &[(&str, &str)] = &[
