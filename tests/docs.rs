@@ -324,4 +324,9 @@ fn the_readme_s_commands_run() {
     ] {
         assert!(dir.path().join(made).exists(), "{made} was not written");
     }
+    // The generated report, too, refers only to the repository's documents.
+    let report = dir.path().join("results/reproduce-quick/reproduce.md");
+    let text = std::fs::read_to_string(&report).unwrap();
+    let bad = outside_references(&root().join("docs/results.md"), &text);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
