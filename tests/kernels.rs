@@ -109,7 +109,7 @@ fn network(rng: &mut StdRng, k: usize, n_out: usize) -> Gsbf {
     g
 }
 
-/// The evaluation written out unit by unit with `f32::exp`, as SPEC §4.3 and the module docs
+/// The evaluation written out unit by unit with `f32::exp`, as docs/model.md §4.3 and the module docs
 /// state it: the reference every vectorised path must equal.
 fn reference(g: &Gsbf, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
     let v = g.view();
