@@ -324,11 +324,16 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         let pictures = pictures(&dir, &records)?;
         let mut notes: Vec<String> = settled_plans(e.label, &records).into_iter().collect();
         if !records.iter().any(|r| r.learned == Some(true)) {
+            // The runs' own threshold (every run of one experiment shares its schedule).
+            let fraction = records
+                .first()
+                .and_then(|r| r.params["schedule"]["learned_fraction"].as_f64())
+                .unwrap_or(crate::learner::Schedule::default().learned_fraction as f64);
             notes.push(format!(
                 "{}: no run learned (no greedy policy stood from x(0) and from {:.0} % of the \
                  starts), so no film strip is drawn; the learning curves are in {}.",
                 e.label,
-                100.0 * crate::learner::Schedule::default().learned_fraction,
+                100.0 * fraction,
                 dir.join("pictures").display()
             ));
         }
