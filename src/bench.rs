@@ -7,7 +7,7 @@
 //! task's training hyperparameters, optionally from networks pre-grown to K units
 //! ([`prefill`]), a trial of control steps per call by default (as `train` calls its backend).
 
-use crate::population::{Backend, Event, Population};
+use crate::population::{Backend, Population};
 use crate::robot::RobotParams;
 use crate::task::{hierarchical, plain, Task};
 use rayon::prelude::*;
@@ -247,7 +247,7 @@ pub fn prefill<T: Task>(
         done += 100;
         let events = pop.take_events();
         if let Some(s) = upper.as_mut() {
-            plan_next_trials(s, &events, pop, backend);
+            crate::train::plan_next_trials(s, &events, pop, backend);
         }
         let all = pop
             .counters
@@ -279,26 +279,6 @@ pub fn prefill<T: Task>(
         ctr.request = [0; crate::learner::MAX_NETS];
         ctr.refused = [0; crate::learner::MAX_NETS];
         pop.params[i] = p;
-    }
-}
-
-/// A learned upper level's planning between calls, as `train` does it.
-fn plan_next_trials<T: Task>(
-    s: &mut crate::upper::Scheduler,
-    events: &[(usize, Event)],
-    pop: &mut Population<T>,
-    backend: &mut dyn Backend<T>,
-) {
-    for (i, ev) in events {
-        match *ev {
-            Event::SubtaskReached { subtask, .. } => s.subtask_reached(*i, subtask),
-            Event::TrialEnded { trial, success, .. } => {
-                if let Some(w) = s.trial_ended(*i, trial, success, true) {
-                    backend.write_plant(pop, *i, hierarchical::PLAN_OFFSET, &w);
-                }
-            }
-            Event::Diverged { .. } => {}
-        }
     }
 }
 
@@ -347,7 +327,7 @@ fn drive<T: Task>(
         backend.run(pop, per_call);
         let events = pop.take_events();
         if let Some(s) = upper.as_mut() {
-            plan_next_trials(s, &events, pop, backend);
+            crate::train::plan_next_trials(s, &events, pop, backend);
         }
         // The first call is the warm-up, outside the timed part.
         first.get_or_insert_with(|| steps(pop));

@@ -9,7 +9,7 @@
 //! episodes from saved policies, so the three agree to the bit.
 
 use crate::gsbf::GsbfView;
-use crate::learner::{self, Params, Schedule};
+use crate::learner::{self, Params};
 use crate::task::{StepEnd, Task};
 use serde::{Deserialize, Serialize};
 
@@ -242,9 +242,4 @@ pub fn assess<'a>(
         starts: starts.len() as u32,
         tried,
     }
-}
-
-/// The schedule's reading of an assessment: learned or not.
-pub fn learned(s: &Schedule, a: &Assessment) -> bool {
-    a.learned(s.learned_fraction)
 }

@@ -347,7 +347,7 @@ pub fn run_population<T: GpuTask + 'static>(
             let sched = pop.params[*i].schedule;
             let j = &mut judges[*i];
             j.curve.push([trials, a.stands, a.tried]);
-            if j.learned_at.is_none() && crate::evaluate::learned(&sched, &a) {
+            if j.learned_at.is_none() && a.learned(sched.learned_fraction) {
                 j.learned_at = Some(trials);
                 learned += 1;
                 if sched.stop_when_learned && !pop.finished(*i) {
@@ -537,8 +537,9 @@ fn note_progress(events: &[(usize, Event)], best: &mut [Option<crate::task::Prog
     }
 }
 
-/// Feed a learned upper level the events, and write each next trial's plan.
-fn plan_next_trials<T: GpuTask>(
+/// Feed a learned upper level the events, and write each next trial's plan (also the bench's
+/// planning between calls).
+pub(crate) fn plan_next_trials<T: Task>(
     s: &mut crate::upper::Scheduler,
     events: &[(usize, Event)],
     pop: &mut Population<T>,

@@ -50,6 +50,12 @@ fn ok(o: &Output) {
 
 /// `train --task TASK` with `--set` overrides into `out`, 1 seed and 1 trial.
 fn train_set(task: &str, out: &Path, sets: &[&str]) -> Output {
+    let extra: Vec<&str> = sets.iter().flat_map(|s| ["--set", s]).collect();
+    train_with(task, out, &extra)
+}
+
+/// `train --task TASK` into `out`, 1 seed and 1 trial, then the flags `extra`.
+fn train_with(task: &str, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "train",
         "--task",
@@ -64,9 +70,7 @@ fn train_set(task: &str, out: &Path, sets: &[&str]) -> Output {
         "--out",
         out.to_str().unwrap(),
     ];
-    for s in sets {
-        args.extend(["--set", s]);
-    }
+    args.extend_from_slice(extra);
     standup(&args)
 }
 
@@ -353,39 +357,12 @@ fn file_errors_on_the_users_paths_exit_2_naming_the_path() {
     // runs.jsonl is a directory.
     let out = t.path().join("a");
     std::fs::create_dir_all(out.join("runs.jsonl")).unwrap();
-    let o = standup(&[
-        "train",
-        "--task",
-        "pendulum",
-        "--seeds",
-        "0..1",
-        "--trials",
-        "1",
-        "--backend",
-        "cpu",
-        "--quiet",
-        "--resume",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = train_with("pendulum", &out, &["--resume"]);
     refused(&o, &[&out.join("runs.jsonl").display().to_string()]);
     // table.md is a directory.
     let out = t.path().join("b");
     std::fs::create_dir_all(out.join("table.md")).unwrap();
-    let o = standup(&[
-        "train",
-        "--task",
-        "pendulum",
-        "--seeds",
-        "0..1",
-        "--trials",
-        "1",
-        "--backend",
-        "cpu",
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = train_with("pendulum", &out, &[]);
     refused(&o, &[&out.join("table.md").display().to_string()]);
 }
 
