@@ -138,10 +138,11 @@ fn same_seed_same_result_alone_or_in_a_population_on_1_or_2_threads() {
 /// 300 trials, in a training trial (the paper's reading) and greedily: a run has learned when
 /// its policy, noise and learning off, swings up from the hanging start and from 80 % of 10
 /// starts shifted by up to 3°; it stops there. The targets are at least 12 of 16 for each;
-/// with the defaults (15 × 15 grid, see `Experiment::for_task`) all 16 have a successful
-/// trial (median 46 [IQR 38, 64], all within 158) and all 16 learn, so the bounds (12 of 16,
-/// medians ≤ 150 and ≤ 200) leave room for floating-point differences between platforms
-/// without hiding a regression.
+/// with the defaults (15 × 15 grid, see `Experiment::for_task`) all 16 learn (trials to
+/// learned 20–180, median 60) and 15 have a successful trial first (the 16th stopped when it
+/// learned, before any noisy trial succeeded), so the bounds (12 of 16, medians ≤ 150 and
+/// ≤ 200) leave room for floating-point differences between platforms without hiding a
+/// regression.
 #[test]
 fn pendulum_learns_to_swing_up_and_hold() {
     let e = Experiment::for_task("pendulum");
