@@ -46,6 +46,10 @@ pub struct RunRecord {
     pub backend: String,
     /// The adapter, e.g. `cpu: 2 threads`.
     pub adapter: String,
+    /// A GPU run finished on the CPU backend ([`crate::train::tail_limit`]): the trials it had
+    /// run on the GPU.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_tail_from_trial: Option<u32>,
     /// Program version.
     pub version: String,
     /// The noise-free evaluation trial with the final networks (`train --save-policies`).

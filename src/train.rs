@@ -86,6 +86,25 @@ pub struct RunOptions {
     pub backend: BackendChoice,
     /// Save final networks and their evaluation (DIR/policies/).
     pub save_policies: bool,
+    /// GPU backend: hand the learners still running to the CPU backend once at most this many
+    /// remain ([`tail_limit`]); None: the default rule.
+    pub gpu_tail: Option<usize>,
+}
+
+/// How many running learners a GPU population hands to the CPU backend: `requested`, or by
+/// default the CPU's thread count on a software adapter (where the same learner runs slower
+/// than on the CPU backend, so the last few would set the wall time) and 0 on hardware.
+pub fn tail_limit(
+    requested: Option<usize>,
+    device: Option<wgpu::DeviceType>,
+    threads: usize,
+) -> usize {
+    match (requested, device) {
+        (_, None) => 0,
+        (Some(n), Some(_)) => n,
+        (None, Some(wgpu::DeviceType::Cpu)) => crate::population::cpu::resolve_threads(threads),
+        (None, Some(_)) => 0,
+    }
 }
 
 /// `--backend`: which backend advances a population.
@@ -297,6 +316,9 @@ pub fn run_population<T: GpuTask + 'static>(
         adapter: backend.adapter(),
         start,
     };
+    let tail = tail_limit(opts.gpu_tail, backend.device_type(), opts.threads);
+    // Trials each learner had run when the population moved to the CPU backend.
+    let mut handed_at: Option<Vec<u32>> = None;
     let mut recorded = vec![false; pop.len()];
     // Per learner: the best trial's peak head (m) and longest hold (control steps).
     let mut best: Vec<Option<crate::task::Progress>> = vec![None; pop.len()];
@@ -366,6 +388,9 @@ pub fn run_population<T: GpuTask + 'static>(
             }
             recorded[i] = true;
             let mut rec = record(&pop, i, &runs[i], &ctx, &judges[i], best[i], dts[i]);
+            if let Some(at) = &handed_at {
+                rec.cpu_tail_from_trial = Some(at[i]);
+            }
             rec.upper = upper.as_ref().map(|s| s.record(i));
             successes += rec.success as u32;
             if let (true, Some(dir)) = (opts.save_policies, &opts.out) {
@@ -380,6 +405,19 @@ pub fn run_population<T: GpuTask + 'static>(
             }
             out.push(rec);
             bar.inc(1);
+        }
+        // The tail: once few learners remain on a GPU, the CPU backend finishes them.
+        let running = (0..pop.len()).filter(|&i| !pop.finished(i)).count();
+        if handed_at.is_none() && running > 0 && running <= tail {
+            backend.download(&mut pop);
+            backend = Box::new(CpuBackend::new(opts.threads)?);
+            handed_at = Some(pop.counters.iter().map(|c| c.trial).collect());
+            if opts.progress {
+                eprintln!(
+                    "standup: {running} learners left; the CPU backend ({}) finishes them",
+                    backend.adapter()
+                );
+            }
         }
     }
     bar.finish_and_clear();
@@ -509,6 +547,7 @@ fn record<T: Task>(
         wall_seconds: ctx.start.elapsed().as_secs_f64(),
         backend: ctx.backend.into(),
         adapter: ctx.adapter.clone(),
+        cpu_tail_from_trial: None,
         version: env!("CARGO_PKG_VERSION").into(),
         final_eval: None,
         upper: None,

@@ -172,3 +172,81 @@ fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
         "imitation changes what the runs do ({changed} of 6)"
     );
 }
+
+#[test]
+fn a_gpu_population_hands_its_last_learners_to_the_cpu_backend() {
+    // --gpu-tail 6: the learners still running after the first call (about one trial's
+    // steps; 16 trials take several) move to the CPU backend and finish there, with the
+    // results the CPU backend gives alone (within the backends' agreement).
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str, backend: &str, tail: &str| {
+        let dir = tmp.path().join(name);
+        let o = Command::new(env!("CARGO_BIN_EXE_standup"))
+            .args([
+                "train",
+                "--task",
+                "plain",
+                "--learners",
+                "6",
+                "--trials",
+                "16",
+            ])
+            .args(["--quiet", "--backend", backend, "--gpu-tail", tail, "--out"])
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mut r = read_records(&dir.join("runs.jsonl")).unwrap();
+        r.sort_by_key(|r| r.seed);
+        r
+    };
+    let (tail, none, cpu) = (
+        run("t", "gpu", "6"),
+        run("n", "gpu", "0"),
+        run("c", "cpu", "6"),
+    );
+    let mut moved = 0;
+    for (g, c) in tail.iter().zip(&cpu) {
+        if let Some(at) = g.cpu_tail_from_trial {
+            assert!(
+                at < g.trials,
+                "seed {}: from trial {at} of {}",
+                g.seed,
+                g.trials
+            );
+            moved += 1;
+        }
+        assert_eq!(g.backend, "gpu");
+        assert_eq!(c.cpu_tail_from_trial, None);
+        assert_eq!(
+            (g.trials, &g.outcome),
+            (c.trials, &c.outcome),
+            "seed {}",
+            g.seed
+        );
+        // As in `trains_alike`: trial lengths agree to well within a control step per trial.
+        assert!(
+            (g.sim_seconds - c.sim_seconds).abs() <= 0.05 * c.sim_seconds + 0.05,
+            "seed {}: {} vs {} simulated seconds",
+            g.seed,
+            g.sim_seconds,
+            c.sim_seconds
+        );
+    }
+    assert!(
+        moved > 0,
+        "no learner was still running after the first call"
+    );
+    assert!(none.iter().all(|r| r.cpu_tail_from_trial.is_none()));
+}
+
+#[test]
+fn the_default_tail_is_the_cpu_threads_on_a_software_adapter_and_none_on_hardware() {
+    use standup::train::tail_limit;
+    use wgpu::DeviceType;
+    assert_eq!(tail_limit(None, Some(DeviceType::Cpu), 3), 3);
+    assert_eq!(tail_limit(None, Some(DeviceType::DiscreteGpu), 3), 0);
+    assert_eq!(tail_limit(Some(5), Some(DeviceType::DiscreteGpu), 3), 5);
+    // The CPU backend has no tail to hand over.
+    assert_eq!(tail_limit(Some(5), None, 3), 0);
+}

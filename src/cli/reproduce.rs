@@ -304,6 +304,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             trials: Some(e.trials),
             backend: a.backend.clone(),
             threads: a.threads,
+            gpu_tail: None,
             config: None,
             sets: e.sets.clone(),
             resume,

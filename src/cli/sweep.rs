@@ -43,6 +43,11 @@ pub struct SweepArgs {
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// GPU backend: once at most N learners of a population are still running, the CPU
+    /// backend finishes them (default: the CPU thread count on a software adapter, 0 on a
+    /// hardware GPU).
+    #[arg(long, value_name = "N")]
+    pub gpu_tail: Option<usize>,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
@@ -137,6 +142,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
     let opts = RunOptions {
         out: Some(dir.to_path_buf()),
         threads: a.threads,
+        gpu_tail: a.gpu_tail,
         progress: !a.quiet,
         log_trials: false,
         save_policies: false,

@@ -32,6 +32,11 @@ pub struct TrainArgs {
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// GPU backend: once at most N learners of a population are still running, the CPU
+    /// backend finishes them (default: the CPU thread count on a software adapter, 0 on a
+    /// hardware GPU).
+    #[arg(long, value_name = "N")]
+    pub gpu_tail: Option<usize>,
     /// TOML configuration file: any of the task's keys (`standup config TASK` prints them
     /// all with their defaults); keys of sections the task does not read are refused.
     #[arg(long)]
@@ -119,6 +124,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     let opts = RunOptions {
         out: Some(dir.to_path_buf()),
         threads: a.threads,
+        gpu_tail: a.gpu_tail,
         progress: !a.quiet,
         log_trials: a.log_trials,
         save_policies: a.save_policies,

@@ -34,15 +34,20 @@ pub fn check_threads(threads: usize) -> crate::Result<()> {
     Ok(())
 }
 
+/// The worker threads a `--threads` value means: itself, or one per core for 0.
+pub fn resolve_threads(threads: usize) -> usize {
+    if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    }
+}
+
 impl CpuBackend {
     /// A backend with `threads` worker threads (0: one per core).
     pub fn new(threads: usize) -> crate::Result<Self> {
         check_threads(threads)?;
-        let threads = if threads == 0 {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        } else {
-            threads
-        };
+        let threads = resolve_threads(threads);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()

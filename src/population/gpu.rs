@@ -683,6 +683,14 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         );
     }
 
+    fn device_type(&self) -> Option<wgpu::DeviceType> {
+        Some(self.ctx.info.device_type)
+    }
+
+    fn download(&mut self, pop: &mut Population<T>) {
+        self.sync_to_host(pop);
+    }
+
     fn run(&mut self, pop: &mut Population<T>, steps: u32) {
         self.check(pop);
         if self.n == 0 || steps == 0 {

@@ -215,6 +215,13 @@ pub trait Backend<T: Task> {
     fn finish(&mut self, pop: &mut Population<T>, i: usize, status: u32) {
         pop.counters[i].status = status;
     }
+    /// The adapter's device type, for a GPU backend.
+    fn device_type(&self) -> Option<wgpu::DeviceType> {
+        None
+    }
+    /// Bring every buffer the backend keeps elsewhere back into `pop`, so that another backend
+    /// can go on from here (a GPU reads them back).
+    fn download(&mut self, _pop: &mut Population<T>) {}
 }
 
 /// Advance one learner by up to `steps` control steps, applying its allocation requests every
