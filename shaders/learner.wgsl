@@ -151,10 +151,9 @@ fn start_trace(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair:
     let basis = l.scratch + kc;
     let count = (*ctr).units[2u * pair];
     _ = gsbf_evaluate(critic_shape(), critic_offset(l, pair), count, x, basis);
+    // Entries past the active units are 0 already: a unit's entry starts at 0 when it is
+    // added, and only active units' entries change (the CPU clears the whole capacity).
     let t0 = trace_offset(l, pair);
-    for (var u = 0u; u < kc; u++) {
-        nets[t0 + u] = 0.0;
-    }
     for (var u = 0u; u < count; u++) {
         nets[t0 + u] = p.dt * scratch[basis + u];
     }
@@ -172,9 +171,10 @@ fn start_trial(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
     (*ctr).trial_started = 1u;
     let x = task_observe(l.state);
     store_obs(l, x);
+    // Only active units' entries can be non-zero (see `start_trace`).
     for (var pair = 0u; pair < tc.n_pairs; pair++) {
         let t0 = trace_offset(l, pair);
-        for (var u = 0u; u < tc.critic_cap; u++) {
+        for (var u = 0u; u < (*ctr).units[2u * pair]; u++) {
             nets[t0 + u] = 0.0;
         }
     }

@@ -9,6 +9,8 @@
 const EVENT_TRIAL_ENDED: u32 = 1u;
 const EVENT_SUBTASK_REACHED: u32 = 2u;
 const EVENT_DIVERGED: u32 = 3u;
+// Bit of the event count: the dispatch's loops were cut short (see the canary below).
+const CUT_SHORT: u32 = 0x80000000u;
 
 fn push_event(base: u32, n: ptr<function, u32>, kind: u32, a: u32, b: u32, c: u32, d: u32,
               ef: vec2<u32>, units: array<u32, 16>) {
@@ -36,7 +38,8 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let p = params[i];
     var ctr = counters[i];
     let ev = i * EVENT_STRIDE;
-    var n_events = events[ev];
+    var cut = events[ev] & CUT_SHORT;
+    var n_events = events[ev] & ~CUT_SHORT;
     var done = events[ev + 1u];
     let budget = min(tc.steps, tc.call_steps - min(done, tc.call_steps));
     for (var s = 0u; s < budget; s++) {
@@ -82,8 +85,23 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
             done = max(done, tc.call_steps);
             break;
         }
+        // A trial end that imitated ends the dispatch (the call goes on in the next one), so
+        // that a dispatch holds at most one imitation (src/population/loop_budget.rs).
+        if info.trial_ended && info.success && p.imitate > 0.0 {
+            break;
+        }
     }
-    events[ev] = n_events;
+    // Canary: llvmpipe ends every loop at its first back-edge once an invocation has spent
+    // its loop limit, so a two-lap loop that laps once means this dispatch was cut short.
+    let laps_wanted = select(2u, 1u, tc.n_learners == 0xffffffffu);
+    var laps = 0u;
+    for (var c = 0u; c < laps_wanted; c++) {
+        laps += 1u;
+    }
+    if laps != laps_wanted {
+        cut = CUT_SHORT;
+    }
+    events[ev] = n_events | cut;
     events[ev + 1u] = done;
     counters[i] = ctr;
 }

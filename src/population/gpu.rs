@@ -23,6 +23,7 @@
 //! its event list is nearly full (at most [`EVENT_CAPACITY`] per call); the next call goes on
 //! from there.
 
+use super::loop_budget;
 use super::{Backend, Event, Population};
 use crate::gpu::GpuContext;
 use crate::learner::{Counters, Layout, Params, TrialEnd, MAX_DIM};
@@ -43,6 +44,9 @@ const EVENT_HEADER: usize = 2;
 const EVENT_WORDS: usize = 7 + crate::learner::MAX_NETS;
 pub const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
 const _: () = assert!(EVENT_STRIDE == 347, "EVENT_STRIDE in shaders/buffers.wgsl");
+/// Bit of an event list's count word: the dispatch's loops were cut short (the kernel's
+/// canary, [`loop_budget`]).
+const CUT_SHORT: u32 = 1 << 31;
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
 /// Learners per workgroup of the learner kernels.
@@ -315,6 +319,9 @@ pub struct GpuBackend {
     n: usize,
     layout: Layout,
     steps_per_dispatch: u32,
+    /// Whether a software adapter's dispatches are sized by [`loop_budget`] (always, except
+    /// in the test of the kernel's canary).
+    loop_budget: bool,
 }
 
 fn storage_usage() -> wgpu::BufferUsages {
@@ -471,6 +478,7 @@ impl GpuBackend {
             n,
             layout: lay,
             steps_per_dispatch: STEPS_PER_DISPATCH,
+            loop_budget: true,
         })
     }
 
@@ -500,9 +508,23 @@ impl GpuBackend {
         self.steps_per_dispatch = t.max(1);
     }
 
-    /// Record `call_steps` steps (or one probe) and the read-back copies; submit.
-    fn dispatch(&mut self, probe: bool, call_steps: u32) {
-        let per = self.steps_per_dispatch.min(call_steps.max(1));
+    /// Let dispatches on a software adapter pass its loop limit (`false`), so that a test can
+    /// see the kernel's canary stop the run ([`loop_budget`]).
+    pub fn set_loop_budget(&mut self, on: bool) {
+        self.loop_budget = on;
+    }
+
+    /// Record `call_steps` steps in dispatches of `per` (or one probe) and the read-back
+    /// copies; submit.
+    fn dispatch(&mut self, probe: bool, call_steps: u32, per: u32) {
+        let per = per.clamp(1, call_steps.max(1));
+        self.submit(probe, true, call_steps, per, call_steps.div_ceil(per));
+    }
+
+    /// Record `dispatches` dispatches of `per` steps of a call of `call_steps` (or one probe)
+    /// and the read-back copies; submit. `first`: the call starts here (its event lists are
+    /// cleared); a later part of the same call goes on from the steps already done.
+    fn submit(&mut self, probe: bool, first: bool, call_steps: u32, per: u32, dispatches: u32) {
         if self.consts.steps != per || self.consts.call_steps != call_steps {
             self.consts.steps = per;
             self.consts.call_steps = call_steps;
@@ -511,7 +533,9 @@ impl GpuBackend {
                 .write_buffer(&self.consts_buf, 0, bytemuck::bytes_of(&self.consts));
         }
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        enc.clear_buffer(&self.events, 0, None);
+        if first {
+            enc.clear_buffer(&self.events, 0, None);
+        }
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_bind_group(0, &self.bind_group, &[]);
@@ -521,7 +545,7 @@ impl GpuBackend {
                 pass.dispatch_workgroups(groups, 1, 1);
             } else {
                 pass.set_pipeline(&self.step);
-                for _ in 0..call_steps.div_ceil(per) {
+                for _ in 0..dispatches {
                     pass.dispatch_workgroups(groups, 1, 1);
                 }
             }
@@ -535,6 +559,44 @@ impl GpuBackend {
             self.events_bytes,
         );
         self.ctx.queue.submit([enc.finish()]);
+    }
+
+    /// A call on a software adapter ([`loop_budget`]): submitted in parts of at most
+    /// [`loop_budget::PARTS`]`[0]` steps, each in dispatches sized from the unit counts read
+    /// back after the part before, until every learner has done the call's steps, waits, has
+    /// finished or has a full event list.
+    fn run_within_loop_budget<T: Task>(&mut self, pop: &mut Population<T>, steps: u32) {
+        let mut first = true;
+        let mut done = 0u32;
+        while done < steps {
+            // A learner takes at most ⌈part / per⌉ · per < 2 · part steps of a submission;
+            // parts shrink until the units they may add leave room for a dispatch.
+            let (part, per) = loop_budget::PARTS
+                .iter()
+                .map(|&p| p.min(steps - done))
+                .find_map(|part| {
+                    let want = self.steps_per_dispatch.min(part);
+                    let (lay, params, counters) = (&self.layout, &pop.params, &pop.counters);
+                    loop_budget::steps_within(lay, params, counters, 1, want, 2 * part)
+                        .map(|per| (part, per))
+                })
+                .unwrap_or_else(|| panic!("{}", loop_budget::too_long(&self.ctx.info.name)));
+            self.submit(false, first, steps, per, part.div_ceil(per));
+            self.read_staging(&mut pop.counters);
+            first = false;
+            done += part;
+            let busy = (0..self.n).any(|i| {
+                let w = &self.event_words[i * EVENT_STRIDE..];
+                let events = (w[0] & !CUT_SHORT) as usize;
+                pop.counters[i].status == crate::learner::status::RUNNING
+                    && w[1] < steps
+                    && events + 2 <= EVENT_CAPACITY
+                    && w[0] & CUT_SHORT == 0
+            });
+            if !busy {
+                break;
+            }
+        }
     }
 
     /// Map the staging buffer and copy counters and event words out of it.
@@ -594,7 +656,7 @@ impl GpuBackend {
         if self.n == 0 {
             return Vec::new();
         }
-        self.dispatch(true, 1);
+        self.dispatch(true, 1, 1);
         self.read_staging(&mut pop.counters);
         (0..self.n)
             .map(|i| {
@@ -696,11 +758,22 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         if self.n == 0 || steps == 0 {
             return;
         }
-        self.dispatch(false, steps);
-        self.read_staging(&mut pop.counters);
+        if self.loop_budget && self.ctx.info.device_type == wgpu::DeviceType::Cpu {
+            self.run_within_loop_budget(pop, steps);
+        } else {
+            let per = self.steps_per_dispatch;
+            self.dispatch(false, steps, per);
+            self.read_staging(&mut pop.counters);
+        }
+        if let Some(i) = (0..self.n).find(|i| self.event_words[i * EVENT_STRIDE] & CUT_SHORT != 0) {
+            panic!(
+                "learner {i}: {}",
+                loop_budget::cut_short(&self.ctx.info.name)
+            );
+        }
         for (i, events) in pop.events.iter_mut().enumerate() {
             let w = &self.event_words[i * EVENT_STRIDE..(i + 1) * EVENT_STRIDE];
-            let count = (w[0] as usize).min(EVENT_CAPACITY);
+            let count = ((w[0] & !CUT_SHORT) as usize).min(EVENT_CAPACITY);
             for e in w[EVENT_HEADER..EVENT_HEADER + EVENT_WORDS * count].chunks_exact(EVENT_WORDS) {
                 events.push(match e[0] {
                     1 => Event::TrialEnded {

@@ -13,6 +13,7 @@
 pub mod cpu;
 pub mod experiment;
 pub mod gpu;
+pub mod loop_budget;
 
 use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};
 use crate::task::Task;
