@@ -27,11 +27,12 @@ fn unit_open(h: u32) -> f32 {
     return (f32(h >> 8u) + 0.5) * (1.0 / 16777216.0);
 }
 
-// Standard normal by Box–Muller.
+// Standard normal by Box–Muller. -2 ln u1 is clamped at 0 (as in src/rng.rs): WGSL lets `log`
+// err by 2^-21 near 1, which could make it positive for u1 = 1 - 2^-25 and the root NaN.
 fn normal(seed: u32, trial: u32, step: u32, stream: u32) -> f32 {
     let h1 = rng_key(seed, trial, step, stream);
     let h2 = hash32(h1 ^ 0x68e31da4u);
     let u1 = unit_open(h1);
     let u2 = unit_open(h2);
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
+    return sqrt(max(-2.0 * log(u1), 0.0)) * cos(6.283185307179586 * u2);
 }

@@ -59,14 +59,17 @@ pub fn uniform(seed: u32, trial: u32, step: u32, stream: u32) -> f32 {
 }
 
 /// One standard normal number for the counter tuple, by the Box–Muller transform of two
-/// uniforms drawn from the tuple's key and its hash.
+/// uniforms drawn from the tuple's key and its hash. `-2 ln u1` is clamped at 0 before the
+/// square root, as in `shaders/rng.wgsl`: a no-op for IEEE `ln` on u1 ∈ (0, 1), and a guard
+/// against NaN where a GPU's `log` is approximate (WGSL allows an absolute error of 2^-21
+/// near 1, enough to make `ln(1 - 2^-25)` positive).
 #[inline]
 pub fn normal(seed: u32, trial: u32, step: u32, stream: u32) -> f32 {
     let h1 = key(seed, trial, step, stream);
     let h2 = hash32(h1 ^ 0x68e3_1da4);
     let u1 = unit_open(h1);
     let u2 = unit_open(h2);
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    (-2.0 * u1.ln()).max(0.0).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]

@@ -1000,19 +1000,38 @@ impl Memory {
         bytes / self.host.max(1)
     }
 
-    /// The largest population a GPU with these limits takes: every buffer within one binding,
-    /// the workgroup count within its limit, and (when known) the total within `memory`.
+    /// The largest population a GPU with these limits takes: every buffer within its
+    /// bindings ([`crate::gpu::BINDINGS_PER_BUFFER`] each, each within the adapter's binding
+    /// size), the workgroup count within its limit, and (when known) the total within
+    /// `memory`.
     pub fn max_gpu(&self, limits: &wgpu::Limits, memory: Option<u64>) -> u64 {
         let binding = limits
             .max_storage_buffer_binding_size
             .min(limits.max_buffer_size);
-        let mut n = self
-            .gpu_buffers
-            .iter()
-            .map(|(_, b)| binding / b.max(&1))
-            .min()
-            .unwrap_or(0);
-        n = n.min(limits.max_compute_workgroups_per_dimension as u64 * WORKGROUP as u64);
+        self.max_gpu_with(
+            binding,
+            crate::gpu::BINDINGS_PER_BUFFER,
+            limits.max_compute_workgroups_per_dimension,
+            memory,
+        )
+    }
+
+    /// The largest population when each buffer is spread over `bindings_per_buffer` bindings
+    /// of at most `binding_bytes` each, at most `max_workgroups` workgroups are dispatched,
+    /// and (when known) all buffers together fit in `memory` bytes.
+    pub fn max_gpu_with(
+        &self,
+        binding_bytes: u64,
+        bindings_per_buffer: u64,
+        max_workgroups: u32,
+        memory: Option<u64>,
+    ) -> u64 {
+        let mut n = crate::gpu::max_learners_in_bindings(
+            self.gpu_buffers.iter().map(|(_, b)| *b),
+            binding_bytes,
+            bindings_per_buffer,
+        );
+        n = n.min(max_workgroups as u64 * WORKGROUP as u64);
         if let Some(m) = memory {
             n = n.min(m / self.gpu_total().max(1));
         }

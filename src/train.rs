@@ -84,6 +84,8 @@ pub struct RunOptions {
     pub skip: std::collections::HashSet<String>,
     /// Which backend advances the population.
     pub backend: BackendChoice,
+    /// `--allow-software-adapter`: a software adapter counts as a GPU ([`gpu_for`]).
+    pub allow_software_adapter: bool,
     /// Save final networks and their evaluation (DIR/policies/).
     pub save_policies: bool,
 }
@@ -94,11 +96,13 @@ pub enum BackendChoice {
     /// The multi-threaded CPU backend.
     #[default]
     Cpu,
-    /// The GPU backend; an error when no adapter exists.
+    /// The GPU backend; an error when no hardware adapter exists (a software adapter only
+    /// with `--allow-software-adapter`) or when the networks are fixed grids.
     Gpu,
     /// The GPU backend on a hardware adapter, else the CPU backend with a one-line notice. A
-    /// software adapter (Mesa's lavapipe, device type Cpu) counts as none: the CPU backend is
-    /// faster than the same WGSL on it.
+    /// software adapter (Mesa's lavapipe, device type Cpu) counts as none unless
+    /// `--allow-software-adapter` is given: the CPU backend is faster than the same WGSL on
+    /// it. Fixed-grid networks, which the GPU backend does not run, take the CPU backend.
     Auto,
 }
 
@@ -116,19 +120,41 @@ impl BackendChoice {
     }
 }
 
+/// Whether an adapter is a software rasteriser (device type Cpu, e.g. Mesa's lavapipe).
+pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
+    info.device_type == wgpu::DeviceType::Cpu
+}
+
 /// The GPU a population runs on by `choice`, if any: the one rule of every command. `Gpu`
-/// wants an adapter (an error without one); `Auto` takes a hardware adapter and otherwise
-/// none, saying why on stderr unless `quiet`.
-pub fn gpu_for(choice: BackendChoice, quiet: bool) -> crate::Result<Option<GpuContext>> {
+/// wants a hardware adapter, or a software one when `allow_software` (an error otherwise,
+/// naming the adapter); `Auto` takes what `Gpu` would and otherwise none, saying why on
+/// stderr unless `quiet`.
+pub fn gpu_for(
+    choice: BackendChoice,
+    allow_software: bool,
+    quiet: bool,
+) -> crate::Result<Option<GpuContext>> {
     Ok(match choice {
         BackendChoice::Cpu => None,
-        BackendChoice::Gpu => Some(GpuContext::new()?),
+        BackendChoice::Gpu => {
+            let ctx = GpuContext::new()?;
+            if is_software(&ctx.info) && !allow_software {
+                return Err(crate::Error::bad(format!(
+                    "--backend gpu: the adapter found, {}, is a software adapter (it runs the \
+                     shaders on the CPU, slower than the CPU backend); pass \
+                     --allow-software-adapter to use it anyway, or use --backend cpu",
+                    ctx.adapter_name()
+                )));
+            }
+            Some(ctx)
+        }
         BackendChoice::Auto => match GpuContext::new() {
-            Ok(ctx) if ctx.info.device_type != wgpu::DeviceType::Cpu => Some(ctx),
+            Ok(ctx) if allow_software || !is_software(&ctx.info) => Some(ctx),
             Ok(ctx) => {
                 if !quiet {
                     eprintln!(
-                        "standup: {} is a software adapter; using the CPU backend",
+                        "standup: {} is a software adapter; using the CPU backend \
+                         (--allow-software-adapter takes it)",
                         ctx.adapter_name()
                     );
                 }
@@ -144,15 +170,42 @@ pub fn gpu_for(choice: BackendChoice, quiet: bool) -> crate::Result<Option<GpuCo
     })
 }
 
+/// What keeps a population off the GPU backend whatever the adapter, if anything: fixed-grid
+/// networks (`learner.basis = "grid"`), which it does not run.
+pub fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
+    let i = pop.params.iter().position(|p| p.grid)?;
+    Some(format!(
+        "the networks are fixed grids (learner.basis = \"grid\", learner {i} of {}), which \
+         the GPU backend does not run",
+        pop.len()
+    ))
+}
+
 /// The backend for a population, by `choice` ([`gpu_for`]); says which once on stderr unless
-/// `quiet`.
+/// `quiet`. A population the GPU backend cannot run ([`gpu_obstacle`]) takes the CPU backend
+/// under `Auto`, with a one-line notice, and is an error under `Gpu`.
 pub fn open_backend<T: GpuTask + 'static>(
     choice: BackendChoice,
+    allow_software: bool,
     threads: usize,
     pop: &Population<T>,
     quiet: bool,
 ) -> crate::Result<Box<dyn Backend<T>>> {
-    let backend: Box<dyn Backend<T>> = match gpu_for(choice, quiet)? {
+    let choice = match (choice, gpu_obstacle(pop)) {
+        (BackendChoice::Gpu, Some(why)) => {
+            return Err(crate::Error::bad(format!(
+                "--backend gpu: {why}; use --backend cpu or --backend auto"
+            )))
+        }
+        (BackendChoice::Auto, Some(why)) => {
+            if !quiet {
+                eprintln!("standup: {why}; using the CPU backend");
+            }
+            BackendChoice::Cpu
+        }
+        (c, _) => c,
+    };
+    let backend: Box<dyn Backend<T>> = match gpu_for(choice, allow_software, quiet)? {
         Some(ctx) => Box::new(GpuBackend::new(ctx, pop)?),
         None => Box::new(CpuBackend::new(threads)?),
     };
@@ -269,7 +322,13 @@ pub fn run_population<T: GpuTask + 'static>(
             pop.write_plant(i, crate::task::hierarchical::PLAN_OFFSET, &w);
         }
     }
-    let mut backend = open_backend(opts.backend, opts.threads, &pop, !opts.progress)?;
+    let mut backend = open_backend(
+        opts.backend,
+        opts.allow_software_adapter,
+        opts.threads,
+        &pop,
+        !opts.progress,
+    )?;
     let mut appender = match &opts.out {
         Some(dir) => Some(Appender::open(&dir.join("runs.jsonl"))?),
         None => None,

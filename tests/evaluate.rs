@@ -172,6 +172,7 @@ fn train_cli(dir: &Path, backend: &str, args: &[&str]) -> Vec<RunRecord> {
         "--quiet",
         "--backend",
         backend,
+        "--allow-software-adapter",
     ];
     all.extend_from_slice(args);
     let o = standup(&all);

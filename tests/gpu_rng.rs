@@ -48,16 +48,34 @@ fn gpu_generator_matches_the_cpu_generator() {
     for (i, g) in got.iter().enumerate() {
         let i = i as u32;
         let (seed, trial, step, stream) = (i % 7, i / 7, i * 3, rng::stream::ACTOR_NOISE + i % 2);
+        // Integer hashing is exact on every adapter.
         assert_eq!(
             g[0].to_bits(),
             rng::key(seed, trial, step, stream),
             "hash of draw {i}"
         );
         let z = rng::normal(seed, trial, step, stream);
+        assert!(g[1].is_finite(), "draw {i}: {}", g[1]);
         worst = worst.max((g[1] - z).abs() / z.abs().max(1.0));
     }
+    // z = r cos(2π u2) with r = sqrt(−2 ln u1) ≤ sqrt(2 · 25 ln 2) = 5.9 (u1 ≥ 2^-25). Both
+    // sides form the same f32 arguments; only ln, sqrt and cos round differently.
+    let bound = if standup::train::is_software(&ctx.info) {
+        // A software adapter (lavapipe) computes ln, cos and sqrt within a few ulps, as the
+        // CPU does: |Δz| ≤ r (|Δcos| + |Δr|/r) ≤ 5.9 × 4 ulp(1) ≈ 2.8e-6 over max(1, |z|),
+        // rounded up to 4e-6; measured on lavapipe 2.4e-7 (a sixteenth of it).
+        4e-6
+    } else {
+        // WGSL's accuracy table for hardware: cos within 2^-11 absolute (on [−π, π]; beyond,
+        // the table gives nothing and this assumes the same), so r |Δcos| ≤ 5.9 × 2^-11 =
+        // 2.9e-3; ln within 2^-21 absolute on [0.5, 2] (else 3 ulps), so −2 ln u1 within
+        // 2^-20 and r within sqrt(2^-20) = 9.8e-4 (the root's worst case, near u1 = 1);
+        // sqrt within 2.5 ulps. Together 3.9e-3, rounded up to 4e-3.
+        4e-3
+    };
+    println!("largest relative difference of a normal draw: {worst:e} (bound {bound:e})");
     assert!(
-        worst < 1e-5,
-        "largest relative difference of a normal draw: {worst:e}"
+        worst < bound,
+        "largest relative difference of a normal draw: {worst:e} (> {bound:e})"
     );
 }

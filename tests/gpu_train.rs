@@ -27,6 +27,7 @@ fn train_task(
         "--quiet",
         "--backend",
         backend,
+        "--allow-software-adapter",
     ];
     args.extend_from_slice(extra);
     Command::new(env!("CARGO_BIN_EXE_standup"))
@@ -101,6 +102,7 @@ fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("learner.basis = \"grid\""), "{err}");
+    assert!(err.contains("use --backend cpu or --backend auto"), "{err}");
 }
 
 #[test]
@@ -171,4 +173,256 @@ fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
         changed >= 2,
         "imitation changes what the runs do ({changed} of 6)"
     );
+}
+
+/// `standup ARGS` (Mesa gets a runtime directory).
+fn standup(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_standup"))
+        .args(args)
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .expect("run standup")
+}
+
+/// The adapter wgpu offers here, if any: (name, whether it is a software adapter).
+fn adapter() -> Option<(String, bool)> {
+    let ctx = standup::gpu::GpuContext::new().ok()?;
+    Some((
+        ctx.info.name.clone(),
+        standup::train::is_software(&ctx.info),
+    ))
+}
+
+/// A one-configuration plain sweep of two seeds and one trial, written into `dir`.
+fn tiny_sweep(dir: &std::path::Path) -> std::path::PathBuf {
+    let path = dir.join("tiny.toml");
+    std::fs::write(
+        &path,
+        "task = \"plain\"\nseeds = \"0..2\"\n\n[base]\nschedule.trials = 1\n\n\
+         [sweep.learner]\neta_v = [1.0]\n",
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn a_software_adapter_is_refused_unless_allowed() {
+    let Some((name, true)) = adapter() else {
+        eprintln!("no software adapter here: nothing to refuse");
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let sweep = tiny_sweep(tmp.path());
+    let out = |d: &str| tmp.path().join(d).to_str().unwrap().to_string();
+    let (t, s, r) = (out("t"), out("s"), out("r"));
+    // Every command that takes --backend refuses it under `gpu`, naming it and the flag.
+    for args in [
+        vec![
+            "train",
+            "--task",
+            "plain",
+            "--learners",
+            "2",
+            "--trials",
+            "1",
+            "--out",
+            &t,
+        ],
+        vec!["sweep", sweep.to_str().unwrap(), "--quiet", "--out", &s],
+        vec![
+            "bench",
+            "--mode",
+            "physics",
+            "--learners",
+            "2",
+            "--seconds",
+            "0.05",
+        ],
+        vec!["reproduce", "--quick", "--quiet", "--out", &r],
+    ] {
+        let mut a = args.clone();
+        a.extend(["--backend", "gpu"]);
+        let o = standup(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{a:?}: {err}");
+        assert!(err.contains("software adapter"), "{a:?}: {err}");
+        assert!(err.contains(&name), "{a:?}: {err}");
+        assert!(err.contains("--allow-software-adapter"), "{a:?}: {err}");
+    }
+    // Under `auto` it counts as none, with a notice, unless the flag is given.
+    let run = |dir: &str, extra: &[&str]| {
+        let dir = tmp.path().join(dir);
+        let mut a = vec![
+            "train",
+            "--task",
+            "plain",
+            "--learners",
+            "2",
+            "--trials",
+            "1",
+            "--backend",
+            "auto",
+            "--out",
+            dir.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        let o = standup(&a);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+        (recs, String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let (recs, err) = run("auto", &[]);
+    assert!(recs.iter().all(|r| r.backend == "cpu"), "{err}");
+    assert!(
+        err.contains(&format!("{name} (")) && err.contains("is a software adapter; using the CPU"),
+        "{err}"
+    );
+    let (recs, err) = run("auto-allowed", &["--allow-software-adapter"]);
+    for r in &recs {
+        assert_eq!(r.backend, "gpu", "{err}");
+        // The record names the adapter and its device type.
+        assert!(
+            r.adapter.starts_with(&name) && r.adapter.ends_with(", Cpu)"),
+            "{}",
+            r.adapter
+        );
+    }
+}
+
+#[test]
+fn every_task_runs_under_backend_auto_and_grids_take_the_cpu() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gpu = adapter().is_some();
+    for task in standup::population::experiment::TASKS {
+        let dir = tmp.path().join(task);
+        let o = standup(&[
+            "train",
+            "--task",
+            task,
+            "--learners",
+            "2",
+            "--trials",
+            "1",
+            "--backend",
+            "auto",
+            "--allow-software-adapter",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{task}: {err}");
+        let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+        assert_eq!(recs.len(), 2, "{task}");
+        // The pendulum and the grid baseline learn on fixed grids by default.
+        let grid = matches!(*task, "pendulum" | "grid");
+        let want = if gpu && !grid { "gpu" } else { "cpu" };
+        for r in &recs {
+            assert_eq!(r.backend, want, "{task}: {err}");
+        }
+        let notices = err
+            .lines()
+            .filter(|l| l.contains("the networks are fixed grids"))
+            .count();
+        assert_eq!(notices, grid as usize, "{task}: {err}");
+        if grid {
+            // --backend gpu refuses the same population, saying what to use instead.
+            let o = standup(&[
+                "train",
+                "--task",
+                task,
+                "--learners",
+                "2",
+                "--trials",
+                "1",
+                "--backend",
+                "gpu",
+                "--allow-software-adapter",
+                "--out",
+                tmp.path().join(format!("{task}-gpu")).to_str().unwrap(),
+            ]);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{task}: {err}");
+            assert!(
+                err.contains("fixed grids") && err.contains("use --backend cpu or --backend auto"),
+                "{task}: {err}"
+            );
+        }
+    }
+    // The pendulum sweep of the README, likewise.
+    let sweep = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/sweeps/pendulum.toml");
+    let dir = tmp.path().join("sweep");
+    let o = standup(&[
+        "sweep",
+        sweep,
+        "--trials",
+        "1",
+        "--backend",
+        "auto",
+        "--allow-software-adapter",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("the networks are fixed grids"), "{err}");
+    let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+    assert_eq!(recs.len(), 16);
+    assert!(recs.iter().all(|r| r.backend == "cpu"));
+}
+
+#[test]
+fn sweep_and_bench_records_name_the_adapter_and_its_device_type() {
+    let Some((name, software)) = adapter() else {
+        eprintln!("no GPU adapter here");
+        return;
+    };
+    let kind = if software { ", Cpu)" } else { ")" };
+    let tmp = tempfile::tempdir().unwrap();
+    let sweep = tiny_sweep(tmp.path());
+    let dir = tmp.path().join("s");
+    let o = standup(&[
+        "sweep",
+        sweep.to_str().unwrap(),
+        "--backend",
+        "gpu",
+        "--allow-software-adapter",
+        "--quiet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+    assert_eq!(recs.len(), 2);
+    for r in &recs {
+        assert_eq!(r.backend, "gpu");
+        assert!(
+            r.adapter.starts_with(&name) && r.adapter.ends_with(kind),
+            "{}",
+            r.adapter
+        );
+    }
+    let o = standup(&[
+        "bench",
+        "--json",
+        "--backend",
+        "gpu",
+        "--allow-software-adapter",
+        "--mode",
+        "physics,plain",
+        "--learners",
+        "2",
+        "--seconds",
+        "0.05",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        assert_eq!(r["backend"], "gpu");
+        let a = r["adapter"].as_str().unwrap();
+        assert!(a.starts_with(&name) && a.ends_with(kind), "{a}");
+    }
 }

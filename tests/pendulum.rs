@@ -324,7 +324,7 @@ fn train_cli_rejects_bad_input_with_exit_2() {
         (&["--task", "pendulum", "--set", "kappa=-1"], "kappa"),
         (
             &["--task", "pendulum", "--backend", "gpu"],
-            "fixed-grid networks run on the CPU",
+            "the networks are fixed grids",
         ),
         (&["--task", "pendulum", "--backend", "tpu"], "--backend tpu"),
         (&["--task", "pendulum", "--trials", "0"], "--trials"),

@@ -212,6 +212,7 @@ fn cpu_and_gpu_trial_logs_agree() {
             "4",
             "--backend",
             backend,
+            "--allow-software-adapter",
             "--quiet",
             "--log-trials",
             "--out",

@@ -136,6 +136,8 @@ fn bad_flags_are_refused() {
     for args in [
         vec!["reproduce", "--seeds", "0"],
         vec!["reproduce", "--backend", "tpu"],
+        // The fixed-grid baseline cannot run on the GPU backend: refused before anything runs.
+        vec!["reproduce", "--with-grid", "--backend", "gpu"],
     ] {
         let dir = tempfile::tempdir().unwrap();
         let run = standup()

@@ -346,6 +346,7 @@ fn train(dir: &std::path::Path, backend: &str) -> Vec<standup::results::RunRecor
             "--quiet",
             "--backend",
             backend,
+            "--allow-software-adapter",
             "--set",
             "learner.k_max_critic=200",
             "--set",

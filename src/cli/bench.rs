@@ -12,6 +12,10 @@ pub struct BenchArgs {
     /// auto | cpu | gpu (default: every backend this machine has).
     #[arg(long)]
     pub backend: Option<String>,
+    /// Let --backend gpu or auto take a software adapter (device type Cpu, e.g. Mesa's
+    /// lavapipe), which they refuse otherwise.
+    #[arg(long)]
+    pub allow_software_adapter: bool,
     /// Comma-separated modes: physics, plain, hierarchical, hierarchical-learned (default:
     /// every mode).
     #[arg(long, value_delimiter = ',')]
@@ -29,6 +33,11 @@ pub struct BenchArgs {
     /// Control steps per backend call (default: one trial, as `standup train` calls it).
     #[arg(long)]
     pub steps_per_call: Option<u32>,
+    /// Print the GPU adapter wgpu offers (name, device type, driver), the limits the GPU
+    /// backend depends on and the largest population of each task they allow, as one JSON
+    /// object, and exit.
+    #[arg(long)]
+    pub adapter_info: bool,
     /// Wall seconds per measurement.
     #[arg(long, default_value_t = 2.0, value_parser = crate::cli::simulate::parse_positive)]
     pub seconds: f64,
@@ -39,6 +48,11 @@ pub const MODES: [&str; 4] = ["physics", "plain", "hierarchical", "hierarchical-
 
 /// Run `standup bench`.
 pub fn run(a: &BenchArgs) -> crate::Result<()> {
+    if a.adapter_info {
+        let ctx = crate::gpu::GpuContext::new()?;
+        outln!("{}", adapter_info(&ctx)?);
+        return Ok(());
+    }
     let modes: Vec<String> = if a.mode.is_empty() {
         MODES.iter().map(|s| s.to_string()).collect()
     } else {
@@ -96,18 +110,18 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
             "wall-s"
         );
     }
+    // The GPU by the one backend rule: `gpu` requires one, the default takes one if there is.
     let mut gpu = if want_gpu {
-        match crate::gpu::GpuContext::new() {
-            Ok(ctx) => {
-                eprintln!("standup: GPU adapter {}", ctx.adapter_name());
-                Some(ctx)
-            }
-            Err(e) if gpu_required => return Err(e),
-            Err(e) => {
-                eprintln!("standup: {e}; benchmarking the CPU backend only");
-                None
-            }
+        let choice = if gpu_required {
+            crate::train::BackendChoice::Gpu
+        } else {
+            crate::train::BackendChoice::Auto
+        };
+        let ctx = crate::train::gpu_for(choice, a.allow_software_adapter, false)?;
+        if let Some(ctx) = &ctx {
+            eprintln!("standup: GPU adapter {}", ctx.adapter_name());
         }
+        ctx
     } else {
         None
     };
@@ -180,4 +194,39 @@ fn print_result(r: &BenchResult, json: bool) -> crate::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The `--adapter-info` object: the adapter, its limits, and per task (default configuration)
+/// the largest population on it.
+fn adapter_info(ctx: &crate::gpu::GpuContext) -> crate::Result<serde_json::Value> {
+    let l = &ctx.limits;
+    let mut max = serde_json::Map::new();
+    for task in crate::population::experiment::TASKS {
+        let e = crate::population::experiment::Experiment::load(task, None, &[])?;
+        let t = crate::train::build_task(&e)?;
+        let m = crate::sweep::Memory::of(t.as_task(), std::slice::from_ref(&e.learner))?;
+        max.insert(task.to_string(), m.max_gpu(l, None).into());
+    }
+    Ok(serde_json::json!({
+        "adapter": ctx.adapter_name(),
+        "name": ctx.info.name,
+        "backend": format!("{:?}", ctx.info.backend),
+        "device_type": format!("{:?}", ctx.info.device_type),
+        "software": crate::train::is_software(&ctx.info),
+        "driver": ctx.info.driver,
+        "driver_info": ctx.info.driver_info,
+        "vendor": ctx.info.vendor,
+        "device": ctx.info.device,
+        "limits": {
+            "max_storage_buffer_binding_size": l.max_storage_buffer_binding_size,
+            "max_buffer_size": l.max_buffer_size,
+            "max_storage_buffers_per_shader_stage": l.max_storage_buffers_per_shader_stage,
+            "max_compute_workgroups_per_dimension": l.max_compute_workgroups_per_dimension,
+            "max_compute_invocations_per_workgroup": l.max_compute_invocations_per_workgroup,
+            "max_compute_workgroup_storage_size": l.max_compute_workgroup_storage_size,
+        },
+        "wgpu_binding_cap": crate::gpu::MAX_BINDING_BYTES,
+        "bindings_per_buffer": crate::gpu::BINDINGS_PER_BUFFER,
+        "max_learners": max,
+    }))
 }

@@ -30,6 +30,10 @@ pub struct ReproduceArgs {
     /// Backend: auto | cpu | gpu.
     #[arg(long, default_value = "auto")]
     pub backend: String,
+    /// Let --backend gpu or auto take a software adapter (device type Cpu, e.g. Mesa's
+    /// lavapipe), which they refuse otherwise.
+    #[arg(long)]
+    pub allow_software_adapter: bool,
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -264,6 +268,14 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     if a.grid_trials == 0 {
         return Err(crate::Error::bad("--grid-trials 0: must be ≥ 1"));
     }
+    if a.with_grid
+        && crate::train::BackendChoice::parse(&a.backend)? == crate::train::BackendChoice::Gpu
+    {
+        return Err(crate::Error::bad(
+            "--with-grid --backend gpu: the fixed-grid baseline's networks are grids, which the \
+             GPU backend does not run; use --backend cpu or --backend auto",
+        ));
+    }
     let out = a.out.clone().unwrap_or_else(|| {
         PathBuf::from(if a.quick {
             "results/reproduce-quick"
@@ -303,6 +315,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             learners: None,
             trials: Some(e.trials),
             backend: a.backend.clone(),
+            allow_software_adapter: a.allow_software_adapter,
             threads: a.threads,
             config: None,
             sets: e.sets.clone(),

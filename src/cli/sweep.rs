@@ -40,6 +40,10 @@ pub struct SweepArgs {
     /// Backend: auto | cpu | gpu.
     #[arg(long, default_value = "auto")]
     pub backend: String,
+    /// Let --backend gpu or auto take a software adapter (device type Cpu, e.g. Mesa's
+    /// lavapipe), which they refuse otherwise.
+    #[arg(long)]
+    pub allow_software_adapter: bool,
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -78,7 +82,9 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
     }
     let plan = Plan::load(&a.sweep, &overrides)?;
     let memory = plan.memory()?;
-    let gpu = crate::train::gpu_for(choice, true).ok().flatten();
+    let gpu = crate::train::gpu_for(choice, a.allow_software_adapter, true)
+        .ok()
+        .flatten();
     // The default population size fits in 24 GiB and in the memory free now.
     let budget = crate::sweep::available_memory()
         .unwrap_or(HOST_BUDGET_BYTES)
@@ -142,6 +148,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         save_policies: false,
         skip: HashSet::new(),
         backend: choice,
+        allow_software_adapter: a.allow_software_adapter,
     };
     let mut new_runs = 0usize;
     let mut successes = 0usize;
@@ -266,14 +273,14 @@ fn dry_run_text(
     );
     let _ = writeln!(
         s,
-        "largest population on a GPU with 4 GiB bindings and 80 GB of memory: {} learners",
-        memory.max_gpu(
-            &wgpu::Limits {
-                max_storage_buffer_binding_size: u32::MAX as u64,
-                max_buffer_size: u32::MAX as u64,
-                max_compute_workgroups_per_dimension: 65535,
-                ..wgpu::Limits::default()
-            },
+        "largest population on any Vulkan or DX12 GPU with 80 GB of memory (wgpu's cap of \
+         {} bytes per binding, {} binding per buffer): {} learners",
+        crate::gpu::MAX_BINDING_BYTES,
+        crate::gpu::BINDINGS_PER_BUFFER,
+        memory.max_gpu_with(
+            crate::gpu::MAX_BINDING_BYTES,
+            crate::gpu::BINDINGS_PER_BUFFER,
+            65535,
             Some(80_000_000_000)
         )
     );

@@ -29,6 +29,10 @@ pub struct TrainArgs {
     /// Backend: auto | cpu | gpu.
     #[arg(long, default_value = "auto")]
     pub backend: String,
+    /// Let --backend gpu or auto take a software adapter (device type Cpu, e.g. Mesa's
+    /// lavapipe), which they refuse otherwise.
+    #[arg(long)]
+    pub allow_software_adapter: bool,
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -124,6 +128,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         save_policies: a.save_policies,
         skip,
         backend,
+        allow_software_adapter: a.allow_software_adapter,
     };
     let recs = task.train(&e, &seeds, &opts)?;
     let hash = results::config_hash(&params);

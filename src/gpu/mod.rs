@@ -95,6 +95,30 @@ pub fn validate_wgsl(src: &str) -> Result<wgpu::naga::valid::ModuleInfo, String>
     .map_err(|e| e.emit_to_string(src))
 }
 
+/// The most bytes one storage binding may hold on a Vulkan or DX12 adapter, whatever the
+/// driver reports: wgpu clamps `max_storage_buffer_binding_size` at `i32::MAX` (2 GiB − 1),
+/// because shader compilers compute byte offsets as signed 32-bit integers (NVIDIA's Vulkan
+/// driver, for one, reports 4 GiB − 1, and wgpu offers this; Mesa's lavapipe reports 128 MiB).
+pub const MAX_BINDING_BYTES: u64 = i32::MAX as u64;
+
+/// How many bindings the GPU backend spreads each population buffer over: one, today.
+pub const BINDINGS_PER_BUFFER: u64 = 1;
+
+/// The largest population whose buffers fit in their bindings: each buffer (`per_learner`
+/// bytes of it per learner) is spread over `bindings_per_buffer` bindings of at most
+/// `binding_bytes` each, and a learner's slice of a buffer never straddles two bindings.
+pub fn max_learners_in_bindings(
+    per_learner: impl IntoIterator<Item = u64>,
+    binding_bytes: u64,
+    bindings_per_buffer: u64,
+) -> u64 {
+    per_learner
+        .into_iter()
+        .map(|b| (binding_bytes / b.max(1)).saturating_mul(bindings_per_buffer))
+        .min()
+        .unwrap_or(0)
+}
+
 /// An adapter and its device.
 pub struct GpuContext {
     pub device: wgpu::Device,
