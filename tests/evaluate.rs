@@ -220,7 +220,10 @@ fn learned_is_the_same_on_both_backends() {
         }
     }
     // Unscripted: plain, 6 learners × 6 trials, evaluated every 2: the same evaluations,
-    // trial by trial (none stands this early), on both backends.
+    // trial by trial (none stands this early), on both backends. Both checks hold on any
+    // adapter, hardware included: the scripted runs' outcomes are forced (every trial
+    // succeeds), and these follow from the schedule and from nobody standing after 6 trials,
+    // not from the runs agreeing number by number.
     let short = [
         "--task",
         "plain",

@@ -17,6 +17,16 @@ fn ctx() -> GpuContext {
     GpuContext::new().expect("a GPU adapter (lavapipe in CI)")
 }
 
+/// Whether the adapter is a software one (lavapipe in CI: IEEE f32, transcendental functions
+/// within an ulp or two of the CPU's, no FMA contraction), where the bounds below hold the GPU
+/// to the CPU's numbers; on hardware, WGSL's accuracy table (`exp` within 3 + 2|x| ulps,
+/// `sin`/`cos` within 2^-11 absolute on [−π, π], `log` within 3 ulps or 2^-21 absolute near 1)
+/// and FMA contraction widen them, as each test says.
+fn software() -> bool {
+    static SOFTWARE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *SOFTWARE.get_or_init(|| standup::train::is_software(&ctx().info))
+}
+
 fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
     (0..n)
         .map(|seed| LearnerSpec {
@@ -268,13 +278,22 @@ fn network_evaluation_agrees_with_the_cpu() {
     println!(
         "pendulum: outputs {p_out:.2e}, basis {p_basis:.2e}; plain: {r_out:.2e}, {r_basis:.2e}"
     );
+    // The same networks and inputs on both sides: only exp (one per unit) and the softmax's
+    // division round differently. On lavapipe exp is within an ulp or two: a basis value
+    // within a few ulps, the outputs (weighted sums of them) likewise; measured at most 7.4e-7
+    // (6 ulps). Software bound 4e-6, 5 times that. On hardware, exp(−x) errs by 3 + 2x ulps;
+    // the basis values above the 1e-3 floor of `max_rel` come from units within x ≤ 20 of the
+    // input (a softmax share above 1e-3 needs it, units being allocated wherever the largest
+    // activation falls below a_min), so numerator and sum err by 43 ulps each: 86 ulps =
+    // 1.0e-5. Hardware bound 4e-5.
+    let bound = if software() { 4e-6 } else { 4e-5 };
     for (what, e) in [
         ("pendulum outputs", p_out),
         ("pendulum basis", p_basis),
         ("plain outputs", r_out),
         ("plain basis", r_basis),
     ] {
-        assert!(e < 1e-5, "{what}: relative error {e:e}");
+        assert!(e < bound, "{what}: relative error {e:e} (> {bound:e})");
     }
 }
 
@@ -293,7 +312,9 @@ fn one_update_agrees_with<T: GpuTask + Clone>(task: &T, warm: u32, hyper: &Hyper
     let counters = gpu_pop.counters.clone();
     g.sync_to_host(&mut gpu_pop);
     assert_eq!(counters, gpu_pop.counters);
-    let ret = same_run(&mut cpu_pop, &mut gpu_pop, 1e-5);
+    // One step's reward (≤ 0.01 in size) per learner: a few ulps of it, 1e-9, on lavapipe
+    // (measured at most 3.7e-9); its exp at 3 + 2|x| ulps (|x| ≤ 2) on hardware, 8e-9.
+    let ret = same_run(&mut cpu_pop, &mut gpu_pop, 1e-7);
     println!("{}: trial returns differ by {ret:.2e}", task.name());
     let lay = cpu_pop.layout;
     let nl = lay.nets_len();
@@ -321,6 +342,28 @@ fn one_update_agrees_with<T: GpuTask + Clone>(task: &T, warm: u32, hyper: &Hyper
     (nets, state)
 }
 
+/// Bounds of one learning step from the same grown networks (the same for the options test
+/// below): (networks and traces, normwise relative; plant coordinates, absolute).
+///
+/// Networks: a step changes weights by η δ b and traces by b: relative differences follow
+/// those of the basis values b (see `network_evaluation_agrees_with_the_cpu`: 7.4e-7 at most
+/// on lavapipe, 1.0e-5 on hardware) damped by the step's small share of each weight. Measured
+/// on lavapipe at most 1.2e-7; software bound 1e-6 (8 times that), hardware 4e-5.
+///
+/// Plant: the command is the actor's output plus σ times a normal draw, which differ by the
+/// basis's and `tests/gpu_rng.rs`'s differences (at most 9.4e-7 on lavapipe); ten physics
+/// sub-steps of the servo and the stiff stops carry that into the joint velocities with a
+/// gain of about 10: measured at most 9.8e-6 (absolute; velocities of several rad/s).
+/// Software bound 4e-5, 4 times that. On hardware the normal draws may differ by up to 4e-3
+/// (the hardware bound of `tests/gpu_rng.rs`), so at the same gain the hardware bound is 0.05.
+fn one_step_bounds() -> (f32, f32) {
+    if software() {
+        (1e-6, 4e-5)
+    } else {
+        (4e-5, 0.05)
+    }
+}
+
 #[test]
 fn one_learning_step_agrees_with_the_cpu() {
     let (pn, ps) = one_update_agrees(&Pendulum::default(), 3000);
@@ -330,19 +373,20 @@ fn one_learning_step_agrees_with_the_cpu() {
         "relative nets, absolute plant: pendulum {pn:.2e}, {ps:.2e}; plain {rn:.2e}, {rs:.2e}; \
          hierarchical {hn:.2e}, {hs:.2e}"
     );
+    let (nets, plant) = one_step_bounds();
     for (what, e) in [
         ("pendulum nets", pn),
         ("plain nets", rn),
         ("hierarchical nets", hn),
     ] {
-        assert!(e < 1e-5, "{what}: relative error {e:e}");
+        assert!(e < nets, "{what}: relative error {e:e} (> {nets:e})");
     }
     for (what, e) in [
         ("pendulum plant", ps),
         ("plain plant", rs),
         ("hierarchical plant", hs),
     ] {
-        assert!(e < 1e-5, "{what}: absolute error {e:e}");
+        assert!(e < plant, "{what}: absolute error {e:e} (> {plant:e})");
     }
 }
 
@@ -361,11 +405,14 @@ fn one_step_with_the_actor_update_options_agrees_with_the_cpu() {
     let (rn, rs) = one_update_agrees_with(&plain(), 300, &hyper);
     let (hn, hs) = one_update_agrees_with(&hierarchical(), 300, &hyper);
     println!("actor options: plain {rn:.2e}, {rs:.2e}; hierarchical {hn:.2e}, {hs:.2e}");
+    // The bounds of `one_learning_step_agrees_with_the_cpu` (measured here on lavapipe: nets
+    // 8.4e-8, plant 9.8e-6).
+    let (nets, plant) = one_step_bounds();
     for (what, e) in [("plain nets", rn), ("hierarchical nets", hn)] {
-        assert!(e < 1e-5, "{what}: relative error {e:e}");
+        assert!(e < nets, "{what}: relative error {e:e} (> {nets:e})");
     }
     for (what, e) in [("plain plant", rs), ("hierarchical plant", hs)] {
-        assert!(e < 1e-5, "{what}: absolute error {e:e}");
+        assert!(e < plant, "{what}: absolute error {e:e} (> {plant:e})");
     }
     // The options change the networks: the same warm-up without them ends elsewhere.
     let (on, _) = grown_with(&plain(), 64, 300, &hyper);
@@ -399,6 +446,8 @@ fn learning_off_agrees<T: GpuTask + Clone>(task: &T, steps: u32) -> f32 {
     let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
     g.run(&mut gpu_pop, steps);
     g.sync_to_host(&mut gpu_pop);
+    // Returns of up to 300 steps' rewards (≤ 0.01 each): 0 measured on lavapipe. The bound,
+    // 1e-2, is for hardware, where the trajectories below may part by up to 0.05.
     let ret = same_run(&mut cpu_pop, &mut gpu_pop, 1e-2);
     println!("{}: trial returns differ by {ret:.2e}", task.name());
     let lay = cpu_pop.layout;
@@ -425,9 +474,21 @@ fn learning_off_trajectories_agree() {
     println!(
         "learning off, largest |Δq|, |Δq̇|: pendulum {p:.2e}, plain {r:.2e}, hierarchical {h:.2e}"
     );
-    assert!(p < 1e-4, "pendulum: {p:e}");
-    assert!(r < 1e-3, "plain: {r:e}");
-    assert!(h < 1e-3, "hierarchical: {h:e}");
+    // No noise, no learning: only the plant's sin, cos and sqrt round differently. Measured
+    // on lavapipe: pendulum 0, robot 1.9e-6 over 3 s; software bounds 1e-5 and 1e-4 (the
+    // robot's, 50 times its figure, as in tests/gpu_physics.rs). On hardware sin and cos err
+    // by up to 2^-11: at the growth tests/gpu_physics.rs measures (about 70 over 2 s), 0.05
+    // for the robot; the pendulum's sine (g/l = 9.8) moves θ̇ by at most Δt g/l 2^-11 =
+    // 4.8e-5 per 10-ms step, θ̇ by 0.024 in 500 steps and θ by their sum times Δt, 0.06:
+    // hardware bound 0.1.
+    let (bp, br) = if software() {
+        (1e-5, 1e-4)
+    } else {
+        (0.1, 0.05)
+    };
+    assert!(p < bp, "pendulum: {p:e} (> {bp:e})");
+    assert!(r < br, "plain: {r:e} (> {br:e})");
+    assert!(h < br, "hierarchical: {h:e} (> {br:e})");
 }
 
 /// Per-trial outcomes of a finished population: (trials, failed, succeeded).
@@ -505,6 +566,8 @@ fn learning_outcomes_agree_with_the_cpu_within_their_confidence_intervals() {
         trial_seconds: 10.0,
         ..Pendulum::default()
     };
+    // Statistics on any adapter: 128 learners × 10 pendulum trials (1280) and 128 × 3 plain
+    // trials (384), failure and success rates within overlapping Wilson 95 % intervals.
     let p = rates_agree(&pendulum, 128, 10);
     // The default map, knee commands into the stop included.
     let plain = Plain::new(PlainParams::default(), RobotParams::default(), 0.01).unwrap();
@@ -625,7 +688,8 @@ fn one_shape_step_agrees<T: GpuTask + Clone>(
     cpu.run(&mut cpu_pop, 1);
     g.run(&mut gpu_pop, 1);
     g.sync_to_host(&mut gpu_pop);
-    same_run(&mut cpu_pop, &mut gpu_pop, 1e-5);
+    // One step's rewards, as in `one_update_agrees_with`.
+    same_run(&mut cpu_pop, &mut gpu_pop, 1e-7);
     let d = network_differences(&cpu_pop, &gpu_pop);
     (d, shape_moved(&before, &before_ctr, &cpu_pop))
 }
@@ -649,12 +713,16 @@ fn one_step_of_centre_and_shape_learning_agrees_with_the_cpu() {
              moved centres up to {dc:.2e} radii, widths up to {dm:.2e}",
             d[0], d[1], d[2]
         );
-        // Same tolerance as `one_learning_step_agrees_with_the_cpu`: the grown networks are
-        // bit-equal and the step runs in the same order of operations, so only the plant and
-        // the transcendental functions (exp, atan) round differently; measured on lavapipe
-        // at most 2.4e-7 (2 ulps), with 40 times that as margin for other adapters.
+        // The networks' bound of `one_learning_step_agrees_with_the_cpu`: the grown networks
+        // are bit-equal and the step runs in the same order of operations, so only the plant
+        // and the transcendental functions (exp, atan) round differently; measured on lavapipe
+        // at most 2.4e-7 (2 ulps), against 1e-6 (software) and 4e-5 (hardware).
+        let (bound, _) = one_step_bounds();
         for (part, e) in ["centres", "mu", "weights"].iter().zip(d) {
-            assert!(e < 1e-5, "{what} {part}: relative error {e:e}");
+            assert!(
+                e < bound,
+                "{what} {part}: relative error {e:e} (> {bound:e})"
+            );
         }
         // The step itself moved units by far more than the tolerance, so a backend that
         // skipped (or mis-ordered) either network's update would fail above.
@@ -687,9 +755,18 @@ fn shape_run_agrees<T: GpuTask + Clone>(
     g.run(&mut gpu_pop, tail);
     g.sync_to_host(&mut gpu_pop);
     let trials: u32 = cpu_pop.counters.iter().map(|c| c.trial).sum();
+    let moved = shape_moved(&before, &before_ctr, &cpu_pop);
+    if !software() {
+        // On hardware the plants part by far more than rounding within these runs (see
+        // `learning_off_trajectories_agree`), allocation decisions differ, and the networks
+        // are no longer comparable unit by unit: compare the 64 learners as populations.
+        populations_agree(task.name(), &cpu_pop, &gpu_pop, steps);
+        return ([0.0; 3], moved);
+    }
+    // Returns of up to `steps` rewards whose plants part by the differences below: measured
+    // at most 6.6e-7 on lavapipe; bound 1e-4.
     let ret = same_run(&mut cpu_pop, &mut gpu_pop, 1e-4);
     let d = network_differences(&cpu_pop, &gpu_pop);
-    let moved = shape_moved(&before, &before_ctr, &cpu_pop);
     println!(
         "{}, η_c = η_M = {eta}, {steps} steps ({trials} trials ended): relative differences \
          centres {:.2e}, mu {:.2e}, weights {:.2e}, returns {ret:.2e}; the last {tail} steps \
@@ -739,6 +816,39 @@ fn runs_with_centre_and_shape_learning_agree_with_the_cpu() {
     }
 }
 
+/// Two populations of the same 64 learners, run `steps` steps on two backends whose
+/// trajectories parted, agree as populations: trials ended (Wilson 95 % intervals of the
+/// ended trials per learner-step overlap) and the mean number of units per network (within
+/// three standard errors of the difference, plus one unit).
+fn populations_agree<T: Task>(what: &str, a: &Population<T>, b: &Population<T>, steps: u32) {
+    let ended = |p: &Population<T>| p.counters.iter().map(|c| c.trial as usize).sum::<usize>();
+    let n = a.len() * steps as usize;
+    let (wa, wb) = (wilson(ended(a), n), wilson(ended(b), n));
+    assert!(
+        overlap(wa, wb),
+        "{what}: trials ended cpu {wa:?}, gpu {wb:?} (Wilson 95 %, {n} learner-steps)"
+    );
+    let units = |p: &Population<T>| -> Vec<f64> {
+        p.counters
+            .iter()
+            .flat_map(|c| c.units.iter().map(|&u| u as f64))
+            .collect()
+    };
+    let (ua, ub) = (units(a), units(b));
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let var = |v: &[f64]| {
+        let m = mean(v);
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0).max(1.0)
+    };
+    let se = ((var(&ua) + var(&ub)) / ua.len() as f64).sqrt();
+    let (ma, mb) = (mean(&ua), mean(&ub));
+    println!("{what}: units per network cpu {ma:.1}, gpu {mb:.1} (se {se:.2})");
+    assert!(
+        (ma - mb).abs() <= 3.0 * se + 1.0,
+        "{what}: units per network cpu {ma:.1}, gpu {mb:.1} (se of the difference {se:.2})"
+    );
+}
+
 /// Every output function runs the same on both backends: 64 plain learners with strong
 /// exploration, so that commands reach the saturated ends, over 150 learning steps.
 #[test]
@@ -765,7 +875,19 @@ fn every_output_function_agrees_with_the_cpu() {
             })
             .fold(0.0, f32::max);
         println!("{squash:?}: largest |Δq|, |Δq̇| after 150 steps {q:.2e}");
-        assert!(q < 1e-2, "{squash:?}: {q:e}");
+        if !software() {
+            // Hardware: 150 strongly exploring steps part the trajectories (the normal draws
+            // alone may differ by 4e-3, tests/gpu_rng.rs); compare the populations.
+            populations_agree(&format!("{squash:?}"), &cpu_pop, &gpu_pop, 150);
+            continue;
+        }
+        // Saturated, strongly exploring commands for 150 steps, into the stops and through
+        // contacts: the ulp-level differences of the first step (9.8e-6 in the plant, see
+        // `one_step_bounds`) grow to 2.7e-4 (Tanh) and 7.4e-3 (Clip) on lavapipe, a growth of
+        // up to about 750. The bound, 3e-2, is 4 times the larger; an output function ported
+        // wrongly moves the commands by tenths of their range from the first step, and the
+        // joints by more than that within these 1.5 s.
+        assert!(q < 3e-2, "{squash:?}: {q:e}");
         let falls = |p: &Population<Plain>| p.counters.iter().map(|c| c.trial).sum::<u32>();
         assert_eq!(falls(&cpu_pop), falls(&gpu_pop), "{squash:?}: trials ended");
     }

@@ -89,8 +89,24 @@ fn gpu_and_cpu_trajectories_agree_over_two_seconds_with_contact() {
         compare(&cpu, &g);
         touched |= g.iter().fold(0, |m, s| m | s.touched);
     }
-    println!("largest angle difference GPU vs CPU over 2 s: {worst:e} rad");
-    assert!(worst < 1e-3, "largest angle difference {worst} rad");
+    // Both sides run the same f32 operations in the same order; they part only where sin,
+    // cos and sqrt round differently (and, on hardware, where the compiler contracts a·b + c
+    // into one FMA), and 2 s of stiff contact amplify that. On lavapipe, whose sin and cos
+    // are within an ulp or two of the CPU's (about 1e-7 on these angles), the largest
+    // difference measured is 8.3e-6 rad: a growth of about 70 over the per-operation
+    // difference. The software bound, 1e-4, is 12 times that. WGSL lets hardware sin and cos
+    // err by 2^-11 = 4.9e-4 (absolute, on [−π, π]): at the same growth that is 0.034 rad,
+    // and the hardware bound is 0.05 rad.
+    let bound = if standup::train::is_software(&swing.ctx.info) {
+        1e-4
+    } else {
+        0.05
+    };
+    println!("largest angle difference GPU vs CPU over 2 s: {worst:e} rad (bound {bound:e})");
+    assert!(
+        worst < bound,
+        "largest angle difference {worst} rad (> {bound:e})"
+    );
     assert_eq!(
         touched & 0b11111 & !0b100,
         0b11011,

@@ -62,9 +62,10 @@ fn gpu_generator_matches_the_cpu_generator() {
     // sides form the same f32 arguments; only ln, sqrt and cos round differently.
     let bound = if standup::train::is_software(&ctx.info) {
         // A software adapter (lavapipe) computes ln, cos and sqrt within a few ulps, as the
-        // CPU does: |Δz| ≤ r (|Δcos| + |Δr|/r) ≤ 5.9 × 4 ulp(1) ≈ 2.8e-6 over max(1, |z|),
-        // rounded up to 4e-6; measured on lavapipe 2.4e-7 (a sixteenth of it).
-        4e-6
+        // CPU does: with the three within 7 ulps together, |Δz| ≤ r × 7 ulp(1) = 5.9 × 7 ×
+        // 2^-23 = 4.9e-6 over max(1, |z|), rounded up to 5e-6; measured on lavapipe 9.4e-7
+        // (a fifth of it).
+        5e-6
     } else {
         // WGSL's accuracy table for hardware: cos within 2^-11 absolute (on [−π, π]; beyond,
         // the table gives nothing and this assumes the same), so r |Δcos| ≤ 5.9 × 2^-11 =

@@ -179,7 +179,18 @@ fn the_final_reward_width_and_success_rule_apply_on_both_backends() {
         let ctx = GpuContext::new().expect("a GPU adapter (lavapipe in CI)");
         let mut gpu = GpuBackend::new(ctx, &pop).unwrap();
         let (kg, rg) = outcome(&mut pop, &mut gpu);
+        // The robot stands still (learning and exploration off), far from every threshold of
+        // the success rule: the count is exact on any adapter.
         assert_eq!(kg, k, "{what}: gpu successes");
+        // The return sums 1000 rewards of size ≤ 0.03 per step (|F| ≤ 0.3 over Δt = 0.01 s):
+        // f32 summation alone differs by up to 1000 × ulp(2.4) ≈ 2.4e-4 between summation
+        // orders, and the rewards' own exp by 3 + 2|x| ulps (WGSL's bound; |x| ≤ 1 here), a
+        // further 1000 × 5 ulp(0.03) ≈ 1.0e-5. Bound 1e-3, 4 times the sum; measured on
+        // lavapipe: printed below.
+        println!(
+            "{what}: returns cpu {r}, gpu {rg}, |Δ| {:e}",
+            (rg - r).abs()
+        );
         assert!((rg - r).abs() < 1e-3, "{what}: gpu return {rg}, cpu {r}");
     }
 }
@@ -258,10 +269,18 @@ fn the_completion_bootstrap_agrees_between_backends() {
     let mut g = GpuBackend::new(ctx, &gpu).unwrap();
     g.run(&mut gpu, steps);
     g.sync_to_host(&mut gpu);
+    // Four steps from the same state, the critic alone learning: a handful of f32 operations
+    // per quantity. The returns sum 4 rewards of size ≤ 0.01: a few ulps of 0.04 (ulp 3.7e-9)
+    // on lavapipe; on hardware add the rewards' exp (3 + 2|x| ulps, |x| ≤ 2): 4 × 7 ulp(0.01)
+    // = 2.6e-8. Bound 1e-6, over 30 times either. The networks: 4 LMS updates of weights of
+    // size ≤ 1 through the basis (exp: the same 7 ulps of values ≤ 1, 8.3e-7 on hardware)
+    // and δ; bound 1e-5, 12 times that.
+    let mut worst_return = 0.0f32;
     for (a, b) in cpu.counters.iter().zip(gpu.counters.iter_mut()) {
-        assert!((a.trial_return - b.trial_return).abs() < 1e-6);
+        worst_return = worst_return.max((a.trial_return - b.trial_return).abs());
         b.trial_return = a.trial_return;
     }
+    assert!(worst_return < 1e-6, "returns differ by {worst_return:e}");
     assert_eq!(cpu.counters, gpu.counters);
     let worst = cpu
         .nets
@@ -269,6 +288,7 @@ fn the_completion_bootstrap_agrees_between_backends() {
         .zip(&gpu.nets)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
+    println!("returns differ by {worst_return:e}, networks by {worst:e}");
     assert!(worst < 1e-5, "networks differ by {worst:e}");
     let mut off = bootstrapping(4, false, Some(-0.37));
     CpuBackend::new(2).unwrap().run(&mut off, steps);

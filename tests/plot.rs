@@ -232,6 +232,24 @@ fn cpu_and_gpu_trial_logs_agree() {
         gpu.keys().collect::<Vec<_>>()
     );
     let dt = 0.01f32 as f64;
+    // Trial by trial on a software adapter (lavapipe in CI); on hardware the runs part within
+    // the first trials (approximate exp, sin, cos), and only each log's own properties hold.
+    let software =
+        standup::gpu::GpuContext::new().is_ok_and(|c| standup::train::is_software(&c.info));
+    for (id, g) in &gpu {
+        let mut prev = 0;
+        for b in g {
+            let k = b.2 - prev;
+            prev = b.2;
+            assert!(
+                b.3 >= -(k as f64) * dt * (1.0 + 1e-4) && b.3 <= 0.0,
+                "{id}: gpu {b:?}"
+            );
+        }
+    }
+    if !software {
+        return;
+    }
     for (id, c) in &cpu {
         let g = &gpu[id];
         assert_eq!(c.len(), g.len(), "{id}: trials");

@@ -641,3 +641,60 @@ fn the_example_sweep_files_all_expand() {
     }
     assert!(n >= 4, "{n} sweep files found");
 }
+
+/// The GPU learner cap: one function of the per-learner buffer sizes, the binding cap (wgpu's
+/// 2 GiB − 1 on Vulkan and DX12, whatever the driver reports) and the bindings per buffer;
+/// `--dry-run` prints it for a plain population: about 19,000 learners.
+#[test]
+fn the_gpu_learner_cap_follows_the_binding_cap_and_the_bindings_per_buffer() {
+    use standup::gpu::{max_learners_in_bindings, BINDINGS_PER_BUFFER, MAX_BINDING_BYTES};
+    assert_eq!(MAX_BINDING_BYTES, (1 << 31) - 1);
+    // The largest buffer per learner decides; a learner never straddles two bindings.
+    assert_eq!(max_learners_in_bindings([100, 1000], 10_999, 1), 10);
+    assert_eq!(max_learners_in_bindings([100, 1000], 10_999, 3), 30);
+    assert_eq!(max_learners_in_bindings([100, 1000], 999, 4), 0);
+    let t = tempfile::tempdir().unwrap();
+    let sweep = t.path().join("plain.toml");
+    std::fs::write(
+        &sweep,
+        "task = \"plain\"\nseeds = \"0..2\"\n\n[sweep.learner]\neta_v = [1.0]\n",
+    )
+    .unwrap();
+    let text = ok(&standup(
+        &[
+            "sweep",
+            sweep.to_str().unwrap(),
+            "--dry-run",
+            "--backend",
+            "cpu",
+        ],
+        &[],
+    ));
+    // "memory per learner: host H bytes (CPU backend); GPU T bytes (nets N, scratch S, ...)"
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("memory per learner:"))
+        .unwrap();
+    let buffers: Vec<u64> = line
+        .split_once('(')
+        .and_then(|(_, r)| r.rsplit_once('(').map(|(_, b)| b))
+        .unwrap()
+        .trim_end_matches(')')
+        .split(", ")
+        .map(|nb| nb.split(' ').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(buffers.len(), 6, "{line}");
+    let total: u64 = buffers.iter().sum();
+    let want = max_learners_in_bindings(buffers.iter().copied(), MAX_BINDING_BYTES, 1)
+        .min(80_000_000_000 / total)
+        .min(65535 * 64);
+    assert_eq!(BINDINGS_PER_BUFFER, 1);
+    assert!((18_000..20_000).contains(&want), "{want}: {line}");
+    let cap = text
+        .lines()
+        .find(|l| l.starts_with("largest population on any Vulkan or DX12 GPU"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(cap.contains("2147483647 bytes per binding"), "{cap}");
+    assert!(cap.ends_with(&format!(": {want} learners")), "{cap}");
+    assert!(!text.contains("4 GiB"), "{text}");
+}

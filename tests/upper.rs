@@ -372,12 +372,33 @@ fn the_upper_level_learns_the_same_on_both_backends() {
     let cpu = train(&tmp.path().join("cpu"), "cpu");
     let gpu = train(&tmp.path().join("gpu"), "gpu");
     assert_eq!(cpu.len(), 6);
+    // On a software adapter (lavapipe in CI) the lower levels agree run by run. On hardware,
+    // whose exp, sin and cos are approximate, 12 learning trials part them; there the
+    // per-backend properties below still hold, and the successes agree as samples (Wilson
+    // 95 % intervals of the 6 runs overlap).
+    let software =
+        standup::gpu::GpuContext::new().is_ok_and(|c| standup::train::is_software(&c.info));
+    if !software {
+        use standup::report::wilson;
+        let ok = |r: &[standup::results::RunRecord]| {
+            wilson(r.iter().filter(|r| r.success).count(), r.len())
+        };
+        let (wc, wg) = (ok(&cpu), ok(&gpu));
+        assert!(wc.0 <= wg.1 && wg.0 <= wc.1, "successes {wc:?} vs {wg:?}");
+    }
     for (c, g) in cpu.iter().zip(&gpu) {
         let (uc, ug) = (c.upper.as_ref().unwrap(), g.upper.as_ref().unwrap());
-        // The scheduler is the same CPU code on both; it sees the same sub-task completions
-        // and successes when the lower levels agree, so Q agrees bit for bit.
-        assert_eq!(uc, ug, "seed {}", c.seed);
-        assert_eq!(c.outcome, g.outcome);
+        if software {
+            // The scheduler is the same CPU code on both; it sees the same sub-task
+            // completions and successes when the lower levels agree, so Q agrees bit for bit.
+            assert_eq!(uc, ug, "seed {}", c.seed);
+            assert_eq!(c.outcome, g.outcome);
+        }
+        assert_eq!(
+            ug.recent_first.iter().sum::<u32>(),
+            12,
+            "one plan per trial on the GPU"
+        );
         assert_eq!(
             uc.recent_first.iter().sum::<u32>(),
             12,
