@@ -182,16 +182,26 @@ fn the_final_reward_width_and_success_rule_apply_on_both_backends() {
         // The robot stands still (learning and exploration off), far from every threshold of
         // the success rule: the count is exact on any adapter.
         assert_eq!(kg, k, "{what}: gpu successes");
-        // The return sums 1000 rewards of size ≤ 0.03 per step (|F| ≤ 0.3 over Δt = 0.01 s):
-        // f32 summation alone differs by up to 1000 × ulp(2.4) ≈ 2.4e-4 between summation
-        // orders, and the rewards' own exp by 3 + 2|x| ulps (WGSL's bound; |x| ≤ 1 here), a
-        // further 1000 × 5 ulp(0.03) ≈ 1.0e-5. Bound 1e-3, 4 times the sum; measured on
-        // lavapipe: printed below.
+        // The return sums 1000 rewards of about 0.0024 each in the same order on both sides;
+        // they differ by the rewards' own rounding (exp) and by the held plants' (sin, cos).
+        // Measured on lavapipe: 0, 0 and 1.7e-6 (the wide final reward, where the plant's
+        // small differences reach the reward); software bound 1e-5, 6 times that. On
+        // hardware exp errs by 3 + 2|x| ulps (|x| ≤ 1: 5 ulps, 1000 × 5 ulp(0.0024) = 1.2e-6)
+        // and sin and cos by up to 2^-11 in the plant, which holds its posture against the
+        // servo's stiffness (a static offset, not a growing one): hardware bound 1e-3.
+        let bound = if standup::train::is_software(&gpu.context().info) {
+            1e-5
+        } else {
+            1e-3
+        };
         println!(
             "{what}: returns cpu {r}, gpu {rg}, |Δ| {:e}",
             (rg - r).abs()
         );
-        assert!((rg - r).abs() < 1e-3, "{what}: gpu return {rg}, cpu {r}");
+        assert!(
+            (rg - r).abs() < bound,
+            "{what}: gpu return {rg}, cpu {r} (bound {bound:e})"
+        );
     }
 }
 
@@ -269,12 +279,13 @@ fn the_completion_bootstrap_agrees_between_backends() {
     let mut g = GpuBackend::new(ctx, &gpu).unwrap();
     g.run(&mut gpu, steps);
     g.sync_to_host(&mut gpu);
-    // Four steps from the same state, the critic alone learning: a handful of f32 operations
-    // per quantity. The returns sum 4 rewards of size ≤ 0.01: a few ulps of 0.04 (ulp 3.7e-9)
-    // on lavapipe; on hardware add the rewards' exp (3 + 2|x| ulps, |x| ≤ 2): 4 × 7 ulp(0.01)
-    // = 2.6e-8. Bound 1e-6, over 30 times either. The networks: 4 LMS updates of weights of
-    // size ≤ 1 through the basis (exp: the same 7 ulps of values ≤ 1, 8.3e-7 on hardware)
-    // and δ; bound 1e-5, 12 times that.
+    // Four steps from the same state, the critic alone learning (η_V = 1). The returns sum 4
+    // rewards of size ≤ 0.01: a few ulps of 0.04 (ulp 3.7e-9) on lavapipe, measured 1.9e-9;
+    // on hardware add the rewards' exp (3 + 2|x| ulps, |x| ≤ 2): 4 × 7 ulp(0.01) = 2.6e-8.
+    // Bound 1e-6, over 30 times either. The networks: 4 LMS updates at rate 1 through the
+    // basis (exp) and δ, which carry the ulp-level differences of lavapipe's exp to 4.5e-6
+    // (measured, absolute): software bound 2e-5, 4 times that. Hardware exp errs by up to 7
+    // ulps here against lavapipe's one or two: at the same growth, 3e-5; hardware bound 1e-4.
     let mut worst_return = 0.0f32;
     for (a, b) in cpu.counters.iter().zip(gpu.counters.iter_mut()) {
         worst_return = worst_return.max((a.trial_return - b.trial_return).abs());
@@ -289,7 +300,12 @@ fn the_completion_bootstrap_agrees_between_backends() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
     println!("returns differ by {worst_return:e}, networks by {worst:e}");
-    assert!(worst < 1e-5, "networks differ by {worst:e}");
+    let bound = if standup::train::is_software(&g.context().info) {
+        2e-5
+    } else {
+        1e-4
+    };
+    assert!(worst < bound, "networks differ by {worst:e} (> {bound:e})");
     let mut off = bootstrapping(4, false, Some(-0.37));
     CpuBackend::new(2).unwrap().run(&mut off, steps);
     let lay = cpu.layout;

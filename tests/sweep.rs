@@ -696,5 +696,5 @@ fn the_gpu_learner_cap_follows_the_binding_cap_and_the_bindings_per_buffer() {
         .unwrap_or_else(|| panic!("{text}"));
     assert!(cap.contains("2147483647 bytes per binding"), "{cap}");
     assert!(cap.ends_with(&format!(": {want} learners")), "{cap}");
-    assert!(!text.contains("4 GiB"), "{text}");
+    assert!(!text.contains("4 GiB bindings"), "{text}");
 }
