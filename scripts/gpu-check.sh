@@ -41,7 +41,9 @@ prepare() {
     {
         echo "{"
         echo "  \"commit\": \"$(git rev-parse HEAD)\","
-        echo "  \"dirty\": $([ -z "$(git status --porcelain --untracked-files=no)" ] && echo false || echo true),"
+        local dirty=true
+        [ -n "$(git status --porcelain --untracked-files=no)" ] || dirty=false
+        echo "  \"dirty\": $dirty,"
         echo "  \"built\": \"$(date -u +%Y-%m-%dT%H:%M:%SZ)\","
         echo "  \"rustc\": \"$(rustc --version)\","
         echo "  \"files\": {"
@@ -94,13 +96,13 @@ run() {
         learners=64,256 units=0,50 seconds=0.2 spc=5 train_n=16 train_trials=1
         test_s=400 gpu_s=300 cpu_s=300 train_s=120
     else
-        # Sized for an H100/H200 with 16 cores, the timeouts adding up to under 10 minutes
-        # (80 + 4 × 45 + 150 + 120 + 60 s): the tests take seconds there; each bench runs 12
-        # measurements (physics at 3 sizes, plain at 3 unit counts × 3 sizes) of 2 s, plus the
-        # pre-growing of the networks on the CPU.
+        # Sized for an H100/H200 with 16 cores, the timeouts adding up to 570 s, under 10
+        # minutes (80 + 4 × 45 + 140 + 110 + 60 s): the tests take seconds there; each bench
+        # runs 12 measurements (physics at 3 sizes, plain at 3 unit counts × 3 sizes) of 2 s,
+        # plus the pre-growing of the networks on the CPU.
         learners=1024,4096,16384 units=0,250,1000 seconds=2 spc=20
         train_n=4096 train_trials="${GPU_CHECK_TRIALS:-10}"
-        test_s=45 gpu_s=150 cpu_s=120 train_s=60
+        test_s=45 gpu_s=140 cpu_s=110 train_s=60
     fi
     sep=""
     : >"$OUT/steps.part"
@@ -118,21 +120,25 @@ run() {
     done
     local threads
     threads=$(nproc)
-    # Both backends over the grid; --allow-software-adapter only matters in quick mode on
-    # lavapipe (a hardware adapter needs no flag).
+    # Both backends over the grid. Only quick mode takes a software adapter: on the GPU machine
+    # one would mean that its driver is missing, and the GPU steps fail saying so.
+    local allow=()
+    [ "$quick" = 1 ] && allow=(--allow-software-adapter)
     step bench-gpu "$gpu_s" bench-gpu.jsonl "$bin/standup" bench --json --backend gpu \
-        --allow-software-adapter --mode physics,plain --units "$units" --learners "$learners" \
+        "${allow[@]}" --mode physics,plain --units "$units" --learners "$learners" \
         --steps-per-call "$spc" --seconds "$seconds"
     step bench-cpu "$cpu_s" bench-cpu.jsonl "$bin/standup" bench --json --backend cpu \
         --threads "$threads" --mode physics,plain --units "$units" --learners "$learners" \
         --steps-per-call "$spc" --seconds "$seconds"
     rm -rf "$OUT/train"
-    step train "$train_s" train.txt "$bin/standup" train --backend gpu --allow-software-adapter \
+    step train "$train_s" train.txt "$bin/standup" train --backend gpu "${allow[@]}" \
         --task plain --learners "$train_n" --trials "$train_trials" --quiet --out "$OUT/train"
     {
         echo "{"
         echo "  \"quick\": $([ "$quick" = 1 ] && echo true || echo false),"
-        echo "  \"adapter\": $(cat "$OUT/adapter.json" 2>/dev/null | tr -d '\n' | grep . || echo null),"
+        local adapter
+        adapter=$(tr -d '\n' <"$OUT/adapter.json" 2>/dev/null)
+        echo "  \"adapter\": ${adapter:-null},"
         echo "  \"steps\": ["
         echo "    $(cat "$OUT/steps.part")"
         echo "  ]"

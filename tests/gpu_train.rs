@@ -459,9 +459,9 @@ fn sweep_and_bench_records_name_the_adapter_and_its_device_type() {
         "gpu",
         "--allow-software-adapter",
         "--mode",
-        "physics,plain",
+        "physics",
         "--learners",
-        "2",
+        "2,3",
         "--seconds",
         "0.05",
     ]);
