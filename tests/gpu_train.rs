@@ -27,12 +27,47 @@ fn train_task(
         "--quiet",
         "--backend",
         backend,
+        "--allow-software-adapter",
     ];
     args.extend_from_slice(extra);
     Command::new(env!("CARGO_BIN_EXE_standup"))
         .args(&args)
         .output()
         .expect("run standup")
+}
+
+/// Whether the adapter is a software one (lavapipe in CI), on which the GPU's f32 arithmetic
+/// follows the CPU's closely enough for learning runs to agree run by run; false without one.
+fn software() -> bool {
+    standup::gpu::GpuContext::new().is_ok_and(|c| standup::train::is_software(&c.info))
+}
+
+/// Runs on two backends that parted agree as samples: successes within overlapping Wilson
+/// 95 % intervals, and the mean simulated seconds per trial within three standard errors of
+/// the difference plus 0.5 s (n = the runs, 6 here).
+fn samples_agree(a: &[RunRecord], b: &[RunRecord]) {
+    use standup::report::wilson;
+    let ok = |r: &[RunRecord]| wilson(r.iter().filter(|r| r.success).count(), r.len());
+    let (wa, wb) = (ok(a), ok(b));
+    assert!(wa.0 <= wb.1 && wb.0 <= wa.1, "successes {wa:?} vs {wb:?}");
+    let per_trial = |r: &[RunRecord]| -> Vec<f64> {
+        r.iter()
+            .map(|r| r.sim_seconds / r.trials.max(1) as f64)
+            .collect()
+    };
+    let (pa, pb) = (per_trial(a), per_trial(b));
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let var = |v: &[f64]| {
+        let m = mean(v);
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0).max(1.0)
+    };
+    let se = ((var(&pa) + var(&pb)) / pa.len() as f64).sqrt();
+    assert!(
+        (mean(&pa) - mean(&pb)).abs() <= 3.0 * se + 0.5,
+        "seconds per trial {} vs {} (se {se})",
+        mean(&pa),
+        mean(&pb)
+    );
 }
 
 /// Train the same runs on the GPU and the CPU with `extra` flags; the records, GPU's first,
@@ -62,6 +97,14 @@ fn trains_alike(extra: &[&str]) -> Vec<(RunRecord, RunRecord)> {
             a.run_id, b.run_id,
             "the backend is not part of the run's identity"
         );
+    }
+    if !software() {
+        // On hardware the runs part within the first trial (learning amplifies the GPU's
+        // approximate exp, sin and cos); compare the six runs as samples.
+        samples_agree(&gr, &cr);
+        return gr.into_iter().zip(cr).collect();
+    }
+    for (a, b) in gr.iter().zip(&cr) {
         assert_eq!(a.trials, b.trials, "seed {}", a.seed);
         assert_eq!(a.outcome, b.outcome, "seed {}", a.seed);
         // Trial lengths depend on f32 rounding through contact; over 4 trials they agree to
@@ -101,14 +144,15 @@ fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("learner.basis = \"grid\""), "{err}");
+    assert!(err.contains("use --backend cpu or --backend auto"), "{err}");
 }
 
 #[test]
 fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
     // A pendulum whose every trial succeeds (any angle counts as upright): after every trial
-    // the actor is moved towards the commands it executed, on both backends. Trials of 2 s:
-    // over 20-s trials, imitation at rate 1 amplifies the backends' last-bit differences
-    // until the runs part (unit counts 9 against 17).
+    // the actor is moved towards the commands it executed, on both backends. Trials of 1 s:
+    // two imitation passes over a 2-s record of 15 units pass lavapipe's loop limit in one
+    // invocation (`standup::population::loop_budget`), which the GPU backend refuses.
     let sets = |imitate: &str| {
         vec![
             "--set".to_string(),
@@ -118,7 +162,7 @@ fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
             "--set".into(),
             "pendulum.hold_seconds=0.1".into(),
             "--set".into(),
-            "pendulum.trial_seconds=2".into(),
+            "pendulum.trial_seconds=1".into(),
             "--set".into(),
             "schedule.stop_when_learned=false".into(),
             "--set".into(),
@@ -144,11 +188,17 @@ fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
         run("o", "cpu", "0"),
     );
     assert_eq!(g.len(), 6);
+    let hardware = !software();
     let mut changed = 0;
     for ((a, b), z) in g.iter().zip(&c).zip(&off) {
         assert_eq!(a.backend, "gpu");
+        // Every trial succeeds by construction, on any adapter.
         assert_eq!((a.trials, b.trials), (4, 4));
         assert_eq!(a.trials_to_success, Some(1));
+        changed += (b.units != z.units || b.sim_seconds != z.sim_seconds) as u32;
+        if hardware {
+            continue;
+        }
         // The same networks grow on both: unit counts within a unit or two per network.
         for (n, &k) in &b.units {
             assert!(
@@ -165,7 +215,10 @@ fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
             a.sim_seconds,
             b.sim_seconds
         );
-        changed += (b.units != z.units || b.sim_seconds != z.sim_seconds) as u32;
+    }
+    if hardware {
+        // On hardware the runs part; the six runs' unit counts and trial lengths as samples.
+        samples_agree(&g, &c);
     }
     assert!(
         changed >= 2,
@@ -191,7 +244,8 @@ fn a_gpu_population_hands_its_last_learners_to_the_cpu_backend() {
                 "--trials",
                 "16",
             ])
-            .args(["--quiet", "--backend", backend, "--gpu-tail", tail, "--out"])
+            .args(["--quiet", "--backend", backend, "--gpu-tail", tail])
+            .args(["--allow-software-adapter", "--out"])
             .arg(&dir)
             .output()
             .unwrap();
@@ -249,4 +303,256 @@ fn the_default_tail_is_the_cpu_threads_on_a_software_adapter_and_none_on_hardwar
     assert_eq!(tail_limit(Some(5), Some(DeviceType::DiscreteGpu), 3), 5);
     // The CPU backend has no tail to hand over.
     assert_eq!(tail_limit(Some(5), None, 3), 0);
+}
+
+/// `standup ARGS` (Mesa gets a runtime directory).
+fn standup(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_standup"))
+        .args(args)
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .expect("run standup")
+}
+
+/// The adapter wgpu offers here, if any: (name, whether it is a software adapter).
+fn adapter() -> Option<(String, bool)> {
+    let ctx = standup::gpu::GpuContext::new().ok()?;
+    Some((
+        ctx.info.name.clone(),
+        standup::train::is_software(&ctx.info),
+    ))
+}
+
+/// A one-configuration plain sweep of two seeds and one trial, written into `dir`.
+fn tiny_sweep(dir: &std::path::Path) -> std::path::PathBuf {
+    let path = dir.join("tiny.toml");
+    std::fs::write(
+        &path,
+        "task = \"plain\"\nseeds = \"0..2\"\n\n[base]\nschedule.trials = 1\n\n\
+         [sweep.learner]\neta_v = [1.0]\n",
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn a_software_adapter_is_refused_unless_allowed() {
+    let Some((name, true)) = adapter() else {
+        eprintln!("no software adapter here: nothing to refuse");
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let sweep = tiny_sweep(tmp.path());
+    let out = |d: &str| tmp.path().join(d).to_str().unwrap().to_string();
+    let (t, s, r) = (out("t"), out("s"), out("r"));
+    // Every command that takes --backend refuses it under `gpu`, naming it and the flag.
+    for args in [
+        vec![
+            "train",
+            "--task",
+            "plain",
+            "--learners",
+            "2",
+            "--trials",
+            "1",
+            "--out",
+            &t,
+        ],
+        vec!["sweep", sweep.to_str().unwrap(), "--quiet", "--out", &s],
+        vec![
+            "bench",
+            "--mode",
+            "physics",
+            "--learners",
+            "2",
+            "--seconds",
+            "0.05",
+        ],
+        vec!["reproduce", "--quick", "--quiet", "--out", &r],
+    ] {
+        let mut a = args.clone();
+        a.extend(["--backend", "gpu"]);
+        let o = standup(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{a:?}: {err}");
+        assert!(err.contains("software adapter"), "{a:?}: {err}");
+        assert!(err.contains(&name), "{a:?}: {err}");
+        assert!(err.contains("--allow-software-adapter"), "{a:?}: {err}");
+    }
+    // Under `auto` it counts as none, with a notice, unless the flag is given.
+    let run = |dir: &str, extra: &[&str]| {
+        let dir = tmp.path().join(dir);
+        let mut a = vec![
+            "train",
+            "--task",
+            "plain",
+            "--learners",
+            "2",
+            "--trials",
+            "1",
+            "--backend",
+            "auto",
+            "--out",
+            dir.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        let o = standup(&a);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+        (recs, String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let (recs, err) = run("auto", &[]);
+    assert!(recs.iter().all(|r| r.backend == "cpu"), "{err}");
+    assert!(
+        err.contains(&format!("{name} (")) && err.contains("is a software adapter; using the CPU"),
+        "{err}"
+    );
+    let (recs, err) = run("auto-allowed", &["--allow-software-adapter"]);
+    for r in &recs {
+        assert_eq!(r.backend, "gpu", "{err}");
+        // The record names the adapter and its device type.
+        assert!(
+            r.adapter.starts_with(&name) && r.adapter.ends_with(", Cpu)"),
+            "{}",
+            r.adapter
+        );
+    }
+}
+
+#[test]
+fn every_task_runs_under_backend_auto_and_grids_take_the_cpu() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gpu = adapter().is_some();
+    for task in standup::population::experiment::TASKS {
+        let dir = tmp.path().join(task);
+        let o = standup(&[
+            "train",
+            "--task",
+            task,
+            "--learners",
+            "2",
+            "--trials",
+            "1",
+            "--backend",
+            "auto",
+            "--allow-software-adapter",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{task}: {err}");
+        let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+        assert_eq!(recs.len(), 2, "{task}");
+        // The pendulum and the grid baseline learn on fixed grids by default.
+        let grid = matches!(*task, "pendulum" | "grid");
+        let want = if gpu && !grid { "gpu" } else { "cpu" };
+        for r in &recs {
+            assert_eq!(r.backend, want, "{task}: {err}");
+        }
+        let notices = err
+            .lines()
+            .filter(|l| l.contains("the networks are fixed grids"))
+            .count();
+        assert_eq!(notices, grid as usize, "{task}: {err}");
+        if grid {
+            // --backend gpu refuses the same population, saying what to use instead.
+            let o = standup(&[
+                "train",
+                "--task",
+                task,
+                "--learners",
+                "2",
+                "--trials",
+                "1",
+                "--backend",
+                "gpu",
+                "--allow-software-adapter",
+                "--out",
+                tmp.path().join(format!("{task}-gpu")).to_str().unwrap(),
+            ]);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{task}: {err}");
+            assert!(
+                err.contains("fixed grids") && err.contains("use --backend cpu or --backend auto"),
+                "{task}: {err}"
+            );
+        }
+    }
+    // The pendulum sweep of the README, likewise.
+    let sweep = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/sweeps/pendulum.toml");
+    let dir = tmp.path().join("sweep");
+    let o = standup(&[
+        "sweep",
+        sweep,
+        "--trials",
+        "1",
+        "--backend",
+        "auto",
+        "--allow-software-adapter",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("the networks are fixed grids"), "{err}");
+    let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+    assert_eq!(recs.len(), 16);
+    assert!(recs.iter().all(|r| r.backend == "cpu"));
+}
+
+#[test]
+fn sweep_and_bench_records_name_the_adapter_and_its_device_type() {
+    let Some((name, software)) = adapter() else {
+        eprintln!("no GPU adapter here");
+        return;
+    };
+    let kind = if software { ", Cpu)" } else { ")" };
+    let tmp = tempfile::tempdir().unwrap();
+    let sweep = tiny_sweep(tmp.path());
+    let dir = tmp.path().join("s");
+    let o = standup(&[
+        "sweep",
+        sweep.to_str().unwrap(),
+        "--backend",
+        "gpu",
+        "--allow-software-adapter",
+        "--quiet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let recs = read_records(&dir.join("runs.jsonl")).unwrap();
+    assert_eq!(recs.len(), 2);
+    for r in &recs {
+        assert_eq!(r.backend, "gpu");
+        assert!(
+            r.adapter.starts_with(&name) && r.adapter.ends_with(kind),
+            "{}",
+            r.adapter
+        );
+    }
+    let o = standup(&[
+        "bench",
+        "--json",
+        "--backend",
+        "gpu",
+        "--allow-software-adapter",
+        "--mode",
+        "physics",
+        "--learners",
+        "2,3",
+        "--seconds",
+        "0.05",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        assert_eq!(r["backend"], "gpu");
+        let a = r["adapter"].as_str().unwrap();
+        assert!(a.starts_with(&name) && a.ends_with(kind), "{a}");
+    }
 }
