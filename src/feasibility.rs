@@ -736,5 +736,5 @@ pub struct Fixture {
 /// Set one `RobotParams` field by its config name; `value` is in file units (radians, SI),
 /// or degrees with a `deg` suffix.
 pub fn set_param(p: &mut RobotParams, field: &str, value: &str) -> crate::Result<()> {
-    crate::population::experiment::apply_robot_sets(p, &[format!("robot.{field}={value}")])
+    crate::config::apply_robot_sets(p, &[format!("robot.{field}={value}")])
 }

@@ -20,6 +20,7 @@
 
 pub mod bench;
 pub mod cli;
+pub mod config;
 pub mod error;
 pub mod evaluate;
 pub mod feasibility;

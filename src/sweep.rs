@@ -31,7 +31,7 @@
 //! populations of at most `max_learners`.
 
 use crate::learner::{Counters, Hyper, Layout, Params};
-use crate::population::experiment::{is_optional, Experiment, OPTIONAL_KEYS, TASKS};
+use crate::config::{is_optional, Experiment, OPTIONAL_KEYS, TASKS};
 use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
 use crate::population::{Event, LearnerSpec};
 use crate::results;

@@ -4,7 +4,7 @@
 use crate::gpu::GpuContext;
 use crate::learner::status;
 use crate::population::cpu::CpuBackend;
-use crate::population::experiment::{Experiment, TASKS};
+use crate::config::{Experiment, TASKS};
 use crate::population::gpu::{GpuBackend, GpuTask};
 use crate::population::{Backend, Event, LearnerSpec, Population};
 use crate::results::{self, Appender, RunRecord};

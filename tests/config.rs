@@ -4,7 +4,7 @@
 mod common;
 
 use common::standup;
-use standup::population::experiment::{apply_robot_sets, default_toml, Experiment, TASKS};
+use standup::config::{apply_robot_sets, default_toml, Experiment, TASKS};
 use standup::robot::RobotParams;
 use standup::train::{build_task, parse_seeds};
 
@@ -247,7 +247,7 @@ fn config_prints_every_task_s_defaults_and_train_reads_them_back() {
             .lines()
             .filter_map(|l| l.strip_prefix('[')?.strip_suffix(']'))
             .collect();
-        assert_eq!(sections, standup::population::experiment::sections(task));
+        assert_eq!(sections, standup::config::sections(task));
     }
     // Through the command line: the same config hash with the file as without it.
     let file = dir.path().join("pendulum.toml");

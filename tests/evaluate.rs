@@ -5,7 +5,7 @@
 use standup::evaluate::{assess, episode, starts};
 use standup::learner::{self, Schedule};
 use standup::population::cpu::CpuBackend;
-use standup::population::experiment::Experiment;
+use standup::config::Experiment;
 use standup::population::{Backend, LearnerSpec, Population};
 use standup::results::{read_records, RunRecord};
 use standup::task::plain::Plain;

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use standup::gsbf::{self, Gsbf, BASIS_CUTOFF, LANES};
 use standup::learner::{Hyper, Schedule};
 use standup::population::cpu::CpuBackend;
-use standup::population::experiment::Experiment;
+use standup::config::Experiment;
 use standup::population::{Backend, LearnerSpec, Population};
 use standup::task::plain::Plain;
 

@@ -620,7 +620,7 @@ fn bad_grids_are_rejected_with_the_key() {
 /// compare every step's V_k with `GsbfView::evaluate` at the learner's input before the step.
 #[test]
 fn the_reused_critic_basis_gives_the_fresh_value_bit_for_bit() {
-    use standup::population::experiment::Experiment;
+    use standup::config::Experiment;
     use standup::task::plain::Plain;
     let e = Experiment::for_task("plain");
     let task = Plain::new(e.plain.clone(), e.robot.clone(), e.learner.dt as f64).unwrap();

@@ -2,7 +2,7 @@
 
 use standup::learner::{status, Basis};
 use standup::population::cpu::CpuBackend;
-use standup::population::experiment::Experiment;
+use standup::config::Experiment;
 use standup::population::{Backend, LearnerSpec, Population};
 use standup::results::RunRecord;
 use standup::task::pendulum::{wrap, Pendulum};

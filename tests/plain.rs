@@ -1,7 +1,7 @@
 //! Experiment 1 (task `plain`) through the trainer and the command line: determinism, run
 //! records, tables, resume, bad configuration.
 
-use standup::population::experiment::Experiment;
+use standup::config::Experiment;
 use standup::results::{read_records, RunRecord};
 use standup::task::plain::Plain;
 use standup::train::{train, RunOptions};

@@ -12,7 +12,7 @@ pub struct ConfigArgs {
 
 /// Run `standup config`.
 pub fn run(a: &ConfigArgs) -> crate::Result<()> {
-    let text = crate::population::experiment::default_toml(&a.task)?;
+    let text = crate::config::default_toml(&a.task)?;
     out!("{text}");
     Ok(())
 }

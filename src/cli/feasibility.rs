@@ -80,7 +80,7 @@ pub struct FeasibilityArgs {
 /// Apply `--set robot.FIELD=VALUE` overrides: the configuration parser of `standup train`,
 /// on the robot section alone.
 pub fn apply_sets(p: &mut RobotParams, sets: &[String]) -> crate::Result<()> {
-    crate::population::experiment::apply_robot_sets(p, sets)
+    crate::config::apply_robot_sets(p, sets)
 }
 
 /// Run `standup feasibility`.

@@ -2,7 +2,7 @@
 //! `DIR/table.md`. The driver itself is [`crate::train`].
 
 use crate::lock::DirLock;
-use crate::population::experiment::{Experiment, TASKS};
+use crate::config::{Experiment, TASKS};
 use crate::results;
 use crate::train::{build_task, parse_seeds, BackendChoice, RunOptions};
 use clap::Args;

@@ -11,7 +11,6 @@
 //! learner's own step count (every `chunk` steps), not on the call boundaries.
 
 pub mod cpu;
-pub mod experiment;
 pub mod gpu;
 
 use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};

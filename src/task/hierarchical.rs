@@ -520,7 +520,7 @@ mod tests {
 
     #[test]
     fn the_final_options_are_config_keys_and_records_read_back_as_written() {
-        use crate::population::experiment::Experiment;
+        use crate::config::Experiment;
         let e = Experiment::load("hierarchical", None, &[]).unwrap();
         assert_eq!(e.hierarchical.final_sigma_s, Some(4.0));
         assert_eq!(e.hierarchical.success, FinalRule::Head);

@@ -173,7 +173,7 @@ impl Task for Pendulum {
         0b01
     }
     fn default_mu(&self) -> Vec<f32> {
-        // Radii 0.33 rad and 1 rad/s; see `population::experiment::Experiment::for_task`.
+        // Radii 0.33 rad and 1 rad/s; see `config::Experiment::for_task`.
         vec![3.0, 1.0]
     }
     fn action_map(&self, _j: usize) -> (f32, f32) {
