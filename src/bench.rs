@@ -223,7 +223,7 @@ fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>,
 pub fn prefill<T: Task>(
     backend: &mut crate::population::cpu::CpuBackend,
     pop: &mut Population<T>,
-    upper: &mut Option<crate::upper::Scheduler>,
+    upper: &mut Option<crate::task::hierarchical::upper::Scheduler>,
     k: usize,
 ) {
     let saved = pop.params.clone();
@@ -293,10 +293,12 @@ fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
 }
 
 /// A learned upper level's scheduler with every learner's first trial planned.
-fn scheduler<T: Task>(pop: &mut Population<T>) -> Option<crate::upper::Scheduler> {
+fn scheduler<T: Task>(
+    pop: &mut Population<T>,
+) -> Option<crate::task::hierarchical::upper::Scheduler> {
     let (p, last) = pop.task.upper().map(|(p, last)| (p.clone(), last))?;
     let seeds: Vec<u32> = pop.counters.iter().map(|c| c.seed).collect();
-    let mut s = crate::upper::Scheduler::new(&p, last, &seeds);
+    let mut s = crate::task::hierarchical::upper::Scheduler::new(&p, last, &seeds);
     for i in 0..pop.len() {
         let w = s.plan_trial(i, 0);
         pop.write_plant(i, hierarchical::PLAN_OFFSET, &w);
@@ -311,7 +313,7 @@ fn scheduler<T: Task>(pop: &mut Population<T>) -> Option<crate::upper::Scheduler
 fn drive<T: Task>(
     backend: &mut dyn Backend<T>,
     pop: &mut Population<T>,
-    upper: &mut Option<crate::upper::Scheduler>,
+    upper: &mut Option<crate::task::hierarchical::upper::Scheduler>,
     per_call: u32,
     seconds: f64,
     dt: f64,

@@ -15,7 +15,7 @@
 //! stand_fraction = 0.9
 //! [hierarchical]       # crate::task::hierarchical::HierarchicalParams
 //! sigma_s = 1.0
-//! [upper]              # crate::upper::UpperParams (task `hierarchical-learned`)
+//! [upper]              # crate::task::hierarchical::upper::UpperParams (task `hierarchical-learned`)
 //! epsilon = 0.1
 //! ```
 //!
@@ -24,10 +24,10 @@
 
 use crate::learner::{Basis, Hyper, Schedule};
 use crate::robot::RobotParams;
+use crate::task::hierarchical::upper::UpperParams;
 use crate::task::hierarchical::HierarchicalParams;
 use crate::task::pendulum::Pendulum;
 use crate::task::plain::PlainParams;
-use crate::upper::UpperParams;
 use serde::{Deserialize, Serialize};
 
 /// Tasks `standup train` knows, and whether they are built yet.

@@ -39,6 +39,5 @@ pub mod robot;
 pub mod sweep;
 pub mod task;
 pub mod train;
-pub mod upper;
 
 pub use error::{Error, Result};

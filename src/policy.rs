@@ -73,7 +73,7 @@ pub struct PolicyHeader {
     /// Task `hierarchical-learned`: the upper level's greedy plan (candidate indices) that
     /// the evaluation followed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub plan: Option<crate::upper::Plan>,
+    pub plan: Option<crate::task::hierarchical::upper::Plan>,
     /// The networks, critic 2p and actor 2p + 1 of pair p.
     pub networks: Vec<NetworkInfo>,
     /// The noise-free evaluation trial with these networks, at the end of training.

@@ -52,7 +52,11 @@ impl ReplayTask {
     /// A learned hierarchical task with the upper level's plan fixed (a replay runs one
     /// trial with the networks of that plan); other tasks are returned as they are. A learned
     /// task needs a plan, and a plan needs a learned task.
-    pub fn with_plan(self, plan: Option<crate::upper::Plan>, what: &str) -> crate::Result<Self> {
+    pub fn with_plan(
+        self,
+        plan: Option<crate::task::hierarchical::upper::Plan>,
+        what: &str,
+    ) -> crate::Result<Self> {
         match (self, plan) {
             (ReplayTask::Hierarchical(t), plan) if t.upper.is_some() => {
                 let up = t.upper.clone().expect("checked");
@@ -64,7 +68,8 @@ impl ReplayTask {
                     )));
                 };
                 let last = t.params.subgoals[crate::task::hierarchical::N_SUBTASKS - 1];
-                let (goals, pairs) = crate::upper::plan_subgoals(&up, plan, last);
+                let (goals, pairs) =
+                    crate::task::hierarchical::upper::plan_subgoals(&up, plan, last);
                 let n = t.n_pairs;
                 Ok(ReplayTask::Hierarchical(t.with_plan(goals, pairs, n)))
             }

@@ -53,7 +53,7 @@ pub struct RunRecord {
     pub final_eval: Option<crate::replay::Evaluation>,
     /// Task `hierarchical-learned`: what the upper level settled on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub upper: Option<crate::upper::UpperRecord>,
+    pub upper: Option<crate::task::hierarchical::upper::UpperRecord>,
     /// Robot tasks: the highest head height of any trial (m). A progress measure for runs
     /// that did not succeed; standing, the head is at l (1.5 m with the default links).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -30,8 +30,8 @@
 //! grouped by the former, in order of first appearance, and each group is cut into
 //! populations of at most `max_learners`.
 
-use crate::learner::{Counters, Hyper, Layout, Params};
 use crate::config::{is_optional, Experiment, OPTIONAL_KEYS, TASKS};
+use crate::learner::{Counters, Hyper, Layout, Params};
 use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
 use crate::population::{Event, LearnerSpec};
 use crate::results;

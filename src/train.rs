@@ -1,10 +1,10 @@
 //! The training driver: one population of learner-runs on one task, from backend choice to
 //! the records. Used by `standup train`, `standup sweep` and `standup reproduce` alike.
 
+use crate::config::{Experiment, TASKS};
 use crate::gpu::GpuContext;
 use crate::learner::status;
 use crate::population::cpu::CpuBackend;
-use crate::config::{Experiment, TASKS};
 use crate::population::gpu::{GpuBackend, GpuTask};
 use crate::population::{Backend, Event, LearnerSpec, Population};
 use crate::results::{self, Appender, RunRecord};
@@ -261,7 +261,7 @@ pub fn run_population<T: GpuTask + 'static>(
     // state, and each next trial as the last one's end comes in.
     let mut upper = pop.task.upper().map(|(p, last)| {
         let seeds: Vec<u32> = specs.iter().map(|s| s.seed).collect();
-        crate::upper::Scheduler::new(p, last, &seeds)
+        crate::task::hierarchical::upper::Scheduler::new(p, last, &seeds)
     });
     if let Some(s) = upper.as_mut() {
         for i in 0..pop.len() {
@@ -412,7 +412,7 @@ struct Judge {
 fn assess_learners<T: GpuTask>(
     pop: &Population<T>,
     backend: &dyn Backend<T>,
-    upper: Option<&crate::upper::Scheduler>,
+    upper: Option<&crate::task::hierarchical::upper::Scheduler>,
     judges: &mut [Judge],
     due: &[usize],
 ) -> Vec<crate::evaluate::Assessment> {
@@ -540,7 +540,7 @@ fn note_progress(events: &[(usize, Event)], best: &mut [Option<crate::task::Prog
 /// Feed a learned upper level the events, and write each next trial's plan (also the bench's
 /// planning between calls).
 pub(crate) fn plan_next_trials<T: Task>(
-    s: &mut crate::upper::Scheduler,
+    s: &mut crate::task::hierarchical::upper::Scheduler,
     events: &[(usize, Event)],
     pop: &mut Population<T>,
     backend: &mut dyn Backend<T>,

@@ -2,10 +2,10 @@
 //! trial with exploration and learning off, invisible to learning, the same on both backends,
 //! and `standup evaluate` on saved policies.
 
+use standup::config::Experiment;
 use standup::evaluate::{assess, episode, starts};
 use standup::learner::{self, Schedule};
 use standup::population::cpu::CpuBackend;
-use standup::config::Experiment;
 use standup::population::{Backend, LearnerSpec, Population};
 use standup::results::{read_records, RunRecord};
 use standup::task::plain::Plain;

@@ -6,10 +6,10 @@
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use standup::config::Experiment;
 use standup::gsbf::{self, Gsbf, BASIS_CUTOFF, LANES};
 use standup::learner::{Hyper, Schedule};
 use standup::population::cpu::CpuBackend;
-use standup::config::Experiment;
 use standup::population::{Backend, LearnerSpec, Population};
 use standup::task::plain::Plain;
 

@@ -1,8 +1,8 @@
 //! Doya's pendulum swing-up (docs/model.md §10): plant, learning, determinism, `standup train`.
 
+use standup::config::Experiment;
 use standup::learner::{status, Basis};
 use standup::population::cpu::CpuBackend;
-use standup::config::Experiment;
 use standup::population::{Backend, LearnerSpec, Population};
 use standup::results::RunRecord;
 use standup::task::pendulum::{wrap, Pendulum};

@@ -9,10 +9,12 @@ use standup::learner::{Hyper, Schedule};
 use standup::population::gpu::GpuBackend;
 use standup::population::{cpu::CpuBackend, Backend, Event, LearnerSpec, Population};
 use standup::robot::{self, batch, Plant, RobotParams, Switches};
+use standup::task::hierarchical::upper::{
+    credited, end_reward, plan_subgoals, QLambda, Scheduler, UpperParams,
+};
 use standup::task::hierarchical::{plan_words, Hierarchical, HierarchicalParams, PLAN_OFFSET};
 use standup::task::plain::PlainParams;
 use standup::task::Task;
-use standup::upper::{credited, end_reward, plan_subgoals, QLambda, Scheduler, UpperParams};
 
 fn params(alpha: f32, gamma: f32, lambda: f32, epsilon: f32) -> UpperParams {
     UpperParams {

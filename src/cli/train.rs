@@ -1,8 +1,8 @@
 //! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
 //! `DIR/table.md`. The driver itself is [`crate::train`].
 
-use crate::lock::DirLock;
 use crate::config::{Experiment, TASKS};
+use crate::lock::DirLock;
 use crate::results;
 use crate::train::{build_task, parse_seeds, BackendChoice, RunOptions};
 use clap::Args;

@@ -17,15 +17,17 @@
 //! The sub-goal sequence and the actor–critic pair of each sub-task are data in each
 //! learner's plant state, written at every trial start from the task's parameters. Task
 //! `hierarchical-learned` ([`Hierarchical::learned`]) leaves them to a scheduler instead: the
-//! upper level ([`crate::upper`]) writes each trial's plan between trials, and each candidate
+//! upper level ([`crate::task::hierarchical::upper`]) writes each trial's plan between trials, and each candidate
 //! sub-goal has an actor–critic pair of its own (pairs 0..n), the final posture pair n.
 
 use crate::robot::RobotParams;
 use crate::task::plain::{Plain, PlainParams, PlainState};
 use crate::task::{Progress, StepEnd, Task, Transition};
-use crate::upper::UpperParams;
+pub mod upper;
+
 use bytemuck::{Pod, Zeroable};
 use serde::{Deserialize, Serialize};
+use upper::UpperParams;
 
 /// Number of sub-tasks (the final one is the upright posture).
 pub const N_SUBTASKS: usize = 3;

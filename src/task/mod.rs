@@ -84,7 +84,7 @@ pub trait Task: Sync + Send {
     }
     /// A learned upper level (task `hierarchical-learned`): its settings and the final
     /// sub-goal posture that ends every plan.
-    fn upper(&self) -> Option<(&crate::upper::UpperParams, [f32; 3])> {
+    fn upper(&self) -> Option<(&crate::task::hierarchical::upper::UpperParams, [f32; 3])> {
         None
     }
     /// The range [r_min, r_max] of the running reward. With τ it sets the default noise
