@@ -293,7 +293,7 @@ fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
 }
 
 /// A learned upper level's scheduler with every learner's first trial planned.
-fn scheduler<T: Task>(
+fn scheduler<T: crate::train::Trainable>(
     pop: &mut Population<T>,
 ) -> Option<crate::task::hierarchical::upper::Scheduler> {
     let (p, last) = pop.task.upper().map(|(p, last)| (p.clone(), last))?;
@@ -357,7 +357,7 @@ fn result(b: &LearningBench, backend: &str, adapter: String, per_call: u32) -> B
 /// `units` units; learners restart trials as they fall and never stop.
 pub fn learning_cpu(b: &LearningBench) -> crate::Result<BenchResult> {
     use crate::population::cpu::CpuBackend;
-    fn go<T: Task>(b: &LearningBench, task: T) -> crate::Result<BenchResult> {
+    fn go<T: crate::train::Trainable>(b: &LearningBench, task: T) -> crate::Result<BenchResult> {
         let (specs, dt) = learning_specs(b.mode, b.learners);
         let mut backend = CpuBackend::new(b.threads)?;
         let per_call = b.steps_per_call.unwrap_or_else(|| trial_steps(&task, dt));
@@ -391,7 +391,7 @@ pub fn learning_gpu(
 ) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
     use crate::population::cpu::CpuBackend;
     use crate::population::gpu::{GpuBackend, GpuTask};
-    fn go<T: GpuTask>(
+    fn go<T: GpuTask + crate::train::Trainable>(
         ctx: crate::gpu::GpuContext,
         b: &LearningBench,
         task: T,

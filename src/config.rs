@@ -39,6 +39,59 @@ pub const TASKS: &[&str] = &[
     "hierarchical-learned",
 ];
 
+/// Most learner-runs one sweep (or one `train`) expands to: 10^7. The run list alone takes
+/// about 100 bytes a run, and no machine trains that many in one command.
+pub const MAX_RUNS: u64 = 10_000_000;
+
+/// Parse seeds, the one syntax of every command and sweep file: a half-open range `A..B`, a
+/// count `N` (seeds `0..N`), or a comma-separated list of distinct seeds `1,5,9`.
+pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
+    let bad = || {
+        crate::Error::bad(format!(
+            "--seeds {s}: expected a half-open range A..B with A < B (e.g. 0..16), a count N ≥ 1 \
+             (seeds 0..N) or a list of distinct seeds (e.g. 1,5,9)"
+        ))
+    };
+    let too_many =
+        |n: u64| crate::Error::bad(format!("--seeds {s}: {n} seeds; at most {}", MAX_RUNS));
+    let t = s.trim();
+    if let Some((a, b)) = t.split_once("..") {
+        let a: u32 = a.trim().parse().map_err(|_| bad())?;
+        let b: u32 = b.trim().parse().map_err(|_| bad())?;
+        if a >= b {
+            return Err(bad());
+        }
+        if (b - a) as u64 > MAX_RUNS {
+            return Err(too_many((b - a) as u64));
+        }
+        return Ok((a..b).collect());
+    }
+    if t.contains(',') {
+        let mut out: Vec<u32> = Vec::new();
+        for p in t.split(',') {
+            let v: u32 = p.trim().parse().map_err(|_| bad())?;
+            if out.contains(&v) {
+                return Err(crate::Error::bad(format!(
+                    "--seeds {s}: seed {v} appears twice"
+                )));
+            }
+            out.push(v);
+        }
+        if out.len() as u64 > MAX_RUNS {
+            return Err(too_many(out.len() as u64));
+        }
+        return Ok(out);
+    }
+    let n: u64 = t.parse().map_err(|_| bad())?;
+    if n == 0 {
+        return Err(bad());
+    }
+    if n > MAX_RUNS {
+        return Err(too_many(n));
+    }
+    Ok((0..n as u32).collect())
+}
+
 /// The whole configuration of one population (seeds aside).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -18,6 +18,7 @@
 // Index loops over small fixed arrays are kept: the Rust kernels mirror the WGSL line by line.
 #![allow(clippy::needless_range_loop)]
 
+pub mod atomic_write;
 pub mod bench;
 pub mod cli;
 pub mod config;

@@ -8,7 +8,7 @@
 //! charts on its SVG and bitmap backends. Text uses a bundled subset of DejaVu Sans
 //! (`src/fonts/`), so no system font is needed.
 
-use crate::policy::write_bytes_atomic;
+use crate::atomic_write::write_atomic;
 use crate::replay::{Replay, ReplayTask};
 use crate::results::RunRecord;
 use plotters::prelude::*;
@@ -501,9 +501,9 @@ fn robot_strip(r: &Replay, pl: &crate::robot::Plant, spacing: f64) -> Scene {
                     "did not stand up"
                 },
                 match e.end {
-                    crate::replay::EvalEnd::Failed => "fell",
-                    crate::replay::EvalEnd::Timeout => "time up",
-                    crate::replay::EvalEnd::Diverged => "diverged",
+                    crate::evaluate::EvalEnd::Failed => "fell",
+                    crate::evaluate::EvalEnd::Timeout => "time up",
+                    crate::evaluate::EvalEnd::Diverged => "diverged",
                 },
                 e.seconds
             ),
@@ -520,7 +520,7 @@ fn robot_strip(r: &Replay, pl: &crate::robot::Plant, spacing: f64) -> Scene {
 
 fn pendulum_strip(r: &Replay, length: f64) -> Scene {
     let steps = strip_steps(r);
-    let bob = |f: &crate::replay::Frame| {
+    let bob = |f: &crate::evaluate::Frame| {
         let th = f.plant[0] as f64;
         (length * th.sin(), length * th.cos())
     };
@@ -657,16 +657,6 @@ pub fn animation_svg(r: &Replay) -> String {
     svg
 }
 
-/// Write text to `path` through a temporary file.
-pub fn write_text(path: &Path, text: &str) -> crate::Result<()> {
-    write_bytes_atomic(path, text.as_bytes())
-}
-
-/// Write bytes to `path` through a temporary file.
-pub fn write_bytes(path: &Path, bytes: &[u8]) -> crate::Result<()> {
-    write_bytes_atomic(path, bytes)
-}
-
 /// Replay run `run_id` of `run_dir` and write its pictures into `out_dir`:
 /// `RUN_ID-strip.svg`, `RUN_ID-strip.png`, `RUN_ID-motion.svg` (animated) and
 /// `RUN_ID-trajectory.csv`. Returns the paths written.
@@ -683,10 +673,10 @@ pub fn write_run_pictures(
         .iter()
         .map(|s| out_dir.join(format!("{run_id}-{s}")))
         .collect();
-    write_text(&paths[0], &strip.to_svg())?;
-    write_bytes(&paths[1], &strip.to_png()?)?;
-    write_text(&paths[2], &animation_svg(&r))?;
-    write_text(&paths[3], &crate::replay::trajectory_csv(&r))?;
+    write_atomic(&paths[0], &strip.to_svg())?;
+    write_atomic(&paths[1], &strip.to_png()?)?;
+    write_atomic(&paths[2], &animation_svg(&r))?;
+    write_atomic(&paths[3], &crate::replay::trajectory_csv(&r))?;
     Ok(paths)
 }
 
@@ -1221,9 +1211,9 @@ pub fn write_learning_curves(run_dir: &Path, out_dir: &Path) -> crate::Result<Ve
     let mut out = Vec::new();
     for (stem, c) in &charts {
         let svg = out_dir.join(format!("{stem}.svg"));
-        write_text(&svg, &c.to_svg()?)?;
+        write_atomic(&svg, &c.to_svg()?)?;
         let png = out_dir.join(format!("{stem}.png"));
-        write_bytes(&png, &c.to_png()?)?;
+        write_atomic(&png, &c.to_png()?)?;
         out.extend([svg, png]);
     }
     Ok(out)

@@ -16,7 +16,7 @@
 //! one is refused with a message naming the file and what is wrong. Version history:
 //! 1 — the first format.
 
-use crate::replay::Evaluation;
+use crate::evaluate::Evaluation;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -229,7 +229,7 @@ impl Policy {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }
-        write_bytes_atomic(path, &self.to_bytes()?)
+        crate::atomic_write::write_atomic(path, self.to_bytes()?)
     }
 
     /// Read and check a policy file.
@@ -239,10 +239,4 @@ impl Policy {
         })?;
         Policy::from_bytes(&bytes, &path.display().to_string())
     }
-}
-
-/// Write bytes to a temporary file beside `path` and rename it into place, so that a reader
-/// never sees a half-written file and an old file survives a failed write.
-pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
-    crate::report::write_bytes_atomic(path, bytes)
 }

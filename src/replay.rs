@@ -17,7 +17,7 @@ use crate::task::plain::{Plain, PlainState, PLAIN_STATE_LEN};
 use crate::task::Task;
 use std::path::Path;
 
-pub use crate::evaluate::{EvalEnd, Evaluation, Frame};
+use crate::evaluate::{Evaluation, Frame};
 
 /// A task rebuilt from a run's `params`, with what the pictures need.
 #[derive(Debug, Clone)]

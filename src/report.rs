@@ -537,48 +537,10 @@ pub fn table_md(records: &[RunRecord]) -> String {
     to_markdown(&summarise(records, &[]).expect("default keys exist in every record"))
 }
 
-/// Write `path` through a temporary file of a unique name beside it and a rename, so that a
-/// reader never sees half a file and two writers of the same file never share a temporary
-/// (the last rename wins whole). Errors name the path.
-pub fn write_atomic(path: &Path, text: &str) -> crate::Result<()> {
-    write_bytes_atomic(path, text.as_bytes())
-}
-
-/// [`write_atomic`] for bytes.
-pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
-    use std::io::Write;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let err = |e: std::io::Error| crate::Error::io(path, e);
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}."))
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(err)?;
-    tmp.write_all(bytes).map_err(err)?;
-    #[cfg(unix)]
-    {
-        // A temporary file is private (0600); the file it becomes is as readable as any
-        // other the process writes.
-        use std::os::unix::fs::PermissionsExt;
-        let _ = tmp
-            .as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644));
-    }
-    tmp.persist(path).map_err(|e| err(e.error))?;
-    Ok(())
-}
-
 /// Write `table.md` for the records of `dir/runs.jsonl`.
 pub fn write_table(dir: &Path) -> crate::Result<()> {
     let records = crate::results::read_records(&dir.join("runs.jsonl"))?;
-    write_atomic(&dir.join("table.md"), &table_md(&records))
+    crate::atomic_write::write_atomic(&dir.join("table.md"), &table_md(&records))
 }
 
 #[cfg(test)]

@@ -50,7 +50,7 @@ pub struct RunRecord {
     pub version: String,
     /// The noise-free evaluation trial with the final networks (`train --save-policies`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub final_eval: Option<crate::replay::Evaluation>,
+    pub final_eval: Option<crate::evaluate::Evaluation>,
     /// Task `hierarchical-learned`: what the upper level settled on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub upper: Option<crate::task::hierarchical::upper::UpperRecord>,
@@ -358,7 +358,7 @@ pub fn reconcile_trial_log(path: &Path, done: &HashSet<String>) -> crate::Result
         }
     }
     if kept.as_bytes() != bytes.as_slice() {
-        crate::report::write_atomic(path, &kept)?;
+        crate::atomic_write::write_atomic(path, &kept)?;
     }
     Ok(())
 }

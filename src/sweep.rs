@@ -30,7 +30,7 @@
 //! grouped by the former, in order of first appearance, and each group is cut into
 //! populations of at most `max_learners`.
 
-use crate::config::{is_optional, Experiment, OPTIONAL_KEYS, TASKS};
+use crate::config::{is_optional, Experiment, MAX_RUNS, OPTIONAL_KEYS, TASKS};
 use crate::learner::{Counters, Hyper, Layout, Params};
 use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
 use crate::population::{Event, LearnerSpec};
@@ -50,10 +50,6 @@ pub const VALUE_KINDS: &[&str] = &["values", "linear", "log", "uniform", "log_un
 
 /// 24 GiB, the host memory the largest-population figure is given for.
 pub const HOST_BUDGET_BYTES: u64 = 24 << 30;
-
-/// Most learner-runs one sweep (or one `train`) expands to: 10^7. The run list alone takes
-/// about 100 bytes a run, and no machine trains that many in one command.
-pub const MAX_RUNS: u64 = 10_000_000;
 
 /// Most configurations of a sweep (the product of its axes' lengths) and most values of one
 /// axis: 10^5. Each configuration is a validated experiment (about 0.1 ms each), counted
@@ -579,7 +575,7 @@ fn parse_seeds(path: &Path, v: Option<&toml::Value>) -> crate::Result<Vec<u32>> 
     };
     let seeds: Vec<u32> = match v {
         None => (0..16).collect(),
-        Some(toml::Value::String(s)) => crate::train::parse_seeds(s).map_err(|e| {
+        Some(toml::Value::String(s)) => crate::config::parse_seeds(s).map_err(|e| {
             if e.to_string().contains("at most") {
                 bad_file(path, format!("seeds = \"{s}\": at most {MAX_RUNS} seeds"))
             } else {

@@ -8,66 +8,15 @@ use crate::population::cpu::CpuBackend;
 use crate::population::gpu::{GpuBackend, GpuTask};
 use crate::population::{Backend, Event, LearnerSpec, Population};
 use crate::results::{self, Appender, RunRecord};
+use crate::task::hierarchical::upper::UpperParams;
 use crate::task::hierarchical::Hierarchical;
+use crate::task::pendulum::Pendulum;
 use crate::task::plain::Plain;
 use crate::task::Task;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
-
-/// Parse seeds, the one syntax of every command and sweep file: a half-open range `A..B`, a
-/// count `N` (seeds `0..N`), or a comma-separated list of distinct seeds `1,5,9`.
-pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
-    let bad = || {
-        crate::Error::bad(format!(
-            "--seeds {s}: expected a half-open range A..B with A < B (e.g. 0..16), a count N ≥ 1 \
-             (seeds 0..N) or a list of distinct seeds (e.g. 1,5,9)"
-        ))
-    };
-    let too_many = |n: u64| {
-        crate::Error::bad(format!(
-            "--seeds {s}: {n} seeds; at most {}",
-            crate::sweep::MAX_RUNS
-        ))
-    };
-    let t = s.trim();
-    if let Some((a, b)) = t.split_once("..") {
-        let a: u32 = a.trim().parse().map_err(|_| bad())?;
-        let b: u32 = b.trim().parse().map_err(|_| bad())?;
-        if a >= b {
-            return Err(bad());
-        }
-        if (b - a) as u64 > crate::sweep::MAX_RUNS {
-            return Err(too_many((b - a) as u64));
-        }
-        return Ok((a..b).collect());
-    }
-    if t.contains(',') {
-        let mut out: Vec<u32> = Vec::new();
-        for p in t.split(',') {
-            let v: u32 = p.trim().parse().map_err(|_| bad())?;
-            if out.contains(&v) {
-                return Err(crate::Error::bad(format!(
-                    "--seeds {s}: seed {v} appears twice"
-                )));
-            }
-            out.push(v);
-        }
-        if out.len() as u64 > crate::sweep::MAX_RUNS {
-            return Err(too_many(out.len() as u64));
-        }
-        return Ok(out);
-    }
-    let n: u64 = t.parse().map_err(|_| bad())?;
-    if n == 0 {
-        return Err(bad());
-    }
-    if n > crate::sweep::MAX_RUNS {
-        return Err(too_many(n));
-    }
-    Ok((0..n as u32).collect())
-}
 
 /// Options of a training run that do not change its results.
 #[derive(Debug, Clone, Default)]
@@ -166,6 +115,86 @@ pub fn open_backend<T: GpuTask + 'static>(
     Ok(backend)
 }
 
+/// A task the driver can train. Every task runs on the CPU backend ([`cpu_backend`]); a task
+/// with WGSL kernels ([`GpuTask`]) also on the GPU ([`open_backend`]), and a task whose trials
+/// a learned upper level plans says so here.
+pub trait Trainable: Task + Sized + 'static {
+    /// The backend for a population of this task by `choice`; says which once on stderr
+    /// unless `quiet`.
+    fn backend(
+        choice: BackendChoice,
+        threads: usize,
+        pop: &Population<Self>,
+        quiet: bool,
+    ) -> crate::Result<Box<dyn Backend<Self>>>;
+    /// A learned upper level ([`Task::planned`]): its settings and the final sub-goal
+    /// posture that ends every plan.
+    fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
+        None
+    }
+}
+
+/// The backend of a task with no GPU kernels: the CPU backend for `cpu` and `auto`; `gpu` is
+/// an error naming the task.
+pub fn cpu_backend<T: Task + 'static>(
+    choice: BackendChoice,
+    threads: usize,
+    task: &T,
+    quiet: bool,
+) -> crate::Result<Box<dyn Backend<T>>> {
+    if choice == BackendChoice::Gpu {
+        return Err(crate::Error::bad(format!(
+            "--backend gpu: task {} has no GPU kernels; use --backend cpu or auto",
+            task.name()
+        )));
+    }
+    let backend = CpuBackend::new(threads)?;
+    if !quiet {
+        eprintln!(
+            "standup: backend {} on {}",
+            Backend::<T>::name(&backend),
+            Backend::<T>::adapter(&backend)
+        );
+    }
+    Ok(Box::new(backend))
+}
+
+impl Trainable for Pendulum {
+    fn backend(
+        choice: BackendChoice,
+        threads: usize,
+        pop: &Population<Self>,
+        quiet: bool,
+    ) -> crate::Result<Box<dyn Backend<Self>>> {
+        open_backend(choice, threads, pop, quiet)
+    }
+}
+
+impl Trainable for Plain {
+    fn backend(
+        choice: BackendChoice,
+        threads: usize,
+        pop: &Population<Self>,
+        quiet: bool,
+    ) -> crate::Result<Box<dyn Backend<Self>>> {
+        open_backend(choice, threads, pop, quiet)
+    }
+}
+
+impl Trainable for Hierarchical {
+    fn backend(
+        choice: BackendChoice,
+        threads: usize,
+        pop: &Population<Self>,
+        quiet: bool,
+    ) -> crate::Result<Box<dyn Backend<Self>>> {
+        open_backend(choice, threads, pop, quiet)
+    }
+    fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
+        Hierarchical::upper(self)
+    }
+}
+
 /// The `params` object of an experiment's records: everything that determines a run.
 pub fn params_json(e: &Experiment, task: &dyn Task) -> crate::Result<serde_json::Value> {
     let h = e.learner.resolve(task)?;
@@ -212,7 +241,7 @@ pub struct RunSpec {
 
 /// Train one learner per seed on `task` with the experiment's settings; returns the records
 /// in the order the learners finished (ties in seed order), and writes them when asked.
-pub fn train<T: GpuTask + 'static>(
+pub fn train<T: Trainable>(
     task: T,
     e: &Experiment,
     seeds: &[u32],
@@ -250,7 +279,7 @@ pub fn train<T: GpuTask + 'static>(
 /// Every learner is assessed greedily ([`crate::evaluate`]) at the end of every
 /// `schedule.eval_every`-th trial, where it waits for the driver, and when its run ends; a
 /// learner that has learned stops there when `schedule.stop_when_learned`.
-pub fn run_population<T: GpuTask + 'static>(
+pub fn run_population<T: Trainable>(
     task: T,
     runs: &[RunSpec],
     opts: &RunOptions,
@@ -269,7 +298,7 @@ pub fn run_population<T: GpuTask + 'static>(
             pop.write_plant(i, crate::task::hierarchical::PLAN_OFFSET, &w);
         }
     }
-    let mut backend = open_backend(opts.backend, opts.threads, &pop, !opts.progress)?;
+    let mut backend = T::backend(opts.backend, opts.threads, &pop, !opts.progress)?;
     let mut appender = match &opts.out {
         Some(dir) => Some(Appender::open(&dir.join("runs.jsonl"))?),
         None => None,
@@ -409,7 +438,7 @@ struct Judge {
 
 /// Assess learners `due` (in parallel), each with its networks as they are now; makes their
 /// start states first where missing. A learned upper level's learners follow its greedy plan.
-fn assess_learners<T: GpuTask>(
+fn assess_learners<T: Task>(
     pop: &Population<T>,
     backend: &dyn Backend<T>,
     upper: Option<&crate::task::hierarchical::upper::Scheduler>,
@@ -691,7 +720,7 @@ pub trait AnyTask {
     ) -> crate::Result<Vec<RunRecord>>;
 }
 
-impl<T: GpuTask + 'static> AnyTask for T {
+impl<T: Trainable> AnyTask for T {
     fn as_task(&self) -> &dyn Task {
         self
     }

@@ -4,9 +4,10 @@
 mod common;
 
 use common::standup;
+use standup::config::parse_seeds;
 use standup::config::{apply_robot_sets, default_toml, Experiment, TASKS};
 use standup::robot::RobotParams;
-use standup::train::{build_task, parse_seeds};
+use standup::train::build_task;
 
 fn load(task: &str, sets: &[&str]) -> standup::Result<Experiment> {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -277,4 +278,39 @@ fn config_prints_every_task_s_defaults_and_train_reads_them_back() {
         hashes.push(v["config_hash"].as_str().unwrap().to_string());
     }
     assert_eq!(hashes[0], hashes[1]);
+}
+
+#[test]
+fn the_final_options_are_config_keys_and_records_read_back_as_written() {
+    use standup::task::hierarchical::{FinalRule, HierarchicalParams};
+    let e = Experiment::load("hierarchical", None, &[]).unwrap();
+    assert_eq!(e.hierarchical.final_sigma_s, Some(4.0));
+    assert_eq!(e.hierarchical.success, FinalRule::Head);
+    let v = serde_json::to_value(&e.hierarchical).unwrap();
+    assert_eq!(v["success"], "head");
+    let sets = [
+        "hierarchical.final_sigma_s=3".to_string(),
+        "hierarchical.success=tube".to_string(),
+    ];
+    let e = Experiment::load("hierarchical", None, &sets).unwrap();
+    assert_eq!(e.hierarchical.final_sigma_s, Some(3.0));
+    assert_eq!(e.hierarchical.success, FinalRule::Tube);
+    // A record leaves the tube rule out, and an absent key reads back as the tube
+    // rule and the common σ_s: records written before these defaults read as they ran.
+    let v = serde_json::to_value(&e.hierarchical).unwrap();
+    assert!(v.get("success").is_none(), "{v}");
+    let back: HierarchicalParams = serde_json::from_value(v).unwrap();
+    assert_eq!(back, e.hierarchical);
+    let mut old = serde_json::to_value(HierarchicalParams::default()).unwrap();
+    let o = old.as_object_mut().unwrap();
+    o.remove("final_sigma_s");
+    o.remove("success");
+    let back: HierarchicalParams = serde_json::from_value(old).unwrap();
+    assert_eq!((back.final_sigma_s, back.success), (None, FinalRule::Tube));
+    let bad = ["hierarchical.final_sigma_s=0".to_string()];
+    let err = Experiment::load("hierarchical", None, &bad).unwrap_err();
+    assert!(
+        err.to_string().contains("hierarchical.final_sigma_s"),
+        "{err}"
+    );
 }

@@ -399,7 +399,7 @@ fn concurrent_atomic_writes_of_one_file_do_not_collide() {
             s.spawn(move || {
                 let text = format!("{k}\n").repeat(1000);
                 for _ in 0..50 {
-                    standup::report::write_atomic(path, &text).unwrap();
+                    standup::atomic_write::write_atomic(path, &text).unwrap();
                 }
             });
         }

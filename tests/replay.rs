@@ -2,9 +2,10 @@
 //! reproduces the evaluation recorded at the end of training; the pictures parse; bad policy
 //! files are refused clearly.
 
+use standup::evaluate::EvalEnd;
 use standup::plot;
 use standup::policy::{policy_path, Policy};
-use standup::replay::{self, EvalEnd};
+use standup::replay;
 use standup::results::read_records;
 use std::path::{Path, PathBuf};
 mod common;

@@ -30,7 +30,7 @@ pub struct BenchArgs {
     #[arg(long)]
     pub steps_per_call: Option<u32>,
     /// Wall seconds per measurement.
-    #[arg(long, default_value_t = 2.0, value_parser = crate::cli::simulate::parse_positive)]
+    #[arg(long, default_value_t = 2.0, value_parser = super::args::parse_positive)]
     pub seconds: f64,
 }
 

@@ -40,11 +40,11 @@ pub struct FeasibilityArgs {
     pub feedback_to: Option<usize>,
     /// Hip command range lo,hi (deg; default −30,160, the actor's first range: the learners'
     /// map now reaches about 293°, and a rise was found with -30,205).
-    #[arg(long, value_parser = super::simulate::parse_list::<2>, allow_hyphen_values = true)]
+    #[arg(long, value_parser = super::args::parse_list::<2>, allow_hyphen_values = true)]
     pub hip_range: Option<[f64; 2]>,
     /// Knee command range lo,hi (deg; default −155,5, the actor's first range; the learners'
     /// map now spans about −220° to 30°).
-    #[arg(long, value_parser = super::simulate::parse_list::<2>, allow_hyphen_values = true)]
+    #[arg(long, value_parser = super::args::parse_list::<2>, allow_hyphen_values = true)]
     pub knee_range: Option<[f64; 2]>,
     /// Override a robot parameter: `robot.FIELD=VALUE` (file units: rad, SI; or `VALUEdeg`).
     #[arg(long = "set")]
@@ -70,24 +70,18 @@ pub struct FeasibilityArgs {
     /// Count an airborne spell longer than S seconds (no point of the robot on the ground)
     /// as a failure: a search for a rise that keeps contact, as in the paper's motion, rather
     /// than a hop. The limit is saved with the controller and applies to its replays.
-    #[arg(long, value_name = "S", value_parser = super::simulate::parse_non_negative, allow_hyphen_values = true)]
+    #[arg(long, value_name = "S", value_parser = super::args::parse_non_negative, allow_hyphen_values = true)]
     pub max_flight: Option<f64>,
     /// Print progress every N generations (0: none).
     #[arg(long, default_value_t = 5)]
     pub progress_every: usize,
 }
 
-/// Apply `--set robot.FIELD=VALUE` overrides: the configuration parser of `standup train`,
-/// on the robot section alone.
-pub fn apply_sets(p: &mut RobotParams, sets: &[String]) -> crate::Result<()> {
-    crate::config::apply_robot_sets(p, sets)
-}
-
 /// Run `standup feasibility`.
 pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
     let deg = std::f64::consts::PI / 180.0;
     let mut params = RobotParams::default();
-    apply_sets(&mut params, &a.set)?;
+    super::args::apply_sets(&mut params, &a.set)?;
     if a.keyframes == 0 {
         return Err(crate::Error::bad("--keyframes 0: need at least 1"));
     }
@@ -114,7 +108,7 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         let f: feasibility::Fixture = serde_json::from_str(&text)
             .map_err(|e| crate::Error::bad(format!("--replay {}: {e}", path.display())))?;
         if a.set.is_empty() {
-            apply_sets(&mut params, &f.overrides)?;
+            super::args::apply_sets(&mut params, &f.overrides)?;
         }
         let plant = Plant::new(&params, Switches::default());
         let start = feasibility::start_state(&params, &plant, f.start);

@@ -161,7 +161,7 @@ pub fn run(a: &MergeArgs) -> crate::Result<()> {
         text.push_str(&serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?);
         text.push('\n');
     }
-    report::write_atomic(&out_runs, &text)?;
+    crate::atomic_write::write_atomic(&out_runs, &text)?;
     report::write_table(&a.out)?;
     if !a.quiet {
         eprintln!(

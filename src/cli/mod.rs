@@ -21,6 +21,7 @@ macro_rules! out {
     }};
 }
 
+pub mod args;
 pub mod bench;
 pub mod config;
 pub mod evaluate;

@@ -259,7 +259,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     let seeds = a
         .seeds
         .as_deref()
-        .map(crate::train::parse_seeds)
+        .map(crate::config::parse_seeds)
         .transpose()?;
     if a.grid_trials == 0 {
         return Err(crate::Error::bad("--grid-trials 0: must be ≥ 1"));
@@ -345,7 +345,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         });
     }
     let text = comparison(&exps, &outcomes);
-    report::write_atomic(&out.join("reproduce.md"), &text)?;
+    crate::atomic_write::write_atomic(&out.join("reproduce.md"), &text)?;
     out!("{text}");
     Ok(())
 }

@@ -10,22 +10,22 @@ use std::io::Write;
 pub struct SimulateArgs {
     /// Initial pose θ1,θ2,pitch in degrees (default: the seated state of docs/model.md §3.5, settled).
     /// An explicit pose, velocity or height starts exactly there, with no settle phase.
-    #[arg(long, value_parser = parse_list::<3>, allow_hyphen_values = true)]
+    #[arg(long, value_parser = super::args::parse_list::<3>, allow_hyphen_values = true)]
     pub pose: Option<[f64; 3]>,
     /// Initial velocity dx,dy,dpitch,dθ1,dθ2 (m/s, deg/s; default zeros).
-    #[arg(long, value_parser = parse_list::<5>, allow_hyphen_values = true)]
+    #[arg(long, value_parser = super::args::parse_list::<5>, allow_hyphen_values = true)]
     pub velocity: Option<[f64; 5]>,
     /// Put the lowest point of the robot H metres above the ground (default: resting on it).
-    #[arg(long, value_parser = parse_non_negative, allow_hyphen_values = true)]
+    #[arg(long, value_parser = super::args::parse_non_negative, allow_hyphen_values = true)]
     pub height: Option<f64>,
     /// Constant servo set-points θd1,θd2 in degrees (default: hold the initial pose).
-    #[arg(long, value_parser = parse_list::<2>, allow_hyphen_values = true)]
+    #[arg(long, value_parser = super::args::parse_list::<2>, allow_hyphen_values = true)]
     pub target: Option<[f64; 2]>,
     /// Simulated seconds.
-    #[arg(long, default_value_t = 10.0, value_parser = parse_positive, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::args::parse_positive, allow_hyphen_values = true)]
     pub duration: f64,
     /// Sample period of the CSV (s).
-    #[arg(long, default_value_t = 0.01, value_parser = parse_positive, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.01, value_parser = super::args::parse_positive, allow_hyphen_values = true)]
     pub dt_out: f64,
     /// Switch gravity off.
     #[arg(long)]
@@ -48,47 +48,11 @@ pub struct SimulateArgs {
     pub set: Vec<String>,
 }
 
-/// Parse `N` comma-separated finite numbers.
-pub fn parse_list<const N: usize>(s: &str) -> Result<[f64; N], String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != N {
-        return Err(format!(
-            "expected {N} comma-separated numbers, got {} in '{s}'",
-            parts.len()
-        ));
-    }
-    let mut out = [0.0; N];
-    for (o, p) in out.iter_mut().zip(&parts) {
-        *o = p
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("'{p}' is not a finite number"))?;
-    }
-    Ok(out)
-}
-
-/// Parse a finite number > 0.
-pub fn parse_positive(s: &str) -> Result<f64, String> {
-    match s.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("'{s}' must be a finite number > 0")),
-    }
-}
-
-/// Parse a finite number ≥ 0.
-pub fn parse_non_negative(s: &str) -> Result<f64, String> {
-    match s.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!("'{s}' must be a finite number >= 0")),
-    }
-}
-
 /// Run `standup simulate`.
 pub fn run(a: &SimulateArgs) -> crate::Result<()> {
     let mut params = RobotParams::default();
     params.validate()?;
-    super::feasibility::apply_sets(&mut params, &a.set)?;
+    super::args::apply_sets(&mut params, &a.set)?;
     let sw = Switches {
         gravity: !a.no_gravity,
         contact: !a.no_contact,

@@ -1,10 +1,11 @@
 //! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
 //! `DIR/table.md`. The driver itself is [`crate::train`].
 
+use crate::config::parse_seeds;
 use crate::config::{Experiment, TASKS};
 use crate::lock::DirLock;
 use crate::results;
-use crate::train::{build_task, parse_seeds, BackendChoice, RunOptions};
+use crate::train::{build_task, BackendChoice, RunOptions};
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -69,10 +70,10 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
         (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
-        (None, Some(n)) if n as u64 > crate::sweep::MAX_RUNS => {
+        (None, Some(n)) if n as u64 > crate::config::MAX_RUNS => {
             return Err(crate::Error::bad(format!(
                 "--learners {n}: at most {}",
-                crate::sweep::MAX_RUNS
+                crate::config::MAX_RUNS
             )))
         }
         (None, Some(n)) => (0..n).collect(),

@@ -17,6 +17,12 @@ use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule
 use crate::task::Task;
 use serde::Serialize;
 
+// A learned upper level's candidates and its final posture each hold an actor–critic pair.
+const _: () = assert!(
+    crate::task::hierarchical::upper::MAX_CANDIDATES + 1 == learner::MAX_PAIRS,
+    "upper::MAX_CANDIDATES is one fewer than learner::MAX_PAIRS"
+);
+
 /// One learner to create: its seed, hyperparameters and schedule.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LearnerSpec {

@@ -399,10 +399,8 @@ impl Task for Hierarchical {
         let st: &HierState = bytemuck::from_bytes(bytemuck::cast_slice(&s[..HIER_STATE_LEN]));
         st.pairs[subtask.min(N_SUBTASKS - 1)] as usize
     }
-    fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
-        self.upper
-            .as_ref()
-            .map(|u| (u, self.params.subgoals[N_SUBTASKS - 1]))
+    fn planned(&self) -> bool {
+        self.upper.is_some()
     }
     fn reward_range(&self) -> (f32, f32) {
         (-1.0, 0.0)
@@ -437,6 +435,14 @@ impl Task for Hierarchical {
 }
 
 impl Hierarchical {
+    /// A learned upper level (task `hierarchical-learned`): its settings and the final
+    /// sub-goal posture that ends every plan.
+    pub fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
+        self.upper
+            .as_ref()
+            .map(|u| (u, self.params.subgoals[N_SUBTASKS - 1]))
+    }
+
     /// The sub-task bookkeeping of a trial's start: the fixed task's sub-goals and pairs (a
     /// planned task keeps the plan its scheduler wrote).
     fn reset_goals(&self, s: &mut [f32]) {
@@ -518,41 +524,6 @@ mod tests {
             "tube radius 0.325 σ_s gives r = −0.1: {r}"
         );
         assert!(subgoal_reward([4.0, 2.0, -3.0], g, 1.0) < -0.999);
-    }
-
-    #[test]
-    fn the_final_options_are_config_keys_and_records_read_back_as_written() {
-        use crate::config::Experiment;
-        let e = Experiment::load("hierarchical", None, &[]).unwrap();
-        assert_eq!(e.hierarchical.final_sigma_s, Some(4.0));
-        assert_eq!(e.hierarchical.success, FinalRule::Head);
-        let v = serde_json::to_value(&e.hierarchical).unwrap();
-        assert_eq!(v["success"], "head");
-        let sets = [
-            "hierarchical.final_sigma_s=3".to_string(),
-            "hierarchical.success=tube".to_string(),
-        ];
-        let e = Experiment::load("hierarchical", None, &sets).unwrap();
-        assert_eq!(e.hierarchical.final_sigma_s, Some(3.0));
-        assert_eq!(e.hierarchical.success, FinalRule::Tube);
-        // A record leaves the tube rule out, and an absent key reads back as the tube
-        // rule and the common σ_s: records written before these defaults read as they ran.
-        let v = serde_json::to_value(&e.hierarchical).unwrap();
-        assert!(v.get("success").is_none(), "{v}");
-        let back: HierarchicalParams = serde_json::from_value(v).unwrap();
-        assert_eq!(back, e.hierarchical);
-        let mut old = serde_json::to_value(HierarchicalParams::default()).unwrap();
-        let o = old.as_object_mut().unwrap();
-        o.remove("final_sigma_s");
-        o.remove("success");
-        let back: HierarchicalParams = serde_json::from_value(old).unwrap();
-        assert_eq!((back.final_sigma_s, back.success), (None, FinalRule::Tube));
-        let bad = ["hierarchical.final_sigma_s=0".to_string()];
-        let err = Experiment::load("hierarchical", None, &bad).unwrap_err();
-        assert!(
-            err.to_string().contains("hierarchical.final_sigma_s"),
-            "{err}"
-        );
     }
 
     #[test]

@@ -75,17 +75,12 @@ pub trait Task: Sync + Send {
     fn pair_of(&self, _state: &[f32], subtask: usize) -> usize {
         subtask
     }
-    /// Whether a scheduler (the learned upper level, [`Task::upper`]) writes each trial's plan
-    /// (sub-goals and pairs) into the plant state between trials: then [`Task::reset`] keeps
-    /// it, and a backend call stops a learner at the end of a trial so the plan of the next
-    /// one is written first.
+    /// Whether a scheduler (the learned upper level of `hierarchical-learned`) writes each
+    /// trial's plan (sub-goals and pairs) into the plant state between trials: then
+    /// [`Task::reset`] keeps it, and a backend call stops a learner at the end of a trial so the
+    /// plan of the next one is written first.
     fn planned(&self) -> bool {
-        self.upper().is_some()
-    }
-    /// A learned upper level (task `hierarchical-learned`): its settings and the final
-    /// sub-goal posture that ends every plan.
-    fn upper(&self) -> Option<(&crate::task::hierarchical::upper::UpperParams, [f32; 3])> {
-        None
+        false
     }
     /// The range [r_min, r_max] of the running reward. With τ it sets the default noise
     /// schedule bounds V0 = r_min τ, V1 = r_max τ (docs/model.md §4.2: −τ and 0 for r ∈ [−1, 0]).

@@ -106,8 +106,10 @@ impl Default for UpperParams {
     }
 }
 
-/// Most candidates (one actor–critic pair each, the final posture's pair besides).
-pub const MAX_CANDIDATES: usize = crate::learner::MAX_PAIRS - 1;
+/// Most candidates (one actor–critic pair each, the final posture's pair besides): one fewer
+/// than the learner's most pairs, `learner::MAX_PAIRS` (checked in `population`, which depends
+/// on both).
+pub const MAX_CANDIDATES: usize = 7;
 
 impl UpperParams {
     /// Check the values against the sub-goal reward's width σ_s and completion level r_c;
