@@ -109,7 +109,7 @@ pub fn physics_cpu(
     seconds: f64,
     steps_per_call: Option<u32>,
 ) -> crate::Result<BenchResult> {
-    let hyper = crate::config::Experiment::for_task("plain").learner;
+    let hyper = crate::config::Experiment::for_task(crate::config::TaskKind::Plain).learner;
     let dt = hyper.dt as f64;
     let task = plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?;
     let len = task.state_len();
@@ -195,7 +195,10 @@ pub fn physics_gpu(
 /// `standup train --task MODE` uses), an unlimited budget (learners restart trials as they
 /// fall and never stop), no greedy evaluations; and the control step Δt.
 fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>, f64) {
-    let hyper = crate::config::Experiment::for_task(mode).learner;
+    let hyper = crate::config::Experiment::for_task(
+        crate::config::TaskKind::parse(mode).expect("a learning mode is a task"),
+    )
+    .learner;
     let schedule = crate::learner::Schedule {
         trials: u32::MAX,
         stop_at_success: false,
@@ -284,7 +287,9 @@ pub fn prefill<T: Task>(
 
 /// The task of a learning mode.
 fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
-    let e = crate::config::Experiment::for_task(mode);
+    let e = crate::config::Experiment::for_task(
+        crate::config::TaskKind::parse(mode).expect("a learning mode is a task"),
+    );
     if mode == "hierarchical-learned" {
         hierarchical::Hierarchical::learned(e.hierarchical, e.upper, e.plain, e.robot, dt)
     } else {

@@ -25,19 +25,148 @@
 use crate::learner::{Basis, Hyper, Schedule};
 use crate::robot::RobotParams;
 use crate::task::hierarchical::upper::UpperParams;
-use crate::task::hierarchical::HierarchicalParams;
+use crate::task::hierarchical::{Hierarchical, HierarchicalParams};
 use crate::task::pendulum::Pendulum;
-use crate::task::plain::PlainParams;
+use crate::task::plain::{Plain, PlainParams};
+use crate::task::{AnyTask, Task};
 use serde::{Deserialize, Serialize};
 
-/// Tasks `standup train` knows, and whether they are built yet.
-pub const TASKS: &[&str] = &[
-    "pendulum",
-    "plain",
-    "grid",
-    "hierarchical",
-    "hierarchical-learned",
-];
+/// A task `standup train` knows: the one list every command (train, sweep, replay,
+/// reproduce, config) names tasks from. Spelled in kebab case on the command line, in files
+/// and in records (`hierarchical-learned`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum, Default,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskKind {
+    /// The pendulum swing-up (docs/model.md §10), the learner's proving ground.
+    #[default]
+    Pendulum,
+    /// Exp. 1: the robot rises with one actor–critic pair and adaptive networks.
+    Plain,
+    /// Exp. 1 on a fixed grid of units (docs/model.md §7).
+    Grid,
+    /// Exp. 2: three sub-goals, one actor–critic pair each.
+    Hierarchical,
+    /// Exp. 2 with a learned upper level choosing the sub-goals of each trial.
+    HierarchicalLearned,
+}
+
+impl TaskKind {
+    /// Every task, in the order the help lists them.
+    pub const ALL: [TaskKind; 5] = [
+        TaskKind::Pendulum,
+        TaskKind::Plain,
+        TaskKind::Grid,
+        TaskKind::Hierarchical,
+        TaskKind::HierarchicalLearned,
+    ];
+
+    /// The task's name (`hierarchical-learned`).
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskKind::Pendulum => "pendulum",
+            TaskKind::Plain => "plain",
+            TaskKind::Grid => "grid",
+            TaskKind::Hierarchical => "hierarchical",
+            TaskKind::HierarchicalLearned => "hierarchical-learned",
+        }
+    }
+
+    /// The task named `s`, if any.
+    pub fn parse(s: &str) -> Option<TaskKind> {
+        TaskKind::ALL.into_iter().find(|t| t.name() == s)
+    }
+
+    /// `one of pendulum, plain, …`: what a message about an unknown task says.
+    pub fn names_message() -> String {
+        format!("one of {}", TaskKind::ALL.map(TaskKind::name).join(", "))
+    }
+
+    /// Whether the task's plant is the robot (every task but the pendulum).
+    pub fn is_robot(self) -> bool {
+        self != TaskKind::Pendulum
+    }
+
+    /// Whether the task is Exp. 2's (fixed or learned sub-goals).
+    pub fn is_hierarchical(self) -> bool {
+        matches!(self, TaskKind::Hierarchical | TaskKind::HierarchicalLearned)
+    }
+
+    /// The configuration sections the task reads; a key of any other section is refused.
+    pub fn sections(self) -> &'static [&'static str] {
+        match self {
+            TaskKind::Pendulum => &["learner", "schedule", "pendulum"],
+            TaskKind::Hierarchical => &["learner", "schedule", "robot", "plain", "hierarchical"],
+            TaskKind::HierarchicalLearned => &[
+                "learner",
+                "schedule",
+                "robot",
+                "plain",
+                "hierarchical",
+                "upper",
+            ],
+            TaskKind::Plain | TaskKind::Grid => &["learner", "schedule", "robot", "plain"],
+        }
+    }
+
+    /// The task an experiment names, built and validated (its plant and x(0) included).
+    pub fn build(self, e: &Experiment) -> crate::Result<AnyTask> {
+        let dt = e.learner.dt as f64;
+        Ok(match self {
+            TaskKind::Pendulum => AnyTask::Pendulum(e.pendulum.clone()),
+            TaskKind::Plain => AnyTask::Plain(Plain::new(e.plain.clone(), e.robot.clone(), dt)?),
+            TaskKind::Grid => AnyTask::Plain(Plain::grid(e.plain.clone(), e.robot.clone(), dt)?),
+            TaskKind::Hierarchical => AnyTask::Hierarchical(Hierarchical::new(
+                e.hierarchical.clone(),
+                e.plain.clone(),
+                e.robot.clone(),
+                dt,
+            )?),
+            TaskKind::HierarchicalLearned => AnyTask::Hierarchical(Hierarchical::learned(
+                e.hierarchical.clone(),
+                e.upper.clone(),
+                e.plain.clone(),
+                e.robot.clone(),
+                dt,
+            )?),
+        })
+    }
+
+    /// The `params` object of an experiment's records: everything that determines a run
+    /// (the task's sections only).
+    pub fn params_json(self, e: &Experiment, task: &dyn Task) -> crate::Result<serde_json::Value> {
+        let h = e.learner.resolve(task)?;
+        let mut p = serde_json::json!({
+            "task": self,
+            "learner": h,
+            "schedule": e.schedule,
+        });
+        for s in self.sections() {
+            let v = match *s {
+                "pendulum" => section(&e.pendulum)?,
+                "robot" => section(&e.robot)?,
+                "plain" => section(&e.plain)?,
+                "hierarchical" => section(&e.hierarchical)?,
+                "upper" => section(&e.upper)?,
+                _ => continue,
+            };
+            p[*s] = v;
+        }
+        Ok(p)
+    }
+}
+
+impl std::fmt::Display for TaskKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A config section as JSON.
+fn section<T: serde::Serialize>(v: &T) -> crate::Result<serde_json::Value> {
+    serde_json::to_value(v).map_err(|e| crate::Error::Other(anyhow::anyhow!(e)))
+}
 
 /// Most learner-runs one sweep (or one `train`) expands to: 10^7. The run list alone takes
 /// about 100 bytes a run, and no machine trains that many in one command.
@@ -96,8 +225,8 @@ pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Experiment {
-    /// Task name.
-    pub task: String,
+    /// The task.
+    pub task: TaskKind,
     /// Learning hyperparameters.
     pub learner: Hyper,
     /// Trial budget and scheduling.
@@ -118,7 +247,7 @@ pub struct Experiment {
 
 impl Default for Experiment {
     fn default() -> Self {
-        Experiment::for_task("pendulum")
+        Experiment::for_task(TaskKind::Pendulum)
     }
 }
 
@@ -160,9 +289,9 @@ impl Experiment {
     /// and 4/16 (median 172, about 140 units per net) with the grid's learning settings above.
     /// Wider ω ranges than ±2π help because a swing-up from hanging passes |ω| ≈ 6.3 rad/s at
     /// the bottom (energy 2mgl), where a ±2π grid has its last units.
-    pub fn for_task(task: &str) -> Experiment {
+    pub fn for_task(task: TaskKind) -> Experiment {
         let mut e = Experiment {
-            task: task.to_string(),
+            task,
             learner: Hyper::default(),
             schedule: Schedule::default(),
             pendulum: Pendulum::default(),
@@ -171,7 +300,7 @@ impl Experiment {
             hierarchical: HierarchicalParams::default(),
             upper: UpperParams::default(),
         };
-        if task == "pendulum" {
+        if task == TaskKind::Pendulum {
             let pi = std::f32::consts::PI;
             let l = &mut e.learner;
             l.basis = Basis::Grid;
@@ -184,20 +313,17 @@ impl Experiment {
             l.sigma0 = 1.0;
             l.tau_n = 0.3;
         }
-        if matches!(
-            task,
-            "plain" | "grid" | "hierarchical" | "hierarchical-learned"
-        ) {
+        if task.is_robot() {
             robot_learner(&mut e.learner);
         }
-        if matches!(task, "hierarchical" | "hierarchical-learned") {
+        if task.is_hierarchical() {
             hierarchical_learner(&mut e.learner);
         }
-        if task == "hierarchical-learned" {
+        if task == TaskKind::HierarchicalLearned {
             // The budget of the journal follow-up's learned upper level: about 750 trials.
             e.schedule.trials = 750;
         }
-        if task == "grid" {
+        if task == TaskKind::Grid {
             // docs/model.md §7: (7, 3, 7, 3, 10, 3) units over (θ1, θ̇1, θ2, θ̇2, d, ḋ), ranges (c) from
             // the μ of docs/model.md §5: angles [−π, π], angular velocities ±16.7 rad/s, d ±1.25 m,
             // ḋ ±6 m/s.
@@ -215,27 +341,22 @@ impl Experiment {
     /// configuration parser of every command (files and `--set` alike; angles may carry a
     /// `deg` suffix, see [`ANGLE_KEYS`]). Keys of sections the task does not use are refused,
     /// naming the task's sections ([`sections`]); `task` itself comes from `--task` only.
-    pub fn load(task: &str, file: Option<&str>, sets: &[String]) -> crate::Result<Experiment> {
-        if !TASKS.contains(&task) {
-            return Err(crate::Error::bad(format!(
-                "--task {task}: unknown; one of {}",
-                TASKS.join(", ")
-            )));
-        }
+    pub fn load(task: TaskKind, file: Option<&str>, sets: &[String]) -> crate::Result<Experiment> {
         let mut table = toml::Value::try_from(Experiment::for_task(task))
             .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;
-        let allowed = sections(task);
+        let allowed = task.sections();
+        let task_name = task.name();
         if let Some(path) = file {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| crate::Error::bad(format!("--config {path}: {e}")))?;
             let mut file: toml::Value = toml::from_str(&text)
                 .map_err(|e| crate::Error::bad(format!("--config {path}: {e}")))?;
             let in_file = |e: crate::Error| crate::Error::bad(format!("--config {path}: {e}"));
-            check_sections(&file, task, allowed).map_err(in_file)?;
+            check_sections(&file, task_name, allowed).map_err(in_file)?;
             convert_angles(&mut file, "").map_err(in_file)?;
             merge(&mut table, file, "").map_err(in_file)?;
             if let Some(t) = table.get("task").and_then(|t| t.as_str()) {
-                if t != task {
+                if t != task_name {
                     return Err(crate::Error::bad(format!(
                         "--config {path}: task = \"{t}\" but --task {task}"
                     )));
@@ -243,7 +364,7 @@ impl Experiment {
             }
         }
         for s in sets {
-            apply_set(&mut table, s, task, allowed)?;
+            apply_set(&mut table, s, task_name, allowed)?;
         }
         check_finite(&table, "")?;
         check_angles(&table)?;
@@ -252,33 +373,16 @@ impl Experiment {
             .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
         e.pendulum.validate()?;
         e.robot.validate()?;
-        if e.task != "pendulum" {
+        if e.task.is_robot() {
             check_substeps(e.learner.dt, e.robot.dt_sim)?;
         }
         e.plain.validate()?;
         e.hierarchical.validate()?;
-        if e.task == "hierarchical-learned" {
+        if e.task == TaskKind::HierarchicalLearned {
             e.upper
                 .validate(e.hierarchical.sigma_s, e.hierarchical.completion_reward)?;
         }
         Ok(e)
-    }
-}
-
-/// The configuration sections a task reads; a key of any other section is refused.
-pub fn sections(task: &str) -> &'static [&'static str] {
-    match task {
-        "pendulum" => &["learner", "schedule", "pendulum"],
-        "hierarchical" => &["learner", "schedule", "robot", "plain", "hierarchical"],
-        "hierarchical-learned" => &[
-            "learner",
-            "schedule",
-            "robot",
-            "plain",
-            "hierarchical",
-            "upper",
-        ],
-        _ => &["learner", "schedule", "robot", "plain"],
     }
 }
 
@@ -848,13 +952,7 @@ pub fn apply_robot_sets(p: &mut RobotParams, sets: &[String]) -> crate::Result<(
 /// The complete default configuration of `task` as a commented TOML file, the sections the
 /// task reads only; `standup train --config` reads it unchanged, to the same configuration
 /// (and config hash) as no file at all.
-pub fn default_toml(task: &str) -> crate::Result<String> {
-    if !TASKS.contains(&task) {
-        return Err(crate::Error::bad(format!(
-            "task {task}: unknown; one of {}",
-            TASKS.join(", ")
-        )));
-    }
+pub fn default_toml(task: TaskKind) -> crate::Result<String> {
     let table = toml::Value::try_from(Experiment::for_task(task))
         .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;
     let mut out = format!(
@@ -865,7 +963,7 @@ pub fn default_toml(task: &str) -> crate::Result<String> {
          # each key.\n\
          task = \"{task}\"\n"
     );
-    for section in sections(task) {
+    for section in task.sections() {
         let Some(t) = table.get(*section).and_then(|t| t.as_table()) else {
             continue;
         };

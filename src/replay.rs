@@ -11,41 +11,25 @@ use crate::gsbf::{GsbfView, Shape};
 use crate::learner::{self, Counters, Hyper, Layout, Params, Schedule};
 use crate::policy::{NetworkData, NetworkInfo, Policy, PolicyHeader};
 use crate::robot::{batch, Plant, RobotState};
-use crate::task::hierarchical::Hierarchical;
-use crate::task::pendulum::Pendulum;
-use crate::task::plain::{Plain, PlainState, PLAIN_STATE_LEN};
+use crate::task::plain::{PlainState, PLAIN_STATE_LEN};
 use crate::task::Task;
 use std::path::Path;
 
+use crate::config::{Experiment, TaskKind};
 use crate::evaluate::{Evaluation, Frame};
+use crate::task::AnyTask;
 
-/// A task rebuilt from a run's `params`, with what the pictures need.
-#[derive(Debug, Clone)]
-pub enum ReplayTask {
-    /// The pendulum swing-up.
-    Pendulum(Pendulum),
-    /// Experiment 1 (`plain` or `grid`).
-    Plain(Plain),
-    /// Experiment 2.
-    Hierarchical(Hierarchical),
-}
+/// A task rebuilt from a run's `params`: what the configuration's task builds, with what
+/// the pictures need.
+pub type ReplayTask = AnyTask;
 
-impl ReplayTask {
-    /// The task as the learner sees it.
-    pub fn task(&self) -> &dyn Task {
-        match self {
-            ReplayTask::Pendulum(t) => t,
-            ReplayTask::Plain(t) => t,
-            ReplayTask::Hierarchical(t) => t,
-        }
-    }
-
+impl AnyTask {
     /// The robot's plant (robot tasks).
     pub fn plant(&self) -> Option<&Plant> {
         match self {
-            ReplayTask::Pendulum(_) => None,
-            ReplayTask::Plain(t) => Some(&t.plant),
-            ReplayTask::Hierarchical(t) => Some(&t.base.plant),
+            AnyTask::Pendulum(_) => None,
+            AnyTask::Plain(t) => Some(&t.plant),
+            AnyTask::Hierarchical(t) => Some(&t.base.plant),
         }
     }
 
@@ -58,7 +42,7 @@ impl ReplayTask {
         what: &str,
     ) -> crate::Result<Self> {
         match (self, plan) {
-            (ReplayTask::Hierarchical(t), plan) if t.upper.is_some() => {
+            (AnyTask::Hierarchical(t), plan) if t.upper.is_some() => {
                 let up = t.upper.clone().expect("checked");
                 let Some(plan) = plan.filter(|p| p.iter().all(|&a| a < up.candidates.len())) else {
                     return Err(crate::Error::bad(format!(
@@ -71,7 +55,7 @@ impl ReplayTask {
                 let (goals, pairs) =
                     crate::task::hierarchical::upper::plan_subgoals(&up, plan, last);
                 let n = t.n_pairs;
-                Ok(ReplayTask::Hierarchical(t.with_plan(goals, pairs, n)))
+                Ok(AnyTask::Hierarchical(t.with_plan(goals, pairs, n)))
             }
             (rt, None) => Ok(rt),
             (_, Some(_)) => Err(crate::Error::bad(format!(
@@ -83,7 +67,7 @@ impl ReplayTask {
     /// The sub-goal postures (θs1, θs2, θsp), rad (hierarchical; empty else).
     pub fn subgoals(&self) -> Vec<[f32; 3]> {
         match self {
-            ReplayTask::Hierarchical(t) => t.params.subgoals.to_vec(),
+            AnyTask::Hierarchical(t) => t.params.subgoals.to_vec(),
             _ => Vec::new(),
         }
     }
@@ -109,47 +93,31 @@ pub fn rebuild(
     params: &serde_json::Value,
     what: &str,
 ) -> crate::Result<(ReplayTask, Params)> {
+    let Some(kind) = TaskKind::parse(task) else {
+        return Err(crate::Error::bad(format!(
+            "{what}: task `{task}` cannot be replayed (known: {})",
+            TaskKind::ALL.map(TaskKind::name).join(", ")
+        )));
+    };
     let hyper: Hyper = section(params, "learner", what)?;
     let schedule: Schedule = section(params, "schedule", what)?;
-    let dt = hyper.dt as f64;
-    let rt = match task {
-        "pendulum" => {
-            let p: Pendulum = section(params, "pendulum", what)?;
-            p.validate()?;
-            ReplayTask::Pendulum(p)
+    let mut e = Experiment::for_task(kind);
+    e.learner = hyper.clone();
+    for s in kind.sections() {
+        match *s {
+            "pendulum" => e.pendulum = section(params, s, what)?,
+            "robot" => e.robot = section(params, s, what)?,
+            "plain" => e.plain = section(params, s, what)?,
+            "hierarchical" => e.hierarchical = section(params, s, what)?,
+            "upper" => e.upper = section(params, s, what)?,
+            _ => {}
         }
-        "plain" | "grid" => {
-            let (pp, rp) = (
-                section(params, "plain", what)?,
-                section(params, "robot", what)?,
-            );
-            ReplayTask::Plain(if task == "grid" {
-                Plain::grid(pp, rp, dt)?
-            } else {
-                Plain::new(pp, rp, dt)?
-            })
-        }
-        "hierarchical" => ReplayTask::Hierarchical(Hierarchical::new(
-            section(params, "hierarchical", what)?,
-            section(params, "plain", what)?,
-            section(params, "robot", what)?,
-            dt,
-        )?),
-        "hierarchical-learned" => ReplayTask::Hierarchical(Hierarchical::learned(
-            section(params, "hierarchical", what)?,
-            section(params, "upper", what)?,
-            section(params, "plain", what)?,
-            section(params, "robot", what)?,
-            dt,
-        )?),
-        t => {
-            return Err(crate::Error::bad(format!(
-                "{what}: task `{t}` cannot be replayed (known: pendulum, plain, grid, \
-                 hierarchical, hierarchical-learned)"
-            )))
-        }
-    };
-    let h = hyper.resolve(rt.task())?;
+    }
+    if kind == TaskKind::Pendulum {
+        e.pendulum.validate()?;
+    }
+    let rt = kind.build(&e)?;
+    let h = hyper.resolve(rt.as_task())?;
     Ok((rt, Params::new(&h, schedule)))
 }
 
@@ -255,7 +223,7 @@ pub fn evaluate(
     eval_trial: u32,
     record: bool,
 ) -> crate::Result<(Evaluation, Vec<Frame>)> {
-    let task = rt.task();
+    let task = rt.as_task();
     check_networks(task, infos, networks)?;
     let actor = |pair: usize| saved_actor(task, infos, networks, pair);
     let max_units = infos.iter().map(|i| i.units as usize).max().unwrap_or(0);
@@ -285,7 +253,7 @@ pub fn assess_policy(
     let what = format!("policy {}", h.run_id);
     let (rt, p) = rebuild(&h.task, &h.params, &what)?;
     let rt = rt.with_plan(h.plan, &what)?;
-    let task = rt.task();
+    let task = rt.as_task();
     check_networks(task, &h.networks, &policy.networks)?;
     let n = starts.unwrap_or(p.schedule.eval_starts);
     let states = crate::evaluate::starts(task, h.seed, n, p.schedule.eval_perturb);
@@ -454,7 +422,7 @@ pub fn trajectory_csv(r: &Replay) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     match (&r.task, r.task.plant()) {
-        (ReplayTask::Pendulum(_), _) | (_, None) => {
+        (AnyTask::Pendulum(_), _) | (_, None) => {
             s.push_str("t,theta,omega,u,subtask\n");
             for f in &r.frames {
                 let _ = writeln!(
@@ -475,9 +443,9 @@ pub fn trajectory_csv(r: &Replay) -> String {
                 crate::robot::CSV_COLUMNS
             );
             let base = match task {
-                ReplayTask::Plain(t) => t,
-                ReplayTask::Hierarchical(t) => &t.base,
-                ReplayTask::Pendulum(_) => unreachable!("handled above"),
+                AnyTask::Plain(t) => t,
+                AnyTask::Hierarchical(t) => &t.base,
+                AnyTask::Pendulum(_) => unreachable!("handled above"),
             };
             for f in &r.frames {
                 let st = f.robot().expect("robot task");

@@ -30,13 +30,14 @@
 //! grouped by the former, in order of first appearance, and each group is cut into
 //! populations of at most `max_learners`.
 
-use crate::config::{is_optional, Experiment, MAX_RUNS, OPTIONAL_KEYS, TASKS};
+use crate::config::{is_optional, Experiment, TaskKind, MAX_RUNS, OPTIONAL_KEYS};
 use crate::learner::{Counters, Hyper, Layout, Params};
 use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
 use crate::population::{Event, LearnerSpec};
 use crate::results;
+use crate::task::AnyTask;
 use crate::task::Task;
-use crate::train::{build_task, AnyTask, RunSpec};
+use crate::train::RunSpec;
 use rand::{Rng, SeedableRng};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -112,7 +113,7 @@ pub struct Plan {
     /// The sweep file.
     pub path: PathBuf,
     /// Task (as named in the file).
-    pub task: String,
+    pub task: TaskKind,
     /// The task's record name (`RunRecord::task`).
     pub task_name: String,
     /// The axes.
@@ -632,17 +633,19 @@ impl Plan {
             }
         }
         let task = match file.get("task") {
-            Some(toml::Value::String(t)) if TASKS.contains(&t.as_str()) => t.clone(),
+            Some(toml::Value::String(t)) if TaskKind::parse(t).is_some() => {
+                TaskKind::parse(t).expect("checked")
+            }
             Some(t) => {
                 return Err(bad_file(
                     path,
-                    format!("task = {t}: one of {}", TASKS.join(", ")),
+                    format!("task = {t}: {}", TaskKind::names_message()),
                 ))
             }
             None => {
                 return Err(bad_file(
                     path,
-                    format!("no `task`; one of {}", TASKS.join(", ")),
+                    format!("no `task`; {}", TaskKind::names_message()),
                 ))
             }
         };
@@ -681,7 +684,7 @@ impl Plan {
                 ))
             }
         };
-        let defaults = toml::Value::try_from(Experiment::for_task(&task))
+        let defaults = toml::Value::try_from(Experiment::for_task(task))
             .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;
         let section = |name: &str| -> crate::Result<Option<&toml::Table>> {
             match file.get(name) {
@@ -770,7 +773,7 @@ impl Plan {
             let mut all = sets.clone();
             all.extend(values.iter().map(|(k, v)| set_string(k, v)));
             let shown = describe(&values);
-            let e = Experiment::load(&task, config.as_deref(), &all).map_err(|e| {
+            let e = Experiment::load(task, config.as_deref(), &all).map_err(|e| {
                 // The values came from this file, not from --set: drop that prefix.
                 let mut m = e.to_string();
                 if let Some(set) = all.iter().find(|s| m.starts_with(&format!("--set {s}: "))) {
@@ -778,10 +781,11 @@ impl Plan {
                 }
                 bad_file(path, format!("configuration {} ({shown}): {m}", c + 1))
             })?;
-            let t = build_task(&e)
+            let t = task
+                .build(&e)
                 .map_err(|e| bad_file(path, format!("configuration {} ({shown}): {e}", c + 1)))?;
-            let params = t
-                .params(&e)
+            let params = task
+                .params_json(&e, t.as_task())
                 .map_err(|e| bad_file(path, format!("configuration {} ({shown}): {e}", c + 1)))?;
             if e.schedule.trials == 0 || e.schedule.chunk == 0 {
                 return Err(bad_file(
@@ -898,14 +902,16 @@ impl Plan {
     }
 
     /// The task of a population of runs (they share it).
-    pub fn task_of(&self, runs: &[PlannedRun]) -> crate::Result<Box<dyn AnyTask>> {
+    pub fn task_of(&self, runs: &[PlannedRun]) -> crate::Result<AnyTask> {
         let c = runs.first().map_or(0, |r| r.config);
-        build_task(&self.configs[c].experiment)
+        let e = &self.configs[c].experiment;
+        e.task.build(e)
     }
 
     /// Memory per learner of this sweep's largest configuration.
     pub fn memory(&self) -> crate::Result<Memory> {
-        let task = build_task(&self.configs[0].experiment)?;
+        let e = &self.configs[0].experiment;
+        let task = e.task.build(e)?;
         let hypers: Vec<Hyper> = self
             .configs
             .iter()

@@ -1,7 +1,7 @@
 //! The training driver: one population of learner-runs on one task, from backend choice to
 //! the records. Used by `standup train`, `standup sweep` and `standup reproduce` alike.
 
-use crate::config::{Experiment, TASKS};
+use crate::config::Experiment;
 use crate::gpu::GpuContext;
 use crate::learner::status;
 use crate::population::cpu::CpuBackend;
@@ -12,7 +12,7 @@ use crate::task::hierarchical::upper::UpperParams;
 use crate::task::hierarchical::Hierarchical;
 use crate::task::pendulum::Pendulum;
 use crate::task::plain::Plain;
-use crate::task::Task;
+use crate::task::{AnyTask, Task};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -38,31 +38,17 @@ pub struct RunOptions {
 }
 
 /// `--backend`: which backend advances a population.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum BackendChoice {
+    /// The GPU backend on a hardware adapter, else the CPU backend with a one-line notice. A
+    /// software adapter (Mesa's lavapipe, device type Cpu) counts as none: the CPU backend is
+    /// faster than the same WGSL on it.
+    Auto,
     /// The multi-threaded CPU backend.
     #[default]
     Cpu,
     /// The GPU backend; an error when no adapter exists.
     Gpu,
-    /// The GPU backend on a hardware adapter, else the CPU backend with a one-line notice. A
-    /// software adapter (Mesa's lavapipe, device type Cpu) counts as none: the CPU backend is
-    /// faster than the same WGSL on it.
-    Auto,
-}
-
-impl BackendChoice {
-    /// Parse `auto | cpu | gpu`.
-    pub fn parse(s: &str) -> crate::Result<BackendChoice> {
-        match s {
-            "auto" => Ok(BackendChoice::Auto),
-            "cpu" => Ok(BackendChoice::Cpu),
-            "gpu" => Ok(BackendChoice::Gpu),
-            b => Err(crate::Error::bad(format!(
-                "--backend {b}: one of auto, cpu, gpu"
-            ))),
-        }
-    }
 }
 
 /// The GPU a population runs on by `choice`, if any: the one rule of every command. `Gpu`
@@ -195,37 +181,6 @@ impl Trainable for Hierarchical {
     }
 }
 
-/// The `params` object of an experiment's records: everything that determines a run.
-pub fn params_json(e: &Experiment, task: &dyn Task) -> crate::Result<serde_json::Value> {
-    let h = e.learner.resolve(task)?;
-    let mut p = serde_json::json!({
-        "task": e.task,
-        "learner": h,
-        "schedule": e.schedule,
-    });
-    match e.task.as_str() {
-        "pendulum" => p["pendulum"] = section(&e.pendulum)?,
-        "hierarchical" | "hierarchical-learned" => {
-            p["robot"] = section(&e.robot)?;
-            p["plain"] = section(&e.plain)?;
-            p["hierarchical"] = section(&e.hierarchical)?;
-            if e.task == "hierarchical-learned" {
-                p["upper"] = section(&e.upper)?;
-            }
-        }
-        _ => {
-            p["robot"] = section(&e.robot)?;
-            p["plain"] = section(&e.plain)?;
-        }
-    }
-    Ok(p)
-}
-
-/// A config section as JSON.
-fn section<T: serde::Serialize>(v: &T) -> crate::Result<serde_json::Value> {
-    serde_json::to_value(v).map_err(|e| crate::Error::Other(anyhow::anyhow!(e)))
-}
-
 /// One learner-run of a population: the learner to create and how its record is named.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
@@ -247,7 +202,7 @@ pub fn train<T: Trainable>(
     seeds: &[u32],
     opts: &RunOptions,
 ) -> crate::Result<Vec<RunRecord>> {
-    let params = Arc::new(params_json(e, &task)?);
+    let params = Arc::new(e.task.params_json(e, &task)?);
     let hash = results::config_hash(&params);
     let name = task.name();
     let runs: Vec<RunSpec> = seeds
@@ -699,76 +654,31 @@ fn micro(x: f64) -> f64 {
     (x * 1e6).round() / 1e6
 }
 
-/// A task of any kind, for the commands' dispatch (the population itself is generic).
-pub trait AnyTask {
-    /// The task as the learner sees it.
-    fn as_task(&self) -> &dyn Task;
-    /// The `params` object of the experiment's records on this task.
-    fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value>;
+impl AnyTask {
     /// Train one learner per seed ([`train`]).
-    fn train(
-        self: Box<Self>,
-        e: &Experiment,
-        seeds: &[u32],
-        opts: &RunOptions,
-    ) -> crate::Result<Vec<RunRecord>>;
-    /// Run one population of learner-runs ([`run_population`]).
-    fn run_population(
-        self: Box<Self>,
-        runs: &[RunSpec],
-        opts: &RunOptions,
-    ) -> crate::Result<Vec<RunRecord>>;
-}
-
-impl<T: Trainable> AnyTask for T {
-    fn as_task(&self) -> &dyn Task {
-        self
-    }
-    fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value> {
-        params_json(e, self)
-    }
-    fn train(
-        self: Box<Self>,
+    pub fn train(
+        self,
         e: &Experiment,
         seeds: &[u32],
         opts: &RunOptions,
     ) -> crate::Result<Vec<RunRecord>> {
-        train(*self, e, seeds, opts)
-    }
-    fn run_population(
-        self: Box<Self>,
-        runs: &[RunSpec],
-        opts: &RunOptions,
-    ) -> crate::Result<Vec<RunRecord>> {
-        run_population(*self, runs, opts)
-    }
-}
-
-/// The task an experiment names, built and validated (its plant and x(0) included).
-pub fn build_task(e: &Experiment) -> crate::Result<Box<dyn AnyTask>> {
-    let dt = e.learner.dt as f64;
-    Ok(match e.task.as_str() {
-        "pendulum" => Box::new(e.pendulum.clone()),
-        "plain" => Box::new(Plain::new(e.plain.clone(), e.robot.clone(), dt)?),
-        "grid" => Box::new(Plain::grid(e.plain.clone(), e.robot.clone(), dt)?),
-        "hierarchical" => Box::new(Hierarchical::new(
-            e.hierarchical.clone(),
-            e.plain.clone(),
-            e.robot.clone(),
-            dt,
-        )?),
-        "hierarchical-learned" => Box::new(Hierarchical::learned(
-            e.hierarchical.clone(),
-            e.upper.clone(),
-            e.plain.clone(),
-            e.robot.clone(),
-            dt,
-        )?),
-        t => {
-            return Err(crate::Error::bad(format!(
-                "task {t}: unknown; one of {}",
-                TASKS.join(", ")
-            )))
+        match self {
+            AnyTask::Pendulum(t) => train(t, e, seeds, opts),
+            AnyTask::Plain(t) => train(t, e, seeds, opts),
+            AnyTask::Hierarchical(t) => train(t, e, seeds, opts),
         }
-    })
+    }
+
+    /// Run one population of learner-runs ([`run_population`]).
+    pub fn run_population(
+        self,
+        runs: &[RunSpec],
+        opts: &RunOptions,
+    ) -> crate::Result<Vec<RunRecord>> {
+        match self {
+            AnyTask::Pendulum(t) => run_population(t, runs, opts),
+            AnyTask::Plain(t) => run_population(t, runs, opts),
+            AnyTask::Hierarchical(t) => run_population(t, runs, opts),
+        }
+    }
 }

@@ -5,13 +5,12 @@ mod common;
 
 use common::standup;
 use standup::config::parse_seeds;
-use standup::config::{apply_robot_sets, default_toml, Experiment, TASKS};
+use standup::config::{apply_robot_sets, default_toml, Experiment, TaskKind};
 use standup::robot::RobotParams;
-use standup::train::build_task;
 
 fn load(task: &str, sets: &[&str]) -> standup::Result<Experiment> {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    Experiment::load(task, None, &sets)
+    Experiment::load(TaskKind::parse(task).expect("a task"), None, &sets)
 }
 
 fn err(task: &str, sets: &[&str]) -> String {
@@ -74,16 +73,16 @@ fn a_file_takes_degrees_and_is_checked_like_set() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("c.toml");
     std::fs::write(&file, "[robot]\nhip_max = \"200deg\"\nknee_min = -2.5\n").unwrap();
-    let e = Experiment::load("plain", Some(file.to_str().unwrap()), &[]).unwrap();
+    let e = Experiment::load(TaskKind::Plain, Some(file.to_str().unwrap()), &[]).unwrap();
     assert!(close(e.robot.hip_max, 200f64.to_radians()));
     assert_eq!(e.robot.knee_min, -2.5);
     std::fs::write(&file, "[robot]\nhip_max = 200\n").unwrap();
-    let m = Experiment::load("plain", Some(file.to_str().unwrap()), &[])
+    let m = Experiment::load(TaskKind::Plain, Some(file.to_str().unwrap()), &[])
         .unwrap_err()
         .to_string();
     assert!(m.contains("robot.hip_max") && m.contains("2π"), "{m}");
     std::fs::write(&file, "[upper]\nalpha = 0.3\n").unwrap();
-    let m = Experiment::load("plain", Some(file.to_str().unwrap()), &[])
+    let m = Experiment::load(TaskKind::Plain, Some(file.to_str().unwrap()), &[])
         .unwrap_err()
         .to_string();
     assert!(
@@ -213,11 +212,12 @@ fn train_runs_the_seeds_it_is_given() {
 #[test]
 fn config_prints_every_task_s_defaults_and_train_reads_them_back() {
     let dir = tempfile::tempdir().unwrap();
-    for task in TASKS {
+    for kind in TaskKind::ALL {
+        let task = &kind.name();
         let o = standup(&["config", task]);
         assert!(o.status.success());
         let text = String::from_utf8(o.stdout).unwrap();
-        assert_eq!(text, default_toml(task).unwrap());
+        assert_eq!(text, default_toml(kind).unwrap());
         assert!(text.starts_with('#'), "commented");
         // Every key says what it is (and its unit where it has one).
         for line in text
@@ -237,18 +237,20 @@ fn config_prints_every_task_s_defaults_and_train_reads_them_back() {
         );
         let file = dir.path().join(format!("{task}.toml"));
         std::fs::write(&file, &text).unwrap();
-        let read = Experiment::load(task, Some(file.to_str().unwrap()), &[]).unwrap();
-        let defaults = Experiment::for_task(task);
+        let read = Experiment::load(kind, Some(file.to_str().unwrap()), &[]).unwrap();
+        let defaults = Experiment::for_task(kind);
         assert_eq!(read, defaults, "{task}");
-        let t = build_task(&read).unwrap();
-        let hash = |e: &Experiment| standup::results::config_hash(&t.params(e).unwrap());
+        let t = kind.build(&read).unwrap();
+        let hash = |e: &Experiment| {
+            standup::results::config_hash(&kind.params_json(e, t.as_task()).unwrap())
+        };
         assert_eq!(hash(&read), hash(&defaults), "{task}");
         // Only the task's own sections are printed (a file with others would be refused).
         let sections: Vec<&str> = text
             .lines()
             .filter_map(|l| l.strip_prefix('[')?.strip_suffix(']'))
             .collect();
-        assert_eq!(sections, standup::config::sections(task));
+        assert_eq!(sections, kind.sections());
     }
     // Through the command line: the same config hash with the file as without it.
     let file = dir.path().join("pendulum.toml");
@@ -283,7 +285,7 @@ fn config_prints_every_task_s_defaults_and_train_reads_them_back() {
 #[test]
 fn the_final_options_are_config_keys_and_records_read_back_as_written() {
     use standup::task::hierarchical::{FinalRule, HierarchicalParams};
-    let e = Experiment::load("hierarchical", None, &[]).unwrap();
+    let e = Experiment::load(TaskKind::Hierarchical, None, &[]).unwrap();
     assert_eq!(e.hierarchical.final_sigma_s, Some(4.0));
     assert_eq!(e.hierarchical.success, FinalRule::Head);
     let v = serde_json::to_value(&e.hierarchical).unwrap();
@@ -292,7 +294,7 @@ fn the_final_options_are_config_keys_and_records_read_back_as_written() {
         "hierarchical.final_sigma_s=3".to_string(),
         "hierarchical.success=tube".to_string(),
     ];
-    let e = Experiment::load("hierarchical", None, &sets).unwrap();
+    let e = Experiment::load(TaskKind::Hierarchical, None, &sets).unwrap();
     assert_eq!(e.hierarchical.final_sigma_s, Some(3.0));
     assert_eq!(e.hierarchical.success, FinalRule::Tube);
     // A record leaves the tube rule out, and an absent key reads back as the tube
@@ -308,7 +310,7 @@ fn the_final_options_are_config_keys_and_records_read_back_as_written() {
     let back: HierarchicalParams = serde_json::from_value(old).unwrap();
     assert_eq!((back.final_sigma_s, back.success), (None, FinalRule::Tube));
     let bad = ["hierarchical.final_sigma_s=0".to_string()];
-    let err = Experiment::load("hierarchical", None, &bad).unwrap_err();
+    let err = Experiment::load(TaskKind::Hierarchical, None, &bad).unwrap_err();
     assert!(
         err.to_string().contains("hierarchical.final_sigma_s"),
         "{err}"

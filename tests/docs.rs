@@ -208,7 +208,7 @@ fn the_cli_reference_is_the_program_s_own_text() {
     let mut want: Vec<String> = vec!["standup --help".into()];
     want.extend(COMMANDS.iter().map(|c| format!("standup {c} --help")));
     want.extend(
-        standup::config::TASKS
+        standup::config::TaskKind::ALL
             .iter()
             .map(|t| format!("standup config {t}")),
     );

@@ -2,7 +2,7 @@
 //! trial with exploration and learning off, invisible to learning, the same on both backends,
 //! and `standup evaluate` on saved policies.
 
-use standup::config::Experiment;
+use standup::config::{Experiment, TaskKind};
 use standup::evaluate::{assess, episode, starts};
 use standup::learner::{self, Schedule};
 use standup::population::cpu::CpuBackend;
@@ -27,7 +27,7 @@ fn standup(args: &[&str]) -> std::process::Output {
 
 /// A plain learner after `trials` trials, paused at a trial's end (its networks grown).
 fn trained_plain(seed: u32, trials: u32) -> Population<Plain> {
-    let e = Experiment::for_task("plain");
+    let e = Experiment::for_task(TaskKind::Plain);
     let spec = LearnerSpec {
         seed,
         hyper: e.learner.clone(),
@@ -137,7 +137,7 @@ fn evaluations_do_not_change_what_is_learned() {
     // The same runs with an evaluation every 4 trials and with none but the last: every
     // field that learning decides is the same.
     let run = |every: u32| {
-        let mut e = Experiment::for_task("plain");
+        let mut e = Experiment::for_task(TaskKind::Plain);
         e.schedule.trials = 24;
         e.schedule.eval_every = every;
         let r = train(plain(&e), &e, &[0, 1, 2], &RunOptions::default()).unwrap();

@@ -6,7 +6,7 @@
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use standup::config::Experiment;
+use standup::config::{Experiment, TaskKind};
 use standup::gsbf::{self, Gsbf, BASIS_CUTOFF, LANES};
 use standup::learner::{Hyper, Schedule};
 use standup::population::cpu::CpuBackend;
@@ -216,7 +216,7 @@ fn specs(seeds: std::ops::Range<u32>, hyper: &Hyper) -> Vec<LearnerSpec> {
 /// Plain-task learners whose networks fill to K_max = 1000 within the first thousand steps
 /// (allocation on every step), then run full: nets and counters after `steps`.
 fn full_run(seeds: std::ops::Range<u32>, threads: usize, steps: u32) -> (Vec<f32>, Vec<[u32; 2]>) {
-    let e = Experiment::for_task("plain");
+    let e = Experiment::for_task(TaskKind::Plain);
     let hyper = Hyper {
         e_max: 0.0,
         a_min: 1.0,
@@ -258,7 +258,7 @@ fn full_networks_give_the_same_results_for_any_thread_count_and_alone() {
 #[test]
 fn prefilled_networks_are_deterministic_and_the_same_for_any_thread_count() {
     let fill = |threads: usize| {
-        let e = Experiment::for_task("hierarchical");
+        let e = Experiment::for_task(TaskKind::Hierarchical);
         let task = standup::task::hierarchical::Hierarchical::new(
             e.hierarchical.clone(),
             e.plain.clone(),
@@ -283,5 +283,8 @@ fn prefilled_networks_are_deterministic_and_the_same_for_any_thread_count() {
     for u in &ua {
         assert!(u[..6].iter().all(|&k| k == 300), "{u:?}");
     }
-    assert_eq!(e_max, Experiment::for_task("hierarchical").learner.e_max);
+    assert_eq!(
+        e_max,
+        Experiment::for_task(TaskKind::Hierarchical).learner.e_max
+    );
 }

@@ -620,9 +620,9 @@ fn bad_grids_are_rejected_with_the_key() {
 /// compare every step's V_k with `GsbfView::evaluate` at the learner's input before the step.
 #[test]
 fn the_reused_critic_basis_gives_the_fresh_value_bit_for_bit() {
-    use standup::config::Experiment;
+    use standup::config::{Experiment, TaskKind};
     use standup::task::plain::Plain;
-    let e = Experiment::for_task("plain");
+    let e = Experiment::for_task(TaskKind::Plain);
     let task = Plain::new(e.plain.clone(), e.robot.clone(), e.learner.dt as f64).unwrap();
     let mut pop = Population::new(task.clone(), &[spec(3, e.learner.clone(), 1_000_000)]).unwrap();
     let lay = pop.layout;

@@ -1,6 +1,6 @@
 //! Doya's pendulum swing-up (docs/model.md §10): plant, learning, determinism, `standup train`.
 
-use standup::config::Experiment;
+use standup::config::{Experiment, TaskKind};
 use standup::learner::{status, Basis};
 use standup::population::cpu::CpuBackend;
 use standup::population::{Backend, LearnerSpec, Population};
@@ -81,7 +81,7 @@ fn strip(r: &RunRecord) -> serde_json::Value {
 
 #[test]
 fn same_seed_same_result_alone_or_in_a_population_on_1_or_2_threads() {
-    let mut e = Experiment::for_task("pendulum");
+    let mut e = Experiment::for_task(TaskKind::Pendulum);
     e.schedule.trials = 4;
     e.schedule.stop_at_success = false;
     let run = |seeds: &[u32], threads| {
@@ -145,7 +145,7 @@ fn same_seed_same_result_alone_or_in_a_population_on_1_or_2_threads() {
 /// regression.
 #[test]
 fn pendulum_learns_to_swing_up_and_hold() {
-    let e = Experiment::for_task("pendulum");
+    let e = Experiment::for_task(TaskKind::Pendulum);
     assert_eq!(e.schedule.trials, 300);
     assert!(!e.schedule.stop_at_success);
     assert!(e.schedule.stop_when_learned);
@@ -326,7 +326,10 @@ fn train_cli_rejects_bad_input_with_exit_2() {
             &["--task", "pendulum", "--backend", "gpu"],
             "fixed-grid networks run on the CPU",
         ),
-        (&["--task", "pendulum", "--backend", "tpu"], "--backend tpu"),
+        (
+            &["--task", "pendulum", "--backend", "tpu"],
+            "'tpu' for '--backend",
+        ),
         (&["--task", "pendulum", "--trials", "0"], "--trials"),
         (
             &["--task", "pendulum", "--config", "/nonexistent.toml"],
@@ -371,7 +374,7 @@ fn train_cli_rejects_bad_input_with_exit_2() {
 
 #[test]
 fn capacity_is_reported_not_silently_capped() {
-    let mut e = Experiment::for_task("pendulum");
+    let mut e = Experiment::for_task(TaskKind::Pendulum);
     e.learner.basis = Basis::Adaptive;
     e.learner.k_max_critic = 4;
     e.schedule.trials = 2;

@@ -1,7 +1,7 @@
 //! Experiment 1 (task `plain`) through the trainer and the command line: determinism, run
 //! records, tables, resume, bad configuration.
 
-use standup::config::Experiment;
+use standup::config::{Experiment, TaskKind};
 use standup::results::{read_records, RunRecord};
 use standup::task::plain::Plain;
 use standup::train::{train, RunOptions};
@@ -15,7 +15,7 @@ fn strip(r: &RunRecord) -> serde_json::Value {
 }
 
 fn experiment(trials: u32) -> Experiment {
-    let mut e = Experiment::for_task("plain");
+    let mut e = Experiment::for_task(TaskKind::Plain);
     e.schedule.trials = trials;
     e.schedule.stop_at_success = false;
     e

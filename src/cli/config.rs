@@ -7,12 +7,13 @@ use clap::Args;
 #[derive(Debug, Args)]
 pub struct ConfigArgs {
     /// Task: pendulum | plain | grid | hierarchical | hierarchical-learned.
-    pub task: String,
+    #[arg(value_enum, hide_possible_values = true)]
+    pub task: crate::config::TaskKind,
 }
 
 /// Run `standup config`.
 pub fn run(a: &ConfigArgs) -> crate::Result<()> {
-    let text = crate::config::default_toml(&a.task)?;
+    let text = crate::config::default_toml(a.task)?;
     out!("{text}");
     Ok(())
 }

@@ -14,8 +14,10 @@
 //! learning of the basis functions (docs/model.md §4.3) at [`SHAPE_RATES`].
 
 use crate::cli::train::{self, TrainArgs};
+use crate::config::TaskKind;
 use crate::report::{self, Group};
 use crate::results::{self, RunRecord};
+use crate::train::BackendChoice;
 use clap::Args;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -28,8 +30,8 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Backend: auto | cpu | gpu.
-    #[arg(long, default_value = "auto")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto, hide_possible_values = true)]
+    pub backend: BackendChoice,
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -70,7 +72,7 @@ enum PaperRuns {
 
 /// One experiment of the comparison, with the paper's figures (the paper's Table 3, docs/model.md §8).
 struct Experiment {
-    task: &'static str,
+    task: TaskKind,
     /// Directory under `--out` (the task's name for the paper's rows).
     dir: &'static str,
     /// `--set` overrides of the task's defaults.
@@ -90,7 +92,7 @@ struct Experiment {
 fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
     let mut v = vec![
         Experiment {
-            task: "plain",
+            task: TaskKind::Plain,
             dir: "plain",
             sets: Vec::new(),
             label: "Exp. 1: plain",
@@ -103,7 +105,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
             paper_time: "≈1 h (SGI)",
         },
         Experiment {
-            task: "hierarchical",
+            task: TaskKind::Hierarchical,
             dir: "hierarchical",
             sets: Vec::new(),
             label: "Exp. 2: hierarchical",
@@ -118,7 +120,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
     ];
     if a.with_grid {
         v.push(Experiment {
-            task: "grid",
+            task: TaskKind::Grid,
             dir: "grid",
             sets: Vec::new(),
             label: "fixed grid (docs/model.md §7)",
@@ -136,7 +138,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
         let shape = vec![format!("learner.eta_c={c}"), format!("learner.eta_m={m}")];
         v.extend([
             Experiment {
-                task: "hierarchical-learned",
+                task: TaskKind::HierarchicalLearned,
                 dir: "hierarchical-learned",
                 sets: Vec::new(),
                 label: "learned sub-goals (Q(λ) upper level)",
@@ -149,7 +151,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
                 paper_time: "—",
             },
             Experiment {
-                task: "hierarchical",
+                task: TaskKind::Hierarchical,
                 dir: "hierarchical-750",
                 sets: Vec::new(),
                 label: "fixed sub-goals, 750 trials",
@@ -162,7 +164,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
                 paper_time: "—",
             },
             Experiment {
-                task: "plain",
+                task: TaskKind::Plain,
                 dir: "plain-shape",
                 sets: shape.clone(),
                 label: "plain + centre/shape learning",
@@ -175,7 +177,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
                 paper_time: "—",
             },
             Experiment {
-                task: "hierarchical",
+                task: TaskKind::Hierarchical,
                 dir: "hierarchical-shape",
                 sets: shape,
                 label: "hierarchical + centre/shape learning",
@@ -193,8 +195,8 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
         if a.quick {
             e.runs = 4;
             e.trials = match e.task {
-                "plain" => 30,
-                "hierarchical" | "hierarchical-learned" => 20,
+                TaskKind::Plain => 30,
+                TaskKind::Hierarchical | TaskKind::HierarchicalLearned => 20,
                 _ => 10,
             };
         }
@@ -254,7 +256,6 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
 
 /// Run `standup reproduce`.
 pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
-    crate::train::BackendChoice::parse(&a.backend)?;
     crate::population::cpu::check_threads(a.threads)?;
     let seeds = a
         .seeds
@@ -291,7 +292,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         let start = Instant::now();
         let resume = dir.join("runs.jsonl").exists();
         let hash = train::run(&TrainArgs {
-            task: e.task.to_string(),
+            task: e.task,
             out: dir.clone(),
             seeds: Some(
                 e.seeds
@@ -302,7 +303,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             ),
             learners: None,
             trials: Some(e.trials),
-            backend: a.backend.clone(),
+            backend: a.backend,
             threads: a.threads,
             config: None,
             sets: e.sets.clone(),

@@ -38,8 +38,8 @@ pub struct SweepArgs {
     #[arg(long)]
     pub max_learners: Option<usize>,
     /// Backend: auto | cpu | gpu.
-    #[arg(long, default_value = "auto")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto, hide_possible_values = true)]
+    pub backend: BackendChoice,
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -59,7 +59,7 @@ pub fn shard_of(flag: Option<&str>) -> crate::Result<Shard> {
 /// Run `standup sweep`.
 pub fn run(a: &SweepArgs) -> crate::Result<()> {
     let shard = shard_of(a.shard.as_deref())?;
-    let choice = BackendChoice::parse(&a.backend)?;
+    let choice = a.backend;
     crate::population::cpu::check_threads(a.threads)?;
     let mut overrides = Vec::new();
     if let Some(t) = a.trials {

@@ -2,10 +2,10 @@
 //! `DIR/table.md`. The driver itself is [`crate::train`].
 
 use crate::config::parse_seeds;
-use crate::config::{Experiment, TASKS};
+use crate::config::{Experiment, TaskKind};
 use crate::lock::DirLock;
 use crate::results;
-use crate::train::{build_task, BackendChoice, RunOptions};
+use crate::train::{BackendChoice, RunOptions};
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
     /// Task: pendulum | plain | grid | hierarchical | hierarchical-learned.
-    #[arg(long)]
-    pub task: String,
+    #[arg(long, value_enum, hide_possible_values = true)]
+    pub task: TaskKind,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -28,8 +28,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub trials: Option<u32>,
     /// Backend: auto | cpu | gpu.
-    #[arg(long, default_value = "auto")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto, hide_possible_values = true)]
+    pub backend: BackendChoice,
     /// CPU worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -58,14 +58,7 @@ pub struct TrainArgs {
 
 /// Run `standup train`; returns the config hash of its runs (the same for every seed).
 pub fn run(a: &TrainArgs) -> crate::Result<String> {
-    if !TASKS.contains(&a.task.as_str()) {
-        return Err(crate::Error::bad(format!(
-            "--task {}: unknown; one of {}",
-            a.task,
-            TASKS.join(", ")
-        )));
-    }
-    let backend = BackendChoice::parse(&a.backend)?;
+    let backend = a.backend;
     crate::population::cpu::check_threads(a.threads)?;
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
@@ -79,7 +72,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         (None, Some(n)) => (0..n).collect(),
         (None, None) => (0..16).collect(),
     };
-    let mut e = Experiment::load(&a.task, a.config.as_deref(), &a.sets)?;
+    let mut e = Experiment::load(a.task, a.config.as_deref(), &a.sets)?;
     if let Some(t) = a.trials {
         if t == 0 {
             return Err(crate::Error::bad("--trials 0: must be ≥ 1"));
@@ -88,8 +81,8 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     }
     // Validate everything (the task's plant and x(0) included) before touching the output
     // directory.
-    let task = build_task(&e)?;
-    let params = task.params(&e)?;
+    let task = e.task.build(&e)?;
+    let params = e.task.params_json(&e, task.as_task())?;
     // The whole population is allocated at once: refuse one that cannot fit.
     let memory = crate::sweep::Memory::of(task.as_task(), std::slice::from_ref(&e.learner))?;
     let what = match (&a.seeds, a.learners) {

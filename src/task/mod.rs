@@ -119,3 +119,26 @@ pub trait Task: Sync + Send {
         None
     }
 }
+
+/// A built task of any kind: what a configuration's task ([`crate::config::TaskKind`])
+/// builds, for the commands' dispatch (a population itself is generic over its task).
+#[derive(Debug, Clone)]
+pub enum AnyTask {
+    /// `pendulum`.
+    Pendulum(pendulum::Pendulum),
+    /// `plain` and `grid`.
+    Plain(plain::Plain),
+    /// `hierarchical` and `hierarchical-learned`.
+    Hierarchical(hierarchical::Hierarchical),
+}
+
+impl AnyTask {
+    /// The task as the learner sees it.
+    pub fn as_task(&self) -> &dyn Task {
+        match self {
+            AnyTask::Pendulum(t) => t,
+            AnyTask::Plain(t) => t,
+            AnyTask::Hierarchical(t) => t,
+        }
+    }
+}
