@@ -12,6 +12,8 @@
 
 pub mod cpu;
 pub mod gpu;
+#[cfg(test)]
+mod gpu_layout;
 
 use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};
 use crate::task::Task;
