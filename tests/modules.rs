@@ -271,3 +271,41 @@ fn the_reader_of_paths_sees_groups_and_cycles() {
         ]
     );
 }
+
+/// docs/layout.md names only paths that exist, and every top-level module of `src/`.
+#[test]
+fn the_layout_document_matches_the_tree() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let doc = std::fs::read_to_string(root.join("docs/layout.md")).unwrap();
+    let named: Vec<&str> = doc
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .filter(|p| p.starts_with("src/") || p.starts_with("tests/") || p.starts_with("shaders/"))
+        .collect();
+    for p in &named {
+        assert!(
+            root.join(p).exists(),
+            "docs/layout.md names `{p}`, which does not exist"
+        );
+    }
+    let mut missing = Vec::new();
+    for e in std::fs::read_dir(root.join("src")).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        let path = if name.ends_with(".rs") {
+            format!("src/{name}")
+        } else {
+            format!("src/{name}/")
+        };
+        if ["src/lib.rs", "src/main.rs", "src/fonts/"].contains(&path.as_str()) {
+            continue;
+        }
+        if !named.iter().any(|p| *p == path || p.starts_with(&path)) {
+            missing.push(path);
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "docs/layout.md does not place {missing:?}"
+    );
+}
