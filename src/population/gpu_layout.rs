@@ -1,8 +1,9 @@
-//! The GPU backend's uniform and storage structs have the layout the WGSL declares, member
-//! by member: names, offsets and types as naga lays out the assembled shader source, against
+//! The GPU backend's uniform and storage structs (`GpuParams`, `TaskConsts`, `Plant`,
+//! `Counters`) have the layout the WGSL declares, member by member: names, offsets and types as naga lays out the assembled shader source, against
 //! `offset_of!` of the Rust fields. A size check alone would pass two same-typed fields
 //! declared in a different order on the two sides; this one names the field that moved.
 
+use crate::learner::Counters;
 use crate::population::gpu::{GpuParams, TaskConsts};
 use crate::robot::batch::Plant;
 use wgpu::naga;
@@ -137,6 +138,30 @@ fn task_consts() -> Vec<Field> {
         head_success,
         traj_steps,
         _pad
+    })
+}
+
+fn counters() -> Vec<Field> {
+    fields!(Counters {
+        seed,
+        trial,
+        step,
+        trial_return,
+        total_steps,
+        subtask,
+        status,
+        trial_started,
+        trial_success,
+        first_success,
+        first_three,
+        consecutive,
+        successes,
+        diverged_at,
+        best_subtask,
+        units,
+        request,
+        merged,
+        refused
     })
 }
 
@@ -366,4 +391,14 @@ fn the_field_list_is_read_from_the_struct() {
     let f = task_consts();
     let start = f.iter().find(|f| f.name == "start").unwrap();
     assert_eq!((start.size, start.ty.as_str()), (96, "u32"));
+}
+
+#[test]
+fn counters_match_member_by_member() {
+    let bad = compare(
+        &members(&shader(), "Counters"),
+        &counters(),
+        std::mem::size_of::<Counters>(),
+    );
+    assert!(bad.is_empty(), "Counters:\n{}", bad.join("\n"));
 }
