@@ -4,7 +4,7 @@ use standup::plot::{hex, learning_charts, CHART_SIZE, CURVE_COLOURS};
 use standup::report::quantile;
 use standup::results::read_records;
 use std::path::Path;
-mod common;
+use crate::common;
 use common::standup;
 
 /// Polylines drawn in `colour`, with their point counts.

@@ -1,7 +1,7 @@
 //! One configuration parser for every command: TOML files and `--set`, angles in degrees with
 //! `deg`, the ±2π check, refused foreign sections and `task`; one seed syntax; `standup config`.
 
-mod common;
+use crate::common;
 
 use common::standup;
 use standup::config::parse_seeds;

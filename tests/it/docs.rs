@@ -1,7 +1,7 @@
 //! The repository documents itself: nothing in it points outside it, and the CLI reference in
 //! `docs/cli.md` is the program's own `--help` and `standup config` output.
 
-mod common;
+use crate::common;
 
 use std::path::{Component, Path, PathBuf};
 

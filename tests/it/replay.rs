@@ -8,7 +8,7 @@ use standup::policy::{policy_path, Policy};
 use standup::replay;
 use standup::results::read_records;
 use std::path::{Path, PathBuf};
-mod common;
+use crate::common;
 use common::standup;
 
 /// Train `task` for `trials` trials on seeds 0..3 with saved policies; the run directory.
