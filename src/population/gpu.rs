@@ -721,6 +721,6 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 560 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 560);
-// `LearnerParams` (37 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
+// `LearnerParams` (37 four-byte words; tests/it/gpu_learner.rs checks both against naga's layout).
 const _: () = assert!(std::mem::size_of::<GpuParams>() == 148);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);

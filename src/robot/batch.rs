@@ -7,7 +7,7 @@
 //! is solved through its 3×3 Schur complement (the base coordinates eliminated); contact anchors are stored as a value plus
 //! a bit in `touching` instead of an `Option`.
 //!
-//! ## Integrator (measured: `cargo test --release --test robot_integrator -- --nocapture`,
+//! ## Integrator (measured: `cargo test --release --test it robot_integrator -- --nocapture`,
 //! `cargo bench --bench physics`)
 //! RK4 at dt_sim = 1 ms is the default. Measured on the default model, in f64:
 //! * free flight with gravity, 2 s: relative energy drift RK4 1.1e-14, semi-implicit Euler

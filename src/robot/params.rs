@@ -119,7 +119,7 @@ pub struct RobotParams {
     /// * 210° (command ≤ 205°): a chain of 8,000 + 8,000 + 6,000 evaluations stood (first at
     ///   evaluation 738 of the third), and 2,500 more, each scored over its nominal replay and
     ///   its four ±2° set-point shifts, gave the kept controller
-    ///   (`tests/fixtures/standup_controller.json`, replayed by `tests/feasibility.rs`): it
+    ///   (`tests/fixtures/standup_controller.json`, replayed by `tests/it/feasibility.rs`): it
     ///   stands under all four ±2° shifts and from 6–7 of 8 starts perturbed by up to ±2°
     ///   (two noise seeds). The rise is dynamic: the trunk swings to the stop, the legs
     ///   extend and the robot hops twice (0.78 s airborne in all) before it settles on its

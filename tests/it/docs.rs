@@ -198,7 +198,7 @@ fn output_of(command: &str) -> String {
 }
 
 /// `docs/cli.md` holds `--help` of every command and `standup config TASK` of every task, as
-/// the program prints them now. `STANDUP_BLESS=1 cargo test --release --test docs`
+/// the program prints them now. `STANDUP_BLESS=1 cargo test --release --test it docs::`
 /// rewrites the blocks.
 #[test]
 fn the_cli_reference_is_the_program_s_own_text() {

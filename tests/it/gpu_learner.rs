@@ -40,7 +40,7 @@ fn specs(n: u32, hyper: &Hyper, trials: u32, chunk: u32) -> Vec<LearnerSpec> {
 /// step; pressing into the stop (2000 N·m/rad) amplifies f32 rounding: with the default
 /// range, one learning step differs by 1.0e-5 in the plant, and after 150 strongly exploring
 /// steps by 0.46 rad in a joint. The stop itself is checked against the f64 reference in
-/// tests/gpu_physics.rs, and learning outcomes with the default map in
+/// tests/it/gpu_physics.rs, and learning outcomes with the default map in
 /// `learning_outcomes_agree_with_the_cpu_within_their_confidence_intervals`.
 fn parity_map() -> PlainParams {
     PlainParams {

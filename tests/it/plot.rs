@@ -1,11 +1,11 @@
 //! `standup plot DIR`: learning curves from runs.jsonl and trials.jsonl, as SVG and PNG.
 
+use crate::common;
+use common::standup;
 use standup::plot::{hex, learning_charts, CHART_SIZE, CURVE_COLOURS};
 use standup::report::quantile;
 use standup::results::read_records;
 use std::path::Path;
-use crate::common;
-use common::standup;
 
 /// Polylines drawn in `colour`, with their point counts.
 fn curves(path: &Path, colour: (u8, u8, u8)) -> Vec<usize> {
@@ -196,7 +196,7 @@ fn learning_curves_of_a_run_directory() {
 
 /// Trial logs of the same runs on the CPU and GPU backends (lavapipe in CI): the same trials,
 /// ending the same way, with returns that agree to within the rounding that also moves the
-/// trial lengths (tests/gpu_train.rs).
+/// trial lengths (tests/it/gpu_train.rs).
 #[test]
 fn cpu_and_gpu_trial_logs_agree() {
     let tmp = tempfile::tempdir().unwrap();

@@ -2,14 +2,14 @@
 //! reproduces the evaluation recorded at the end of training; the pictures parse; bad policy
 //! files are refused clearly.
 
+use crate::common;
+use common::standup;
 use standup::evaluate::EvalEnd;
 use standup::plot;
 use standup::policy::{policy_path, Policy};
 use standup::replay;
 use standup::results::read_records;
 use std::path::{Path, PathBuf};
-use crate::common;
-use common::standup;
 
 /// Train `task` for `trials` trials on seeds 0..3 with saved policies; the run directory.
 fn train(root: &Path, task: &str, trials: &str) -> PathBuf {

@@ -1,5 +1,5 @@
 //! Integrator accuracy, measured: the numbers quoted in `src/robot/batch.rs` come from here
-//! (`cargo test --release --test robot_integrator -- --nocapture`).
+//! (`cargo test --release --test it robot_integrator -- --nocapture`).
 
 use nalgebra::Vector5;
 use standup::robot::reference::{Model, State};
