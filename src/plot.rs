@@ -673,10 +673,10 @@ pub fn write_run_pictures(
         .iter()
         .map(|s| out_dir.join(format!("{run_id}-{s}")))
         .collect();
-    write_atomic(&paths[0], &strip.to_svg())?;
+    write_atomic(&paths[0], strip.to_svg())?;
     write_atomic(&paths[1], &strip.to_png()?)?;
-    write_atomic(&paths[2], &animation_svg(&r))?;
-    write_atomic(&paths[3], &crate::replay::trajectory_csv(&r))?;
+    write_atomic(&paths[2], animation_svg(&r))?;
+    write_atomic(&paths[3], crate::replay::trajectory_csv(&r))?;
     Ok(paths)
 }
 

@@ -540,7 +540,7 @@ pub fn table_md(records: &[RunRecord]) -> String {
 /// Write `table.md` for the records of `dir/runs.jsonl`.
 pub fn write_table(dir: &Path) -> crate::Result<()> {
     let records = crate::results::read_records(&dir.join("runs.jsonl"))?;
-    crate::atomic_write::write_atomic(&dir.join("table.md"), &table_md(&records))
+    crate::atomic_write::write_atomic(&dir.join("table.md"), table_md(&records))
 }
 
 #[cfg(test)]

@@ -58,16 +58,16 @@ pub fn run(a: &ReplayArgs) -> crate::Result<()> {
         _ => None,
     };
     if let (Some(p), Some(s)) = (&a.svg, &strip) {
-        crate::atomic_write::write_atomic(p, &s.to_svg())?;
+        crate::atomic_write::write_atomic(p, s.to_svg())?;
     }
     if let (Some(p), Some(bytes)) = (&a.png, &png) {
         crate::atomic_write::write_atomic(p, bytes)?;
     }
     if let Some(p) = &a.animate {
-        crate::atomic_write::write_atomic(p, &plot::animation_svg(&r))?;
+        crate::atomic_write::write_atomic(p, plot::animation_svg(&r))?;
     }
     if let Some(p) = &a.csv {
-        crate::atomic_write::write_atomic(p, &crate::replay::trajectory_csv(&r))?;
+        crate::atomic_write::write_atomic(p, crate::replay::trajectory_csv(&r))?;
     }
     outln!("{}: {}", r.header.run_id, r.evaluation.describe(r.dt));
     if !r.matches_record() {

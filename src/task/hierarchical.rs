@@ -65,7 +65,7 @@ pub struct HierarchicalParams {
     /// | the earlier (205, −150, −23); (120, −120, 30) | 0.5 m | 4, head | the defaults' | 0 | 3 |
     ///
     /// The last row is the task's learner (`hierarchical_learner` in
-    /// src/population/experiment.rs, which has its own sweep); on seeds 64..128, 128..192 and
+    /// src/config.rs, which has its own sweep); on seeds 64..128, 128..192 and
     /// 192..256 it gives 27, 26 and 20, 100 of 256 in all (0.39). With the tube rule in place of the head
     /// rule the row of η_A 40 at 0.5 m gives the same 20 runs (at σ_s 4 the final tube holds
     /// every standing posture). Other values at that row (0.5 m, η_A 40): sub-goal 2 at θp

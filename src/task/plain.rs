@@ -39,7 +39,7 @@ pub struct PlainParams {
     /// with any s ≥ 0.42 instead of needing s → 1 (with the old top, 205° at s = 1, a command
     /// of 200° is s = 0.91, an atan-squashed output of about 4.5). The knee's bottom, about
     /// −220° (knee_down 1.75 rad), lies past its −160° stop for the same reason. Seeds 0..32 ×
-    /// 2000 trials, plain, the learner of `robot_learner` (src/population/experiment.rs):
+    /// 2000 trials, plain, the learner of `robot_learner` (src/config.rs):
     ///
     /// | hip top, knee bottom | successes | held 1 s | median longest hold (s) |
     /// |---|---|---|---|
