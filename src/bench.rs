@@ -2,7 +2,7 @@
 //! advanced per wall second, summed over all learners.
 //!
 //! Every mode measures the code that `standup train` runs: `physics` steps the plain task's
-//! plant ([`crate::task::plain::Plain`], scalar [`robot::batch`]) control step by control step
+//! plant ([`crate::task::plain::Plain`], scalar [`crate::robot::batch`]) control step by control step
 //! with a fixed command; the learning modes run [`crate::population::run_learner`] with the
 //! task's training hyperparameters, optionally from networks pre-grown to K units
 //! ([`prefill`]), a trial of control steps per call by default (as `train` calls its backend).

@@ -340,7 +340,7 @@ impl Experiment {
     /// Read a TOML file over the task's defaults, then apply `--set` overrides: the one
     /// configuration parser of every command (files and `--set` alike; angles may carry a
     /// `deg` suffix, see [`ANGLE_KEYS`]). Keys of sections the task does not use are refused,
-    /// naming the task's sections ([`sections`]); `task` itself comes from `--task` only.
+    /// naming the task's sections ([`TaskKind::sections`]); `task` itself comes from `--task` only.
     pub fn load(task: TaskKind, file: Option<&str>, sets: &[String]) -> crate::Result<Experiment> {
         let mut table = toml::Value::try_from(Experiment::for_task(task))
             .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;

@@ -3,9 +3,9 @@
 //! An *episode* is one trial of a task driven by the actor's output alone (σ = 0, no weight
 //! change, no allocation) from a given start state. An *assessment* runs episodes from x(0)
 //! and from N perturbed starts ([`crate::task::Task::eval_start`]): a run has *learned* when
-//! its policy stands from x(0) and from at least a fraction ([`Schedule::learned_fraction`])
-//! of all N + 1 starts. Training assesses every learner every [`Schedule::eval_every`] trials
-//! and at the end ([`crate::train`]); `standup evaluate` and `standup replay` run the same
+//! its policy stands from x(0) and from at least a fraction ([`crate::learner::Schedule::learned_fraction`])
+//! of all N + 1 starts. Training assesses every learner every [`crate::learner::Schedule::eval_every`] trials
+//! and at the end ([`crate::train`](mod@crate::train)); `standup evaluate` and `standup replay` run the same
 //! episodes from saved policies, so the three agree to the bit.
 
 use crate::gsbf::GsbfView;

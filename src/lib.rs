@@ -17,7 +17,7 @@
 //! - [`task`]: what is rewarded (pendulum, plain, hierarchical with its upper level).
 //! - [`config`]: the configuration of a population, every task's defaults and sections.
 //! - [`population`]: population buffers and backends; [`gpu`]: the wgpu plumbing.
-//! - [`train`]: the training driver; [`evaluate`]: greedy evaluations.
+//! - [`train`](mod@train): the training driver; [`evaluate`]: greedy evaluations.
 //! - [`results`], [`report`]: run records and tables; [`lock`]: one writer per output
 //!   directory; [`atomic_write`]: whole-file writes.
 //! - [`policy`], [`replay`], [`plot`]: saved networks, their replay, and pictures.

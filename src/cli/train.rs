@@ -1,5 +1,5 @@
 //! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
-//! `DIR/table.md`. The driver itself is [`crate::train`].
+//! `DIR/table.md`. The driver itself is [`crate::train`](mod@crate::train).
 
 use crate::config::parse_seeds;
 use crate::config::{Experiment, TaskKind};
