@@ -2,7 +2,7 @@
 //! advanced per wall second, summed over all learners.
 //!
 //! Every mode measures the code that `standup train` runs: `physics` steps the plain task's
-//! plant ([`crate::task::plain::Plain`], scalar [`robot::batch`]) control step by control step
+//! plant ([`crate::task::plain::Plain`], scalar [`crate::robot::batch`]) control step by control step
 //! with a fixed command; the learning modes run [`crate::population::run_learner`] with the
 //! task's training hyperparameters, optionally from networks pre-grown to K units
 //! ([`prefill`]), a trial of control steps per call by default (as `train` calls its backend).
@@ -109,7 +109,7 @@ pub fn physics_cpu(
     seconds: f64,
     steps_per_call: Option<u32>,
 ) -> crate::Result<BenchResult> {
-    let hyper = crate::population::experiment::Experiment::for_task("plain").learner;
+    let hyper = crate::config::Experiment::for_task(crate::config::TaskKind::Plain).learner;
     let dt = hyper.dt as f64;
     let task = plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?;
     let len = task.state_len();
@@ -195,7 +195,10 @@ pub fn physics_gpu(
 /// `standup train --task MODE` uses), an unlimited budget (learners restart trials as they
 /// fall and never stop), no greedy evaluations; and the control step Δt.
 fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>, f64) {
-    let hyper = crate::population::experiment::Experiment::for_task(mode).learner;
+    let hyper = crate::config::Experiment::for_task(
+        crate::config::TaskKind::parse(mode).expect("a learning mode is a task"),
+    )
+    .learner;
     let schedule = crate::learner::Schedule {
         trials: u32::MAX,
         stop_at_success: false,
@@ -223,7 +226,7 @@ fn learning_specs(mode: &str, n: usize) -> (Vec<crate::population::LearnerSpec>,
 pub fn prefill<T: Task>(
     backend: &mut crate::population::cpu::CpuBackend,
     pop: &mut Population<T>,
-    upper: &mut Option<crate::upper::Scheduler>,
+    upper: &mut Option<crate::task::hierarchical::upper::Scheduler>,
     k: usize,
 ) {
     let saved = pop.params.clone();
@@ -284,7 +287,9 @@ pub fn prefill<T: Task>(
 
 /// The task of a learning mode.
 fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
-    let e = crate::population::experiment::Experiment::for_task(mode);
+    let e = crate::config::Experiment::for_task(
+        crate::config::TaskKind::parse(mode).expect("a learning mode is a task"),
+    );
     if mode == "hierarchical-learned" {
         hierarchical::Hierarchical::learned(e.hierarchical, e.upper, e.plain, e.robot, dt)
     } else {
@@ -293,10 +298,12 @@ fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
 }
 
 /// A learned upper level's scheduler with every learner's first trial planned.
-fn scheduler<T: Task>(pop: &mut Population<T>) -> Option<crate::upper::Scheduler> {
+fn scheduler<T: crate::train::Trainable>(
+    pop: &mut Population<T>,
+) -> Option<crate::task::hierarchical::upper::Scheduler> {
     let (p, last) = pop.task.upper().map(|(p, last)| (p.clone(), last))?;
     let seeds: Vec<u32> = pop.counters.iter().map(|c| c.seed).collect();
-    let mut s = crate::upper::Scheduler::new(&p, last, &seeds);
+    let mut s = crate::task::hierarchical::upper::Scheduler::new(&p, last, &seeds);
     for i in 0..pop.len() {
         let w = s.plan_trial(i, 0);
         pop.write_plant(i, hierarchical::PLAN_OFFSET, &w);
@@ -311,7 +318,7 @@ fn scheduler<T: Task>(pop: &mut Population<T>) -> Option<crate::upper::Scheduler
 fn drive<T: Task>(
     backend: &mut dyn Backend<T>,
     pop: &mut Population<T>,
-    upper: &mut Option<crate::upper::Scheduler>,
+    upper: &mut Option<crate::task::hierarchical::upper::Scheduler>,
     per_call: u32,
     seconds: f64,
     dt: f64,
@@ -355,7 +362,7 @@ fn result(b: &LearningBench, backend: &str, adapter: String, per_call: u32) -> B
 /// `units` units; learners restart trials as they fall and never stop.
 pub fn learning_cpu(b: &LearningBench) -> crate::Result<BenchResult> {
     use crate::population::cpu::CpuBackend;
-    fn go<T: Task>(b: &LearningBench, task: T) -> crate::Result<BenchResult> {
+    fn go<T: crate::train::Trainable>(b: &LearningBench, task: T) -> crate::Result<BenchResult> {
         let (specs, dt) = learning_specs(b.mode, b.learners);
         let mut backend = CpuBackend::new(b.threads)?;
         let per_call = b.steps_per_call.unwrap_or_else(|| trial_steps(&task, dt));
@@ -389,7 +396,7 @@ pub fn learning_gpu(
 ) -> crate::Result<(BenchResult, crate::gpu::GpuContext)> {
     use crate::population::cpu::CpuBackend;
     use crate::population::gpu::{GpuBackend, GpuTask};
-    fn go<T: GpuTask>(
+    fn go<T: GpuTask + crate::train::Trainable>(
         ctx: crate::gpu::GpuContext,
         b: &LearningBench,
         task: T,

@@ -54,10 +54,10 @@ pub struct RunRecord {
     pub version: String,
     /// The noise-free evaluation trial with the final networks (`train --save-policies`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub final_eval: Option<crate::replay::Evaluation>,
+    pub final_eval: Option<crate::evaluate::Evaluation>,
     /// Task `hierarchical-learned`: what the upper level settled on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub upper: Option<crate::upper::UpperRecord>,
+    pub upper: Option<crate::task::hierarchical::upper::UpperRecord>,
     /// Robot tasks: the highest head height of any trial (m). A progress measure for runs
     /// that did not succeed; standing, the head is at l (1.5 m with the default links).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -362,7 +362,7 @@ pub fn reconcile_trial_log(path: &Path, done: &HashSet<String>) -> crate::Result
         }
     }
     if kept.as_bytes() != bytes.as_slice() {
-        crate::report::write_atomic(path, &kept)?;
+        crate::atomic_write::write_atomic(path, &kept)?;
     }
     Ok(())
 }

@@ -1,73 +1,22 @@
 //! The training driver: one population of learner-runs on one task, from backend choice to
 //! the records. Used by `standup train`, `standup sweep` and `standup reproduce` alike.
 
+use crate::config::Experiment;
 use crate::gpu::GpuContext;
 use crate::learner::status;
 use crate::population::cpu::CpuBackend;
-use crate::population::experiment::{Experiment, TASKS};
 use crate::population::gpu::{GpuBackend, GpuTask};
 use crate::population::{Backend, Event, LearnerSpec, Population};
 use crate::results::{self, Appender, RunRecord};
+use crate::task::hierarchical::upper::UpperParams;
 use crate::task::hierarchical::Hierarchical;
+use crate::task::pendulum::Pendulum;
 use crate::task::plain::Plain;
-use crate::task::Task;
+use crate::task::{AnyTask, Task};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
-
-/// Parse seeds, the one syntax of every command and sweep file: a half-open range `A..B`, a
-/// count `N` (seeds `0..N`), or a comma-separated list of distinct seeds `1,5,9`.
-pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
-    let bad = || {
-        crate::Error::bad(format!(
-            "--seeds {s}: expected a half-open range A..B with A < B (e.g. 0..16), a count N ≥ 1 \
-             (seeds 0..N) or a list of distinct seeds (e.g. 1,5,9)"
-        ))
-    };
-    let too_many = |n: u64| {
-        crate::Error::bad(format!(
-            "--seeds {s}: {n} seeds; at most {}",
-            crate::sweep::MAX_RUNS
-        ))
-    };
-    let t = s.trim();
-    if let Some((a, b)) = t.split_once("..") {
-        let a: u32 = a.trim().parse().map_err(|_| bad())?;
-        let b: u32 = b.trim().parse().map_err(|_| bad())?;
-        if a >= b {
-            return Err(bad());
-        }
-        if (b - a) as u64 > crate::sweep::MAX_RUNS {
-            return Err(too_many((b - a) as u64));
-        }
-        return Ok((a..b).collect());
-    }
-    if t.contains(',') {
-        let mut out: Vec<u32> = Vec::new();
-        for p in t.split(',') {
-            let v: u32 = p.trim().parse().map_err(|_| bad())?;
-            if out.contains(&v) {
-                return Err(crate::Error::bad(format!(
-                    "--seeds {s}: seed {v} appears twice"
-                )));
-            }
-            out.push(v);
-        }
-        if out.len() as u64 > crate::sweep::MAX_RUNS {
-            return Err(too_many(out.len() as u64));
-        }
-        return Ok(out);
-    }
-    let n: u64 = t.parse().map_err(|_| bad())?;
-    if n == 0 {
-        return Err(bad());
-    }
-    if n > crate::sweep::MAX_RUNS {
-        return Err(too_many(n));
-    }
-    Ok((0..n as u32).collect())
-}
 
 /// Options of a training run that do not change its results.
 #[derive(Debug, Clone, Default)]
@@ -110,33 +59,19 @@ pub fn tail_limit(
 }
 
 /// `--backend`: which backend advances a population.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum BackendChoice {
+    /// The GPU backend on a hardware adapter, else the CPU backend with a one-line notice. A
+    /// software adapter (Mesa's lavapipe, device type Cpu) counts as none unless
+    /// `--allow-software-adapter` is given: the CPU backend is faster than the same WGSL on
+    /// it. Fixed-grid networks, which the GPU backend does not run, take the CPU backend.
+    Auto,
     /// The multi-threaded CPU backend.
     #[default]
     Cpu,
     /// The GPU backend; an error when no hardware adapter exists (a software adapter only
     /// with `--allow-software-adapter`) or when the networks are fixed grids.
     Gpu,
-    /// The GPU backend on a hardware adapter, else the CPU backend with a one-line notice. A
-    /// software adapter (Mesa's lavapipe, device type Cpu) counts as none unless
-    /// `--allow-software-adapter` is given: the CPU backend is faster than the same WGSL on
-    /// it. Fixed-grid networks, which the GPU backend does not run, take the CPU backend.
-    Auto,
-}
-
-impl BackendChoice {
-    /// Parse `auto | cpu | gpu`.
-    pub fn parse(s: &str) -> crate::Result<BackendChoice> {
-        match s {
-            "auto" => Ok(BackendChoice::Auto),
-            "cpu" => Ok(BackendChoice::Cpu),
-            "gpu" => Ok(BackendChoice::Gpu),
-            b => Err(crate::Error::bad(format!(
-                "--backend {b}: one of auto, cpu, gpu"
-            ))),
-        }
-    }
 }
 
 /// Whether an adapter is a software rasteriser (device type Cpu, e.g. Mesa's lavapipe).
@@ -238,35 +173,82 @@ pub fn open_backend<T: GpuTask + 'static>(
     Ok(backend)
 }
 
-/// The `params` object of an experiment's records: everything that determines a run.
-pub fn params_json(e: &Experiment, task: &dyn Task) -> crate::Result<serde_json::Value> {
-    let h = e.learner.resolve(task)?;
-    let mut p = serde_json::json!({
-        "task": e.task,
-        "learner": h,
-        "schedule": e.schedule,
-    });
-    match e.task.as_str() {
-        "pendulum" => p["pendulum"] = section(&e.pendulum)?,
-        "hierarchical" | "hierarchical-learned" => {
-            p["robot"] = section(&e.robot)?;
-            p["plain"] = section(&e.plain)?;
-            p["hierarchical"] = section(&e.hierarchical)?;
-            if e.task == "hierarchical-learned" {
-                p["upper"] = section(&e.upper)?;
-            }
-        }
-        _ => {
-            p["robot"] = section(&e.robot)?;
-            p["plain"] = section(&e.plain)?;
-        }
+/// A task the driver can train. Every task runs on the CPU backend ([`cpu_backend`]); a task
+/// with WGSL kernels ([`GpuTask`]) also on the GPU ([`open_backend`]), and a task whose trials
+/// a learned upper level plans says so here.
+pub trait Trainable: Task + Sized + 'static {
+    /// The backend for a population of this task by `opts.backend`; says which once on
+    /// stderr when `opts.progress`.
+    fn backend(pop: &Population<Self>, opts: &RunOptions) -> crate::Result<Box<dyn Backend<Self>>>;
+    /// A learned upper level ([`Task::planned`]): its settings and the final sub-goal
+    /// posture that ends every plan.
+    fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
+        None
     }
-    Ok(p)
 }
 
-/// A config section as JSON.
-fn section<T: serde::Serialize>(v: &T) -> crate::Result<serde_json::Value> {
-    serde_json::to_value(v).map_err(|e| crate::Error::Other(anyhow::anyhow!(e)))
+/// The backend of a task with no GPU kernels: the CPU backend for `cpu` and `auto`; `gpu` is
+/// an error naming the task.
+pub fn cpu_backend<T: Task + 'static>(
+    choice: BackendChoice,
+    threads: usize,
+    task: &T,
+    quiet: bool,
+) -> crate::Result<Box<dyn Backend<T>>> {
+    if choice == BackendChoice::Gpu {
+        return Err(crate::Error::bad(format!(
+            "--backend gpu: task {} has no GPU kernels; use --backend cpu or auto",
+            task.name()
+        )));
+    }
+    let backend = CpuBackend::new(threads)?;
+    if !quiet {
+        eprintln!(
+            "standup: backend {} on {}",
+            Backend::<T>::name(&backend),
+            Backend::<T>::adapter(&backend)
+        );
+    }
+    Ok(Box::new(backend))
+}
+
+impl Trainable for Pendulum {
+    fn backend(pop: &Population<Self>, opts: &RunOptions) -> crate::Result<Box<dyn Backend<Self>>> {
+        open_backend(
+            opts.backend,
+            opts.allow_software_adapter,
+            opts.threads,
+            pop,
+            !opts.progress,
+        )
+    }
+}
+
+impl Trainable for Plain {
+    fn backend(pop: &Population<Self>, opts: &RunOptions) -> crate::Result<Box<dyn Backend<Self>>> {
+        open_backend(
+            opts.backend,
+            opts.allow_software_adapter,
+            opts.threads,
+            pop,
+            !opts.progress,
+        )
+    }
+}
+
+impl Trainable for Hierarchical {
+    fn backend(pop: &Population<Self>, opts: &RunOptions) -> crate::Result<Box<dyn Backend<Self>>> {
+        open_backend(
+            opts.backend,
+            opts.allow_software_adapter,
+            opts.threads,
+            pop,
+            !opts.progress,
+        )
+    }
+    fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
+        Hierarchical::upper(self)
+    }
 }
 
 /// One learner-run of a population: the learner to create and how its record is named.
@@ -284,13 +266,13 @@ pub struct RunSpec {
 
 /// Train one learner per seed on `task` with the experiment's settings; returns the records
 /// in the order the learners finished (ties in seed order), and writes them when asked.
-pub fn train<T: GpuTask + 'static>(
+pub fn train<T: Trainable>(
     task: T,
     e: &Experiment,
     seeds: &[u32],
     opts: &RunOptions,
 ) -> crate::Result<Vec<RunRecord>> {
-    let params = Arc::new(params_json(e, &task)?);
+    let params = Arc::new(e.task.params_json(e, &task)?);
     let hash = results::config_hash(&params);
     let name = task.name();
     let runs: Vec<RunSpec> = seeds
@@ -322,7 +304,7 @@ pub fn train<T: GpuTask + 'static>(
 /// Every learner is assessed greedily ([`crate::evaluate`]) at the end of every
 /// `schedule.eval_every`-th trial, where it waits for the driver, and when its run ends; a
 /// learner that has learned stops there when `schedule.stop_when_learned`.
-pub fn run_population<T: GpuTask + 'static>(
+pub fn run_population<T: Trainable>(
     task: T,
     runs: &[RunSpec],
     opts: &RunOptions,
@@ -333,7 +315,7 @@ pub fn run_population<T: GpuTask + 'static>(
     // state, and each next trial as the last one's end comes in.
     let mut upper = pop.task.upper().map(|(p, last)| {
         let seeds: Vec<u32> = specs.iter().map(|s| s.seed).collect();
-        crate::upper::Scheduler::new(p, last, &seeds)
+        crate::task::hierarchical::upper::Scheduler::new(p, last, &seeds)
     });
     if let Some(s) = upper.as_mut() {
         for i in 0..pop.len() {
@@ -341,13 +323,7 @@ pub fn run_population<T: GpuTask + 'static>(
             pop.write_plant(i, crate::task::hierarchical::PLAN_OFFSET, &w);
         }
     }
-    let mut backend = open_backend(
-        opts.backend,
-        opts.allow_software_adapter,
-        opts.threads,
-        &pop,
-        !opts.progress,
-    )?;
+    let mut backend = T::backend(&pop, opts)?;
     let mut appender = match &opts.out {
         Some(dir) => Some(Appender::open(&dir.join("runs.jsonl"))?),
         None => None,
@@ -506,10 +482,10 @@ struct Judge {
 
 /// Assess learners `due` (in parallel), each with its networks as they are now; makes their
 /// start states first where missing. A learned upper level's learners follow its greedy plan.
-fn assess_learners<T: GpuTask>(
+fn assess_learners<T: Task>(
     pop: &Population<T>,
     backend: &dyn Backend<T>,
-    upper: Option<&crate::upper::Scheduler>,
+    upper: Option<&crate::task::hierarchical::upper::Scheduler>,
     judges: &mut [Judge],
     due: &[usize],
 ) -> Vec<crate::evaluate::Assessment> {
@@ -638,7 +614,7 @@ fn note_progress(events: &[(usize, Event)], best: &mut [Option<crate::task::Prog
 /// Feed a learned upper level the events, and write each next trial's plan (also the bench's
 /// planning between calls).
 pub(crate) fn plan_next_trials<T: Task>(
-    s: &mut crate::upper::Scheduler,
+    s: &mut crate::task::hierarchical::upper::Scheduler,
     events: &[(usize, Event)],
     pop: &mut Population<T>,
     backend: &mut dyn Backend<T>,
@@ -768,76 +744,31 @@ fn micro(x: f64) -> f64 {
     (x * 1e6).round() / 1e6
 }
 
-/// A task of any kind, for the commands' dispatch (the population itself is generic).
-pub trait AnyTask {
-    /// The task as the learner sees it.
-    fn as_task(&self) -> &dyn Task;
-    /// The `params` object of the experiment's records on this task.
-    fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value>;
+impl AnyTask {
     /// Train one learner per seed ([`train`]).
-    fn train(
-        self: Box<Self>,
-        e: &Experiment,
-        seeds: &[u32],
-        opts: &RunOptions,
-    ) -> crate::Result<Vec<RunRecord>>;
-    /// Run one population of learner-runs ([`run_population`]).
-    fn run_population(
-        self: Box<Self>,
-        runs: &[RunSpec],
-        opts: &RunOptions,
-    ) -> crate::Result<Vec<RunRecord>>;
-}
-
-impl<T: GpuTask + 'static> AnyTask for T {
-    fn as_task(&self) -> &dyn Task {
-        self
-    }
-    fn params(&self, e: &Experiment) -> crate::Result<serde_json::Value> {
-        params_json(e, self)
-    }
-    fn train(
-        self: Box<Self>,
+    pub fn train(
+        self,
         e: &Experiment,
         seeds: &[u32],
         opts: &RunOptions,
     ) -> crate::Result<Vec<RunRecord>> {
-        train(*self, e, seeds, opts)
-    }
-    fn run_population(
-        self: Box<Self>,
-        runs: &[RunSpec],
-        opts: &RunOptions,
-    ) -> crate::Result<Vec<RunRecord>> {
-        run_population(*self, runs, opts)
-    }
-}
-
-/// The task an experiment names, built and validated (its plant and x(0) included).
-pub fn build_task(e: &Experiment) -> crate::Result<Box<dyn AnyTask>> {
-    let dt = e.learner.dt as f64;
-    Ok(match e.task.as_str() {
-        "pendulum" => Box::new(e.pendulum.clone()),
-        "plain" => Box::new(Plain::new(e.plain.clone(), e.robot.clone(), dt)?),
-        "grid" => Box::new(Plain::grid(e.plain.clone(), e.robot.clone(), dt)?),
-        "hierarchical" => Box::new(Hierarchical::new(
-            e.hierarchical.clone(),
-            e.plain.clone(),
-            e.robot.clone(),
-            dt,
-        )?),
-        "hierarchical-learned" => Box::new(Hierarchical::learned(
-            e.hierarchical.clone(),
-            e.upper.clone(),
-            e.plain.clone(),
-            e.robot.clone(),
-            dt,
-        )?),
-        t => {
-            return Err(crate::Error::bad(format!(
-                "task {t}: unknown; one of {}",
-                TASKS.join(", ")
-            )))
+        match self {
+            AnyTask::Pendulum(t) => train(t, e, seeds, opts),
+            AnyTask::Plain(t) => train(t, e, seeds, opts),
+            AnyTask::Hierarchical(t) => train(t, e, seeds, opts),
         }
-    })
+    }
+
+    /// Run one population of learner-runs ([`run_population`]).
+    pub fn run_population(
+        self,
+        runs: &[RunSpec],
+        opts: &RunOptions,
+    ) -> crate::Result<Vec<RunRecord>> {
+        match self {
+            AnyTask::Pendulum(t) => run_population(t, runs, opts),
+            AnyTask::Plain(t) => run_population(t, runs, opts),
+            AnyTask::Hierarchical(t) => run_population(t, runs, opts),
+        }
+    }
 }

@@ -39,7 +39,7 @@ pub struct BenchArgs {
     #[arg(long)]
     pub adapter_info: bool,
     /// Wall seconds per measurement.
-    #[arg(long, default_value_t = 2.0, value_parser = crate::cli::simulate::parse_positive)]
+    #[arg(long, default_value_t = 2.0, value_parser = super::args::parse_positive)]
     pub seconds: f64,
 }
 
@@ -201,11 +201,11 @@ fn print_result(r: &BenchResult, json: bool) -> crate::Result<()> {
 fn adapter_info(ctx: &crate::gpu::GpuContext) -> crate::Result<serde_json::Value> {
     let l = &ctx.limits;
     let mut max = serde_json::Map::new();
-    for task in crate::population::experiment::TASKS {
-        let e = crate::population::experiment::Experiment::load(task, None, &[])?;
-        let t = crate::train::build_task(&e)?;
+    for task in crate::config::TaskKind::ALL {
+        let e = crate::config::Experiment::load(task, None, &[])?;
+        let t = task.build(&e)?;
         let m = crate::sweep::Memory::of(t.as_task(), std::slice::from_ref(&e.learner))?;
-        max.insert(task.to_string(), m.max_gpu(l, None).into());
+        max.insert(task.name().to_string(), m.max_gpu(l, None).into());
     }
     Ok(serde_json::json!({
         "adapter": ctx.adapter_name(),

@@ -14,8 +14,10 @@
 //! learning of the basis functions (docs/model.md §4.3) at [`SHAPE_RATES`].
 
 use crate::cli::train::{self, TrainArgs};
+use crate::config::TaskKind;
 use crate::report::{self, Group};
 use crate::results::{self, RunRecord};
+use crate::train::BackendChoice;
 use clap::Args;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -28,8 +30,8 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Backend: auto | cpu | gpu.
-    #[arg(long, default_value = "auto")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto, hide_possible_values = true)]
+    pub backend: BackendChoice,
     /// Let --backend gpu or auto take a software adapter (device type Cpu, e.g. Mesa's
     /// lavapipe), which they refuse otherwise.
     #[arg(long)]
@@ -74,7 +76,7 @@ enum PaperRuns {
 
 /// One experiment of the comparison, with the paper's figures (the paper's Table 3, docs/model.md §8).
 struct Experiment {
-    task: &'static str,
+    task: TaskKind,
     /// Directory under `--out` (the task's name for the paper's rows).
     dir: &'static str,
     /// `--set` overrides of the task's defaults.
@@ -94,7 +96,7 @@ struct Experiment {
 fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
     let mut v = vec![
         Experiment {
-            task: "plain",
+            task: TaskKind::Plain,
             dir: "plain",
             sets: Vec::new(),
             label: "Exp. 1: plain",
@@ -107,7 +109,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
             paper_time: "≈1 h (SGI)",
         },
         Experiment {
-            task: "hierarchical",
+            task: TaskKind::Hierarchical,
             dir: "hierarchical",
             sets: Vec::new(),
             label: "Exp. 2: hierarchical",
@@ -122,7 +124,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
     ];
     if a.with_grid {
         v.push(Experiment {
-            task: "grid",
+            task: TaskKind::Grid,
             dir: "grid",
             sets: Vec::new(),
             label: "fixed grid (docs/model.md §7)",
@@ -140,7 +142,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
         let shape = vec![format!("learner.eta_c={c}"), format!("learner.eta_m={m}")];
         v.extend([
             Experiment {
-                task: "hierarchical-learned",
+                task: TaskKind::HierarchicalLearned,
                 dir: "hierarchical-learned",
                 sets: Vec::new(),
                 label: "learned sub-goals (Q(λ) upper level)",
@@ -153,7 +155,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
                 paper_time: "—",
             },
             Experiment {
-                task: "hierarchical",
+                task: TaskKind::Hierarchical,
                 dir: "hierarchical-750",
                 sets: Vec::new(),
                 label: "fixed sub-goals, 750 trials",
@@ -166,7 +168,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
                 paper_time: "—",
             },
             Experiment {
-                task: "plain",
+                task: TaskKind::Plain,
                 dir: "plain-shape",
                 sets: shape.clone(),
                 label: "plain + centre/shape learning",
@@ -179,7 +181,7 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
                 paper_time: "—",
             },
             Experiment {
-                task: "hierarchical",
+                task: TaskKind::Hierarchical,
                 dir: "hierarchical-shape",
                 sets: shape,
                 label: "hierarchical + centre/shape learning",
@@ -197,8 +199,8 @@ fn experiments(a: &ReproduceArgs, seeds: Option<&[u32]>) -> Vec<Experiment> {
         if a.quick {
             e.runs = 4;
             e.trials = match e.task {
-                "plain" => 30,
-                "hierarchical" | "hierarchical-learned" => 20,
+                TaskKind::Plain => 30,
+                TaskKind::Hierarchical | TaskKind::HierarchicalLearned => 20,
                 _ => 10,
             };
         }
@@ -258,19 +260,16 @@ fn settled_plans(label: &str, records: &[RunRecord]) -> Option<String> {
 
 /// Run `standup reproduce`.
 pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
-    crate::train::BackendChoice::parse(&a.backend)?;
     crate::population::cpu::check_threads(a.threads)?;
     let seeds = a
         .seeds
         .as_deref()
-        .map(crate::train::parse_seeds)
+        .map(crate::config::parse_seeds)
         .transpose()?;
     if a.grid_trials == 0 {
         return Err(crate::Error::bad("--grid-trials 0: must be ≥ 1"));
     }
-    if a.with_grid
-        && crate::train::BackendChoice::parse(&a.backend)? == crate::train::BackendChoice::Gpu
-    {
+    if a.with_grid && a.backend == crate::train::BackendChoice::Gpu {
         return Err(crate::Error::bad(
             "--with-grid --backend gpu: the fixed-grid baseline's networks are grids, which the \
              GPU backend does not run; use --backend cpu or --backend auto",
@@ -303,7 +302,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         let start = Instant::now();
         let resume = dir.join("runs.jsonl").exists();
         let hash = train::run(&TrainArgs {
-            task: e.task.to_string(),
+            task: e.task,
             out: dir.clone(),
             seeds: Some(
                 e.seeds
@@ -314,7 +313,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             ),
             learners: None,
             trials: Some(e.trials),
-            backend: a.backend.clone(),
+            backend: a.backend,
             allow_software_adapter: a.allow_software_adapter,
             threads: a.threads,
             gpu_tail: None,
@@ -359,7 +358,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         });
     }
     let text = comparison(&exps, &outcomes);
-    report::write_atomic(&out.join("reproduce.md"), &text)?;
+    crate::atomic_write::write_atomic(&out.join("reproduce.md"), &text)?;
     out!("{text}");
     Ok(())
 }

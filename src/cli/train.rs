@@ -1,10 +1,11 @@
 //! `standup train`: one population of learners on one task; writes `DIR/runs.jsonl` and
-//! `DIR/table.md`. The driver itself is [`crate::train`].
+//! `DIR/table.md`. The driver itself is [`crate::train`](mod@crate::train).
 
+use crate::config::parse_seeds;
+use crate::config::{Experiment, TaskKind};
 use crate::lock::DirLock;
-use crate::population::experiment::{Experiment, TASKS};
 use crate::results;
-use crate::train::{build_task, parse_seeds, BackendChoice, RunOptions};
+use crate::train::{BackendChoice, RunOptions};
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -12,8 +13,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
     /// Task: pendulum | plain | grid | hierarchical | hierarchical-learned.
-    #[arg(long)]
-    pub task: String,
+    #[arg(long, value_enum, hide_possible_values = true)]
+    pub task: TaskKind,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -27,8 +28,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub trials: Option<u32>,
     /// Backend: auto | cpu | gpu.
-    #[arg(long, default_value = "auto")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto, hide_possible_values = true)]
+    pub backend: BackendChoice,
     /// Let --backend gpu or auto take a software adapter (device type Cpu, e.g. Mesa's
     /// lavapipe), which they refuse otherwise.
     #[arg(long)]
@@ -66,28 +67,21 @@ pub struct TrainArgs {
 
 /// Run `standup train`; returns the config hash of its runs (the same for every seed).
 pub fn run(a: &TrainArgs) -> crate::Result<String> {
-    if !TASKS.contains(&a.task.as_str()) {
-        return Err(crate::Error::bad(format!(
-            "--task {}: unknown; one of {}",
-            a.task,
-            TASKS.join(", ")
-        )));
-    }
-    let backend = BackendChoice::parse(&a.backend)?;
+    let backend = a.backend;
     crate::population::cpu::check_threads(a.threads)?;
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
         (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
-        (None, Some(n)) if n as u64 > crate::sweep::MAX_RUNS => {
+        (None, Some(n)) if n as u64 > crate::config::MAX_RUNS => {
             return Err(crate::Error::bad(format!(
                 "--learners {n}: at most {}",
-                crate::sweep::MAX_RUNS
+                crate::config::MAX_RUNS
             )))
         }
         (None, Some(n)) => (0..n).collect(),
         (None, None) => (0..16).collect(),
     };
-    let mut e = Experiment::load(&a.task, a.config.as_deref(), &a.sets)?;
+    let mut e = Experiment::load(a.task, a.config.as_deref(), &a.sets)?;
     if let Some(t) = a.trials {
         if t == 0 {
             return Err(crate::Error::bad("--trials 0: must be ≥ 1"));
@@ -96,8 +90,8 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     }
     // Validate everything (the task's plant and x(0) included) before touching the output
     // directory.
-    let task = build_task(&e)?;
-    let params = task.params(&e)?;
+    let task = e.task.build(&e)?;
+    let params = e.task.params_json(&e, task.as_task())?;
     // The whole population is allocated at once: refuse one that cannot fit.
     let memory = crate::sweep::Memory::of(task.as_task(), std::slice::from_ref(&e.learner))?;
     let what = match (&a.seeds, a.learners) {

@@ -11,13 +11,20 @@
 //! learner's own step count (every `chunk` steps), not on the call boundaries.
 
 pub mod cpu;
-pub mod experiment;
 pub mod gpu;
+#[cfg(test)]
+mod gpu_layout;
 pub mod loop_budget;
 
 use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};
 use crate::task::Task;
 use serde::Serialize;
+
+// A learned upper level's candidates and its final posture each hold an actor–critic pair.
+const _: () = assert!(
+    crate::task::hierarchical::upper::MAX_CANDIDATES + 1 == learner::MAX_PAIRS,
+    "upper::MAX_CANDIDATES is one fewer than learner::MAX_PAIRS"
+);
 
 /// One learner to create: its seed, hyperparameters and schedule.
 #[derive(Debug, Clone, PartialEq)]

@@ -423,7 +423,8 @@ fn a_software_adapter_is_refused_unless_allowed() {
 fn every_task_runs_under_backend_auto_and_grids_take_the_cpu() {
     let tmp = tempfile::tempdir().unwrap();
     let gpu = adapter().is_some();
-    for task in standup::population::experiment::TASKS {
+    for kind in standup::config::TaskKind::ALL {
+        let task = kind.name();
         let dir = tmp.path().join(task);
         let o = standup(&[
             "train",
@@ -444,7 +445,7 @@ fn every_task_runs_under_backend_auto_and_grids_take_the_cpu() {
         let recs = read_records(&dir.join("runs.jsonl")).unwrap();
         assert_eq!(recs.len(), 2, "{task}");
         // The pendulum and the grid baseline learn on fixed grids by default.
-        let grid = matches!(*task, "pendulum" | "grid");
+        let grid = matches!(task, "pendulum" | "grid");
         let want = if gpu && !grid { "gpu" } else { "cpu" };
         for r in &recs {
             assert_eq!(r.backend, want, "{task}: {err}");

@@ -1,7 +1,7 @@
 //! The repository documents itself: nothing in it points outside it, and the CLI reference in
 //! `docs/cli.md` is the program's own `--help` and `standup config` output.
 
-mod common;
+use crate::common;
 
 use std::path::{Component, Path, PathBuf};
 
@@ -198,7 +198,7 @@ fn output_of(command: &str) -> String {
 }
 
 /// `docs/cli.md` holds `--help` of every command and `standup config TASK` of every task, as
-/// the program prints them now. `STANDUP_BLESS=1 cargo test --release --test docs`
+/// the program prints them now. `STANDUP_BLESS=1 cargo test --release --test it docs::`
 /// rewrites the blocks.
 #[test]
 fn the_cli_reference_is_the_program_s_own_text() {
@@ -208,7 +208,7 @@ fn the_cli_reference_is_the_program_s_own_text() {
     let mut want: Vec<String> = vec!["standup --help".into()];
     want.extend(COMMANDS.iter().map(|c| format!("standup {c} --help")));
     want.extend(
-        standup::population::experiment::TASKS
+        standup::config::TaskKind::ALL
             .iter()
             .map(|t| format!("standup config {t}")),
     );
