@@ -61,6 +61,20 @@ struct Evaluation {
     max_activation: f32,
 }
 
+// Lanes of a sum over units (src/gsbf.rs `SUM_LANES`): unit u adds to lane u mod 64 in unit
+// order from +0, and the lanes are combined by the pairwise tree of `lane_tree_sum`.
+const SUM_LANES: u32 = 64u;
+
+// src/gsbf.rs `lane_tree_sum`: p[l] += p[l + w] for w = 32, 16, …, 1; returns p[0].
+fn lane_tree_sum(p: ptr<function, array<f32, 64>>) -> f32 {
+    for (var w = SUM_LANES / 2u; w > 0u; w = w / 2u) {
+        for (var l = 0u; l < w; l++) {
+            (*p)[l] = (*p)[l] + (*p)[l + w];
+        }
+    }
+    return (*p)[0];
+}
+
 // b_k(x) into scratch[basis..basis + count], y(x), and max_k a_k(x); max-shifted softmax.
 fn gsbf_evaluate(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: u32) -> Evaluation {
     var out: Evaluation;
@@ -74,23 +88,27 @@ fn gsbf_evaluate(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: 
         scratch[basis + u] = l;
         lmax = max(lmax, l);
     }
-    var sum = 0.0;
+    var lanes: array<f32, 64>;
     for (var u = 0u; u < count; u++) {
         let e = exp(scratch[basis + u] - lmax);
         scratch[basis + u] = e;
-        sum += e;
+        lanes[u % SUM_LANES] += e;
     }
-    let inv = 1.0 / sum;
+    let inv = 1.0 / lane_tree_sum(&lanes);
     let w0 = off + weights_offset(s);
     for (var u = 0u; u < count; u++) {
         let v = scratch[basis + u] * inv;
-        let b = select(v, 0.0, v < BASIS_CUTOFF);
-        scratch[basis + u] = b;
-        if b != 0.0 {
-            for (var j = 0u; j < s.n_out; j++) {
-                out.y[j] += nets[w0 + u * s.n_out + j] * b;
+        scratch[basis + u] = select(v, 0.0, v < BASIS_CUTOFF);
+    }
+    for (var j = 0u; j < s.n_out; j++) {
+        var ly: array<f32, 64>;
+        for (var u = 0u; u < count; u++) {
+            let b = scratch[basis + u];
+            if b != 0.0 {
+                ly[u % SUM_LANES] += nets[w0 + u * s.n_out + j] * b;
             }
         }
+        out.y[j] = lane_tree_sum(&ly);
     }
     out.max_activation = exp(lmax);
     return out;

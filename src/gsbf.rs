@@ -178,84 +178,77 @@ impl<'a> GsbfView<'a> {
     }
 
     /// y = Σ_k w_k b_k from a basis `evaluate` wrote for these units (the weights may have
-    /// changed since), summed in unit order. Units cut to b = 0 add an exact 0 (finite weights).
+    /// changed since), summed in the fixed order of [`SUM_LANES`] lanes and a pairwise tree
+    /// ([`lane_tree_sum`]), the order the GPU kernel sums in. Units cut to b = 0 add an exact 0
+    /// (finite weights).
     ///
     /// Blocks of [`LANES`] units whose basis is all 0 are skipped: with finite weights each of
-    /// their terms is ±0, and y + (±0) = y for every y the sum can hold (it starts at +0 and
+    /// their terms is ±0, and p + (±0) = p for every lane partial p (it starts at +0 and
     /// round-to-nearest never makes −0 from a sum with a +0 operand), so the result is
     /// bit-identical to the full sum. A non-finite weight in a skipped block (whose term would
     /// be NaN) sends the evaluation to the full sum, [`GsbfView::output_from_basis_ref`].
     pub fn output_from_basis(&self, basis: &[f32], y: &mut [f32]) {
-        let no = self.shape.n_out;
-        let k = self.count;
-        let basis = &basis[..k];
-        let full = k / LANES * LANES;
-        match no {
-            1 => {
-                let w = &self.weights[..k];
-                let mut y0 = 0.0f32;
-                let mut bad = false;
-                for (bc, wc) in basis[..full]
-                    .chunks_exact(LANES)
-                    .zip(w[..full].chunks_exact(LANES))
-                {
-                    if all_zero(bc) {
-                        bad |= !all_finite(wc);
-                        continue;
-                    }
-                    for j in 0..LANES {
-                        y0 += wc[j] * bc[j];
-                    }
-                }
-                for (&b, &w) in basis[full..].iter().zip(&w[full..]) {
-                    y0 += w * b;
-                }
-                if bad {
-                    return self.output_from_basis_ref(basis, y);
-                }
-                y[0] = y0;
-            }
-            2 => {
-                let w = &self.weights[..2 * k];
-                let (mut y0, mut y1) = (0.0f32, 0.0f32);
-                let mut bad = false;
-                for (bc, wc) in basis[..full]
-                    .chunks_exact(LANES)
-                    .zip(w[..2 * full].chunks_exact(2 * LANES))
-                {
-                    if all_zero(bc) {
-                        bad |= !all_finite(wc);
-                        continue;
-                    }
-                    for j in 0..LANES {
-                        y0 += wc[2 * j] * bc[j];
-                        y1 += wc[2 * j + 1] * bc[j];
-                    }
-                }
-                for (&b, w) in basis[full..].iter().zip(w[2 * full..].chunks_exact(2)) {
-                    y0 += w[0] * b;
-                    y1 += w[1] * b;
-                }
-                if bad {
-                    return self.output_from_basis_ref(basis, y);
-                }
-                y[0] = y0;
-                y[1] = y1;
-            }
-            _ => self.output_from_basis_ref(basis, y),
+        let bad = match self.shape.n_out {
+            1 => self.output_lanes::<1>(basis, y),
+            2 => self.output_lanes::<2>(basis, y),
+            _ => true,
+        };
+        if bad {
+            self.output_from_basis_ref(basis, y);
         }
     }
 
-    /// The reference form of [`GsbfView::output_from_basis`]: every unit's term, in unit order.
+    /// The lane sums of [`GsbfView::output_from_basis`] for `NO` outputs; returns true (and
+    /// leaves `y` unspecified) when a skipped block holds a non-finite weight.
+    #[inline(always)]
+    fn output_lanes<const NO: usize>(&self, basis: &[f32], y: &mut [f32]) -> bool {
+        let k = self.count;
+        let basis = &basis[..k];
+        let w = &self.weights[..NO * k];
+        let mut acc = [[0.0f32; SUM_LANES]; NO];
+        let mut bad = false;
+        // Unit u adds to lane u mod SUM_LANES; a block of LANES units starting at a multiple
+        // of LANES maps to LANES consecutive lanes.
+        let blocks = k / LANES;
+        for (blk, (bc, wc)) in basis[..blocks * LANES]
+            .chunks_exact(LANES)
+            .zip(w[..NO * blocks * LANES].chunks_exact(NO * LANES))
+            .enumerate()
+        {
+            if all_zero(bc) {
+                bad |= !all_finite(wc);
+                continue;
+            }
+            let o = blk * LANES % SUM_LANES;
+            for (j, a) in acc.iter_mut().enumerate() {
+                let a: &mut [f32; LANES] = (&mut a[o..o + LANES]).try_into().expect("a block");
+                for l in 0..LANES {
+                    a[l] += wc[NO * l + j] * bc[l];
+                }
+            }
+        }
+        for u in blocks * LANES..k {
+            for (j, a) in acc.iter_mut().enumerate() {
+                a[u % SUM_LANES] += w[NO * u + j] * basis[u];
+            }
+        }
+        for (j, a) in acc.iter_mut().enumerate() {
+            y[j] = lane_tree_sum(a);
+        }
+        bad
+    }
+
+    /// The reference form of [`GsbfView::output_from_basis`]: every unit's term, unit u into
+    /// lane u mod [`SUM_LANES`] in unit order, then the lanes by [`lane_tree_sum`].
     pub fn output_from_basis_ref(&self, basis: &[f32], y: &mut [f32]) {
         let no = self.shape.n_out;
         let k = self.count;
-        let basis = &basis[..k];
-        y[..no].fill(0.0);
-        for (&b, w) in basis.iter().zip(self.weights[..no * k].chunks_exact(no)) {
-            for j in 0..no {
-                y[j] += w[j] * b;
+        for j in 0..no {
+            let mut lanes = [0.0f32; SUM_LANES];
+            for u in 0..k {
+                lanes[u % SUM_LANES] += self.weights[u * no + j] * basis[u];
             }
+            y[j] = lane_tree_sum(&mut lanes);
         }
     }
 
@@ -611,10 +604,31 @@ fn all_finite(w: &[f32]) -> bool {
     w.iter().fold(true, |a, &v| a & v.is_finite())
 }
 
-/// e^(v − lmax) in place for every entry, returning their sum in entry order (the softmax
-/// denominator of [`GsbfView::evaluate`]). Bit-identical to [`exp_shifted_sum_ref`]: a block
-/// whose entries all lie below [`EXP_ZERO`] is set to 0 without adding (each would add +0 to a
-/// sum ≥ +0), and the rest take [`exp_block`], which equals `f32::exp` lane by lane.
+/// Lanes of the fixed summation order both backends use for a sum over units (the softmax
+/// denominator, the outputs y_j): lane l sums units l, l + 64, l + 128, … in unit order from
+/// +0, then [`lane_tree_sum`] combines the lanes. The GPU kernel's workgroup holds the lanes
+/// in its invocations (its size divides 64), so both backends produce the same bits.
+pub const SUM_LANES: usize = 64;
+
+/// The lanes' total by the fixed pairwise tree: for width w = 32, 16, …, 1,
+/// p[l] = p[l] + p[l + w] for l < w; returns p[0]. Overwrites `p`.
+#[inline]
+pub fn lane_tree_sum(p: &mut [f32; SUM_LANES]) -> f32 {
+    let mut w = SUM_LANES / 2;
+    while w > 0 {
+        for l in 0..w {
+            p[l] += p[l + w];
+        }
+        w /= 2;
+    }
+    p[0]
+}
+
+/// e^(v − lmax) in place for every entry, returning their sum in the lane order of
+/// [`SUM_LANES`] (the softmax denominator of [`GsbfView::evaluate`]). Bit-identical to
+/// [`exp_shifted_sum_ref`]: a block whose entries all lie below [`EXP_ZERO`] is set to 0
+/// without adding (each would add +0 to a lane partial ≥ +0), and the rest take
+/// [`exp_block`], which equals `f32::exp` lane by lane.
 pub fn exp_shifted_sum(v: &mut [f32], lmax: f32) -> f32 {
     #[cfg(target_arch = "x86_64")]
     if fast_exp_available() {
@@ -624,25 +638,26 @@ pub fn exp_shifted_sum(v: &mut [f32], lmax: f32) -> f32 {
     exp_shifted_sum_ref(v, lmax)
 }
 
-/// The reference form of [`exp_shifted_sum`]: `f32::exp` unit by unit.
+/// The reference form of [`exp_shifted_sum`]: `f32::exp` unit by unit, unit u added to lane
+/// u mod [`SUM_LANES`], the lanes combined by [`lane_tree_sum`].
 pub fn exp_shifted_sum_ref(v: &mut [f32], lmax: f32) -> f32 {
-    let mut sum = 0.0f32;
-    for l in v.iter_mut() {
+    let mut lanes = [0.0f32; SUM_LANES];
+    for (u, l) in v.iter_mut().enumerate() {
         let z = *l - lmax;
         // Below EXP_ZERO, e^z rounds to 0 in f32: the skip changes no value.
         *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
-        sum += *l;
+        lanes[u % SUM_LANES] += *l;
     }
-    sum
+    lane_tree_sum(&mut lanes)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn exp_shifted_sum_fma(v: &mut [f32], lmax: f32) -> f32 {
-    let mut sum = 0.0f32;
+    let mut lanes = [0.0f32; SUM_LANES];
     let full = v.len() / LANES * LANES;
     let (head, tail) = v.split_at_mut(full);
-    for c in head.chunks_exact_mut(LANES) {
+    for (blk, c) in head.chunks_exact_mut(LANES).enumerate() {
         let mut z = [0.0f32; LANES];
         let mut live = false;
         for j in 0..LANES {
@@ -655,17 +670,18 @@ unsafe fn exp_shifted_sum_fma(v: &mut [f32], lmax: f32) -> f32 {
             continue;
         }
         let e = exp_lanes(&z);
+        let o = blk * LANES % SUM_LANES;
         for j in 0..LANES {
             c[j] = e[j];
-            sum += e[j];
+            lanes[o + j] += e[j];
         }
     }
-    for l in tail.iter_mut() {
+    for (u, l) in tail.iter_mut().enumerate() {
         let z = *l - lmax;
         *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
-        sum += *l;
+        lanes[(full + u) % SUM_LANES] += *l;
     }
-    sum
+    lane_tree_sum(&mut lanes)
 }
 
 // glibc's `expf` (sysdeps/ieee754/flt-32/e_expf.c, glibc ≥ 2.27, as compiled into its FMA

@@ -120,25 +120,89 @@ fn reference(g: &Gsbf, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
         basis[u] = gsbf::log_activation(x, &v.centres[u * d..][..d], &v.mu[u * d..][..d], 0);
         lmax = lmax.max(basis[u]);
     }
-    let mut sum = 0.0f32;
-    for b in &mut basis[..k] {
-        let z = *b - lmax;
-        *b = if z < -105.0 { 0.0 } else { z.exp() };
-        sum += *b;
+    let mut lanes = [0.0f32; 64];
+    for u in 0..k {
+        let z = basis[u] - lmax;
+        basis[u] = if z < -105.0 { 0.0 } else { z.exp() };
+        lanes[u % 64] += basis[u];
     }
-    let inv = 1.0 / sum;
+    let inv = 1.0 / tree(&mut lanes);
     for b in &mut basis[..k] {
         let q = *b * inv;
         *b = if q < BASIS_CUTOFF { 0.0 } else { q };
     }
     let no = v.shape.n_out;
-    y[..no].fill(0.0);
-    for u in 0..k {
-        for j in 0..no {
-            y[j] += v.weights[u * no + j] * basis[u];
+    for j in 0..no {
+        let mut lanes = [0.0f32; 64];
+        for u in 0..k {
+            lanes[u % 64] += v.weights[u * no + j] * basis[u];
         }
+        y[j] = tree(&mut lanes);
     }
     lmax.exp()
+}
+
+/// The fixed order of a sum over units (docs/performance.md): 64 lanes, unit u into lane
+/// u mod 64 from +0, then the pairwise tree p[l] += p[l + w] for w = 32, 16, …, 1.
+fn tree(p: &mut [f32; 64]) -> f32 {
+    for w in [32, 16, 8, 4, 2, 1] {
+        for l in 0..w {
+            p[l] += p[l + w];
+        }
+    }
+    p[0]
+}
+
+#[test]
+fn sums_over_units_take_the_lane_order_not_the_unit_order() {
+    // 1 + 2^-24 + 2^-24 + …: in unit order every small term is lost to rounding; in lanes
+    // of 64 the small terms of lanes 1.. meet each other first and survive.
+    let n = 256;
+    let mut v = vec![2f32.powi(-24); n];
+    v[0] = 1.0;
+    let serial = v.iter().fold(0.0f32, |a, &b| a + b);
+    assert_eq!(serial, 1.0);
+    let mut lanes = [0.0f32; 64];
+    for (u, &x) in v.iter().enumerate() {
+        lanes[u % 64] += x;
+    }
+    let expect = tree(&mut lanes);
+    assert!(expect > 1.0);
+    let mut p = [0.0f32; 64];
+    for (u, &x) in v.iter().enumerate() {
+        p[u % 64] += x;
+    }
+    // exp_shifted_sum of ln v with lmax 0 gives back v's sum in the lane order.
+    let mut logs: Vec<f32> = v.iter().map(|x| x.ln()).collect();
+    let s = gsbf::exp_shifted_sum(&mut logs, 0.0);
+    let mut logs2: Vec<f32> = v.iter().map(|x| x.ln()).collect();
+    let s_ref = gsbf::exp_shifted_sum_ref(&mut logs2, 0.0);
+    assert_eq!(s.to_bits(), s_ref.to_bits());
+    let mut lanes = [0.0f32; 64];
+    for (u, &x) in logs2.iter().enumerate() {
+        lanes[u % 64] += x;
+    }
+    assert_eq!(s.to_bits(), tree(&mut lanes).to_bits());
+    assert!(s > 1.0, "the lane order keeps the small terms: {s}");
+    // The output sum, 1 output and 2, with weights 1: the same lane order.
+    for n_out in [1usize, 2] {
+        let mut g = Gsbf::new(1, n_out, n);
+        for _ in 0..n {
+            assert!(g.view_mut().add_unit(&[0.0], &[1.0], &vec![1.0; n_out]));
+        }
+        let mut y = [0.0f32; 2];
+        g.view().output_from_basis(&v, &mut y);
+        for j in 0..n_out {
+            assert_eq!(
+                y[j].to_bits(),
+                expect.to_bits(),
+                "{n_out} outputs, output {j}"
+            );
+        }
+        g.view().output_from_basis_ref(&v, &mut y);
+        assert_eq!(y[0].to_bits(), expect.to_bits());
+    }
+    assert_eq!(gsbf::lane_tree_sum(&mut p).to_bits(), expect.to_bits());
 }
 
 #[test]
