@@ -3,7 +3,33 @@
 // A network is the region [centres: K_max × dim | mu: K_max × dim | weights: K_max × n_out]
 // starting at word `off` of `nets`; its active count lives in the learner's Counters.
 // Basis values are written to `scratch` at word `basis` (the caller's region).
+//
+// A workgroup of WG invocations serves one learner. Unit u belongs to invocation u mod WG:
+// only its owner reads or writes the unit's log-activation and basis value (scratch), its
+// weights, centre and widths (nets) and its trace entry, so per-unit work needs no
+// synchronisation. Every invocation calls these functions with the same arguments (they are
+// uniform over the workgroup), and all of them return the same results: the sums over units
+// go through workgroup memory in the fixed lane order of src/gsbf.rs `SUM_LANES`.
 // Prepended at load time: rng.wgsl, robot.wgsl, buffers.wgsl.
+
+// Invocations per learner (the workgroup size); a divisor of SUM_LANES. Set per adapter by
+// the host (src/population/gpu.rs).
+override WG: u32 = 64u;
+
+// This invocation's index in its workgroup (set by the entry point).
+var<private> lid: u32;
+
+// Lanes of a sum over units (src/gsbf.rs `SUM_LANES`): unit u adds to lane u mod 64 in unit
+// order from +0, and the lanes are combined by the pairwise tree of `lane_tree_sum`. Lane l
+// is owned by invocation l mod WG, the owner of its units.
+const SUM_LANES: u32 = 64u;
+
+// Per-invocation maxima of the log-activations.
+var<workgroup> wg_max: array<f32, 64>;
+// Lanes of the softmax denominator.
+var<workgroup> wg_sum: array<f32, 64>;
+// Lanes of the outputs: output j in [64 j, 64 j + 64).
+var<workgroup> wg_y: array<f32, 256>;
 
 const BASIS_CUTOFF: f32 = 0.001;
 // std::f32::consts::TAU and 1.0 / TAU as Rust rounds them.
@@ -61,10 +87,6 @@ struct Evaluation {
     max_activation: f32,
 }
 
-// Lanes of a sum over units (src/gsbf.rs `SUM_LANES`): unit u adds to lane u mod 64 in unit
-// order from +0, and the lanes are combined by the pairwise tree of `lane_tree_sum`.
-const SUM_LANES: u32 = 64u;
-
 // src/gsbf.rs `lane_tree_sum`: p[l] += p[l + w] for w = 32, 16, …, 1; returns p[0].
 fn lane_tree_sum(p: ptr<function, array<f32, 64>>) -> f32 {
     for (var w = SUM_LANES / 2u; w > 0u; w = w / 2u) {
@@ -75,15 +97,97 @@ fn lane_tree_sum(p: ptr<function, array<f32, 64>>) -> f32 {
     return (*p)[0];
 }
 
+// −∞ (a literal would not be a valid constant).
+fn neg_inf() -> f32 {
+    return bitcast<f32>(0xff800000u);
+}
+
+// y = Σ_k w_k b_k from the basis at scratch[basis..] (src/gsbf.rs `output_from_basis`):
+// each owner adds its units' terms to its lanes (a cut unit's term, an exact 0, is skipped),
+// then every invocation forms the same lane tree.
+fn gsbf_output(s: Shape, off: u32, count: u32, basis: u32) -> array<f32, MAX_ACT> {
+    // The previous sum's lanes have been read by everyone.
+    workgroupBarrier();
+    for (var l = lid; l < SUM_LANES; l += WG) {
+        for (var j = 0u; j < s.n_out; j++) {
+            wg_y[j * SUM_LANES + l] = 0.0;
+        }
+    }
+    let w0 = off + weights_offset(s);
+    for (var u = lid; u < count; u += WG) {
+        let b = scratch[basis + u];
+        if b != 0.0 {
+            let lane = u % SUM_LANES;
+            for (var j = 0u; j < s.n_out; j++) {
+                wg_y[j * SUM_LANES + lane] += nets[w0 + u * s.n_out + j] * b;
+            }
+        }
+    }
+    workgroupBarrier();
+    var y: array<f32, MAX_ACT>;
+    for (var j = 0u; j < s.n_out; j++) {
+        var p: array<f32, 64>;
+        for (var l = 0u; l < SUM_LANES; l++) {
+            p[l] = wg_y[j * SUM_LANES + l];
+        }
+        y[j] = lane_tree_sum(&p);
+    }
+    return y;
+}
+
 // b_k(x) into scratch[basis..basis + count], y(x), and max_k a_k(x); max-shifted softmax.
 fn gsbf_evaluate(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: u32) -> Evaluation {
     var out: Evaluation;
     if count == 0u {
         return out;
     }
-    var lmax = log_activation(s, off, 0u, x);
-    scratch[basis] = lmax;
-    for (var u = 1u; u < count; u++) {
+    var lmax = neg_inf();
+    for (var u = lid; u < count; u += WG) {
+        let l = log_activation(s, off, u, x);
+        scratch[basis + u] = l;
+        lmax = max(lmax, l);
+    }
+    // The previous sum's lanes have been read by everyone.
+    workgroupBarrier();
+    wg_max[lid] = lmax;
+    for (var l = lid; l < SUM_LANES; l += WG) {
+        wg_sum[l] = 0.0;
+    }
+    workgroupBarrier();
+    // The maximum is exact in any order.
+    lmax = wg_max[0];
+    for (var t = 1u; t < WG; t++) {
+        lmax = max(lmax, wg_max[t]);
+    }
+    for (var u = lid; u < count; u += WG) {
+        let e = exp(scratch[basis + u] - lmax);
+        scratch[basis + u] = e;
+        wg_sum[u % SUM_LANES] += e;
+    }
+    workgroupBarrier();
+    var p: array<f32, 64>;
+    for (var l = 0u; l < SUM_LANES; l++) {
+        p[l] = wg_sum[l];
+    }
+    let inv = 1.0 / lane_tree_sum(&p);
+    for (var u = lid; u < count; u += WG) {
+        let v = scratch[basis + u] * inv;
+        scratch[basis + u] = select(v, 0.0, v < BASIS_CUTOFF);
+    }
+    out.y = gsbf_output(s, off, count, basis);
+    out.max_activation = exp(lmax);
+    return out;
+}
+
+// gsbf_evaluate by one invocation alone (unit order within each lane, the same lanes and
+// tree): for work one invocation does while the others wait, such as self-imitation.
+fn gsbf_evaluate_alone(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: u32) -> Evaluation {
+    var out: Evaluation;
+    if count == 0u {
+        return out;
+    }
+    var lmax = neg_inf();
+    for (var u = 0u; u < count; u++) {
         let l = log_activation(s, off, u, x);
         scratch[basis + u] = l;
         lmax = max(lmax, l);
@@ -95,11 +199,11 @@ fn gsbf_evaluate(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: 
         lanes[u % SUM_LANES] += e;
     }
     let inv = 1.0 / lane_tree_sum(&lanes);
-    let w0 = off + weights_offset(s);
     for (var u = 0u; u < count; u++) {
         let v = scratch[basis + u] * inv;
         scratch[basis + u] = select(v, 0.0, v < BASIS_CUTOFF);
     }
+    let w0 = off + weights_offset(s);
     for (var j = 0u; j < s.n_out; j++) {
         var ly: array<f32, 64>;
         for (var u = 0u; u < count; u++) {
@@ -114,12 +218,25 @@ fn gsbf_evaluate(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basis: 
     return out;
 }
 
+// gsbf_lms by one invocation alone, for every unit (basis in the scratch).
+fn gsbf_lms_alone(s: Shape, off: u32, count: u32, basis: u32, err: array<f32, MAX_ACT>, eta: f32) {
+    let w0 = off + weights_offset(s);
+    for (var u = 0u; u < count; u++) {
+        let b = scratch[basis + u];
+        if b != 0.0 {
+            for (var j = 0u; j < s.n_out; j++) {
+                nets[w0 + u * s.n_out + j] += eta * err[j] * b;
+            }
+        }
+    }
+}
+
 // LMS step w_kj += eta · err_j · b_k, with b from scratch[basis..] or, when `basis_in_nets`,
 // from nets[basis..] (a critic's eligibility trace).
 fn gsbf_lms(s: Shape, off: u32, count: u32, basis: u32, basis_in_nets: bool,
             err: array<f32, MAX_ACT>, eta: f32) {
     let w0 = off + weights_offset(s);
-    for (var u = 0u; u < count; u++) {
+    for (var u = lid; u < count; u += WG) {
         var b: f32;
         if basis_in_nets {
             b = nets[basis + u];
@@ -134,12 +251,15 @@ fn gsbf_lms(s: Shape, off: u32, count: u32, basis: u32, basis_in_nets: bool,
     }
 }
 
-// Write unit `count` (centre x, inverse widths mu, weights w). False, changing nothing, at
-// capacity; the caller increments its count on true.
+// Write unit `count` (centre x, inverse widths mu, weights w); its owner writes it. False,
+// changing nothing, at capacity; the caller increments its count on true.
 fn gsbf_add_unit(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>,
                  mu: array<f32, MAX_DIM>, w: array<f32, MAX_ACT>) -> bool {
     if count >= s.capacity {
         return false;
+    }
+    if count % WG != lid {
+        return true;
     }
     let c0 = off + count * s.dim;
     let m0 = off + mu_offset(s) + count * s.dim;
@@ -162,7 +282,7 @@ fn gsbf_learn_shape(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basi
                     y: array<f32, MAX_ACT>, err: array<f32, MAX_ACT>, eta_c: f32, eta_m: f32) {
     let m0 = off + mu_offset(s);
     let w0 = off + weights_offset(s);
-    for (var u = 0u; u < count; u++) {
+    for (var u = lid; u < count; u += WG) {
         let b = scratch[basis + u];
         if b == 0.0 {
             continue;

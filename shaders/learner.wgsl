@@ -1,5 +1,13 @@
 // Continuous-time TD actor–critic over the population's buffers. Mirrors src/learner.rs
-// (same names, same order of operations, centre and shape learning included).
+// (same names, same phases in the same order, centre and shape learning included).
+//
+// One workgroup steps one learner (gsbf.wgsl: unit u belongs to invocation u mod WG). Every
+// invocation keeps its own copy of the learner's counters and of the step's scalars, which
+// stay identical (they are computed from the same values), so all control flow is uniform
+// over the workgroup. The plant (reset, advance, observation) and every write to the state,
+// the counters, the events and the trial's record are done by invocation 0 alone; what the
+// others need of it comes through workgroup memory or, after a `storageBarrier`, from the
+// state.
 // Prepended at load time: rng.wgsl, robot.wgsl, buffers.wgsl, gsbf.wgsl, the tasks, task.wgsl.
 
 // std::f32::consts::FRAC_2_PI and FRAC_PI_2 as Rust rounds them.
@@ -119,6 +127,9 @@ fn load_obs(l: Learner) -> array<f32, MAX_DIM> {
 }
 
 fn store_obs(l: Learner, x: array<f32, MAX_DIM>) {
+    if lid != 0u {
+        return;
+    }
     let o = obs_offset(l);
     for (var i = 0u; i < tc.dim; i++) {
         set_state_f32(o + i, x[i]);
@@ -152,11 +163,8 @@ fn start_trace(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair:
     let count = (*ctr).units[2u * pair];
     _ = gsbf_evaluate(critic_shape(), critic_offset(l, pair), count, x, basis);
     let t0 = trace_offset(l, pair);
-    for (var u = 0u; u < kc; u++) {
-        nets[t0 + u] = 0.0;
-    }
-    for (var u = 0u; u < count; u++) {
-        nets[t0 + u] = p.dt * scratch[basis + u];
+    for (var u = lid; u < kc; u += WG) {
+        nets[t0 + u] = select(0.0, p.dt * scratch[basis + u], u < count);
     }
 }
 
@@ -164,7 +172,11 @@ fn start_trace(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair:
 fn start_trial(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
     let seed = (*ctr).seed;
     let trial = (*ctr).trial;
-    task_reset(l.state);
+    if lid == 0u {
+        task_reset(l.state);
+    }
+    // The new plant state is seen by every invocation.
+    storageBarrier();
     (*ctr).subtask = 0u;
     (*ctr).step = 0u;
     (*ctr).trial_return = 0.0;
@@ -174,16 +186,18 @@ fn start_trial(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
     store_obs(l, x);
     for (var pair = 0u; pair < tc.n_pairs; pair++) {
         let t0 = trace_offset(l, pair);
-        for (var u = 0u; u < tc.critic_cap; u++) {
+        for (var u = lid; u < tc.critic_cap; u += WG) {
             nets[t0 + u] = 0.0;
         }
     }
     let pair = task_pair_of(l.state, 0u);
     seed_units(l, p, ctr, pair, x);
     start_trace(l, p, ctr, pair, x);
-    let n0 = noise_offset(l);
-    for (var j = 0u; j < tc.n_act; j++) {
-        set_state_f32(n0 + j, normal(seed, trial, 0u, STREAM_ACTOR_NOISE + j));
+    if lid == 0u {
+        let n0 = noise_offset(l);
+        for (var j = 0u; j < tc.n_act; j++) {
+            set_state_f32(n0 + j, normal(seed, trial, 0u, STREAM_ACTOR_NOISE + j));
+        }
     }
 }
 
@@ -193,6 +207,10 @@ fn request(l: Learner, ctr: ptr<function, Counters>, net: u32, x: array<f32, MAX
         (*ctr).merged[net] += 1u;
         return;
     }
+    (*ctr).request[net] = 1u;
+    if lid != 0u {
+        return;
+    }
     let o = req_offset(l, net);
     for (var i = 0u; i < tc.dim; i++) {
         set_state_f32(o + i, x[i]);
@@ -200,7 +218,6 @@ fn request(l: Learner, ctr: ptr<function, Counters>, net: u32, x: array<f32, MAX
     for (var j = 0u; j < n_goal; j++) {
         set_state_f32(o + tc.dim + j, goal[j]);
     }
-    (*ctr).request[net] = 1u;
 }
 
 // What one step did (learner::StepInfo, the parts the backend's events need).
@@ -212,191 +229,286 @@ struct StepInfo {
     subtask_reached: bool,
 }
 
-// One control step (src/learner.rs module docs give the order). Does nothing for a finished
-// learner.
-fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo {
-    var info: StepInfo;
-    if (*ctr).status != STATUS_RUNNING {
-        return info;
-    }
-    info.ran = true;
-    if (*ctr).trial_started == 0u {
-        start_trial(l, p, ctr);
-    }
-    let na = tc.n_act;
+// The scalars of one step, the same in every invocation (src/learner.rs `StepVars`).
+struct StepVars {
+    pair: u32,
+    subtask: u32,
+    x: array<f32, MAX_DIM>,
+    noise: array<f32, MAX_ACT>,
+    // V(x_k), A(x_k), max_k a_k(x_k) of critic and actor, σ/σ0 and σ.
+    v: f32,
+    a: array<f32, MAX_ACT>,
+    max_c: f32,
+    max_a: f32,
+    share: f32,
+    sigma: f32,
+    u: array<f32, MAX_ACT>,
+    reward: f32,
+    end: u32,
+    x_next: array<f32, MAX_DIM>,
+    v_next: f32,
+    // Set when V(x_{k+1}) was evaluated with this pair's critic: its max activation.
+    next_evaluated: bool,
+    max_next: f32,
+    delta: f32,
+    err_a: array<f32, MAX_ACT>,
+}
+
+// The plant step's outcome, from invocation 0 to the workgroup.
+var<workgroup> wg_reward: f32;
+var<workgroup> wg_end: u32;
+var<workgroup> wg_success: u32;
+var<workgroup> wg_x_next: array<f32, MAX_DIM>;
+
+// Where the cache of b(x_{k+1}) starts in the scratch (src/learner.rs `CACHE_WORDS`).
+fn cache_offset(l: Learner) -> u32 {
+    return l.scratch + 2u * tc.critic_cap + tc.actor_cap;
+}
+
+// 1. V(x_k), A(x_k) with the current weights. The critic's basis is the one the last step
+// left for x_{k+1} when that is still valid (src/learner.rs `cached_basis`): the same bits,
+// and only the output needs the updated weights.
+fn values_at_x(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<function, StepVars>) {
     let kc = tc.critic_cap;
-    let subtask = (*ctr).subtask;
-    let pair = task_pair_of(l.state, subtask);
+    let pair = (*sv).pair;
     let c0 = critic_offset(l, pair);
-    let t0 = trace_offset(l, pair);
     let a0 = actor_offset(l, pair);
-    let seed = (*ctr).seed;
-    let trial = (*ctr).trial;
-
-    let x = load_obs(l);
-    var noise: array<f32, MAX_ACT>;
-    let no = noise_offset(l);
-    for (var j = 0u; j < na; j++) {
-        noise[j] = state_f32(no + j);
-    }
-
-    // 1. V(x_k), A(x_k) with the current weights.
     let basis_c = l.scratch;
     let basis_next = l.scratch + kc;
     let basis_a = l.scratch + 2u * kc;
-    let ev_c = gsbf_evaluate(critic_shape(), c0, (*ctr).units[2u * pair], x, basis_c);
-    let ev_a = gsbf_evaluate(actor_shape(), a0, (*ctr).units[2u * pair + 1u], x, basis_a);
-    let max_c = ev_c.max_activation;
-    let max_a = ev_a.max_activation;
-    let v = ev_c.y[0];
-    let a = ev_a.y;
-    let share = exploration_share(v, p.v0, p.v1);
-    let sigma = p.sigma0 * share;
+    let count_c = (*ctr).units[2u * pair];
+    let co = cache_offset(l);
+    var hit = bitcast<u32>(scratch[co]) == (*ctr).total_steps + 1u
+        && bitcast<u32>(scratch[co + 1u]) == pair
+        && bitcast<u32>(scratch[co + 2u]) == count_c;
+    for (var i = 0u; i < tc.dim; i++) {
+        hit = hit && bitcast<u32>(scratch[co + 4u + i]) == bitcast<u32>((*sv).x[i]);
+    }
+    if hit {
+        for (var u = lid; u < count_c; u += WG) {
+            scratch[basis_c + u] = scratch[basis_next + u];
+        }
+        (*sv).max_c = scratch[co + 3u];
+        (*sv).v = gsbf_output(critic_shape(), c0, count_c, basis_c)[0];
+    } else {
+        let ev_c = gsbf_evaluate(critic_shape(), c0, count_c, (*sv).x, basis_c);
+        (*sv).max_c = ev_c.max_activation;
+        (*sv).v = ev_c.y[0];
+    }
+    let ev_a = gsbf_evaluate(actor_shape(), a0, (*ctr).units[2u * pair + 1u], (*sv).x, basis_a);
+    (*sv).max_a = ev_a.max_activation;
+    (*sv).a = ev_a.y;
+    (*sv).share = exploration_share((*sv).v, p.v0, p.v1);
+    (*sv).sigma = p.sigma0 * (*sv).share;
     // The trial's record for self-imitation: x_k, the executed pre-squash command, the pair.
     let k_rec = (*ctr).step;
-    if p.imitate > 0.0 && k_rec < tc.traj_steps {
+    if lid == 0u && p.imitate > 0.0 && k_rec < tc.traj_steps {
         let o = traj_offset(l) + k_rec * traj_words();
         for (var i = 0u; i < tc.dim; i++) {
-            scratch[o + i] = x[i];
+            scratch[o + i] = (*sv).x[i];
         }
-        for (var j = 0u; j < na; j++) {
-            scratch[o + tc.dim + j] = a[j] + sigma * noise[j];
+        for (var j = 0u; j < tc.n_act; j++) {
+            scratch[o + tc.dim + j] = (*sv).a[j] + (*sv).sigma * (*sv).noise[j];
         }
-        scratch[o + tc.dim + na] = bitcast<f32>(pair);
+        scratch[o + tc.dim + tc.n_act] = bitcast<f32>(pair);
     }
+}
 
-    // 2. Command and plant step.
-    var u: array<f32, MAX_ACT>;
-    for (var j = 0u; j < na; j++) {
-        u[j] = tc.action_mid[j] + tc.action_half[j] * squash_with(p.squash, a[j] + sigma * noise[j]);
+// 2. Command and plant step: invocation 0 advances the plant and observes x_{k+1}; the
+// outcome reaches every invocation through workgroup memory.
+fn command_and_plant(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
+                     sv: ptr<function, StepVars>) {
+    for (var j = 0u; j < tc.n_act; j++) {
+        (*sv).u[j] = tc.action_mid[j]
+            + tc.action_half[j] * squash_with(p.squash, (*sv).a[j] + (*sv).sigma * (*sv).noise[j]);
     }
-    let tr = task_advance(l.state, u, subtask, p.dt);
-    if tr.success {
+    if lid == 0u {
+        let tr = task_advance(l.state, (*sv).u, (*sv).subtask, p.dt);
+        let x_next = task_observe(l.state);
+        store_obs(l, x_next);
+        wg_reward = tr.reward;
+        wg_end = tr.end;
+        wg_success = select(0u, 1u, tr.success);
+        wg_x_next = x_next;
+    }
+    // The plant's new state (which the task's pair lookup reads) and the outcome.
+    storageBarrier();
+    workgroupBarrier();
+    (*sv).reward = wg_reward;
+    (*sv).end = wg_end;
+    if wg_success != 0u {
         (*ctr).trial_success = 1u;
     }
-    let x_next = task_observe(l.state);
-    store_obs(l, x_next);
+    (*sv).x_next = wg_x_next;
+}
 
-    // 3–4. Bootstrap value and TD error.
-    var v_next: f32;
-    if tr.end == END_FAILED {
-        v_next = p.v_fail;
-    } else if tr.end == END_SUBTASK_DONE {
+// 3. Bootstrap value: V_fail on failure, 0 (or with `completion_bootstrap` the next
+// sub-task's value) on a sub-task's completion, else V(x_{k+1}) with the current weights.
+fn bootstrap(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<function, StepVars>) {
+    let basis_next = l.scratch + tc.critic_cap;
+    let subtask = (*sv).subtask;
+    (*sv).next_evaluated = false;
+    if (*sv).end == END_FAILED {
+        (*sv).v_next = p.v_fail;
+    } else if (*sv).end == END_SUBTASK_DONE {
         // docs/model.md §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
         // `completion_bootstrap` the next sub-task's value of x_{k+1} (src/learner.rs).
-        v_next = 0.0;
+        (*sv).v_next = 0.0;
         if p.completion_bootstrap != 0u && subtask + 1u < tc.n_subtasks {
             let next = task_pair_of(l.state, subtask + 1u);
             let count = (*ctr).units[2u * next];
-            v_next = p.v_init;
+            (*sv).v_next = p.v_init;
             if count > 0u {
-                v_next = gsbf_evaluate(critic_shape(), critic_offset(l, next), count, x_next,
-                                       basis_next).y[0];
+                (*sv).v_next = gsbf_evaluate(critic_shape(), critic_offset(l, next), count,
+                                             (*sv).x_next, basis_next).y[0];
             }
         }
     } else {
-        v_next = gsbf_evaluate(critic_shape(), c0, (*ctr).units[2u * pair], x_next, basis_next).y[0];
+        let ev = gsbf_evaluate(critic_shape(), critic_offset(l, (*sv).pair),
+                               (*ctr).units[2u * (*sv).pair], (*sv).x_next, basis_next);
+        (*sv).v_next = ev.y[0];
+        (*sv).next_evaluated = true;
+        (*sv).max_next = ev.max_activation;
     }
-    var delta = td_error(tr.reward, v, v_next, p.dt, p.tau);
+}
+
+// 4. TD error; false (the learner diverged) when δ, the command or x_{k+1} is not finite.
+fn td_error_phase(p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<function, StepVars>) -> bool {
+    var delta = td_error((*sv).reward, (*sv).v, (*sv).v_next, p.dt, p.tau);
     if p.delta_max > 0.0 {
         delta = clamp(delta, -p.delta_max, p.delta_max);
     }
+    (*sv).delta = delta;
     var finite = is_finite(delta);
-    for (var j = 0u; j < na; j++) {
-        finite = finite && is_finite(u[j]);
+    for (var j = 0u; j < tc.n_act; j++) {
+        finite = finite && is_finite((*sv).u[j]);
     }
     for (var i = 0u; i < tc.dim; i++) {
-        finite = finite && is_finite(x_next[i]);
+        finite = finite && is_finite((*sv).x_next[i]);
     }
     if !finite {
         (*ctr).status = STATUS_DIVERGED;
         (*ctr).diverged_at = (*ctr).total_steps;
-        return info;
+        return false;
     }
-    (*ctr).trial_return += tr.reward * p.dt;
+    (*ctr).trial_return += (*sv).reward * p.dt;
+    return true;
+}
 
-    // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k); then, when on,
-    // each network's centres and widths from its basis at x_k (scratch[basis_c..] and
-    // scratch[basis_a..], still as step 1 left them: V(x_{k+1}) wrote scratch[basis_next..])
-    // and its output before the update, with the updated weights.
+// 5. Weight updates: critic through its trace, actor through n_k b^A(x_k); then, when on,
+// each network's centres and widths from its basis at x_k (scratch[basis_c..] and
+// scratch[basis_a..], still as step 1 left them: V(x_{k+1}) wrote scratch[basis_next..])
+// and its output before the update, with the updated weights.
+fn weight_updates(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<function, StepVars>) {
+    let kc = tc.critic_cap;
+    let pair = (*sv).pair;
+    let c0 = critic_offset(l, pair);
+    let t0 = trace_offset(l, pair);
+    let a0 = actor_offset(l, pair);
+    let basis_c = l.scratch;
+    let basis_a = l.scratch + 2u * kc;
     let shape_on = p.eta_c > 0.0 || p.eta_m > 0.0;
     var err_c: array<f32, MAX_ACT>;
-    err_c[0] = delta;
+    err_c[0] = (*sv).delta;
+    var y_c: array<f32, MAX_ACT>;
+    y_c[0] = (*sv).v;
     gsbf_lms(critic_shape(), c0, (*ctr).units[2u * pair], t0, true, err_c, p.eta_v * p.dt);
     if shape_on {
-        gsbf_learn_shape(critic_shape(), c0, (*ctr).units[2u * pair], x, basis_c, ev_c.y,
+        gsbf_learn_shape(critic_shape(), c0, (*ctr).units[2u * pair], (*sv).x, basis_c, y_c,
                          err_c, p.eta_c * p.dt, p.eta_m * p.dt);
     }
-    var err_a: array<f32, MAX_ACT>;
-    let delta_a = actor_delta(delta, share, p.actor_delta_max, p.actor_sigma_scaled != 0u);
-    for (var j = 0u; j < na; j++) {
-        err_a[j] = delta_a * noise[j];
+    let delta_a = actor_delta((*sv).delta, (*sv).share, p.actor_delta_max,
+                              p.actor_sigma_scaled != 0u);
+    for (var j = 0u; j < tc.n_act; j++) {
+        (*sv).err_a[j] = delta_a * (*sv).noise[j];
     }
-    gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, err_a,
+    gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, (*sv).err_a,
              p.eta_a * p.dt);
     if shape_on {
-        gsbf_learn_shape(actor_shape(), a0, (*ctr).units[2u * pair + 1u], x, basis_a, a, err_a,
-                         p.eta_c * p.dt, p.eta_m * p.dt);
+        gsbf_learn_shape(actor_shape(), a0, (*ctr).units[2u * pair + 1u], (*sv).x, basis_a,
+                         (*sv).a, (*sv).err_a, p.eta_c * p.dt, p.eta_m * p.dt);
     }
+}
 
-    // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
-    if allocation_wanted(abs(delta), max_c, p.e_max, p.a_min) {
+// 6. Allocation tests at x_k; the units are added by `apply_allocations`.
+fn allocation_requests(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
+                       sv: ptr<function, StepVars>) {
+    let na = tc.n_act;
+    let pair = (*sv).pair;
+    if allocation_wanted(abs((*sv).delta), (*sv).max_c, p.e_max, p.a_min) {
         // The one-step TD target V + Δt δ (src/learner.rs explains the departure).
         var w: array<f32, MAX_ACT>;
         if p.zero_new_weight == 0u {
-            w[0] = v + p.dt * delta;
+            w[0] = (*sv).v + p.dt * (*sv).delta;
         }
-        request(l, ctr, 2u * pair, x, w, 1u);
+        request(l, ctr, 2u * pair, (*sv).x, w, 1u);
     }
     var err_sq = 0.0;
     for (var j = 0u; j < na; j++) {
-        err_sq += err_a[j] * err_a[j];
+        err_sq += (*sv).err_a[j] * (*sv).err_a[j];
     }
     let err_norm = sqrt(err_sq);
-    if allocation_wanted(err_norm, max_a, p.e_max, p.a_min) {
+    if allocation_wanted(err_norm, (*sv).max_a, p.e_max, p.a_min) {
         var w: array<f32, MAX_ACT>;
         if p.zero_new_weight == 0u {
             // Same departure as the critic's: A + Δt δ n.
             for (var j = 0u; j < na; j++) {
-                w[j] = a[j] + p.dt * err_a[j];
+                w[j] = (*sv).a[j] + p.dt * (*sv).err_a[j];
             }
         }
-        request(l, ctr, 2u * pair + 1u, x, w, na);
+        request(l, ctr, 2u * pair + 1u, (*sv).x, w, na);
     }
+}
 
-    // 7. Trace and noise.
-    if tr.end == END_SUBTASK_DONE && subtask + 1u < tc.n_subtasks {
+// 7. Trace and noise. Returns whether the next sub-task took over.
+fn trace_and_noise(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
+                   sv: ptr<function, StepVars>) -> bool {
+    let subtask = (*sv).subtask;
+    var reached = false;
+    if (*sv).end == END_SUBTASK_DONE && subtask + 1u < tc.n_subtasks {
         // The next pair takes over from x_{k+1}; the noise process is kept (docs/model.md §11).
         (*ctr).subtask += 1u;
         (*ctr).best_subtask = max((*ctr).best_subtask, (*ctr).subtask);
         let next = task_pair_of(l.state, subtask + 1u);
-        seed_units(l, p, ctr, next, x_next);
-        start_trace(l, p, ctr, next, x_next);
-        info.subtask_reached = true;
+        seed_units(l, p, ctr, next, (*sv).x_next);
+        start_trace(l, p, ctr, next, (*sv).x_next);
+        reached = true;
     } else {
         let decay = 1.0 - p.dt / p.kappa;
-        let count = (*ctr).units[2u * pair];
-        for (var k = 0u; k < count; k++) {
+        let count = (*ctr).units[2u * (*sv).pair];
+        let t0 = trace_offset(l, (*sv).pair);
+        let basis_next = l.scratch + tc.critic_cap;
+        for (var k = lid; k < count; k += WG) {
             nets[t0 + k] = decay * nets[t0 + k] + p.dt * scratch[basis_next + k];
         }
     }
     (*ctr).step += 1u;
     (*ctr).total_steps += 1u;
-    let k1 = (*ctr).step;
-    for (var j = 0u; j < na; j++) {
-        let xi = normal(seed, trial, k1, STREAM_ACTOR_NOISE + j);
-        set_state_f32(no + j, noise_next(noise[j], p.noise_a, xi));
+    if lid == 0u {
+        let k1 = (*ctr).step;
+        let no = noise_offset(l);
+        for (var j = 0u; j < tc.n_act; j++) {
+            let xi = normal((*ctr).seed, (*ctr).trial, k1, STREAM_ACTOR_NOISE + j);
+            set_state_f32(no + j, noise_next((*sv).noise[j], p.noise_a, xi));
+        }
     }
+    return reached;
+}
 
-    // Trial end.
+// Trial end: how the step ended the trial, if it did; self-imitation and the counters. Then
+// b(x_{k+1}) is left for the next step when it will be the next critic basis (same trial,
+// same pair, centres and widths unchanged by learning).
+fn trial_end(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<function, StepVars>,
+             info: ptr<function, StepInfo>) {
     let success = (*ctr).trial_success != 0u;
     var ended = true;
     var how = TRIAL_TIMEOUT;
-    if tr.end == END_FAILED {
+    let end = (*sv).end;
+    if end == END_FAILED {
         how = TRIAL_FAILED;
-    } else if tr.end == END_TIMEOUT {
+    } else if end == END_TIMEOUT {
         how = TRIAL_TIMEOUT;
-    } else if tr.end == END_SUBTASK_DONE && !info.subtask_reached {
+    } else if end == END_SUBTASK_DONE && !(*info).subtask_reached {
         // A last sub-task that reports completion ends the trial like a timeout.
         how = TRIAL_TIMEOUT;
     } else if success && p.stop_at_success != 0u {
@@ -410,9 +522,61 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
         }
         end_trial(p, ctr, success);
     }
-    info.trial_ended = ended;
-    info.how = how;
-    info.success = success;
+    (*info).trial_ended = ended;
+    (*info).how = how;
+    (*info).success = success;
+    if lid == 0u {
+        let co = cache_offset(l);
+        scratch[co] = 0.0;
+        if (*sv).next_evaluated && !ended && !(*info).subtask_reached
+            && p.eta_c == 0.0 && p.eta_m == 0.0 {
+            scratch[co] = bitcast<f32>((*ctr).total_steps + 1u);
+            scratch[co + 1u] = bitcast<f32>((*sv).pair);
+            scratch[co + 2u] = bitcast<f32>((*ctr).units[2u * (*sv).pair]);
+            scratch[co + 3u] = (*sv).max_next;
+            for (var i = 0u; i < tc.dim; i++) {
+                scratch[co + 4u + i] = (*sv).x_next[i];
+            }
+        }
+    }
+}
+
+// One control step (src/learner.rs module docs give the order), by the whole workgroup.
+// Does nothing for a finished learner.
+fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo {
+    var info: StepInfo;
+    if (*ctr).status != STATUS_RUNNING {
+        return info;
+    }
+    info.ran = true;
+    // What invocation 0 wrote to the state and the scratch (the last step's x_{k+1}, noise and
+    // cache) is seen by every invocation.
+    storageBarrier();
+    if (*ctr).trial_started == 0u {
+        start_trial(l, p, ctr);
+        storageBarrier();
+    }
+    var sv: StepVars;
+    sv.subtask = (*ctr).subtask;
+    sv.pair = task_pair_of(l.state, sv.subtask);
+    sv.x = load_obs(l);
+    let no = noise_offset(l);
+    for (var j = 0u; j < tc.n_act; j++) {
+        sv.noise[j] = state_f32(no + j);
+    }
+    values_at_x(l, p, ctr, &sv);
+    command_and_plant(l, p, ctr, &sv);
+    bootstrap(l, p, ctr, &sv);
+    if !td_error_phase(p, ctr, &sv) {
+        if lid == 0u {
+            scratch[cache_offset(l)] = 0.0;
+        }
+        return info;
+    }
+    weight_updates(l, p, ctr, &sv);
+    allocation_requests(l, p, ctr, &sv);
+    info.subtask_reached = trace_and_noise(l, p, ctr, &sv);
+    trial_end(l, p, ctr, &sv, &info);
     return info;
 }
 
@@ -429,27 +593,32 @@ fn traj_words() -> u32 {
 // Self-imitation (src/learner.rs `imitate`): each actor moved towards the commands the trial
 // just ended executed at its recorded states, `imitate_epochs` LMS passes in step order.
 fn imitate(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
-    let steps = min((*ctr).step, tc.traj_steps);
-    let basis_a = l.scratch + 2u * tc.critic_cap;
-    let na = tc.n_act;
-    for (var e = 0u; e < p.imitate_epochs; e++) {
-        for (var k = 0u; k < steps; k++) {
-            let o = traj_offset(l) + k * traj_words();
-            var x: array<f32, MAX_DIM>;
-            for (var i = 0u; i < tc.dim; i++) {
-                x[i] = scratch[o + i];
+    // Invocation 0 alone, which wrote the record; the others wait for the updated weights.
+    storageBarrier();
+    if lid == 0u {
+        let steps = min((*ctr).step, tc.traj_steps);
+        let basis_a = l.scratch + 2u * tc.critic_cap;
+        let na = tc.n_act;
+        for (var e = 0u; e < p.imitate_epochs; e++) {
+            for (var k = 0u; k < steps; k++) {
+                let o = traj_offset(l) + k * traj_words();
+                var x: array<f32, MAX_DIM>;
+                for (var i = 0u; i < tc.dim; i++) {
+                    x[i] = scratch[o + i];
+                }
+                let pair = bitcast<u32>(scratch[o + tc.dim + na]);
+                let a0 = actor_offset(l, pair);
+                let count = (*ctr).units[2u * pair + 1u];
+                let ev = gsbf_evaluate_alone(actor_shape(), a0, count, x, basis_a);
+                var err: array<f32, MAX_ACT>;
+                for (var j = 0u; j < na; j++) {
+                    err[j] = scratch[o + tc.dim + j] - ev.y[j];
+                }
+                gsbf_lms_alone(actor_shape(), a0, count, basis_a, err, p.imitate);
             }
-            let pair = bitcast<u32>(scratch[o + tc.dim + na]);
-            let a0 = actor_offset(l, pair);
-            let count = (*ctr).units[2u * pair + 1u];
-            let ev = gsbf_evaluate(actor_shape(), a0, count, x, basis_a);
-            var err: array<f32, MAX_ACT>;
-            for (var j = 0u; j < na; j++) {
-                err[j] = scratch[o + tc.dim + j] - ev.y[j];
-            }
-            gsbf_lms(actor_shape(), a0, count, basis_a, false, err, p.imitate);
         }
     }
+    storageBarrier();
 }
 
 fn end_trial(p: LearnerParams, ctr: ptr<function, Counters>, success: bool) {
@@ -477,6 +646,8 @@ fn end_trial(p: LearnerParams, ctr: ptr<function, Counters>, success: bool) {
 // The scheduler's part: add the units requested since the last call, after the weight
 // updates. A request refused at capacity is counted in `refused`.
 fn apply_allocations(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
+    // The requests, written by invocation 0, are seen by every invocation.
+    storageBarrier();
     for (var net = 0u; net < 2u * tc.n_pairs; net++) {
         if (*ctr).request[net] != 0u {
             (*ctr).request[net] = 0u;
@@ -512,8 +683,8 @@ fn apply_request(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, net
     }
     if added {
         (*ctr).units[net] += 1u;
-        if is_critic {
-            // The new unit's trace starts at 0 (docs/model.md §11).
+        if is_critic && k % WG == lid {
+            // The new unit's trace starts at 0 (docs/model.md §11); its owner writes it.
             nets[trace_offset(l, pair) + k] = 0.0;
         }
     } else {

@@ -1,9 +1,10 @@
-// Entry point of the learner pipeline: every learner advances up to `tc.steps` control steps
-// per dispatch, one invocation per learner, and a host call of `tc.call_steps` steps is a
-// sequence of such dispatches (the event list and the steps done so far persist between them
-// in the learner's event header; the host clears it at the start of a call). Mirrors `run_learner` in src/population/mod.rs:
-// allocation requests are applied every `chunk` steps of the learner's own step count, and
-// events are recorded for the host (encoding in src/population/gpu.rs).
+// Entry point of the learner pipeline: one workgroup per learner (learner.wgsl), every
+// learner advancing up to `tc.steps` control steps per dispatch; a host call of
+// `tc.call_steps` steps is a sequence of such dispatches (the event list and the steps done so
+// far persist between them in the learner's event header; the host clears it at the start of
+// a call). Mirrors `run_learner` in src/population/mod.rs: allocation requests are applied
+// every `chunk` steps of the learner's own step count, and events are recorded for the host
+// (encoding in src/population/gpu.rs). Invocation 0 writes the events and the counters.
 // Prepended at load time: rng, robot, buffers, gsbf, pendulum, plain, hierarchical, task, learner.
 
 const EVENT_TRIAL_ENDED: u32 = 1u;
@@ -12,6 +13,10 @@ const EVENT_DIVERGED: u32 = 3u;
 
 fn push_event(base: u32, n: ptr<function, u32>, kind: u32, a: u32, b: u32, c: u32, d: u32,
               ef: vec2<u32>, units: array<u32, 16>) {
+    if lid != 0u {
+        *n += 1u;
+        return;
+    }
     let o = base + EVENT_HEADER + EVENT_WORDS * (*n);
     events[o] = kind;
     events[o + 1u] = a;
@@ -26,12 +31,19 @@ fn push_event(base: u32, n: ptr<function, u32>, kind: u32, a: u32, b: u32, c: u3
     *n += 1u;
 }
 
-@compute @workgroup_size(64)
-fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
+// The learner a workgroup steps: workgroups are laid out in rows of `num_workgroups.x`.
+fn learner_index(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return wid.y * nwg.x + wid.x;
+}
+
+@compute @workgroup_size(WG)
+fn step_main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+             @builtin(local_invocation_index) li: u32) {
+    let i = learner_index(wid, nwg);
     if i >= tc.n_learners {
         return;
     }
+    lid = li;
     let l = learner_at(i);
     let p = params[i];
     var ctr = counters[i];
@@ -83,7 +95,11 @@ fn step_main(@builtin(global_invocation_id) gid: vec3<u32>) {
             break;
         }
     }
-    events[ev] = n_events;
-    events[ev + 1u] = done;
-    counters[i] = ctr;
+    // Every invocation has read the event header before invocation 0 rewrites it.
+    storageBarrier();
+    if lid == 0u {
+        events[ev] = n_events;
+        events[ev + 1u] = done;
+        counters[i] = ctr;
+    }
 }

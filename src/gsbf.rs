@@ -671,8 +671,8 @@ unsafe fn exp_shifted_sum_fma(v: &mut [f32], lmax: f32) -> f32 {
         }
         let e = exp_lanes(&z);
         let o = blk * LANES % SUM_LANES;
+        c.copy_from_slice(&e);
         for j in 0..LANES {
-            c[j] = e[j];
             lanes[o + j] += e[j];
         }
     }

@@ -31,7 +31,7 @@
 
 use crate::gsbf::{allocation_wanted, Shape};
 use crate::rng;
-use crate::task::{StepEnd, Task};
+use crate::task::{StepEnd, Task, Transition};
 use serde::{Deserialize, Serialize};
 
 /// Largest input dimension a learner supports (the robot tasks use 6).
@@ -956,7 +956,41 @@ fn request(
     ctr.request[net] = 1;
 }
 
-/// One control step (module docs give the order). Does nothing for a finished learner.
+/// The scalars of one control step, passed from phase to phase of [`step`] (the GPU kernel's
+/// `StepVars` in `shaders/learner.wgsl` holds the same).
+#[derive(Debug, Clone, Copy)]
+struct StepVars {
+    /// The active sub-task and its actor–critic pair.
+    subtask: usize,
+    pair: usize,
+    /// x_k and n_k.
+    x: [f32; MAX_DIM],
+    noise: [f32; MAX_ACT],
+    /// V(x_k), A(x_k), max_k a_k(x_k) of the critic and of the actor.
+    v: f32,
+    a: [f32; MAX_ACT],
+    max_c: f32,
+    max_a: f32,
+    /// σ/σ0 and σ at x_k.
+    share: f32,
+    sigma: f32,
+    /// The command.
+    u: [f32; MAX_ACT],
+    /// The plant step's outcome and x_{k+1}.
+    tr: Transition,
+    x_next: [f32; MAX_DIM],
+    /// The bootstrap value, and max_k a_k(x_{k+1}) when V(x_{k+1}) was evaluated with this
+    /// pair's critic.
+    v_next: f32,
+    max_next: Option<f32>,
+    /// δ_k after clipping, and the actor's error δ n.
+    delta: f32,
+    err_a: [f32; MAX_ACT],
+}
+
+/// One control step (module docs give the order), as its phases: values at x_k, command and
+/// plant step, bootstrap, TD error, weight updates, allocation requests, trace and noise,
+/// trial end. Does nothing for a finished learner.
 pub fn step<T: Task + ?Sized>(
     task: &T,
     lay: &Layout,
@@ -971,47 +1005,87 @@ pub fn step<T: Task + ?Sized>(
     }
     let d = lay.dim;
     let na = lay.n_act;
-    let kc = lay.critic.capacity;
     let subtask = l.ctr.subtask as usize;
-    let pair = task.pair_of(&l.state[..lay.plant_len], subtask);
-    let (c0, t0, a0) = lay.pair_offsets(pair);
-    let seed = l.ctr.seed;
-    let trial = l.ctr.trial;
-
-    let mut x = [0.0f32; MAX_DIM];
+    let mut sv = StepVars {
+        subtask,
+        pair: task.pair_of(&l.state[..lay.plant_len], subtask),
+        x: [0.0; MAX_DIM],
+        noise: [0.0; MAX_ACT],
+        v: 0.0,
+        a: [0.0; MAX_ACT],
+        max_c: 0.0,
+        max_a: 0.0,
+        share: 0.0,
+        sigma: 0.0,
+        u: [0.0; MAX_ACT],
+        tr: Transition {
+            reward: 0.0,
+            end: StepEnd::Running,
+            success: false,
+        },
+        x_next: [0.0; MAX_DIM],
+        v_next: 0.0,
+        max_next: None,
+        delta: 0.0,
+        err_a: [0.0; MAX_ACT],
+    };
     let o = lay.obs_offset();
-    x[..d].copy_from_slice(&l.state[o..o + d]);
-    let x = &x[..d];
-    let mut noise = [0.0f32; MAX_ACT];
+    sv.x[..d].copy_from_slice(&l.state[o..o + d]);
     let no = lay.noise_offset();
-    noise[..na].copy_from_slice(&l.state[no..no + na]);
+    sv.noise[..na].copy_from_slice(&l.state[no..no + na]);
 
-    // 1. V(x_k), A(x_k) with the current weights.
+    values_at_x(lay, p, l, &mut sv);
+    command_and_plant(task, lay, p, l, &mut sv);
+    bootstrap(task, lay, p, l, &mut sv);
+    let finite = td_error_phase(lay, p, l, &mut sv);
+    let info = |sv: &StepVars, trial_end, subtask_reached| StepInfo {
+        reward: sv.tr.reward,
+        v: sv.v,
+        v_next: sv.v_next,
+        delta: sv.delta,
+        sigma: sv.sigma,
+        trial_end,
+        subtask_reached,
+    };
+    if !finite {
+        return Some(info(&sv, None, None));
+    }
+    weight_updates(lay, p, l, &mut sv);
+    allocation_requests(lay, p, l, &sv);
+    let subtask_reached = trace_and_noise(task, lay, p, l, &sv);
+    let trial_end = trial_end(lay, p, l, &sv, subtask_reached);
+    Some(info(&sv, trial_end, subtask_reached))
+}
+
+/// Phase 1: V(x_k), A(x_k) with the current weights; σ; the trial's record for self-imitation.
+fn values_at_x(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &mut StepVars) {
+    let (d, na) = (lay.dim, lay.n_act);
+    let kc = lay.critic.capacity;
+    let pair = sv.pair;
+    let (c0, _, a0) = lay.pair_offsets(pair);
+    let x = &sv.x[..d];
     let (basis_c, rest) = l.scratch.split_at_mut(kc);
     let (basis_next, basis_a) = rest.split_at_mut(kc);
     let mut v = [0.0f32];
-    let mut a = [0.0f32; MAX_ACT];
     let (basis_a, cache) = basis_a.split_at_mut(lay.actor.capacity);
-    let (max_c, max_a) = {
-        let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
-        let actor = lay.actor.view(&l.nets[a0..], l.ctr.units[2 * pair + 1]);
-        // The last step evaluated the critic at this x with the same centres and widths: its
-        // basis holds, and only the output needs the updated weights (bit-identical values).
-        let hit = cached_basis(cache, l.ctr.total_steps, pair, critic.count, x);
-        cache[0] = 0.0;
-        let max_c = match hit {
-            Some(max_c) => {
-                basis_c[..critic.count].copy_from_slice(&basis_next[..critic.count]);
-                critic.output_from_basis(basis_c, &mut v);
-                max_c
-            }
-            None => eval(p, &critic, x, basis_c, &mut v),
-        };
-        (max_c, eval(p, &actor, x, basis_a, &mut a[..na]))
+    let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
+    let actor = lay.actor.view(&l.nets[a0..], l.ctr.units[2 * pair + 1]);
+    // The last step evaluated the critic at this x with the same centres and widths: its
+    // basis holds, and only the output needs the updated weights (bit-identical values).
+    let hit = cached_basis(cache, l.ctr.total_steps, pair, critic.count, x);
+    cache[0] = 0.0;
+    sv.max_c = match hit {
+        Some(max_c) => {
+            basis_c[..critic.count].copy_from_slice(&basis_next[..critic.count]);
+            critic.output_from_basis(basis_c, &mut v);
+            max_c
+        }
+        None => eval(p, &critic, x, basis_c, &mut v),
     };
-    let v = v[0];
-    let share = exploration_share(v, p.v0, p.v1);
-    let sigma = p.sigma0 * share;
+    sv.max_a = eval(p, &actor, x, basis_a, &mut sv.a[..na]);
+    sv.v = v[0];
+    sv.share = exploration_share(sv.v, p.v0, p.v1);
+    sv.sigma = p.sigma0 * sv.share;
     let k = l.ctr.step as usize;
     if p.imitate > 0.0 && k < lay.traj_steps {
         // The record follows the cache words in the scratch (`Layout::traj_offset`).
@@ -1019,29 +1093,48 @@ pub fn step<T: Task + ?Sized>(
         let rec = &mut cache[o..o + lay.traj_words()];
         rec[..d].copy_from_slice(x);
         for j in 0..na {
-            rec[d + j] = a[j] + sigma * noise[j];
+            rec[d + j] = sv.a[j] + sv.sigma * sv.noise[j];
         }
         rec[d + na] = f32::from_bits(pair as u32);
     }
+}
 
-    // 2. Command and plant step.
-    let mut u = [0.0f32; MAX_ACT];
+/// Phase 2: Command and plant step: u, the plant advanced Δt, x_{k+1} observed and stored.
+fn command_and_plant<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+    sv: &mut StepVars,
+) {
+    let (d, na) = (lay.dim, lay.n_act);
     for j in 0..na {
         let (m, h) = task.action_map(j);
-        u[j] = m + h * squash_with(p.squash, a[j] + sigma * noise[j]);
+        sv.u[j] = m + h * squash_with(p.squash, sv.a[j] + sv.sigma * sv.noise[j]);
     }
-    let tr = task.advance(&mut l.state[..lay.plant_len], &u[..na], subtask, p.dt);
-    if tr.success {
+    sv.tr = task.advance(&mut l.state[..lay.plant_len], &sv.u[..na], sv.subtask, p.dt);
+    if sv.tr.success {
         l.ctr.trial_success = 1;
     }
-    let mut x_next = [0.0f32; MAX_DIM];
-    task.observe(&l.state[..lay.plant_len], subtask, &mut x_next[..d]);
-    let x_next = &x_next[..d];
-    l.state[o..o + d].copy_from_slice(x_next);
+    task.observe(&l.state[..lay.plant_len], sv.subtask, &mut sv.x_next[..d]);
+    let o = lay.obs_offset();
+    l.state[o..o + d].copy_from_slice(&sv.x_next[..d]);
+}
 
-    // 3–4. Bootstrap value and TD error.
-    let mut max_next = None;
-    let v_next = match tr.end {
+/// Phase 3: Bootstrap value: V_fail on failure, 0 on a sub-task's completion (or with
+/// `completion_bootstrap` the next sub-task's V(x_{k+1})), else V(x_{k+1}) (current weights).
+fn bootstrap<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+    sv: &mut StepVars,
+) {
+    let kc = lay.critic.capacity;
+    let x_next = &sv.x_next[..lay.dim];
+    let basis_next = &mut l.scratch[kc..2 * kc];
+    let subtask = sv.subtask;
+    sv.v_next = match sv.tr.end {
         StepEnd::Failed => p.v_fail,
         // docs/model.md §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
         // `completion_bootstrap` the next sub-task's value of x_{k+1}.
@@ -1060,36 +1153,46 @@ pub fn step<T: Task + ?Sized>(
         }
         StepEnd::SubtaskDone => 0.0,
         StepEnd::Running | StepEnd::Timeout => {
-            let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * pair]);
+            let (c0, _, _) = lay.pair_offsets(sv.pair);
+            let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * sv.pair]);
             let mut vn = [0.0f32];
-            max_next = Some(eval(p, &critic, x_next, basis_next, &mut vn));
+            sv.max_next = Some(eval(p, &critic, x_next, basis_next, &mut vn));
             vn[0]
         }
     };
-    let mut delta = td_error(tr.reward, v, v_next, p.dt, p.tau);
+}
+
+/// Phase 4: TD error δ_k (clipped at ±δ_max when set); false, the learner marked diverged, when δ,
+/// the command or x_{k+1} is not finite. Adds the step's reward to the trial's return.
+fn td_error_phase(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &mut StepVars) -> bool {
+    let mut delta = td_error(sv.tr.reward, sv.v, sv.v_next, p.dt, p.tau);
     if p.delta_max > 0.0 {
         delta = delta.clamp(-p.delta_max, p.delta_max);
     }
+    sv.delta = delta;
     let finite = delta.is_finite()
-        && u[..na].iter().all(|z| z.is_finite())
-        && x_next.iter().all(|z| z.is_finite());
+        && sv.u[..lay.n_act].iter().all(|z| z.is_finite())
+        && sv.x_next[..lay.dim].iter().all(|z| z.is_finite());
     if !finite {
         l.ctr.status = status::DIVERGED;
         l.ctr.diverged_at = l.ctr.total_steps;
-        return Some(StepInfo {
-            reward: tr.reward,
-            v,
-            v_next,
-            delta,
-            sigma,
-            trial_end: None,
-            subtask_reached: None,
-        });
+        return false;
     }
+    l.ctr.trial_return += sv.tr.reward * p.dt;
+    true
+}
 
-    l.ctr.trial_return += tr.reward * p.dt;
-
-    // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k).
+/// Phase 5: Weight updates: critic through its trace, actor through n_k b^A(x_k); with η_c or
+/// η_M > 0, each network's centres and widths right after its weights.
+fn weight_updates(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &mut StepVars) {
+    let (d, na) = (lay.dim, lay.n_act);
+    let kc = lay.critic.capacity;
+    let pair = sv.pair;
+    let (c0, t0, a0) = lay.pair_offsets(pair);
+    let x = &sv.x[..d];
+    let delta = sv.delta;
+    let (basis_c, rest) = l.scratch.split_at_mut(kc);
+    let basis_a = &rest[kc..kc + lay.actor.capacity];
     {
         let (nets_c, nets_t) = l.nets.split_at_mut(t0);
         let trace = &nets_t[..kc];
@@ -1098,33 +1201,42 @@ pub fn step<T: Task + ?Sized>(
             .view_mut(&mut nets_c[c0..], &mut l.ctr.units[2 * pair]);
         critic.lms(trace, &[delta], p.eta_v * p.dt);
         if p.eta_c > 0.0 || p.eta_m > 0.0 {
-            critic.learn_shape(x, basis_c, &[v], &[delta], p.eta_c * p.dt, p.eta_m * p.dt);
-        }
-    }
-    let mut err_a = [0.0f32; MAX_ACT];
-    let delta_a = actor_delta(delta, share, p.actor_delta_max, p.actor_sigma_scaled);
-    for j in 0..na {
-        err_a[j] = delta_a * noise[j];
-    }
-    {
-        let mut actor = lay
-            .actor
-            .view_mut(&mut l.nets[a0..], &mut l.ctr.units[2 * pair + 1]);
-        actor.lms(basis_a, &err_a[..na], p.eta_a * p.dt);
-        if p.eta_c > 0.0 || p.eta_m > 0.0 {
-            actor.learn_shape(
+            critic.learn_shape(
                 x,
-                basis_a,
-                &a[..na],
-                &err_a[..na],
+                basis_c,
+                &[sv.v],
+                &[delta],
                 p.eta_c * p.dt,
                 p.eta_m * p.dt,
             );
         }
     }
+    let delta_a = actor_delta(delta, sv.share, p.actor_delta_max, p.actor_sigma_scaled);
+    for j in 0..na {
+        sv.err_a[j] = delta_a * sv.noise[j];
+    }
+    let mut actor = lay
+        .actor
+        .view_mut(&mut l.nets[a0..], &mut l.ctr.units[2 * pair + 1]);
+    actor.lms(basis_a, &sv.err_a[..na], p.eta_a * p.dt);
+    if p.eta_c > 0.0 || p.eta_m > 0.0 {
+        actor.learn_shape(
+            x,
+            basis_a,
+            &sv.a[..na],
+            &sv.err_a[..na],
+            p.eta_c * p.dt,
+            p.eta_m * p.dt,
+        );
+    }
+}
 
-    // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
-    if !p.grid && allocation_wanted(delta.abs(), max_c, p.e_max, p.a_min) {
+/// Phase 6: Allocation tests at x_k; the units are added by [`apply_allocations`].
+fn allocation_requests(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &StepVars) {
+    let (d, na) = (lay.dim, lay.n_act);
+    let pair = sv.pair;
+    let x = &sv.x[..d];
+    if !p.grid && allocation_wanted(sv.delta.abs(), sv.max_c, p.e_max, p.a_min) {
         // Departure: the target uses the discrete TD error Δt·δ (the error of the equivalent
         // discrete TD, docs/model.md §4.1), not δ itself. With the continuous δ = ΔV/Δt + ..., a unit
         // set to V + δ next to its neighbours makes the next δ about 1/Δt times larger, and
@@ -1133,51 +1245,81 @@ pub fn step<T: Task + ?Sized>(
         let w = if p.zero_new_weight {
             0.0
         } else {
-            v + p.dt * delta
+            sv.v + p.dt * sv.delta
         };
         request(lay, l.state, l.ctr, 2 * pair, x, &[w]);
     }
-    let err_norm = err_a[..na].iter().map(|e| e * e).sum::<f32>().sqrt();
-    if !p.grid && allocation_wanted(err_norm, max_a, p.e_max, p.a_min) {
+    let err_norm = sv.err_a[..na].iter().map(|e| e * e).sum::<f32>().sqrt();
+    if !p.grid && allocation_wanted(err_norm, sv.max_a, p.e_max, p.a_min) {
         let mut w = [0.0f32; MAX_ACT];
         if !p.zero_new_weight {
             // Same departure as the critic's: A + Δt δ n.
             for j in 0..na {
-                w[j] = a[j] + p.dt * err_a[j];
+                w[j] = sv.a[j] + p.dt * sv.err_a[j];
             }
         }
         request(lay, l.state, l.ctr, 2 * pair + 1, x, &w[..na]);
     }
+}
 
-    // 7. Trace and noise.
+/// Phase 7: Trace and noise: e_{k+1} = (1 − Δt/κ) e_k + Δt b(x_{k+1}), or the next sub-task's pair
+/// takes over (returned: the sub-task now active); n_{k+1}; the step counters.
+fn trace_and_noise<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+    sv: &StepVars,
+) -> Option<u32> {
+    let kc = lay.critic.capacity;
+    let subtask = sv.subtask;
     let mut subtask_reached = None;
-    if tr.end == StepEnd::SubtaskDone && subtask + 1 < lay.n_subtasks {
+    if sv.tr.end == StepEnd::SubtaskDone && subtask + 1 < lay.n_subtasks {
         // The next pair takes over from x_{k+1}; the noise process is kept (docs/model.md §11).
         l.ctr.subtask += 1;
         l.ctr.best_subtask = l.ctr.best_subtask.max(l.ctr.subtask);
         let next = task.pair_of(&l.state[..lay.plant_len], subtask + 1);
+        let x_next = &sv.x_next[..lay.dim];
         seed_units(lay, p, l, next, x_next);
         start_trace(lay, p, l, next, x_next);
         subtask_reached = Some(l.ctr.subtask);
     } else {
+        let (_, t0, _) = lay.pair_offsets(sv.pair);
         let decay = 1.0 - p.dt / p.kappa;
-        let count = l.ctr.units[2 * pair] as usize;
+        let count = l.ctr.units[2 * sv.pair] as usize;
         let trace = &mut l.nets[t0..t0 + count];
-        for (e, b) in trace.iter_mut().zip(&basis_next[..count]) {
+        for (e, b) in trace.iter_mut().zip(&l.scratch[kc..kc + count]) {
             *e = decay * *e + p.dt * b;
         }
     }
     l.ctr.step += 1;
     l.ctr.total_steps += 1;
     let k1 = l.ctr.step;
-    for j in 0..na {
-        let xi = rng::normal(seed, trial, k1, rng::stream::ACTOR_NOISE + j as u32);
-        l.state[no + j] = noise_next(noise[j], p.noise_a, xi);
+    let no = lay.noise_offset();
+    for j in 0..lay.n_act {
+        let xi = rng::normal(
+            l.ctr.seed,
+            l.ctr.trial,
+            k1,
+            rng::stream::ACTOR_NOISE + j as u32,
+        );
+        l.state[no + j] = noise_next(sv.noise[j], p.noise_a, xi);
     }
+    subtask_reached
+}
 
-    // Trial end.
+/// Trial end: how the step ended the trial, if it did (with self-imitation after a success,
+/// and the run's counters); then b(x_{k+1}) is left for the next step when it will be the
+/// next critic basis: same trial, same pair, centres and widths unchanged by learning.
+fn trial_end(
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+    sv: &StepVars,
+    subtask_reached: Option<u32>,
+) -> Option<(TrialEnd, bool)> {
     let success = l.ctr.trial_success != 0;
-    let how = match tr.end {
+    let how = match sv.tr.end {
         StepEnd::Failed => Some(TrialEnd::Failed),
         StepEnd::Timeout => Some(TrialEnd::Timeout),
         // A last sub-task that reports completion ends the trial like a timeout.
@@ -1191,28 +1333,19 @@ pub fn step<T: Task + ?Sized>(
         }
         end_trial(p, l, success);
     }
-    // Leave b(x_{k+1}) for the next step when it will be the next critic basis: same trial,
-    // same pair, centres and widths unchanged by learning.
     // (Not for the separable grid path, whose output sums in another order.)
     let cache = &mut l.scratch[lay.cache_offset()..lay.scratch_len()];
-    if let (Some(max_next), None, None) = (max_next, how, subtask_reached) {
+    if let (Some(max_next), None, None) = (sv.max_next, how, subtask_reached) {
         if p.eta_c == 0.0 && p.eta_m == 0.0 && !p.separable {
+            let d = lay.dim;
             cache[0] = f32::from_bits(l.ctr.total_steps.wrapping_add(1));
-            cache[1] = f32::from_bits(pair as u32);
-            cache[2] = f32::from_bits(l.ctr.units[2 * pair]);
+            cache[1] = f32::from_bits(sv.pair as u32);
+            cache[2] = f32::from_bits(l.ctr.units[2 * sv.pair]);
             cache[3] = max_next;
-            cache[4..4 + d].copy_from_slice(x_next);
+            cache[4..4 + d].copy_from_slice(&sv.x_next[..d]);
         }
     }
-    Some(StepInfo {
-        reward: tr.reward,
-        v,
-        v_next,
-        delta,
-        sigma,
-        trial_end: how.map(|h| (h, success)),
-        subtask_reached,
-    })
+    how.map(|h| (h, success))
 }
 
 /// max_k a_k(x) of the critic basis the last step left in the scratch, if it is the basis of

@@ -32,7 +32,7 @@
 
 use crate::learner::{Counters, Hyper, Layout, Params};
 use crate::population::experiment::{is_optional, Experiment, OPTIONAL_KEYS, TASKS};
-use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
+use crate::population::gpu::{GpuParams, EVENT_STRIDE};
 use crate::population::{Event, LearnerSpec};
 use crate::results;
 use crate::task::Task;
@@ -1012,7 +1012,9 @@ impl Memory {
             .map(|(_, b)| binding / b.max(&1))
             .min()
             .unwrap_or(0);
-        n = n.min(limits.max_compute_workgroups_per_dimension as u64 * WORKGROUP as u64);
+        // One workgroup per learner, in a grid of at most max × max.
+        let groups = limits.max_compute_workgroups_per_dimension as u64;
+        n = n.min(groups * groups);
         if let Some(m) = memory {
             n = n.min(m / self.gpu_total().max(1));
         }

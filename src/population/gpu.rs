@@ -1,5 +1,9 @@
 //! The GPU backend: the learner step in WGSL (`shaders/step.wgsl` and the files it includes),
-//! over the population's own buffers, one invocation per learner.
+//! over the population's own buffers, one workgroup per learner: its invocations share the
+//! learner's units (unit u belongs to invocation u mod W) and step the scalar part together
+//! (`shaders/learner.wgsl`). The workgroup size W divides 64, the lanes of the fixed order
+//! both backends sum over units in ([`crate::gsbf::SUM_LANES`]), so W does not change results;
+//! it is chosen per adapter ([`default_workgroup`]).
 //!
 //! [`GpuBackend::new`] uploads a population's buffers once; each [`Backend::run`] is one
 //! submission that advances every learner up to `steps` control steps (a few dispatches of
@@ -45,8 +49,59 @@ pub const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
 const _: () = assert!(EVENT_STRIDE == 347, "EVENT_STRIDE in shaders/buffers.wgsl");
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
-/// Learners per workgroup of the learner kernels.
-pub const WORKGROUP: u32 = 64;
+/// Workgroup sizes the learner kernels accept: the divisors of [`crate::gsbf::SUM_LANES`]
+/// from 2. (A workgroup of 1 lost control steps on lavapipe, for a reason not found.)
+pub const WORKGROUP_SIZES: [u32; 6] = [2, 4, 8, 16, 32, 64];
+
+/// The workgroup size (invocations per learner) for an adapter and the population's largest
+/// network capacity `k_max`: on a GPU, 32 (a warp); on a CPU adapter (lavapipe), 8 (its SIMD
+/// width, measured fastest, docs/performance.md), or more where the networks are so large
+/// that each invocation would own more than [`UNITS_PER_INVOCATION`] units.
+pub fn default_workgroup(info: &wgpu::AdapterInfo, k_max: usize) -> u32 {
+    match info.device_type {
+        wgpu::DeviceType::Cpu => {
+            let want = k_max.div_ceil(UNITS_PER_INVOCATION).next_power_of_two();
+            want.clamp(8, 64) as u32
+        }
+        _ => 32,
+    }
+}
+
+/// Units an invocation owns at most on a CPU adapter when the workgroup size is chosen for it.
+///
+/// lavapipe ends every loop of a shader invocation once all its loops together have run
+/// 65,535 iterations (a guard against endless loops, shared by all loops), silently: the
+/// learner then skips steps and allocations. An invocation's loop iterations per control step
+/// grow with the units it owns (≈ [`LOOP_ITERATIONS_PER_UNIT`] per unit, plus
+/// [`LOOP_ITERATIONS_PER_STEP`] for the sums), so the workgroup size and the steps per
+/// dispatch ([`lavapipe_steps_per_dispatch`]) keep a dispatch inside the limit.
+pub const UNITS_PER_INVOCATION: usize = 64;
+/// Loop iterations per owned unit and control step (log-activations over the inputs, exp, cut,
+/// outputs, LMS, trace: counted from the kernel, rounded up).
+pub const LOOP_ITERATIONS_PER_UNIT: u64 = 48;
+/// Loop iterations per control step independent of the units (five sums' lane copies and
+/// trees, the scalar part), rounded up.
+pub const LOOP_ITERATIONS_PER_STEP: u64 = 1000;
+/// lavapipe's limit of loop iterations per shader invocation, with a margin.
+const LAVAPIPE_LOOP_BUDGET: u64 = 50_000;
+
+/// The most control steps per dispatch that keep every invocation of a workgroup of
+/// `workgroup` inside lavapipe's loop limit for networks of `k_max` units (at least 1).
+pub fn lavapipe_steps_per_dispatch(k_max: usize, workgroup: u32) -> u32 {
+    let owned = (k_max as u64).div_ceil(workgroup as u64);
+    let per_step = LOOP_ITERATIONS_PER_UNIT * owned + LOOP_ITERATIONS_PER_STEP;
+    (LAVAPIPE_LOOP_BUDGET / per_step).clamp(1, u32::MAX as u64) as u32
+}
+
+/// Workgroups (x, y) of a dispatch with one workgroup per learner, within `max` per
+/// dimension; learner i = y · x_count + x. None when even a square grid is too small.
+pub fn learner_groups(n: usize, max: u32) -> Option<(u32, u32)> {
+    let max = max.max(1) as u64;
+    let n = (n as u64).max(1);
+    let x = n.min(max);
+    let y = n.div_ceil(x);
+    (y <= max).then_some((x as u32, y as u32))
+}
 
 /// Which task the shader runs (`TASK_*` in `shaders/task.wgsl`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -315,6 +370,12 @@ pub struct GpuBackend {
     n: usize,
     layout: Layout,
     steps_per_dispatch: u32,
+    /// The most steps per dispatch this adapter and layout allow.
+    max_steps_per_dispatch: u32,
+    /// Invocations per learner.
+    workgroup: u32,
+    /// Workgroups of a dispatch (x, y), one per learner.
+    groups: (u32, u32),
 }
 
 fn storage_usage() -> wgpu::BufferUsages {
@@ -324,8 +385,29 @@ fn storage_usage() -> wgpu::BufferUsages {
 impl GpuBackend {
     /// Build the pipelines and upload `pop`. Fails with a message naming the population size
     /// when a buffer exceeds the adapter's limits, and naming the learner when one uses a
-    /// fixed grid (CPU-only).
+    /// fixed grid (CPU-only). The workgroup size is the adapter's [`default_workgroup`].
+    ///
+    /// The environment variable `STANDUP_GPU_WORKGROUP` overrides the default (for measuring
+    /// an adapter; docs/performance.md).
     pub fn new<T: GpuTask>(ctx: GpuContext, pop: &Population<T>) -> crate::Result<GpuBackend> {
+        let workgroup = match std::env::var("STANDUP_GPU_WORKGROUP") {
+            Ok(v) => Some(v.trim().parse::<u32>().map_err(|_| {
+                crate::Error::bad(format!(
+                    "STANDUP_GPU_WORKGROUP = {v:?}: must be one of {WORKGROUP_SIZES:?}"
+                ))
+            })?),
+            Err(_) => None,
+        };
+        Self::with_workgroup(ctx, pop, workgroup)
+    }
+
+    /// [`GpuBackend::new`] with `workgroup` invocations per learner (one of
+    /// [`WORKGROUP_SIZES`]; None: the adapter's default). Results do not depend on it.
+    pub fn with_workgroup<T: GpuTask>(
+        ctx: GpuContext,
+        pop: &Population<T>,
+        workgroup: Option<u32>,
+    ) -> crate::Result<GpuBackend> {
         let n = pop.len();
         if let Some(i) = pop.params.iter().position(|p| p.grid) {
             return Err(crate::Error::bad(format!(
@@ -348,12 +430,25 @@ impl GpuBackend {
         ctx.check_binding(&what("the counters"), counters_bytes)?;
         ctx.check_binding(&what("the event lists"), events_bytes)?;
         ctx.check_binding(&what("the hyperparameters"), params_bytes)?;
-        let groups = (n as u32).div_ceil(WORKGROUP);
-        if groups > ctx.limits.max_compute_workgroups_per_dimension {
+        let max_groups = ctx.limits.max_compute_workgroups_per_dimension;
+        let Some(groups) = learner_groups(n, max_groups) else {
             return Err(crate::Error::bad(format!(
-                "a population of {n} learners needs {groups} workgroups, more than this \
-                 adapter's limit of {} ({}); use fewer learners per population",
-                ctx.limits.max_compute_workgroups_per_dimension, ctx.info.name
+                "a population of {n} learners needs one workgroup each, more than this \
+                 adapter's limit of {max_groups} × {max_groups} ({}); use fewer learners per \
+                 population",
+                ctx.info.name
+            )));
+        };
+        let k_max = lay.critic.capacity.max(lay.actor.capacity);
+        let workgroup = workgroup.unwrap_or_else(|| default_workgroup(&ctx.info, k_max));
+        if !WORKGROUP_SIZES.contains(&workgroup)
+            || workgroup > ctx.limits.max_compute_workgroup_size_x
+            || workgroup > ctx.limits.max_compute_invocations_per_workgroup
+        {
+            return Err(crate::Error::bad(format!(
+                "workgroup size {workgroup}: must be one of {WORKGROUP_SIZES:?} and within \
+                 this adapter's limits ({})",
+                ctx.info.name
             )));
         }
         if ctx.limits.max_storage_buffers_per_shader_stage < 6 {
@@ -363,6 +458,12 @@ impl GpuBackend {
             )));
         }
 
+        let max_steps_per_dispatch = match ctx.info.device_type {
+            // Self-imitation runs a trial's record in one step: give it a dispatch of its own.
+            wgpu::DeviceType::Cpu if pop.params.iter().any(|p| p.imitate > 0.0) => 1,
+            wgpu::DeviceType::Cpu => lavapipe_steps_per_dispatch(k_max, workgroup),
+            _ => u32::MAX,
+        };
         let layout = bind_group_layout(&ctx.device);
         let pipeline_layout = ctx
             .device
@@ -391,7 +492,10 @@ impl GpuBackend {
                     layout: Some(&pipeline_layout),
                     module: &module,
                     entry_point: Some(entry),
-                    compilation_options: Default::default(),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants: &[("WG", workgroup as f64)],
+                        ..Default::default()
+                    },
                     cache: None,
                 })
         };
@@ -470,8 +574,16 @@ impl GpuBackend {
             event_words: vec![0; n * EVENT_STRIDE],
             n,
             layout: lay,
-            steps_per_dispatch: STEPS_PER_DISPATCH,
+            steps_per_dispatch: STEPS_PER_DISPATCH.min(max_steps_per_dispatch),
+            max_steps_per_dispatch,
+            workgroup,
+            groups,
         })
+    }
+
+    /// Invocations per learner (the workgroup size the pipelines were built with).
+    pub fn workgroup(&self) -> u32 {
+        self.workgroup
     }
 
     /// The adapter.
@@ -496,8 +608,14 @@ impl GpuBackend {
     /// Control steps per dispatch: a call of `steps` steps is recorded as ⌈steps / T⌉
     /// dispatches in one submission (results do not depend on T). Short dispatches keep each
     /// one well inside a driver's time limits; 0 is taken as 1.
+    /// On a CPU adapter T is capped by [`lavapipe_steps_per_dispatch`].
     pub fn set_steps_per_dispatch(&mut self, t: u32) {
-        self.steps_per_dispatch = t.max(1);
+        self.steps_per_dispatch = t.max(1).min(self.max_steps_per_dispatch);
+    }
+
+    /// The steps per dispatch in use.
+    pub fn steps_per_dispatch(&self) -> u32 {
+        self.steps_per_dispatch
     }
 
     /// Record `call_steps` steps (or one probe) and the read-back copies; submit.
@@ -515,14 +633,14 @@ impl GpuBackend {
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.set_bind_group(0, &self.bind_group, &[]);
-            let groups = (self.n as u32).div_ceil(WORKGROUP);
+            let (gx, gy) = self.groups;
             if probe {
                 pass.set_pipeline(&self.probe);
-                pass.dispatch_workgroups(groups, 1, 1);
+                pass.dispatch_workgroups(gx, gy, 1);
             } else {
                 pass.set_pipeline(&self.step);
                 for _ in 0..call_steps.div_ceil(per) {
-                    pass.dispatch_workgroups(groups, 1, 1);
+                    pass.dispatch_workgroups(gx, gy, 1);
                 }
             }
         }
