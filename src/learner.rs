@@ -5,7 +5,7 @@
 //! * `nets` (f32): per actor–critic pair, `[critic GSBF | critic trace e (K_max) | actor GSBF]`
 //!   (see [`crate::gsbf`] for a GSBF region);
 //! * `scratch` (f32): basis values `b(x_k)`, `b(x_{k+1})` of the critic and `b^A(x_k)`, then
-//!   [`CACHE_WORDS`] words that let the next step reuse `b(x_{k+1})` (CPU only; see [`step`]);
+//!   [`CACHE_WORDS`] words that let the next step reuse `b(x_{k+1})` (see [`step`]);
 //! * `state` (f32): the plant, the current input x_k, the noise n_k, and one pending
 //!   unit-allocation request (x, target) per network;
 //! * `ctr` ([`Counters`], u32 and one f32): seed, trial and step counters, the trial's return,
@@ -38,7 +38,8 @@ use serde::{Deserialize, Serialize};
 pub const MAX_DIM: usize = 8;
 /// Scratch words after the bases: the stamp of the critic basis `b(x_{k+1})` left by the last
 /// step, `[total_steps + 1, pair, unit count, max_k a_k(x_{k+1}), x_{k+1} (MAX_DIM)]`, the
-/// integers as f32 bits. The GPU backend carries them but never reads them.
+/// integers as f32 bits. The GPU kernel keeps and checks them the same way (an adapter that
+/// flushed the integers' bits, subnormal as f32, would only lose the reuse).
 pub const CACHE_WORDS: usize = 4 + MAX_DIM;
 
 /// Largest action dimension.

@@ -50,7 +50,8 @@ const _: () = assert!(EVENT_STRIDE == 347, "EVENT_STRIDE in shaders/buffers.wgsl
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
 pub const STEPS_PER_DISPATCH: u32 = 10;
 /// Workgroup sizes the learner kernels accept: the divisors of [`crate::gsbf::SUM_LANES`]
-/// from 2. (A workgroup of 1 lost control steps on lavapipe, for a reason not found.)
+/// from 2 (one invocation per learner would own every unit, the old kernel's layout, which
+/// measured slower and meets lavapipe's loop limit first; see [`UNITS_PER_INVOCATION`]).
 pub const WORKGROUP_SIZES: [u32; 6] = [2, 4, 8, 16, 32, 64];
 
 /// The workgroup size (invocations per learner) for an adapter and the population's largest
