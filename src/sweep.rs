@@ -32,7 +32,7 @@
 
 use crate::config::{is_optional, Experiment, TaskKind, MAX_RUNS, OPTIONAL_KEYS};
 use crate::learner::{Counters, Hyper, Layout, Params};
-use crate::population::gpu::{GpuParams, EVENT_STRIDE, WORKGROUP};
+use crate::population::gpu::{GpuParams, EVENT_STRIDE};
 use crate::population::{Event, LearnerSpec};
 use crate::results;
 use crate::task::AnyTask;
@@ -1033,7 +1033,9 @@ impl Memory {
             binding_bytes,
             bindings_per_buffer,
         );
-        n = n.min(max_workgroups as u64 * WORKGROUP as u64);
+        // One workgroup per learner, in a grid of at most max × max.
+        let groups = max_workgroups as u64;
+        n = n.min(groups * groups);
         if let Some(m) = memory {
             n = n.min(m / self.gpu_total().max(1));
         }

@@ -14,7 +14,6 @@ pub mod cpu;
 pub mod gpu;
 #[cfg(test)]
 mod gpu_layout;
-pub mod loop_budget;
 
 use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};
 use crate::task::Task;

@@ -688,8 +688,10 @@ fn one_shape_step_agrees<T: GpuTask + Clone>(
     cpu.run(&mut cpu_pop, 1);
     g.run(&mut gpu_pop, 1);
     g.sync_to_host(&mut gpu_pop);
-    // One step's rewards, as in `one_update_agrees_with`.
-    same_run(&mut cpu_pop, &mut gpu_pop, 1e-7);
+    // One step's rewards added to returns the warm-up left (|return| < 8): the backends'
+    // rewards differ by a few ulps of 0.01 (as in `one_update_agrees_with`), and the sum
+    // rounds once more, by up to half an ulp of the return, 4.8e-7 (measured 1.2e-7).
+    same_run(&mut cpu_pop, &mut gpu_pop, 1e-6);
     let d = network_differences(&cpu_pop, &gpu_pop);
     (d, shape_moved(&before, &before_ctr, &cpu_pop))
 }

@@ -151,8 +151,8 @@ fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
 fn gpu_backend_imitates_successful_trials_as_the_cpu_does() {
     // A pendulum whose every trial succeeds (any angle counts as upright): after every trial
     // the actor is moved towards the commands it executed, on both backends. Trials of 1 s:
-    // two imitation passes over a 2-s record of 15 units pass lavapipe's loop limit in one
-    // invocation (`standup::population::loop_budget`), which the GPU backend refuses.
+    // self-imitation runs a trial's record in one step, and two passes over a 2-s record
+    // come close to lavapipe's loop limit (docs/performance.md).
     let sets = |imitate: &str| {
         vec![
             "--set".to_string(),

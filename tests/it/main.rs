@@ -15,6 +15,7 @@ mod gpu_learner;
 mod gpu_physics;
 mod gpu_rng;
 mod gpu_train;
+mod gpu_units;
 mod gsbf;
 mod hierarchical;
 mod kernels;
