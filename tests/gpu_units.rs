@@ -165,3 +165,30 @@ fn self_imitation_does_not_depend_on_the_workgroup_size() {
         same_bits(&base, &other).unwrap_or_else(|e| panic!("W = {w}: {e}"));
     }
 }
+
+#[test]
+fn the_gpu_leaves_the_critic_basis_for_the_next_step_as_the_cpu_does() {
+    // After a step that evaluated V(x_{k+1}), the scratch's cache words stamp that basis for
+    // the next step (src/learner.rs `CACHE_WORDS`): the same stamps on both backends.
+    let task = Plain::new(Default::default(), Default::default(), 0.01).unwrap();
+    let s = specs(4, &Hyper::default(), 3);
+    let g = gpu_run(&task, &s, None, 37);
+    let mut c = Population::new(task.clone(), &s).unwrap();
+    run(&mut CpuBackend::new(1).unwrap(), &mut c, 37, 250);
+    let lay = g.layout;
+    let len = lay.scratch_len();
+    let co = 2 * lay.critic.capacity + lay.actor.capacity;
+    for i in 0..4 {
+        let words = |p: &Population<Plain>| -> Vec<u32> {
+            p.scratch[i * len + co..i * len + co + 3]
+                .iter()
+                .map(|x| x.to_bits())
+                .collect()
+        };
+        assert_eq!(g.counters[i].total_steps, 37);
+        assert_eq!(words(&g), vec![38, 0, g.counters[i].units[0]]);
+        assert_eq!(words(&g), words(&c));
+        let (ga, ca) = (g.scratch[i * len + co + 3], c.scratch[i * len + co + 3]);
+        assert!((ga - ca).abs() <= 1e-4 * ca, "max activation {ga} vs {ca}");
+    }
+}
