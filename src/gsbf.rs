@@ -611,7 +611,7 @@ fn all_finite(w: &[f32]) -> bool {
 pub const SUM_LANES: usize = 64;
 
 /// The lanes' total by the fixed pairwise tree: for width w = 32, 16, …, 1,
-/// p[l] = p[l] + p[l + w] for l < w; returns p[0]. Overwrites `p`.
+/// `p[l] = p[l] + p[l + w]` for l < w; returns `p[0]`. Overwrites `p`.
 #[inline]
 pub fn lane_tree_sum(p: &mut [f32; SUM_LANES]) -> f32 {
     let mut w = SUM_LANES / 2;
@@ -626,7 +626,7 @@ pub fn lane_tree_sum(p: &mut [f32; SUM_LANES]) -> f32 {
 
 /// e^(v − lmax) in place for every entry, returning their sum in the lane order of
 /// [`SUM_LANES`] (the softmax denominator of [`GsbfView::evaluate`]). Bit-identical to
-/// [`exp_shifted_sum_ref`]: a block whose entries all lie below [`EXP_ZERO`] is set to 0
+/// [`exp_shifted_sum_ref`]: a block whose entries all lie below `EXP_ZERO` is set to 0
 /// without adding (each would add +0 to a lane partial ≥ +0), and the rest take
 /// [`exp_block`], which equals `f32::exp` lane by lane.
 pub fn exp_shifted_sum(v: &mut [f32], lmax: f32) -> f32 {
@@ -800,7 +800,7 @@ unsafe fn exp_block_fma(z: &[f32; LANES]) -> [f32; LANES] {
     exp_lanes(z)
 }
 
-/// Whether the vectorised exp is in use: the CPU has AVX2 and FMA, and [`exp_lanes`] equals
+/// Whether the vectorised exp is in use: the CPU has AVX2 and FMA, and `exp_lanes` equals
 /// this process's `f32::exp` on a spread of inputs over the whole range (about 200,000 values
 /// and the edges). Decided once; afterwards one atomic load.
 pub fn fast_exp_available() -> bool {
