@@ -135,17 +135,15 @@ pub fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
     ))
 }
 
-/// The backend for a population, by `choice` ([`gpu_for`]); says which once on stderr unless
-/// `quiet`. A population the GPU backend cannot run ([`gpu_obstacle`]) takes the CPU backend
+/// The backend for a population, by `opts.backend` ([`gpu_for`]); says which once on stderr
+/// when `opts.progress`. A population the GPU backend cannot run ([`gpu_obstacle`]) takes the CPU backend
 /// under `Auto`, with a one-line notice, and is an error under `Gpu`.
 pub fn open_backend<T: GpuTask + 'static>(
-    choice: BackendChoice,
-    allow_software: bool,
-    threads: usize,
     pop: &Population<T>,
-    quiet: bool,
+    opts: &RunOptions,
 ) -> crate::Result<Box<dyn Backend<T>>> {
-    let choice = match (choice, gpu_obstacle(pop)) {
+    let quiet = !opts.progress;
+    let choice = match (opts.backend, gpu_obstacle(pop)) {
         (BackendChoice::Gpu, Some(why)) => {
             return Err(crate::Error::bad(format!(
                 "--backend gpu: {why}; use --backend cpu or --backend auto"
@@ -159,9 +157,9 @@ pub fn open_backend<T: GpuTask + 'static>(
         }
         (c, _) => c,
     };
-    let backend: Box<dyn Backend<T>> = match gpu_for(choice, allow_software, quiet)? {
+    let backend: Box<dyn Backend<T>> = match gpu_for(choice, opts.allow_software_adapter, quiet)? {
         Some(ctx) => Box::new(GpuBackend::new(ctx, pop)?),
-        None => Box::new(CpuBackend::new(threads)?),
+        None => Box::new(CpuBackend::new(opts.threads)?),
     };
     if !quiet {
         eprintln!(
@@ -190,19 +188,17 @@ pub trait Trainable: Task + Sized + 'static {
 /// The backend of a task with no GPU kernels: the CPU backend for `cpu` and `auto`; `gpu` is
 /// an error naming the task.
 pub fn cpu_backend<T: Task + 'static>(
-    choice: BackendChoice,
-    threads: usize,
-    task: &T,
-    quiet: bool,
+    pop: &Population<T>,
+    opts: &RunOptions,
 ) -> crate::Result<Box<dyn Backend<T>>> {
-    if choice == BackendChoice::Gpu {
+    if opts.backend == BackendChoice::Gpu {
         return Err(crate::Error::bad(format!(
             "--backend gpu: task {} has no GPU kernels; use --backend cpu or auto",
-            task.name()
+            pop.task.name()
         )));
     }
-    let backend = CpuBackend::new(threads)?;
-    if !quiet {
+    let backend = CpuBackend::new(opts.threads)?;
+    if opts.progress {
         eprintln!(
             "standup: backend {} on {}",
             Backend::<T>::name(&backend),
@@ -214,37 +210,19 @@ pub fn cpu_backend<T: Task + 'static>(
 
 impl Trainable for Pendulum {
     fn backend(pop: &Population<Self>, opts: &RunOptions) -> crate::Result<Box<dyn Backend<Self>>> {
-        open_backend(
-            opts.backend,
-            opts.allow_software_adapter,
-            opts.threads,
-            pop,
-            !opts.progress,
-        )
+        open_backend(pop, opts)
     }
 }
 
 impl Trainable for Plain {
     fn backend(pop: &Population<Self>, opts: &RunOptions) -> crate::Result<Box<dyn Backend<Self>>> {
-        open_backend(
-            opts.backend,
-            opts.allow_software_adapter,
-            opts.threads,
-            pop,
-            !opts.progress,
-        )
+        open_backend(pop, opts)
     }
 }
 
 impl Trainable for Hierarchical {
     fn backend(pop: &Population<Self>, opts: &RunOptions) -> crate::Result<Box<dyn Backend<Self>>> {
-        open_backend(
-            opts.backend,
-            opts.allow_software_adapter,
-            opts.threads,
-            pop,
-            !opts.progress,
-        )
+        open_backend(pop, opts)
     }
     fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
         Hierarchical::upper(self)

@@ -67,7 +67,7 @@ impl Trainable for Reach {
         pop: &Population<Self>,
         opts: &RunOptions,
     ) -> standup::Result<Box<dyn Backend<Self>>> {
-        cpu_backend(opts.backend, opts.threads, &pop.task, !opts.progress)
+        cpu_backend(pop, opts)
     }
 }
 
