@@ -39,12 +39,11 @@ use crate::task::AnyTask;
 use crate::task::Task;
 use crate::train::RunSpec;
 use rand::{Rng, SeedableRng};
+use serde::de::DeserializeOwned;
+use serde::Deserialize;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-/// Top-level keys of a sweep file.
-pub const FILE_KEYS: &[&str] = &["task", "config", "seeds", "max_learners", "base", "sweep"];
 
 /// Ways to give an axis's values (besides a plain list).
 pub const VALUE_KINDS: &[&str] = &["values", "linear", "log", "uniform", "log_uniform"];
@@ -236,6 +235,253 @@ fn bad_file(path: &Path, msg: impl std::fmt::Display) -> crate::Error {
     crate::Error::bad(format!("{}: {msg}", path.display()))
 }
 
+/// A value as the file gives it, and as a `T` where it has `T`'s type. Deserializing one never
+/// fails, so the checks that follow name the key and show the value as written (serde's type
+/// errors name neither).
+#[derive(Debug)]
+struct Given<T> {
+    /// The value as written.
+    raw: toml::Value,
+    /// The value as a `T`; None where it is not one.
+    value: Option<T>,
+}
+
+impl<'de, T: DeserializeOwned> Deserialize<'de> for Given<T> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let raw = toml::Value::deserialize(d)?;
+        let value = T::deserialize(raw.clone()).ok();
+        Ok(Given { raw, value })
+    }
+}
+
+/// A sweep file as written (the format is in the module docs).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepFile {
+    /// The task's name.
+    task: Option<Given<String>>,
+    /// A `train --config` file, relative to the sweep file.
+    config: Option<Given<String>>,
+    /// The seeds; 0..16 where absent.
+    seeds: Option<Given<SeedsForm>>,
+    /// The most learners one population holds.
+    max_learners: Option<Given<u64>>,
+    /// Config sections applied to every configuration.
+    base: Option<Given<toml::Table>>,
+    /// Config sections whose keys are axes.
+    sweep: Option<Given<toml::Table>>,
+}
+
+/// The forms of `seeds`.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum SeedsForm {
+    /// `"A..B"`, half-open.
+    Range(String),
+    /// `N`: seeds 0..N.
+    Count(u64),
+    /// The seeds themselves.
+    List(Vec<u32>),
+}
+
+/// The forms of an axis's values.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum AxisSpec {
+    /// The values themselves.
+    List(Vec<toml::Value>),
+    /// One of [`VALUE_KINDS`], with `count` and `seed`.
+    Table(Box<ValueTable>),
+}
+
+/// The ends of a range or a distribution, `[lo, hi]`.
+type Ends = [Given<f64>; 2];
+
+/// An axis given as a table: exactly one of [`VALUE_KINDS`] (the fields of that name), with
+/// `count` for a range or a distribution and `seed` for samples.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ValueTable {
+    values: Option<Given<Vec<toml::Value>>>,
+    linear: Option<Given<Ends>>,
+    log: Option<Given<Ends>>,
+    uniform: Option<Given<Ends>>,
+    log_uniform: Option<Given<Ends>>,
+    count: Option<Given<u64>>,
+    seed: Option<Given<u64>>,
+}
+
+/// How a [`ValueTable`] gives its values.
+enum Kind<'a> {
+    /// `values = [...]`.
+    Values(&'a Given<Vec<toml::Value>>),
+    /// A range or a distribution: its name in [`VALUE_KINDS`] and its ends.
+    Spread(&'static str, &'a Given<Ends>),
+}
+
+impl AxisSpec {
+    /// The spec at `sweep.KEY`. Where no form fits, serde says only that; the message names
+    /// the key and, for a table, what is wrong with it (an unknown key).
+    fn parse(key: &str, spec: &toml::Value) -> Result<AxisSpec, String> {
+        AxisSpec::deserialize(spec.clone()).map_err(|_| {
+            let table = spec
+                .is_table()
+                .then(|| ValueTable::deserialize(spec.clone()).err());
+            match table.flatten() {
+                Some(e) => format!("sweep.{key}: {}", e.message()),
+                None => format!(
+                    "sweep.{key} = {spec}: expected a list of values or a table with one of {} \
+                     (and count, seed), e.g. {{ linear = [1, 5], count = 3 }}",
+                    VALUE_KINDS.join(", ")
+                ),
+            }
+        })
+    }
+}
+
+impl ValueTable {
+    /// The one kind the table gives.
+    fn kind(&self, key: &str) -> Result<Kind<'_>, String> {
+        let mut found: Vec<(&str, Kind)> = Vec::new();
+        if let Some(v) = &self.values {
+            found.push(("values", Kind::Values(v)));
+        }
+        let spreads = [
+            ("linear", &self.linear),
+            ("log", &self.log),
+            ("uniform", &self.uniform),
+            ("log_uniform", &self.log_uniform),
+        ];
+        for (name, ends) in spreads {
+            if let Some(e) = ends {
+                found.push((name, Kind::Spread(name, e)));
+            }
+        }
+        if found.len() == 1 {
+            return Ok(found.remove(0).1);
+        }
+        let names: Vec<&str> = found.iter().map(|(n, _)| *n).collect();
+        Err(format!(
+            "sweep.{key}: give exactly one of {} (found {})",
+            VALUE_KINDS.join(", "),
+            if names.is_empty() {
+                "none".to_string()
+            } else {
+                names.join(", ")
+            }
+        ))
+    }
+
+    /// The axis's values; `default` is the key's default value.
+    fn values(&self, key: &str, default: Option<&toml::Value>) -> Result<Vec<toml::Value>, String> {
+        match self.kind(key)? {
+            Kind::Values(v) => self.listed(key, default, v),
+            Kind::Spread(kind, ends) => self.spread(key, default, kind, ends),
+        }
+    }
+
+    /// `values = [...]`: a list, with neither count nor seed.
+    fn listed(
+        &self,
+        key: &str,
+        default: Option<&toml::Value>,
+        v: &Given<Vec<toml::Value>>,
+    ) -> Result<Vec<toml::Value>, String> {
+        for (k, present) in [
+            ("count", self.count.is_some()),
+            ("seed", self.seed.is_some()),
+        ] {
+            if present {
+                return Err(format!(
+                    "sweep.{key}: `{k}` goes with a range or a distribution, not values"
+                ));
+            }
+        }
+        match &v.value {
+            Some(a) => list_values(key, default, a, &v.raw),
+            None => Err(format!("sweep.{key}: values = {}: expected a list", v.raw)),
+        }
+    }
+
+    /// `count` values of a numeric key from a range or a distribution between the ends.
+    fn spread(
+        &self,
+        key: &str,
+        default: Option<&toml::Value>,
+        kind: &str,
+        ends: &Given<Ends>,
+    ) -> Result<Vec<toml::Value>, String> {
+        let integer = integer_key(key, kind, default)?;
+        let (lo, hi) = finite_ends(key, kind, ends)?;
+        let count = self.count(key, kind)?;
+        let shown = format!("{kind} = {}, count = {count}", ends.raw);
+        if count == 0 {
+            return Err(format!(
+                "sweep.{key}: {shown} is an empty range; count must be ≥ 1"
+            ));
+        }
+        if lo == hi && count > 1 {
+            return Err(format!(
+                "sweep.{key}: {shown} is an empty range (both ends {lo}); give two different \
+                 ends, or a list"
+            ));
+        }
+        let log = kind == "log" || kind == "log_uniform";
+        if log && !(lo > 0.0 && hi > 0.0) {
+            return Err(format!(
+                "sweep.{key}: {kind} = {} passes through zero or below; both ends must be > 0 \
+                 (a range that includes 0 is linear or uniform)",
+                ends.raw
+            ));
+        }
+        let seed = self.seed(key, kind)?;
+        Ok(points(lo, hi, count, log, seed)
+            .into_iter()
+            .map(|x| {
+                if integer {
+                    toml::Value::Integer(x.round() as i64)
+                } else {
+                    toml::Value::Float(x)
+                }
+            })
+            .collect())
+    }
+
+    /// `count`: at most [`MAX_CONFIGS`].
+    fn count(&self, key: &str, kind: &str) -> Result<usize, String> {
+        match &self.count {
+            Some(Given { value: Some(c), .. }) if *c <= MAX_CONFIGS => Ok(*c as usize),
+            Some(Given { value: Some(c), .. }) => Err(format!(
+                "sweep.{key}: count = {c}: at most {MAX_CONFIGS} values per axis"
+            )),
+            Some(c) => Err(format!(
+                "sweep.{key}: count = {}: expected an integer ≥ 1",
+                c.raw
+            )),
+            None => Err(format!("sweep.{key}: {kind} needs a count, e.g. count = 4")),
+        }
+    }
+
+    /// `seed`: required by samples (uniform, log_uniform), refused elsewhere.
+    fn seed(&self, key: &str, kind: &str) -> Result<Option<u64>, String> {
+        let random = kind == "uniform" || kind == "log_uniform";
+        match (&self.seed, random) {
+            (Some(Given { value: Some(s), .. }), true) => Ok(Some(*s)),
+            (Some(s), true) => Err(format!(
+                "sweep.{key}: seed = {}: expected an integer ≥ 0",
+                s.raw
+            )),
+            (None, true) => Err(format!(
+                "sweep.{key}: {kind} needs its own seed, e.g. seed = 1"
+            )),
+            (Some(_), false) => Err(format!(
+                "sweep.{key}: `seed` goes with uniform or log_uniform, not {kind}"
+            )),
+            (None, false) => Ok(None),
+        }
+    }
+}
+
 /// The default value at a dotted config key, or an error naming the key and what is allowed.
 fn default_at<'a>(
     defaults: &'a toml::Value,
@@ -330,202 +576,41 @@ fn leaves(
     Ok(())
 }
 
-/// Numbers of a `[lo, hi]` pair.
-fn pair(path: &Path, key: &str, kind: &str, v: &toml::Value) -> crate::Result<(f64, f64)> {
-    let num = |v: &toml::Value| match v {
-        toml::Value::Float(f) if f.is_finite() => Some(*f),
-        toml::Value::Integer(i) => Some(*i as f64),
-        _ => None,
-    };
-    match v.as_array().map(|a| a.as_slice()) {
-        Some([a, b]) => match (num(a), num(b)) {
-            (Some(a), Some(b)) => Ok((a, b)),
-            _ => Err(bad_file(
-                path,
-                format!("sweep.{key}: {kind} = {v}: both ends must be finite numbers"),
-            )),
-        },
-        _ => Err(bad_file(
-            path,
-            format!("sweep.{key}: {kind} = {v}: expected [lo, hi], two numbers"),
+/// Whether a range at `key` takes integers (its default is one); an error where the key is
+/// not numeric.
+fn integer_key(key: &str, kind: &str, default: Option<&toml::Value>) -> Result<bool, String> {
+    match default {
+        Some(toml::Value::Integer(_)) => Ok(true),
+        Some(toml::Value::Float(_)) | None => Ok(false),
+        Some(d) => Err(format!(
+            "sweep.{key}: {kind} needs a numeric key, but `{key}` is a {}; give a list",
+            d.type_str()
         )),
     }
 }
 
-/// The values of one axis from its spec: a list, or a table with one of [`VALUE_KINDS`].
-fn axis_values(
-    path: &Path,
-    key: &str,
-    default: Option<&toml::Value>,
-    spec: &toml::Value,
-) -> crate::Result<Vec<toml::Value>> {
-    let list = |a: &[toml::Value], shown: &str| -> crate::Result<Vec<toml::Value>> {
-        if a.is_empty() {
-            return Err(bad_file(
-                path,
-                format!("sweep.{key} = {shown}: empty list; give at least one value"),
-            ));
+/// The numbers of `[lo, hi]`, both finite.
+fn finite_ends(key: &str, kind: &str, ends: &Given<Ends>) -> Result<(f64, f64), String> {
+    match &ends.value {
+        Some([Given { value: Some(a), .. }, Given { value: Some(b), .. }])
+            if a.is_finite() && b.is_finite() =>
+        {
+            Ok((*a, *b))
         }
-        if matches!(default, Some(toml::Value::Array(_))) && a.iter().any(|v| !v.is_array()) {
-            return Err(bad_file(
-                path,
-                format!(
-                    "sweep.{key} = {shown}: `{key}` holds an array, so give a list of arrays, \
-                     e.g. [[1, 2], [3, 4]]"
-                ),
-            ));
-        }
-        Ok(a.to_vec())
-    };
-    let table = match spec {
-        toml::Value::Array(a) => return list(a, &spec.to_string()),
-        toml::Value::Table(t) => t,
-        other => {
-            return Err(bad_file(
-                path,
-                format!(
-                    "sweep.{key} = {other}: expected a list of values or a table with one of \
-                     {} (and count, seed), e.g. {{ linear = [1, 5], count = 3 }}",
-                    VALUE_KINDS.join(", ")
-                ),
-            ))
-        }
-    };
-    for k in table.keys() {
-        if !VALUE_KINDS.contains(&k.as_str()) && k != "count" && k != "seed" {
-            return Err(bad_file(
-                path,
-                format!(
-                    "sweep.{key}: unknown key `{k}`; allowed: {}, count, seed",
-                    VALUE_KINDS.join(", ")
-                ),
-            ));
-        }
+        Some(_) => Err(format!(
+            "sweep.{key}: {kind} = {}: both ends must be finite numbers",
+            ends.raw
+        )),
+        None => Err(format!(
+            "sweep.{key}: {kind} = {}: expected [lo, hi], two numbers",
+            ends.raw
+        )),
     }
-    let kinds: Vec<&str> = VALUE_KINDS
-        .iter()
-        .copied()
-        .filter(|k| table.contains_key(*k))
-        .collect();
-    let kind = match kinds.as_slice() {
-        [k] => *k,
-        _ => {
-            return Err(bad_file(
-                path,
-                format!(
-                    "sweep.{key}: give exactly one of {} (found {})",
-                    VALUE_KINDS.join(", "),
-                    if kinds.is_empty() {
-                        "none".to_string()
-                    } else {
-                        kinds.join(", ")
-                    }
-                ),
-            ))
-        }
-    };
-    let spec_v = &table[kind];
-    if kind == "values" {
-        for k in ["count", "seed"] {
-            if table.contains_key(k) {
-                return Err(bad_file(
-                    path,
-                    format!("sweep.{key}: `{k}` goes with a range or a distribution, not values"),
-                ));
-            }
-        }
-        return match spec_v.as_array() {
-            Some(a) => list(a, &spec_v.to_string()),
-            None => Err(bad_file(
-                path,
-                format!("sweep.{key}: values = {spec_v}: expected a list"),
-            )),
-        };
-    }
-    let integer = match default {
-        Some(toml::Value::Integer(_)) => true,
-        Some(toml::Value::Float(_)) | None => false,
-        Some(d) => {
-            return Err(bad_file(
-                path,
-                format!(
-                    "sweep.{key}: {kind} needs a numeric key, but `{key}` is a {}; give a list",
-                    d.type_str()
-                ),
-            ))
-        }
-    };
-    let (lo, hi) = pair(path, key, kind, spec_v)?;
-    let count = match table.get("count") {
-        Some(toml::Value::Integer(c)) if *c >= 0 && *c as u64 <= MAX_CONFIGS => *c as usize,
-        Some(toml::Value::Integer(c)) if *c >= 0 => {
-            return Err(bad_file(
-                path,
-                format!("sweep.{key}: count = {c}: at most {MAX_CONFIGS} values per axis"),
-            ))
-        }
-        Some(c) => {
-            return Err(bad_file(
-                path,
-                format!("sweep.{key}: count = {c}: expected an integer ≥ 1"),
-            ))
-        }
-        None => {
-            return Err(bad_file(
-                path,
-                format!("sweep.{key}: {kind} needs a count, e.g. count = 4"),
-            ))
-        }
-    };
-    let shown = format!("{kind} = {spec_v}, count = {count}");
-    if count == 0 {
-        return Err(bad_file(
-            path,
-            format!("sweep.{key}: {shown} is an empty range; count must be ≥ 1"),
-        ));
-    }
-    if lo == hi && count > 1 {
-        return Err(bad_file(
-            path,
-            format!(
-                "sweep.{key}: {shown} is an empty range (both ends {lo}); give two different \
-                 ends, or a list"
-            ),
-        ));
-    }
-    let log = kind == "log" || kind == "log_uniform";
-    if log && !(lo > 0.0 && hi > 0.0) {
-        return Err(bad_file(
-            path,
-            format!(
-                "sweep.{key}: {kind} = {spec_v} passes through zero or below; both ends must be \
-                 > 0 (a range that includes 0 is linear or uniform)"
-            ),
-        ));
-    }
-    let random = kind == "uniform" || kind == "log_uniform";
-    let seed = match (table.get("seed"), random) {
-        (Some(toml::Value::Integer(s)), true) if *s >= 0 => Some(*s as u64),
-        (Some(s), true) => {
-            return Err(bad_file(
-                path,
-                format!("sweep.{key}: seed = {s}: expected an integer ≥ 0"),
-            ))
-        }
-        (None, true) => {
-            return Err(bad_file(
-                path,
-                format!("sweep.{key}: {kind} needs its own seed, e.g. seed = 1"),
-            ))
-        }
-        (Some(_), false) => {
-            return Err(bad_file(
-                path,
-                format!("sweep.{key}: `seed` goes with uniform or log_uniform, not {kind}"),
-            ))
-        }
-        (None, false) => None,
-    };
+}
+
+/// `count` points from `lo` to `hi` (in log where `log`): evenly spaced with both ends
+/// included, or, with a seed, drawn uniformly.
+fn points(lo: f64, hi: f64, count: usize, log: bool, seed: Option<u64>) -> Vec<f64> {
     let (a, b) = if log { (lo.ln(), hi.ln()) } else { (lo, hi) };
     let raw: Vec<f64> = match seed {
         None => (0..count)
@@ -544,71 +629,108 @@ fn axis_values(
                 .collect()
         }
     };
-    let raw = raw.into_iter().map(|x| if log { x.exp() } else { x });
+    let mut values: Vec<f64> = raw
+        .into_iter()
+        .map(|x| if log { x.exp() } else { x })
+        .collect();
     // The ends of a range are given exactly; exp(ln x) need not return x.
-    let mut values: Vec<f64> = raw.collect();
     if seed.is_none() && count > 1 {
         values[0] = lo;
         values[count - 1] = hi;
     }
-    Ok(values
-        .into_iter()
-        .map(|x| {
-            if integer {
-                toml::Value::Integer(x.round() as i64)
-            } else {
-                toml::Value::Float(x)
-            }
-        })
-        .collect())
+    values
 }
 
-/// Seeds from the file: `"A..B"`, a count `N` (0..N) or a list.
-fn parse_seeds(path: &Path, v: Option<&toml::Value>) -> crate::Result<Vec<u32>> {
-    let bad = |v: &toml::Value| {
+/// An axis given as a list (`shown` as written): at least one value, and arrays where the key
+/// holds an array.
+fn list_values(
+    key: &str,
+    default: Option<&toml::Value>,
+    list: &[toml::Value],
+    shown: &toml::Value,
+) -> Result<Vec<toml::Value>, String> {
+    if list.is_empty() {
+        return Err(format!(
+            "sweep.{key} = {shown}: empty list; give at least one value"
+        ));
+    }
+    if matches!(default, Some(toml::Value::Array(_))) && list.iter().any(|v| !v.is_array()) {
+        return Err(format!(
+            "sweep.{key} = {shown}: `{key}` holds an array, so give a list of arrays, e.g. \
+             [[1, 2], [3, 4]]"
+        ));
+    }
+    Ok(list.to_vec())
+}
+
+/// The values of one axis from its spec; `default` is the key's default value.
+fn axis_values(
+    key: &str,
+    default: Option<&toml::Value>,
+    spec: &toml::Value,
+) -> Result<Vec<toml::Value>, String> {
+    match AxisSpec::parse(key, spec)? {
+        AxisSpec::List(list) => list_values(key, default, &list, spec),
+        AxisSpec::Table(table) => table.values(key, default),
+    }
+}
+
+/// The values if no two are the same (compared as text, so that a long axis is checked in
+/// linear time).
+fn distinct(key: &str, values: Vec<toml::Value>) -> Result<Vec<toml::Value>, String> {
+    let mut first: HashMap<String, usize> = HashMap::with_capacity(values.len());
+    for (i, v) in values.iter().enumerate() {
+        if let Some(&j) = first.get(&v.to_string()) {
+            return Err(format!(
+                "sweep.{key}: value {v} appears twice (values {} and {}); each configuration \
+                 must be distinct",
+                j + 1,
+                i + 1
+            ));
+        }
+        first.insert(v.to_string(), i);
+    }
+    Ok(values)
+}
+
+/// Seeds from the file: `"A..B"`, a count `N` (0..N) or a list; 0..16 where absent.
+fn parse_seeds(path: &Path, given: Option<&Given<SeedsForm>>) -> crate::Result<Vec<u32>> {
+    let Some(given) = given else {
+        return Ok((0..16).collect());
+    };
+    let bad = || {
         bad_file(
             path,
             format!(
-                "seeds = {v}: expected a half-open range \"A..B\" with A < B, a count N ≥ 1 \
-                 (seeds 0..N), or a non-empty list of distinct seeds"
+                "seeds = {}: expected a half-open range \"A..B\" with A < B, a count N ≥ 1 \
+                 (seeds 0..N), or a non-empty list of distinct seeds",
+                given.raw
             ),
         )
     };
-    let seeds: Vec<u32> = match v {
-        None => (0..16).collect(),
-        Some(toml::Value::String(s)) => crate::config::parse_seeds(s).map_err(|e| {
+    let seeds: Vec<u32> = match &given.value {
+        Some(SeedsForm::Range(s)) => crate::config::parse_seeds(s).map_err(|e| {
             if e.to_string().contains("at most") {
                 bad_file(path, format!("seeds = \"{s}\": at most {MAX_RUNS} seeds"))
             } else {
-                bad(v.expect("present"))
+                bad()
             }
         })?,
-        Some(toml::Value::Integer(n)) if *n >= 1 && *n as u64 > MAX_RUNS => {
+        Some(SeedsForm::Count(n)) if *n > MAX_RUNS => {
             return Err(bad_file(
                 path,
                 format!("seeds = {n}: at most {MAX_RUNS} seeds"),
             ))
         }
-        Some(toml::Value::Integer(n)) if *n >= 1 && *n <= u32::MAX as i64 => {
-            (0..*n as u32).collect()
-        }
-        Some(toml::Value::Array(a)) if !a.is_empty() => {
-            let mut out = Vec::with_capacity(a.len());
-            for s in a {
-                match s.as_integer() {
-                    Some(i) if (0..=u32::MAX as i64).contains(&i) => out.push(i as u32),
-                    _ => return Err(bad(v.expect("present"))),
-                }
-            }
-            out
-        }
-        Some(other) => return Err(bad(other)),
+        Some(SeedsForm::Count(n)) if *n >= 1 => (0..*n as u32).collect(),
+        Some(SeedsForm::List(list)) if !list.is_empty() => list.clone(),
+        _ => return Err(bad()),
     };
     let mut sorted = seeds.clone();
     sorted.sort_unstable();
     sorted.dedup();
     if sorted.len() != seeds.len() {
-        return Err(bad(v.expect("a generated range has no repeats")));
+        return Err(bad());
     }
     Ok(seeds)
 }
@@ -618,216 +740,266 @@ fn set_string(key: &str, v: &toml::Value) -> String {
     format!("{key}={v}")
 }
 
+/// Read and parse a sweep file. A TOML syntax error keeps toml's report (the line and an
+/// excerpt); anything else is one line.
+fn read_sweep_file(path: &Path) -> crate::Result<SweepFile> {
+    let text = std::fs::read_to_string(path).map_err(|e| bad_file(path, e))?;
+    toml::from_str::<SweepFile>(&text).map_err(|e| match toml::from_str::<toml::Table>(&text) {
+        Err(syntax) => bad_file(path, syntax),
+        Ok(_) => bad_file(path, e.message()),
+    })
+}
+
+impl SweepFile {
+    /// `task`.
+    fn task(&self, path: &Path) -> crate::Result<TaskKind> {
+        let Some(given) = &self.task else {
+            return Err(bad_file(
+                path,
+                format!("no `task`; {}", TaskKind::names_message()),
+            ));
+        };
+        given
+            .value
+            .as_deref()
+            .and_then(TaskKind::parse)
+            .ok_or_else(|| {
+                bad_file(
+                    path,
+                    format!("task = {}: {}", given.raw, TaskKind::names_message()),
+                )
+            })
+    }
+
+    /// The path of `config`, which must exist (relative to the sweep file).
+    fn config_path(&self, path: &Path) -> crate::Result<Option<String>> {
+        let Some(given) = &self.config else {
+            return Ok(None);
+        };
+        let Some(c) = &given.value else {
+            return Err(bad_file(
+                path,
+                format!("config = {}: expected a file name", given.raw),
+            ));
+        };
+        let p = path.parent().unwrap_or(Path::new(".")).join(c);
+        if !p.is_file() {
+            return Err(bad_file(
+                path,
+                format!(
+                    "config = \"{c}\": no such file ({}; paths are relative to the sweep file)",
+                    p.display()
+                ),
+            ));
+        }
+        Ok(Some(p.to_string_lossy().into_owned()))
+    }
+
+    /// `max_learners`, ≥ 1.
+    fn max_learners(&self, path: &Path) -> crate::Result<Option<usize>> {
+        match &self.max_learners {
+            None => Ok(None),
+            Some(Given { value: Some(n), .. }) if *n >= 1 => Ok(Some(*n as usize)),
+            Some(n) => Err(bad_file(
+                path,
+                format!("max_learners = {}: expected an integer ≥ 1", n.raw),
+            )),
+        }
+    }
+}
+
+/// The (dotted key, value) leaves of the table `name` (`base` or `sweep`), each key one of the
+/// task's config keys.
+fn section(
+    path: &Path,
+    defaults: &toml::Value,
+    name: &str,
+    given: Option<&Given<toml::Table>>,
+) -> crate::Result<Vec<(String, toml::Value)>> {
+    let mut out = Vec::new();
+    match given {
+        None => {}
+        Some(Given { value: Some(t), .. }) => leaves(defaults, t, "", path, name, &mut out)?,
+        Some(g) => {
+            return Err(bad_file(
+                path,
+                format!("{name} = {}: expected a table, [{name}]", g.raw),
+            ))
+        }
+    }
+    Ok(out)
+}
+
+/// The axes of the `sweep` table, in key order, each with its values.
+fn axes(
+    path: &Path,
+    defaults: &toml::Value,
+    sweep: Option<&Given<toml::Table>>,
+) -> crate::Result<Vec<Axis>> {
+    let specs = section(path, defaults, "sweep", sweep)?;
+    let mut axes = Vec::with_capacity(specs.len());
+    for (key, spec) in specs {
+        let default = default_at(defaults, &key, path, "sweep")?;
+        let values = axis_values(&key, default, &spec)
+            .and_then(|values| distinct(&key, values))
+            .map_err(|m| bad_file(path, m))?;
+        axes.push(Axis { key, values });
+    }
+    Ok(axes)
+}
+
+/// The number of configurations (the product of the axes' lengths), counted before anything
+/// is built: a product of long axes is refused, not expanded, and so are more than
+/// [`MAX_RUNS`] learner-runs with `seeds` seeds each.
+fn count_configs(path: &Path, axes: &[Axis], seeds: usize) -> crate::Result<usize> {
+    let n_configs = axes
+        .iter()
+        .try_fold(1u64, |n, a| n.checked_mul(a.values.len() as u64))
+        .filter(|&n| n <= MAX_CONFIGS)
+        .ok_or_else(|| {
+            let lens: Vec<String> = axes.iter().map(|a| a.values.len().to_string()).collect();
+            bad_file(
+                path,
+                format!(
+                    "{} configurations ({}): at most {MAX_CONFIGS}",
+                    axes.iter().map(|a| a.values.len() as f64).product::<f64>(),
+                    lens.join(" × ")
+                ),
+            )
+        })? as usize;
+    let total_runs = n_configs as u64 * seeds as u64;
+    if total_runs > MAX_RUNS {
+        return Err(bad_file(
+            path,
+            format!(
+                "{n_configs} configurations × {seeds} seeds = {total_runs} learner-runs: at most \
+                 {MAX_RUNS}"
+            ),
+        ));
+    }
+    Ok(n_configs)
+}
+
+/// The axis values of configuration `c` (0-based): mixed radix, the last axis fastest.
+fn values_at(axes: &[Axis], c: usize) -> Vec<(String, toml::Value)> {
+    let mut rest = c;
+    let mut values = vec![(String::new(), toml::Value::Boolean(false)); axes.len()];
+    for (slot, axis) in values.iter_mut().zip(axes).rev() {
+        let n = axis.values.len();
+        *slot = (axis.key.clone(), axis.values[rest % n].clone());
+        rest /= n;
+    }
+    values
+}
+
+/// What the learners of one population share: the params but `learner` and `schedule`, and Δt.
+fn population_key(params: &serde_json::Value, e: &Experiment) -> String {
+    let mut shared = params.clone();
+    if let Some(obj) = shared.as_object_mut() {
+        obj.remove("learner");
+        obj.remove("schedule");
+        obj.insert("dt".into(), serde_json::json!(e.learner.dt));
+    }
+    shared.to_string()
+}
+
+/// Configuration `c` (0-based) of the sweep, with the axis `values` over the base `sets`:
+/// loaded and validated as `train --config FILE --set …` loads it and hashed as `train`
+/// hashes it; and the task's record name.
+fn configuration(
+    path: &Path,
+    task: TaskKind,
+    config: Option<&str>,
+    sets: &[String],
+    values: Vec<(String, toml::Value)>,
+    c: usize,
+) -> crate::Result<(Configuration, String)> {
+    let mut all = sets.to_vec();
+    all.extend(values.iter().map(|(k, v)| set_string(k, v)));
+    let shown = describe(&values);
+    let bad = |m: &dyn std::fmt::Display| {
+        bad_file(path, format!("configuration {} ({shown}): {m}", c + 1))
+    };
+    let exp = Experiment::load(task, config, &all).map_err(|e| {
+        // The values came from this file, not from --set: drop that prefix.
+        let mut m = e.to_string();
+        if let Some(set) = all.iter().find(|s| m.starts_with(&format!("--set {s}: "))) {
+            m = m[format!("--set {set}: ").len()..].to_string();
+        }
+        bad(&m)
+    })?;
+    let t = task.build(&exp).map_err(|e| bad(&e))?;
+    let params = task.params_json(&exp, t.as_task()).map_err(|e| bad(&e))?;
+    if exp.schedule.trials == 0 || exp.schedule.chunk == 0 {
+        return Err(bad(&format!(
+            "schedule.trials = {} and schedule.chunk = {} must be ≥ 1",
+            exp.schedule.trials, exp.schedule.chunk
+        )));
+    }
+    let hash = results::config_hash(&params);
+    let population_key = population_key(&params, &exp);
+    let conf = Configuration {
+        experiment: exp,
+        values,
+        params: Arc::new(params),
+        hash,
+        population_key,
+    };
+    Ok((conf, t.as_task().name().to_string()))
+}
+
+/// The `n` configurations of the sweep, in order, no two the same after loading; and the
+/// task's record name.
+fn configurations(
+    path: &Path,
+    task: TaskKind,
+    config: Option<&str>,
+    sets: &[String],
+    axes: &[Axis],
+    n: usize,
+) -> crate::Result<(Vec<Configuration>, String)> {
+    let mut configs: Vec<Configuration> = Vec::with_capacity(n);
+    let mut by_hash: HashMap<String, usize> = HashMap::new();
+    let mut task_name = String::new();
+    for c in 0..n {
+        let (conf, name) = configuration(path, task, config, sets, values_at(axes, c), c)?;
+        if let Some(&other) = by_hash.get(&conf.hash) {
+            return Err(bad_file(
+                path,
+                format!(
+                    "configurations {} ({}) and {} ({}) are the same after loading (e.g. two \
+                     values that are equal in f32); each must be distinct",
+                    other + 1,
+                    describe(&configs[other].values),
+                    c + 1,
+                    describe(&conf.values)
+                ),
+            ));
+        }
+        by_hash.insert(conf.hash.clone(), c);
+        configs.push(conf);
+        task_name = name;
+    }
+    Ok((configs, task_name))
+}
+
 impl Plan {
     /// Read, expand and validate a sweep file. `overrides` are `--set` strings applied after
     /// the base configuration and before the axes (e.g. `schedule.trials=40` from `--trials`).
     pub fn load(path: &Path, overrides: &[String]) -> crate::Result<Plan> {
-        let text = std::fs::read_to_string(path).map_err(|e| bad_file(path, e))?;
-        let file: toml::Table = toml::from_str(&text).map_err(|e| bad_file(path, e))?;
-        for k in file.keys() {
-            if !FILE_KEYS.contains(&k.as_str()) {
-                return Err(bad_file(
-                    path,
-                    format!("unknown key `{k}`; allowed: {}", FILE_KEYS.join(", ")),
-                ));
-            }
-        }
-        let task = match file.get("task") {
-            Some(toml::Value::String(t)) if TaskKind::parse(t).is_some() => {
-                TaskKind::parse(t).expect("checked")
-            }
-            Some(t) => {
-                return Err(bad_file(
-                    path,
-                    format!("task = {t}: {}", TaskKind::names_message()),
-                ))
-            }
-            None => {
-                return Err(bad_file(
-                    path,
-                    format!("no `task`; {}", TaskKind::names_message()),
-                ))
-            }
-        };
-        let dir = path.parent().unwrap_or(Path::new("."));
-        let config = match file.get("config") {
-            None => None,
-            Some(toml::Value::String(c)) => {
-                let p = dir.join(c);
-                if !p.is_file() {
-                    return Err(bad_file(
-                        path,
-                        format!(
-                            "config = \"{c}\": no such file ({}; paths are relative to the \
-                             sweep file)",
-                            p.display()
-                        ),
-                    ));
-                }
-                Some(p.to_string_lossy().into_owned())
-            }
-            Some(c) => {
-                return Err(bad_file(
-                    path,
-                    format!("config = {c}: expected a file name"),
-                ))
-            }
-        };
-        let seeds = parse_seeds(path, file.get("seeds"))?;
-        let max_learners = match file.get("max_learners") {
-            None => None,
-            Some(toml::Value::Integer(n)) if *n >= 1 => Some(*n as usize),
-            Some(n) => {
-                return Err(bad_file(
-                    path,
-                    format!("max_learners = {n}: expected an integer ≥ 1"),
-                ))
-            }
-        };
+        let file = read_sweep_file(path)?;
+        let task = file.task(path)?;
+        let config = file.config_path(path)?;
+        let seeds = parse_seeds(path, file.seeds.as_ref())?;
+        let max_learners = file.max_learners(path)?;
         let defaults = toml::Value::try_from(Experiment::for_task(task))
             .map_err(|e| crate::Error::Other(anyhow::anyhow!("config: {e}")))?;
-        let section = |name: &str| -> crate::Result<Option<&toml::Table>> {
-            match file.get(name) {
-                None => Ok(None),
-                Some(toml::Value::Table(t)) => Ok(Some(t)),
-                Some(v) => Err(bad_file(
-                    path,
-                    format!("{name} = {v}: expected a table, [{name}]"),
-                )),
-            }
-        };
-        let mut base = Vec::new();
-        if let Some(t) = section("base")? {
-            leaves(&defaults, t, "", path, "base", &mut base)?;
-        }
+        let base = section(path, &defaults, "base", file.base.as_ref())?;
         let mut sets: Vec<String> = base.iter().map(|(k, v)| set_string(k, v)).collect();
         sets.extend(overrides.iter().cloned());
-        let mut specs = Vec::new();
-        if let Some(t) = section("sweep")? {
-            leaves(&defaults, t, "", path, "sweep", &mut specs)?;
-        }
-        let mut axes = Vec::with_capacity(specs.len());
-        for (key, spec) in &specs {
-            let d = default_at(&defaults, key, path, "sweep")?;
-            let values = axis_values(path, key, d, spec)?;
-            // By text, so that a long axis is checked in linear time.
-            let mut first: HashMap<String, usize> = HashMap::with_capacity(values.len());
-            for (i, v) in values.iter().enumerate() {
-                if let Some(&j) = first.get(&v.to_string()) {
-                    return Err(bad_file(
-                        path,
-                        format!(
-                            "sweep.{key}: value {v} appears twice (values {} and {}); each \
-                             configuration must be distinct",
-                            j + 1,
-                            i + 1
-                        ),
-                    ));
-                }
-                first.insert(v.to_string(), i);
-            }
-            axes.push(Axis {
-                key: key.clone(),
-                values,
-            });
-        }
-        // Counted before anything is built: a product of long axes is refused, not expanded.
-        let n_configs = axes
-            .iter()
-            .try_fold(1u64, |n, a| n.checked_mul(a.values.len() as u64))
-            .filter(|&n| n <= MAX_CONFIGS)
-            .ok_or_else(|| {
-                let lens: Vec<String> = axes.iter().map(|a| a.values.len().to_string()).collect();
-                bad_file(
-                    path,
-                    format!(
-                        "{} configurations ({}): at most {MAX_CONFIGS}",
-                        axes.iter().map(|a| a.values.len() as f64).product::<f64>(),
-                        lens.join(" × ")
-                    ),
-                )
-            })? as usize;
-        let total_runs = n_configs as u64 * seeds.len() as u64;
-        if total_runs > MAX_RUNS {
-            return Err(bad_file(
-                path,
-                format!(
-                    "{n_configs} configurations × {} seeds = {total_runs} learner-runs: at most \
-                     {MAX_RUNS}",
-                    seeds.len()
-                ),
-            ));
-        }
-        let mut configs: Vec<Configuration> = Vec::with_capacity(n_configs);
-        let mut by_hash: HashMap<String, usize> = HashMap::new();
-        let mut task_name = String::new();
-        for c in 0..n_configs {
-            // Mixed radix, the last axis fastest.
-            let mut rest = c;
-            let mut values = vec![(String::new(), toml::Value::Boolean(false)); axes.len()];
-            for (slot, axis) in values.iter_mut().zip(&axes).rev() {
-                let n = axis.values.len();
-                *slot = (axis.key.clone(), axis.values[rest % n].clone());
-                rest /= n;
-            }
-            let mut all = sets.clone();
-            all.extend(values.iter().map(|(k, v)| set_string(k, v)));
-            let shown = describe(&values);
-            let e = Experiment::load(task, config.as_deref(), &all).map_err(|e| {
-                // The values came from this file, not from --set: drop that prefix.
-                let mut m = e.to_string();
-                if let Some(set) = all.iter().find(|s| m.starts_with(&format!("--set {s}: "))) {
-                    m = m[format!("--set {set}: ").len()..].to_string();
-                }
-                bad_file(path, format!("configuration {} ({shown}): {m}", c + 1))
-            })?;
-            let t = task
-                .build(&e)
-                .map_err(|e| bad_file(path, format!("configuration {} ({shown}): {e}", c + 1)))?;
-            let params = task
-                .params_json(&e, t.as_task())
-                .map_err(|e| bad_file(path, format!("configuration {} ({shown}): {e}", c + 1)))?;
-            if e.schedule.trials == 0 || e.schedule.chunk == 0 {
-                return Err(bad_file(
-                    path,
-                    format!(
-                        "configuration {} ({shown}): schedule.trials = {} and schedule.chunk \
-                         = {} must be ≥ 1",
-                        c + 1,
-                        e.schedule.trials,
-                        e.schedule.chunk
-                    ),
-                ));
-            }
-            task_name = t.as_task().name().to_string();
-            let hash = results::config_hash(&params);
-            if let Some(&other) = by_hash.get(&hash) {
-                return Err(bad_file(
-                    path,
-                    format!(
-                        "configurations {} ({}) and {} ({shown}) are the same after loading \
-                         (e.g. two values that are equal in f32); each must be distinct",
-                        other + 1,
-                        describe(&configs[other].values),
-                        c + 1
-                    ),
-                ));
-            }
-            by_hash.insert(hash.clone(), configs.len());
-            let mut shared = params.clone();
-            if let Some(obj) = shared.as_object_mut() {
-                obj.remove("learner");
-                obj.remove("schedule");
-                obj.insert("dt".into(), serde_json::json!(e.learner.dt));
-            }
-            configs.push(Configuration {
-                experiment: e,
-                values,
-                params: Arc::new(params),
-                hash,
-                population_key: shared.to_string(),
-            });
-        }
+        let axes = axes(path, &defaults, file.sweep.as_ref())?;
+        let n = count_configs(path, &axes, seeds.len())?;
+        let (configs, task_name) = configurations(path, task, config.as_deref(), &sets, &axes, n)?;
         Ok(Plan {
             path: path.to_path_buf(),
             task,
