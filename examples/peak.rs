@@ -68,7 +68,7 @@ fn main() {
     println!(
         "block exp: {:.2} ns per value (vectorised: {})",
         s / (reps as f64 * 1000.0) * 1e9,
-        standup::gsbf::fast_exp_available()
+        standup::gsbf::simd_available()
     );
     let s = best_of(5, || {
         let t = Instant::now();

@@ -1,7 +1,9 @@
 // Gaussian softmax basis function networks over the flat `nets` buffer. Mirrors src/gsbf.rs.
 //
-// A network is the region [centres: K_max × dim | mu: K_max × dim | weights: K_max × n_out]
-// starting at word `off` of `nets`; its active count lives in the learner's Counters.
+// A network is the region [centres: dim × K_max | mu: dim × K_max | weights: n_out × K_max]
+// starting at word `off` of `nets`, input-major: input i of unit u at i · K_max + u of its
+// part (output j's weight at j · K_max + u), so neighbouring invocations, which own
+// neighbouring units, read neighbouring words. Its active count lives in the learner's Counters.
 // Basis values are written to `scratch` at word `basis` (the caller's region).
 //
 // A workgroup of WG invocations serves one learner. Unit u belongs to invocation u mod WG:
@@ -66,11 +68,11 @@ fn angle_diff(x: f32, c: f32, i: u32, periodic: u32) -> f32 {
 
 // log a_k(x) = −½ Σ_i (μ_i (x_i − c_i))² for unit u.
 fn log_activation(s: Shape, off: u32, u: u32, x: array<f32, MAX_DIM>) -> f32 {
-    let c0 = off + u * s.dim;
-    let m0 = off + mu_offset(s) + u * s.dim;
+    let c0 = off + u;
+    let m0 = off + mu_offset(s) + u;
     var acc = 0.0;
     for (var i = 0u; i < s.dim; i++) {
-        let z = nets[m0 + i] * angle_diff(x[i], nets[c0 + i], i, s.periodic);
+        let z = nets[m0 + i * s.capacity] * angle_diff(x[i], nets[c0 + i * s.capacity], i, s.periodic);
         acc += z * z;
     }
     return -0.5 * acc;
@@ -119,7 +121,7 @@ fn gsbf_output(s: Shape, off: u32, count: u32, basis: u32) -> array<f32, MAX_ACT
         if b != 0.0 {
             let lane = u % SUM_LANES;
             for (var j = 0u; j < s.n_out; j++) {
-                wg_y[j * SUM_LANES + lane] += nets[w0 + u * s.n_out + j] * b;
+                wg_y[j * SUM_LANES + lane] += nets[w0 + j * s.capacity + u] * b;
             }
         }
     }
@@ -209,7 +211,7 @@ fn gsbf_evaluate_alone(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, b
         for (var u = 0u; u < count; u++) {
             let b = scratch[basis + u];
             if b != 0.0 {
-                ly[u % SUM_LANES] += nets[w0 + u * s.n_out + j] * b;
+                ly[u % SUM_LANES] += nets[w0 + j * s.capacity + u] * b;
             }
         }
         out.y[j] = lane_tree_sum(&ly);
@@ -225,7 +227,7 @@ fn gsbf_lms_alone(s: Shape, off: u32, count: u32, basis: u32, err: array<f32, MA
         let b = scratch[basis + u];
         if b != 0.0 {
             for (var j = 0u; j < s.n_out; j++) {
-                nets[w0 + u * s.n_out + j] += eta * err[j] * b;
+                nets[w0 + j * s.capacity + u] += eta * err[j] * b;
             }
         }
     }
@@ -245,7 +247,7 @@ fn gsbf_lms(s: Shape, off: u32, count: u32, basis: u32, basis_in_nets: bool,
         }
         if b != 0.0 {
             for (var j = 0u; j < s.n_out; j++) {
-                nets[w0 + u * s.n_out + j] += eta * err[j] * b;
+                nets[w0 + j * s.capacity + u] += eta * err[j] * b;
             }
         }
     }
@@ -261,15 +263,14 @@ fn gsbf_add_unit(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>,
     if count % WG != lid {
         return true;
     }
-    let c0 = off + count * s.dim;
-    let m0 = off + mu_offset(s) + count * s.dim;
+    let m0 = off + mu_offset(s);
+    let w0 = off + weights_offset(s);
     for (var i = 0u; i < s.dim; i++) {
-        nets[c0 + i] = x[i];
-        nets[m0 + i] = mu[i];
+        nets[off + i * s.capacity + count] = x[i];
+        nets[m0 + i * s.capacity + count] = mu[i];
     }
-    let w0 = off + weights_offset(s) + count * s.n_out;
     for (var j = 0u; j < s.n_out; j++) {
-        nets[w0 + j] = w[j];
+        nets[w0 + j * s.capacity + count] = w[j];
     }
     return true;
 }
@@ -289,12 +290,12 @@ fn gsbf_learn_shape(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, basi
         }
         var g = 0.0;
         for (var j = 0u; j < s.n_out; j++) {
-            g += err[j] * (nets[w0 + u * s.n_out + j] - y[j]);
+            g += err[j] * (nets[w0 + j * s.capacity + u] - y[j]);
         }
         let gb = g * b;
         for (var i = 0u; i < s.dim; i++) {
-            let co = off + u * s.dim + i;
-            let mo = m0 + u * s.dim + i;
+            let co = off + i * s.capacity + u;
+            let mo = m0 + i * s.capacity + u;
             let dx = angle_diff(x[i], nets[co], i, s.periodic);
             let m = nets[mo];
             // dx multiplies first, as in the Rust (a zero dx gives a zero step).

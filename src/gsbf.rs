@@ -1,33 +1,69 @@
 //! Gaussian softmax basis function networks (GSBFN, docs/model.md §4.3–4.4), over flat f32 buffers.
 //!
 //! A network with capacity `K_max`, input dimension `dim` and `n_out` outputs owns one
-//! contiguous region of `Shape::len()` floats:
+//! contiguous region of `Shape::len()` floats, input-major (structure of arrays):
 //!
 //! ```text
-//! [ centres: K_max × dim | mu (inverse widths): K_max × dim | weights: K_max × n_out ]
+//! [ centres: dim × K_max | mu (inverse widths): dim × K_max | weights: n_out × K_max ]
 //! ```
 //!
-//! plus an active unit count (`u32`, kept by the owner next to its other counters). Only the
-//! first `count` units are live. The functions work on borrowed slices ([`GsbfView`],
-//! [`GsbfMut`]) so that a population can keep many learners' networks back to back in a few big
-//! `Vec<f32>`s, and a WGSL shader can index the same layout.
+//! Input i of unit u sits at `i · K_max + u` of its part, output j's weight of unit u at
+//! `j · K_max + u`: a pass over the units reads each part as contiguous runs, which the CPU
+//! kernels load as whole vectors and the GPU kernel's neighbouring invocations (neighbouring
+//! units) read as neighbouring words. The active unit count (`u32`) is kept by the owner next
+//! to its other counters; only the first `count` units of each run are live. The functions
+//! work on borrowed slices ([`GsbfView`], [`GsbfMut`]) so that a population can keep many
+//! learners' networks back to back in a few big `Vec<f32>`s, and a WGSL shader can index the
+//! same layout. Saved policies keep their own unit-major order (`crate::policy`).
 //!
 //! * activation a_k(x) = exp(−½ ‖M_k (x − c_k)‖²), M_k = diag(μ_k);
 //! * softmax basis b_k = a_k / Σ_l a_l, with b_k := 0 below [`BASIS_CUTOFF`] (Morimoto's code);
 //! * output y = Σ_k w_k b_k.
 //!
 //! The basis is evaluated with a max-shift: log-activations first, then
-//! b_k = exp(l_k − max l) / Σ exp(l_l − max l). This is algebraically the softmax above, but stays
-//! defined when every raw a_k underflows to 0 (an input far from every unit); the code's
-//! "if Σ a = 0 then b = a" fallback is then never needed. The allocation test still uses the raw
-//! max_k a_k = exp(max l), which [`GsbfView::evaluate`] returns.
+//! b_k = exp(l_k − max l) / Σ exp(l_l − max l) ([`exp_fast`]). This is algebraically the
+//! softmax above, but stays defined when every raw a_k underflows to 0 (an input far from
+//! every unit); the code's "if Σ a = 0 then b = a" fallback is then never needed. The
+//! allocation test still uses the raw max_k a_k = exp(max l), which [`GsbfView::evaluate`]
+//! returns.
+
+/// `fn $name(args) -> R` that calls `$imp(args)` compiled for the widest vector instructions
+/// this CPU has: AVX-512 (F, VL), or AVX2 + FMA, or the baseline. `$imp` must be
+/// `#[inline(always)]`, so that it and the kernels it calls are compiled into each build.
+/// Every build gives the same bits (the kernels' lanes are independent and their only fused
+/// operations are explicit `mul_add`s), so the choice changes only speed.
+macro_rules! simd_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($a:ident: $t:ty),*) -> $r:ty = $imp:path) => {
+        $(#[$m])*
+        #[inline]
+        $vis fn $name($($a: $t),*) -> $r {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+                unsafe fn wide($($a: $t),*) -> $r {
+                    $imp($($a),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($a: $t),*) -> $r {
+                    $imp($($a),*)
+                }
+                if avx512_available() {
+                    // SAFETY: the CPU has AVX-512F/VL, AVX2 and FMA.
+                    return unsafe { wide($($a),*) };
+                }
+                if simd_available() {
+                    // SAFETY: the CPU has AVX2 and FMA.
+                    return unsafe { avx2($($a),*) };
+                }
+            }
+            $imp($($a),*)
+        }
+    };
+}
 
 /// Basis values below this are set to 0 (docs/model.md §4.3, from Morimoto's code). The remaining
 /// values are not renormalised, as in the code, so Σ b_k ≥ 1 − (number cut) × 0.001.
 pub const BASIS_CUTOFF: f32 = 0.001;
-
-/// e^z is 0 in f32 (below half the smallest subnormal, 1.4e-45) for every z below this.
-const EXP_ZERO: f32 = -105.0;
 
 /// Most inputs [`GsbfView::evaluate_grid`] handles.
 pub const GRID_MAX_DIM: usize = 8;
@@ -41,7 +77,7 @@ pub struct Shape {
     pub dim: usize,
     /// Number of outputs (1 for a critic, 2 for the stand-up actor).
     pub n_out: usize,
-    /// K_max: the most units the network can hold.
+    /// K_max: the most units the network can hold (the stride of the region's runs).
     pub capacity: usize,
     /// Bit i set: input i is an angle, and x_i − c_i is taken modulo 2π into [−π, π]
     /// (see [`angle_diff`]). Departure from docs/model.md §4.3, where no input is periodic: the
@@ -102,11 +138,11 @@ pub struct GsbfView<'a> {
     pub shape: Shape,
     /// Active units.
     pub count: usize,
-    /// Unit centres c_k, `capacity × dim`.
+    /// Unit centres c_k, `dim × capacity`, input-major ([`GsbfView::centre`]).
     pub centres: &'a [f32],
-    /// Inverse widths μ_k (the diagonal of M_k), `capacity × dim`.
+    /// Inverse widths μ_k (the diagonal of M_k), `dim × capacity`, input-major.
     pub mu: &'a [f32],
-    /// Output weights w_k, `capacity × n_out`.
+    /// Output weights w_k, `n_out × capacity`, output-major ([`GsbfView::weight`]).
     pub weights: &'a [f32],
 }
 
@@ -117,16 +153,16 @@ pub struct GsbfMut<'a> {
     pub shape: Shape,
     /// Active units.
     pub count: &'a mut u32,
-    /// Unit centres c_k, `capacity × dim`.
+    /// Unit centres c_k, `dim × capacity`, input-major.
     pub centres: &'a mut [f32],
-    /// Inverse widths μ_k, `capacity × dim`.
+    /// Inverse widths μ_k, `dim × capacity`, input-major.
     pub mu: &'a mut [f32],
-    /// Output weights w_k, `capacity × n_out`.
+    /// Output weights w_k, `n_out × capacity`, output-major.
     pub weights: &'a mut [f32],
 }
 
 /// x_i − c_i, taken modulo 2π into [−π, π] when bit i of `periodic` is set.
-#[inline]
+#[inline(always)]
 pub fn angle_diff(x: f32, c: f32, i: usize, periodic: u32) -> f32 {
     let d = x - c;
     if periodic & (1 << i) != 0 {
@@ -136,7 +172,8 @@ pub fn angle_diff(x: f32, c: f32, i: usize, periodic: u32) -> f32 {
     }
 }
 
-/// log a_k(x) = −½ Σ_i (μ_i (x_i − c_i))² for one unit.
+/// log a_k(x) = −½ Σ_i (μ_i (x_i − c_i))² for one unit, its centre and widths given as
+/// `dim` values each (the inputs summed in order, as every evaluation sums them).
 #[inline]
 pub fn log_activation(x: &[f32], centre: &[f32], mu: &[f32], periodic: u32) -> f32 {
     let mut s = 0.0f32;
@@ -153,10 +190,67 @@ pub fn allocation_wanted(error: f32, max_activation: f32, e_max: f32, a_min: f32
     error > e_max && max_activation < a_min
 }
 
+/// Units per block of the log-activation pass (independent sums the compiler packs into
+/// vector registers).
+const LOG_BLOCK: usize = 16;
+
 impl<'a> GsbfView<'a> {
+    /// Input i of unit u's centre.
+    #[inline]
+    pub fn centre(&self, u: usize, i: usize) -> f32 {
+        self.centres[i * self.shape.capacity + u]
+    }
+
+    /// Input i of unit u's inverse width μ.
+    #[inline]
+    pub fn inv_width(&self, u: usize, i: usize) -> f32 {
+        self.mu[i * self.shape.capacity + u]
+    }
+
+    /// Output j's weight of unit u.
+    #[inline]
+    pub fn weight(&self, u: usize, j: usize) -> f32 {
+        self.weights[j * self.shape.capacity + u]
+    }
+
+    /// Unit u's centre, inverse widths and weights, each in input (output) order.
+    pub fn unit(&self, u: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let (d, no) = (self.shape.dim, self.shape.n_out);
+        (
+            (0..d).map(|i| self.centre(u, i)).collect(),
+            (0..d).map(|i| self.inv_width(u, i)).collect(),
+            (0..no).map(|j| self.weight(u, j)).collect(),
+        )
+    }
+
+    /// The active units' centres, inverse widths and weights in the same input-major order,
+    /// packed with stride `count` (a region of capacity `count`).
+    pub fn packed(&self) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let (k, cap) = (self.count, self.shape.capacity);
+        let runs = |part: &[f32], n: usize| -> Vec<f32> {
+            (0..n)
+                .flat_map(|i| part[i * cap..i * cap + k].iter().copied())
+                .collect()
+        };
+        (
+            runs(self.centres, self.shape.dim),
+            runs(self.mu, self.shape.dim),
+            runs(self.weights, self.shape.n_out),
+        )
+    }
+
     /// Evaluate at `x`: writes b_k(x) into `basis[..count]` and y(x) into `y[..n_out]`, and
     /// returns the raw max_k a_k(x) (0 for a network with no units).
+    ///
+    /// Four passes over the units: log-activations (input by input over blocks of units),
+    /// the shifted exps and their ordered sum, the cut, the output sums. Built for AVX2 + FMA
+    /// where the CPU has them ([`simd_available`]); both builds give the same bits.
     pub fn evaluate(&self, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
+        evaluate_simd(self, x, basis, y)
+    }
+
+    #[inline(always)]
+    fn evaluate_impl(&self, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
         let d = self.shape.dim;
         let no = self.shape.n_out;
         let k = self.count;
@@ -167,75 +261,69 @@ impl<'a> GsbfView<'a> {
         let x = &x[..d];
         let basis = &mut basis[..k];
         let lmax = self.log_activations(x, basis);
-        let sum = exp_shifted_sum(basis, lmax);
+        let sum = exp_shifted_sum_lanes(basis, lmax);
         let inv = 1.0 / sum;
-        for b in basis.iter_mut() {
-            let v = *b * inv;
-            *b = if v < BASIS_CUTOFF { 0.0 } else { v };
+        match no {
+            1 => self.cut_and_output::<1>(basis, inv, y),
+            2 => self.cut_and_output::<2>(basis, inv, y),
+            _ => {
+                for b in basis.iter_mut() {
+                    let v = *b * inv;
+                    *b = if v < BASIS_CUTOFF { 0.0 } else { v };
+                }
+                self.output_impl(basis, y);
+            }
         }
-        self.output_from_basis(basis, y);
         lmax.exp()
+    }
+
+    /// The cut (b = e · inv, 0 below [`BASIS_CUTOFF`]) and the `NO` output sums in one pass
+    /// over the units: each unit's term goes to its lane as in [`GsbfView::output_impl`].
+    #[inline(always)]
+    fn cut_and_output<const NO: usize>(&self, basis: &mut [f32], inv: f32, y: &mut [f32]) {
+        let (k, cap) = (basis.len(), self.shape.capacity);
+        let w: [&[f32]; NO] = std::array::from_fn(|j| &self.weights[j * cap..j * cap + k]);
+        let mut lanes = [[0.0f32; SUM_LANES]; NO];
+        for (c, bc) in basis.chunks_mut(SUM_LANES).enumerate() {
+            let u0 = c * SUM_LANES;
+            let wc: [&[f32]; NO] = std::array::from_fn(|j| &w[j][u0..u0 + bc.len()]);
+            for (l, b) in bc.iter_mut().enumerate() {
+                let v = *b * inv;
+                let v = if v < BASIS_CUTOFF { 0.0 } else { v };
+                *b = v;
+                for j in 0..NO {
+                    lanes[j][l] += wc[j][l] * v;
+                }
+            }
+        }
+        for j in 0..NO {
+            y[j] = lane_tree_sum(&mut lanes[j]);
+        }
     }
 
     /// y = Σ_k w_k b_k from a basis `evaluate` wrote for these units (the weights may have
     /// changed since), summed in the fixed order of [`SUM_LANES`] lanes and a pairwise tree
-    /// ([`lane_tree_sum`]), the order the GPU kernel sums in. Units cut to b = 0 add an exact 0
-    /// (finite weights).
-    ///
-    /// Blocks of [`LANES`] units whose basis is all 0 are skipped: with finite weights each of
-    /// their terms is ±0, and p + (±0) = p for every lane partial p (it starts at +0 and
-    /// round-to-nearest never makes −0 from a sum with a +0 operand), so the result is
-    /// bit-identical to the full sum. A non-finite weight in a skipped block (whose term would
-    /// be NaN) sends the evaluation to the full sum, [`GsbfView::output_from_basis_ref`].
+    /// ([`lane_tree_sum`]), the order the GPU kernel sums in. Every unit's term is added (a cut
+    /// unit's is ±0, which leaves a lane partial unchanged), so the result equals
+    /// [`GsbfView::output_from_basis_ref`] bit for bit, non-finite weights included.
     pub fn output_from_basis(&self, basis: &[f32], y: &mut [f32]) {
-        let bad = match self.shape.n_out {
-            1 => self.output_lanes::<1>(basis, y),
-            2 => self.output_lanes::<2>(basis, y),
-            _ => true,
-        };
-        if bad {
-            self.output_from_basis_ref(basis, y);
-        }
+        output_simd(self, basis, y)
     }
 
-    /// The lane sums of [`GsbfView::output_from_basis`] for `NO` outputs; returns true (and
-    /// leaves `y` unspecified) when a skipped block holds a non-finite weight.
     #[inline(always)]
-    fn output_lanes<const NO: usize>(&self, basis: &[f32], y: &mut [f32]) -> bool {
-        let k = self.count;
+    fn output_impl(&self, basis: &[f32], y: &mut [f32]) {
+        let (k, cap) = (self.count, self.shape.capacity);
         let basis = &basis[..k];
-        let w = &self.weights[..NO * k];
-        let mut acc = [[0.0f32; SUM_LANES]; NO];
-        let mut bad = false;
-        // Unit u adds to lane u mod SUM_LANES; a block of LANES units starting at a multiple
-        // of LANES maps to LANES consecutive lanes.
-        let blocks = k / LANES;
-        for (blk, (bc, wc)) in basis[..blocks * LANES]
-            .chunks_exact(LANES)
-            .zip(w[..NO * blocks * LANES].chunks_exact(NO * LANES))
-            .enumerate()
-        {
-            if all_zero(bc) {
-                bad |= !all_finite(wc);
-                continue;
-            }
-            let o = blk * LANES % SUM_LANES;
-            for (j, a) in acc.iter_mut().enumerate() {
-                let a: &mut [f32; LANES] = (&mut a[o..o + LANES]).try_into().expect("a block");
-                for l in 0..LANES {
-                    a[l] += wc[NO * l + j] * bc[l];
+        for j in 0..self.shape.n_out {
+            let w = &self.weights[j * cap..j * cap + k];
+            let mut lanes = [0.0f32; SUM_LANES];
+            for (bc, wc) in basis.chunks(SUM_LANES).zip(w.chunks(SUM_LANES)) {
+                for ((a, &b), &w) in lanes.iter_mut().zip(bc).zip(wc) {
+                    *a += w * b;
                 }
             }
+            y[j] = lane_tree_sum(&mut lanes);
         }
-        for u in blocks * LANES..k {
-            for (j, a) in acc.iter_mut().enumerate() {
-                a[u % SUM_LANES] += w[NO * u + j] * basis[u];
-            }
-        }
-        for (j, a) in acc.iter_mut().enumerate() {
-            y[j] = lane_tree_sum(a);
-        }
-        bad
     }
 
     /// The reference form of [`GsbfView::output_from_basis`]: every unit's term, unit u into
@@ -246,7 +334,7 @@ impl<'a> GsbfView<'a> {
         for j in 0..no {
             let mut lanes = [0.0f32; SUM_LANES];
             for u in 0..k {
-                lanes[u % SUM_LANES] += self.weights[u * no + j] * basis[u];
+                lanes[u % SUM_LANES] += self.weight(u, j) * basis[u];
             }
             y[j] = lane_tree_sum(&mut lanes);
         }
@@ -254,9 +342,11 @@ impl<'a> GsbfView<'a> {
 
     /// log a_k(x) of every active unit into `out[..count]`; returns their maximum.
     ///
-    /// Inputs with no periodic component and the common sizes take a path with the input
-    /// dimension fixed at compile time (unrolled, no bounds checks); it sums the squares in the
-    /// same order as [`log_activation`], so the values are bit-identical.
+    /// Blocks of [`LOG_BLOCK`] units, input by input: each unit's sum adds its inputs in order
+    /// (the bits of [`log_activation`]), the units of a block are independent lanes. The
+    /// maximum is taken per lane and combined at the end: every l is −0 or below (or NaN,
+    /// which `max` skips), so it does not depend on the order.
+    #[inline(always)]
     fn log_activations(&self, x: &[f32], out: &mut [f32]) -> f32 {
         if self.shape.periodic == 0 {
             match self.shape.dim {
@@ -265,57 +355,83 @@ impl<'a> GsbfView<'a> {
                 _ => {}
             }
         }
-        let d = self.shape.dim;
+        let (d, cap, per) = (self.shape.dim, self.shape.capacity, self.shape.periodic);
+        let k = out.len();
+        let mut lanes_max = [f32::NEG_INFINITY; LOG_BLOCK];
+        let full = k / LOG_BLOCK * LOG_BLOCK;
+        for u0 in (0..full).step_by(LOG_BLOCK) {
+            let mut s = [0.0f32; LOG_BLOCK];
+            for i in 0..d {
+                let c: &[f32; LOG_BLOCK] = self.centres[i * cap + u0..][..LOG_BLOCK]
+                    .try_into()
+                    .expect("a block");
+                let m: &[f32; LOG_BLOCK] = self.mu[i * cap + u0..][..LOG_BLOCK]
+                    .try_into()
+                    .expect("a block");
+                for j in 0..LOG_BLOCK {
+                    let z = m[j] * angle_diff(x[i], c[j], i, per);
+                    s[j] += z * z;
+                }
+            }
+            let o: &mut [f32; LOG_BLOCK] =
+                (&mut out[u0..u0 + LOG_BLOCK]).try_into().expect("a block");
+            for j in 0..LOG_BLOCK {
+                o[j] = -0.5 * s[j];
+                lanes_max[j] = lanes_max[j].max(o[j]);
+            }
+        }
         let mut lmax = f32::NEG_INFINITY;
-        for (u, l) in out.iter_mut().enumerate() {
-            let o = u * d;
-            *l = log_activation(
-                x,
-                &self.centres[o..o + d],
-                &self.mu[o..o + d],
-                self.shape.periodic,
-            );
+        for m in lanes_max {
+            lmax = lmax.max(m);
+        }
+        for (u, l) in out.iter_mut().enumerate().skip(full) {
+            let mut s = 0.0f32;
+            for i in 0..d {
+                let z = self.mu[i * cap + u] * angle_diff(x[i], self.centres[i * cap + u], i, per);
+                s += z * z;
+            }
+            *l = -0.5 * s;
             lmax = lmax.max(*l);
         }
         lmax
     }
 
+    /// [`GsbfView::log_activations`] for `D` inputs, none periodic: the runs of each input
+    /// borrowed once, so the block loop has no bounds checks and no branches.
+    #[inline(always)]
     fn log_activations_fixed<const D: usize>(&self, x: &[f32], out: &mut [f32]) -> f32 {
+        let (cap, k) = (self.shape.capacity, out.len());
         let x: [f32; D] = x[..D].try_into().expect("input of the network's dimension");
-        let k = out.len();
-        let mut lmax = f32::NEG_INFINITY;
-        // Blocks of B units, input by input: each unit's sum keeps its order, the B lanes are
-        // independent (vectorisable).
-        const B: usize = 8;
-        let blocks = k / B;
-        let (head, tail) = out.split_at_mut(blocks * B);
-        let cb = self.centres[..blocks * B * D].chunks_exact(B * D);
-        let mb = self.mu[..blocks * B * D].chunks_exact(B * D);
-        // Per-lane maxima, combined at the end: every l is −0 or below (or NaN, which max
-        // ignores), so the maximum does not depend on the order it is taken in.
-        let mut lanes_max = [f32::NEG_INFINITY; B];
-        for ((l, c), m) in head.chunks_exact_mut(B).zip(cb).zip(mb) {
-            let mut s = [0.0f32; B];
+        let c: [&[f32]; D] = std::array::from_fn(|i| &self.centres[i * cap..i * cap + k]);
+        let m: [&[f32]; D] = std::array::from_fn(|i| &self.mu[i * cap..i * cap + k]);
+        let mut lanes_max = [f32::NEG_INFINITY; LOG_BLOCK];
+        let full = k / LOG_BLOCK * LOG_BLOCK;
+        let (head, tail) = out.split_at_mut(full);
+        for (b, o) in head.chunks_exact_mut(LOG_BLOCK).enumerate() {
+            let u0 = b * LOG_BLOCK;
+            let mut s = [0.0f32; LOG_BLOCK];
             for i in 0..D {
-                for j in 0..B {
-                    let z = m[j * D + i] * (x[i] - c[j * D + i]);
+                let ci: &[f32; LOG_BLOCK] = c[i][u0..u0 + LOG_BLOCK].try_into().expect("a block");
+                let mi: &[f32; LOG_BLOCK] = m[i][u0..u0 + LOG_BLOCK].try_into().expect("a block");
+                for j in 0..LOG_BLOCK {
+                    let z = mi[j] * (x[i] - ci[j]);
                     s[j] += z * z;
                 }
             }
-            for j in 0..B {
-                l[j] = -0.5 * s[j];
-                lanes_max[j] = lanes_max[j].max(l[j]);
+            for j in 0..LOG_BLOCK {
+                o[j] = -0.5 * s[j];
+                lanes_max[j] = lanes_max[j].max(o[j]);
             }
         }
-        for m in lanes_max {
-            lmax = lmax.max(m);
+        let mut lmax = f32::NEG_INFINITY;
+        for v in lanes_max {
+            lmax = lmax.max(v);
         }
-        let centres = self.centres[blocks * B * D..k * D].chunks_exact(D);
-        let mu = self.mu[blocks * B * D..k * D].chunks_exact(D);
-        for ((l, c), m) in tail.iter_mut().zip(centres).zip(mu) {
+        for (t, l) in tail.iter_mut().enumerate() {
+            let u = full + t;
             let mut s = 0.0f32;
             for i in 0..D {
-                let z = m[i] * (x[i] - c[i]);
+                let z = m[i][u] * (x[i] - c[i][u]);
                 s += z * z;
             }
             *l = -0.5 * s;
@@ -366,8 +482,9 @@ impl<'a> GsbfView<'a> {
             let mut l = [0.0f32; GRID_MAX_AXIS];
             let mut lmax = f32::NEG_INFINITY;
             for (j, lj) in l.iter_mut().enumerate().take(n[i]) {
-                let o = j * stride[i] * d + i;
-                let z = self.mu[o] * angle_diff(x[i], self.centres[o], i, self.shape.periodic);
+                let u = j * stride[i];
+                let z = self.inv_width(u, i)
+                    * angle_diff(x[i], self.centre(u, i), i, self.shape.periodic);
                 *lj = -0.5 * z * z;
                 lmax = lmax.max(*lj);
             }
@@ -402,9 +519,8 @@ impl<'a> GsbfView<'a> {
             }
             if b >= BASIS_CUTOFF {
                 basis[u] = b;
-                let w = &self.weights[u * no..u * no + no];
                 for j in 0..no {
-                    y[j] += w[j] * b;
+                    y[j] += self.weight(u, j) * b;
                 }
             }
             let mut i = d;
@@ -432,6 +548,19 @@ impl<'a> GsbfView<'a> {
     }
 }
 
+simd_dispatch! {
+    fn evaluate_simd(v: &GsbfView<'_>, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 =
+        GsbfView::evaluate_impl
+}
+
+simd_dispatch! {
+    fn output_simd(v: &GsbfView<'_>, basis: &[f32], y: &mut [f32]) -> () = GsbfView::output_impl
+}
+
+simd_dispatch! {
+    fn lms_simd(g: &mut GsbfMut<'_>, basis: &[f32], err: &[f32], eta: f32) -> () = GsbfMut::lms_impl
+}
+
 impl<'a> GsbfMut<'a> {
     /// A read-only view of the same network.
     pub fn as_view(&self) -> GsbfView<'_> {
@@ -449,33 +578,29 @@ impl<'a> GsbfMut<'a> {
         *self.count as usize
     }
 
+    /// Set unit u's weights (one per output).
+    pub fn set_weights(&mut self, u: usize, w: &[f32]) {
+        let cap = self.shape.capacity;
+        for (j, &v) in w[..self.shape.n_out].iter().enumerate() {
+            self.weights[j * cap + u] = v;
+        }
+    }
+
     /// LMS step (docs/model.md §4.3): w_kj += eta · err_j · b_k, with the basis from the last
-    /// [`GsbfView::evaluate`] at the input the error belongs to.
+    /// [`GsbfView::evaluate`] at the input the error belongs to. Branch-free: a unit with b = 0
+    /// gets an exact ±0 (finite errors).
     pub fn lms(&mut self, basis: &[f32], err: &[f32], eta: f32) {
-        let no = self.shape.n_out;
-        let k = *self.count as usize;
+        lms_simd(self, basis, err, eta)
+    }
+
+    #[inline(always)]
+    fn lms_impl(&mut self, basis: &[f32], err: &[f32], eta: f32) {
+        let (k, cap) = (*self.count as usize, self.shape.capacity);
         let basis = &basis[..k];
-        // Branch-free: a unit with b = 0 gets an exact +0 or −0 (finite errors).
-        match no {
-            1 => {
-                let g = eta * err[0];
-                for (w, &b) in self.weights[..k].iter_mut().zip(basis) {
-                    *w += g * b;
-                }
-            }
-            2 => {
-                let (g0, g1) = (eta * err[0], eta * err[1]);
-                for (w, &b) in self.weights[..2 * k].chunks_exact_mut(2).zip(basis) {
-                    w[0] += g0 * b;
-                    w[1] += g1 * b;
-                }
-            }
-            _ => {
-                for (w, &b) in self.weights[..no * k].chunks_exact_mut(no).zip(basis) {
-                    for j in 0..no {
-                        w[j] += eta * err[j] * b;
-                    }
-                }
+        for j in 0..self.shape.n_out {
+            let g = eta * err[j];
+            for (w, &b) in self.weights[j * cap..j * cap + k].iter_mut().zip(basis) {
+                *w += g * b;
             }
         }
     }
@@ -484,14 +609,15 @@ impl<'a> GsbfMut<'a> {
     /// changing nothing, when the network is at capacity (the caller reports it).
     pub fn add_unit(&mut self, x: &[f32], mu: &[f32], w: &[f32]) -> bool {
         let k = *self.count as usize;
-        if k >= self.shape.capacity {
+        let cap = self.shape.capacity;
+        if k >= cap {
             return false;
         }
-        let d = self.shape.dim;
-        let no = self.shape.n_out;
-        self.centres[k * d..k * d + d].copy_from_slice(&x[..d]);
-        self.mu[k * d..k * d + d].copy_from_slice(&mu[..d]);
-        self.weights[k * no..k * no + no].copy_from_slice(&w[..no]);
+        for i in 0..self.shape.dim {
+            self.centres[i * cap + k] = x[i];
+            self.mu[i * cap + k] = mu[i];
+        }
+        self.set_weights(k, w);
         *self.count += 1;
         true
     }
@@ -522,17 +648,18 @@ impl<'a> GsbfMut<'a> {
     ) {
         let d = self.shape.dim;
         let no = self.shape.n_out;
+        let cap = self.shape.capacity;
         for (u, &b) in basis[..*self.count as usize].iter().enumerate() {
             if b == 0.0 {
                 continue;
             }
             let mut g = 0.0f32;
             for j in 0..no {
-                g += err[j] * (self.weights[u * no + j] - y[j]);
+                g += err[j] * (self.weights[j * cap + u] - y[j]);
             }
             let g = g * b;
             for i in 0..d {
-                let o = u * d + i;
+                let o = i * cap + u;
                 let dx = angle_diff(x[i], self.centres[o], i, self.shape.periodic);
                 let m = self.mu[o];
                 // x − c multiplies first: dx = 0 then gives a zero step even where the rest of
@@ -578,31 +705,22 @@ impl<'a> GsbfMut<'a> {
                 r /= n[i];
             }
             for i in 0..d {
-                self.centres[u * d + i] = lo[i] + width[i] * (2 * idx[i] + 1) as f32;
-                self.mu[u * d + i] = 1.0 / width[i];
+                let o = i * self.shape.capacity + u;
+                self.centres[o] = lo[i] + width[i] * (2 * idx[i] + 1) as f32;
+                self.mu[o] = 1.0 / width[i];
             }
         }
-        let no = self.shape.n_out;
-        self.weights[..total * no].fill(0.0);
+        let cap = self.shape.capacity;
+        for j in 0..self.shape.n_out {
+            self.weights[j * cap..j * cap + total].fill(0.0);
+        }
         *self.count = total as u32;
         Ok(())
     }
 }
 
-/// Units per block of the vectorised passes.
+/// Values per call of [`exp_block`].
 pub const LANES: usize = 8;
-
-/// Whether every value of the block is +0 (a cut basis value), by its bits.
-#[inline(always)]
-fn all_zero(b: &[f32]) -> bool {
-    b.iter().fold(0u32, |a, &v| a | v.to_bits()) == 0
-}
-
-/// Whether every value is finite.
-#[inline(always)]
-fn all_finite(w: &[f32]) -> bool {
-    w.iter().fold(true, |a, &v| a & v.is_finite())
-}
 
 /// Lanes of the fixed summation order both backends use for a sum over units (the softmax
 /// denominator, the outputs y_j): lane l sums units l, l + 64, l + 128, … in unit order from
@@ -624,240 +742,162 @@ pub fn lane_tree_sum(p: &mut [f32; SUM_LANES]) -> f32 {
     p[0]
 }
 
-/// e^(v − lmax) in place for every entry, returning their sum in the lane order of
-/// [`SUM_LANES`] (the softmax denominator of [`GsbfView::evaluate`]). Bit-identical to
-/// [`exp_shifted_sum_ref`]: a block whose entries all lie below `EXP_ZERO` is set to 0
-/// without adding (each would add +0 to a lane partial ≥ +0), and the rest take
-/// [`exp_block`], which equals `f32::exp` lane by lane.
-pub fn exp_shifted_sum(v: &mut [f32], lmax: f32) -> f32 {
-    #[cfg(target_arch = "x86_64")]
-    if fast_exp_available() {
-        // SAFETY: the CPU has AVX2 and FMA (checked by `fast_exp_available`).
-        return unsafe { exp_shifted_sum_fma(v, lmax) };
-    }
-    exp_shifted_sum_ref(v, lmax)
+simd_dispatch! {
+    /// e^(v − lmax) in place for every entry ([`exp_fast`]), returning their sum in the lane
+    /// order of [`SUM_LANES`] (the softmax denominator of [`GsbfView::evaluate`]). The same bits
+    /// on every x86-64 CPU and in [`exp_shifted_sum_ref`]: the vectorised build differs only in
+    /// how many lanes one instruction serves.
+    pub fn exp_shifted_sum(v: &mut [f32], lmax: f32) -> f32 = exp_shifted_sum_lanes
 }
 
-/// The reference form of [`exp_shifted_sum`]: `f32::exp` unit by unit, unit u added to lane
+/// The reference form of [`exp_shifted_sum`]: [`exp_fast`] unit by unit, unit u added to lane
 /// u mod [`SUM_LANES`], the lanes combined by [`lane_tree_sum`].
 pub fn exp_shifted_sum_ref(v: &mut [f32], lmax: f32) -> f32 {
     let mut lanes = [0.0f32; SUM_LANES];
     for (u, l) in v.iter_mut().enumerate() {
-        let z = *l - lmax;
-        // Below EXP_ZERO, e^z rounds to 0 in f32: the skip changes no value.
-        *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
+        *l = exp_fast(*l - lmax);
         lanes[u % SUM_LANES] += *l;
     }
     lane_tree_sum(&mut lanes)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn exp_shifted_sum_fma(v: &mut [f32], lmax: f32) -> f32 {
+/// [`exp_shifted_sum_ref`] in chunks of [`SUM_LANES`] units, chunk entry j into lane j: the
+/// same operations in the same order, in a form the compiler vectorises.
+#[inline(always)]
+fn exp_shifted_sum_lanes(v: &mut [f32], lmax: f32) -> f32 {
     let mut lanes = [0.0f32; SUM_LANES];
-    let full = v.len() / LANES * LANES;
-    let (head, tail) = v.split_at_mut(full);
-    for (blk, c) in head.chunks_exact_mut(LANES).enumerate() {
-        let mut z = [0.0f32; LANES];
-        let mut live = false;
-        for j in 0..LANES {
-            z[j] = c[j] - lmax;
-            // NaN counts as live (its exp is NaN, as in the reference).
-            live |= z[j] >= EXP_ZERO || z[j].is_nan();
+    for c in v.chunks_mut(SUM_LANES) {
+        for (l, a) in c.iter_mut().zip(lanes.iter_mut()) {
+            *l = exp_fast(*l - lmax);
+            *a += *l;
         }
-        if !live {
-            c.fill(0.0);
-            continue;
-        }
-        let e = exp_lanes(&z);
-        let o = blk * LANES % SUM_LANES;
-        c.copy_from_slice(&e);
-        for j in 0..LANES {
-            lanes[o + j] += e[j];
-        }
-    }
-    for (u, l) in tail.iter_mut().enumerate() {
-        let z = *l - lmax;
-        *l = if z < EXP_ZERO { 0.0 } else { z.exp() };
-        lanes[(full + u) % SUM_LANES] += *l;
     }
     lane_tree_sum(&mut lanes)
 }
 
-// glibc's `expf` (sysdeps/ieee754/flt-32/e_expf.c, glibc ≥ 2.27, as compiled into its FMA
-// variant `__expf_fma`): e^x = 2^(k/32) · 2^(r/32), k = round(32 x / ln 2), a cubic in r, in
-// double precision, rounded once to f32. Constants as the library holds them.
-/// 32/ln 2 (the bits of the f64; the constants are bit patterns).
-const EXP_INV_LN2_N: u64 = 0x40471547652b82fe;
-/// 1.5 · 2^52: adding it rounds to an integer.
-const EXP_SHIFT: u64 = 0x4338000000000000;
-const EXP_C0: u64 = 0x3ebc6af84b912394;
-const EXP_C1: u64 = 0x3f2ebfce50fac4f3;
-const EXP_C2: u64 = 0x3f962e42ff0c52d6;
-/// 2^(i/32) with i·2^47 taken off the bits (added back with k).
-const EXP_T: [u64; 32] = [
-    0x3ff0000000000000,
-    0x3fefd9b0d3158574,
-    0x3fefb5586cf9890f,
-    0x3fef9301d0125b51,
-    0x3fef72b83c7d517b,
-    0x3fef54873168b9aa,
-    0x3fef387a6e756238,
-    0x3fef1e9df51fdee1,
-    0x3fef06fe0a31b715,
-    0x3feef1a7373aa9cb,
-    0x3feedea64c123422,
-    0x3feece086061892d,
-    0x3feebfdad5362a27,
-    0x3feeb42b569d4f82,
-    0x3feeab07dd485429,
-    0x3feea47eb03a5585,
-    0x3feea09e667f3bcd,
-    0x3fee9f75e8ec5f74,
-    0x3feea11473eb0187,
-    0x3feea589994cce13,
-    0x3feeace5422aa0db,
-    0x3feeb737b0cdc5e5,
-    0x3feec49182a3f090,
-    0x3feed503b23e255d,
-    0x3feee89f995ad3ad,
-    0x3feeff76f2fb5e47,
-    0x3fef199bdd85529c,
-    0x3fef3720dcef9069,
-    0x3fef5818dcfba487,
-    0x3fef7c97337b9b5f,
-    0x3fefa4afa2a490da,
-    0x3fefd0765b6e4540,
+simd_dispatch! {
+    /// The critic's eligibility trace step e ← decay · e + dt · b over the units (docs/model.md §4.1).
+    pub fn trace_step(e: &mut [f32], b: &[f32], decay: f32, dt: f32) -> () = trace_step_impl
+}
+
+#[inline(always)]
+fn trace_step_impl(e: &mut [f32], b: &[f32], decay: f32, dt: f32) {
+    for (e, b) in e.iter_mut().zip(b) {
+        *e = decay * *e + dt * b;
+    }
+}
+
+/// Below this, [`exp_fast`] returns 0: ln of the smallest normal f32, 2^-126. The exact e^z
+/// there is below 1.2e-38, nothing beside a softmax denominator ≥ 1 (the largest unit adds
+/// e^0 = 1).
+pub const EXP_FAST_MIN: f32 = -87.336_55;
+/// Above this, [`exp_fast`] returns +∞ (ln of the largest f32).
+pub const EXP_FAST_MAX: f32 = 88.722_83;
+/// log2 e.
+const LOG2_E: f32 = std::f32::consts::LOG2_E;
+/// 1.5 · 2^23: adding it rounds a float of magnitude < 2^22 to an integer, held in the low
+/// mantissa bits.
+const ROUND_SHIFT: f32 = 12_582_912.0;
+/// ln 2 in two parts (Cody–Waite): the high part has few mantissa bits, so n · high is exact.
+const LN2_HI: f32 = 0.693_359_4;
+const LN2_LO: f32 = -2.121_944_4e-4;
+/// Minimax polynomial for (e^r − 1 − r)/r² on |r| ≤ ln2/2 (Cephes `expf`), highest degree
+/// first.
+const EXP_POLY: [f32; 6] = [
+    1.987_569_1e-4,
+    1.398_199_9e-3,
+    8.333_452e-3,
+    4.166_579_6e-2,
+    1.666_666_5e-1,
+    0.5,
 ];
-/// The inputs glibc's main path serves: [log 2^-149, log 2^128) in f32 (below, it
-/// underflows through a separate path; above, it overflows).
-const EXP_LO: f32 = -103.278_93; // -0x1.9d1d9ep6
-const EXP_HI: f32 = 88.722_83; // 0x1.62e42ep6
 
-/// glibc's main path for one input in [`EXP_LO`, `EXP_HI`] (the fused steps where the
-/// library's FMA build fuses them).
+/// e^z in f32 arithmetic only, for the softmax: z = n ln 2 + r with n = round(z log2 e), e^r
+/// by a degree-7 polynomial, then scaled by 2^n through the exponent bits. Relative error
+/// ≤ 2 ulp against the exact value on [[`EXP_FAST_MIN`], [`EXP_FAST_MAX`]] (tested over every
+/// 16th f32 in `tests/it/kernels.rs`); 0 below, +∞ above, NaN for NaN; e^0 = 1 exactly.
+///
+/// Every step is an IEEE operation or an explicit fused multiply-add (`mul_add`, correctly
+/// rounded with or without FMA hardware), so the result is the same bits whatever the CPU and
+/// however many lanes the compiler packs into one instruction. It replaced a bit-exact copy of
+/// glibc's `expf`, whose double-precision core and table lookups cost ≈ 2 ns per value
+/// against ≈ 0.3 ns here.
 #[inline(always)]
-fn expf_core(x: f32) -> f32 {
-    let inv = f64::from_bits(EXP_INV_LN2_N);
-    let shift = f64::from_bits(EXP_SHIFT);
-    let (c0, c1, c2) = (
-        f64::from_bits(EXP_C0),
-        f64::from_bits(EXP_C1),
-        f64::from_bits(EXP_C2),
-    );
-    let xd = x as f64;
-    let kd = inv.mul_add(xd, shift);
-    let ki = kd.to_bits();
-    let kd = kd - shift;
-    let r = inv.mul_add(xd, -kd);
-    let s = f64::from_bits(EXP_T[(ki & 31) as usize].wrapping_add(ki << 47));
-    let z = r.mul_add(c0, c1);
-    let r2 = r * r;
-    let y = r.mul_add(c2, 1.0);
-    (z.mul_add(r2, y) * s) as f32
+pub fn exp_fast(z: f32) -> f32 {
+    let zc = z.clamp(EXP_FAST_MIN, EXP_FAST_MAX);
+    let t = zc.mul_add(LOG2_E, ROUND_SHIFT);
+    let n = t - ROUND_SHIFT;
+    let r = n.mul_add(-LN2_HI, zc);
+    let r = n.mul_add(-LN2_LO, r);
+    let mut p = EXP_POLY[0];
+    for c in &EXP_POLY[1..] {
+        p = p.mul_add(r, *c);
+    }
+    let e = p.mul_add(r * r, r) + 1.0;
+    // n ∈ [−126, 128]: 2^n as exponent bits, 2^128 as 2^127 · 2.
+    let ni = (t.to_bits() as i32).wrapping_sub(ROUND_SHIFT.to_bits() as i32);
+    let top = ni > 127;
+    let scale = f32::from_bits(((ni.min(127) + 127) as u32) << 23);
+    let v = e * scale * if top { 2.0 } else { 1.0 };
+    if z < EXP_FAST_MIN {
+        0.0
+    } else if z.is_nan() {
+        z
+    } else if z > EXP_FAST_MAX {
+        f32::INFINITY
+    } else {
+        v
+    }
 }
 
-/// e^z lane by lane, equal to `f32::exp` bit for bit: glibc's main path, vectorisable, for
-/// lanes in range, 0 below [`EXP_ZERO`], and `f32::exp` itself for the rest (a narrow band
-/// near underflow, overflow, NaN). Call only with FMA enabled (the fused steps must fuse).
+simd_dispatch! {
+    /// e^z of each lane by [`exp_fast`] (vectorised where the CPU has AVX2 and FMA).
+    pub fn exp_block(z: &[f32; LANES]) -> [f32; LANES] = exp_block_impl
+}
+
 #[inline(always)]
-fn exp_lanes(z: &[f32; LANES]) -> [f32; LANES] {
-    let mut e = [0.0f32; LANES];
-    let mut odd = false;
-    for j in 0..LANES {
-        let x = z[j];
-        let inr = (EXP_LO..=EXP_HI).contains(&x);
-        odd |= !inr & (x >= EXP_ZERO || x.is_nan());
-        let v = expf_core(if inr { x } else { 0.0 });
-        e[j] = if inr { v } else { 0.0 };
-    }
-    if odd {
-        for j in 0..LANES {
-            let x = z[j];
-            if !(EXP_LO..=EXP_HI).contains(&x) && (x >= EXP_ZERO || x.is_nan()) {
-                e[j] = x.exp();
-            }
-        }
-    }
-    e
+fn exp_block_impl(z: &[f32; LANES]) -> [f32; LANES] {
+    z.map(exp_fast)
 }
 
-/// e^z of each lane, equal to `f32::exp` bit for bit: vectorised where the CPU has AVX2 and
-/// FMA and the C library's `expf` is glibc's (checked once, [`fast_exp_available`]), else
-/// `f32::exp` lane by lane.
-pub fn exp_block(z: &[f32; LANES]) -> [f32; LANES] {
-    #[cfg(target_arch = "x86_64")]
-    if fast_exp_available() {
-        // SAFETY: the CPU has AVX2 and FMA.
-        return unsafe { exp_block_fma(z) };
-    }
-    z.map(f32::exp)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn exp_block_fma(z: &[f32; LANES]) -> [f32; LANES] {
-    exp_lanes(z)
-}
-
-/// Whether the vectorised exp is in use: the CPU has AVX2 and FMA, and `exp_lanes` equals
-/// this process's `f32::exp` on a spread of inputs over the whole range (about 200,000 values
-/// and the edges). Decided once; afterwards one atomic load.
-pub fn fast_exp_available() -> bool {
+/// Whether the CPU has AVX-512F and VL beside AVX2 and FMA (decided once).
+pub fn avx512_available() -> bool {
     use std::sync::atomic::{AtomicU8, Ordering};
     static STATE: AtomicU8 = AtomicU8::new(0);
     match STATE.load(Ordering::Relaxed) {
         1 => true,
         2 => false,
         _ => {
-            let ok = fast_exp_self_check();
+            #[cfg(target_arch = "x86_64")]
+            let ok = simd_available()
+                && std::env::var_os("STANDUP_NO_AVX512").is_none()
+                && is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512vl");
+            #[cfg(not(target_arch = "x86_64"))]
+            let ok = false;
             STATE.store(if ok { 1 } else { 2 }, Ordering::Relaxed);
             ok
         }
     }
 }
 
-fn fast_exp_self_check() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
-            return false;
+/// Whether the CPU kernels run their AVX2 + FMA builds (decided once; afterwards one atomic
+/// load). Both builds give the same bits: this changes only speed.
+pub fn simd_available() -> bool {
+    use std::sync::atomic::{AtomicU8, Ordering};
+    static STATE: AtomicU8 = AtomicU8::new(0);
+    match STATE.load(Ordering::Relaxed) {
+        1 => true,
+        2 => false,
+        _ => {
+            #[cfg(target_arch = "x86_64")]
+            let ok = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+            #[cfg(not(target_arch = "x86_64"))]
+            let ok = false;
+            STATE.store(if ok { 1 } else { 2 }, Ordering::Relaxed);
+            ok
         }
-        let mut z = [0.0f32; LANES];
-        let mut n = 0;
-        let mut ok = true;
-        let mut check = |v: f32, z: &mut [f32; LANES], n: &mut usize| {
-            z[*n] = v;
-            *n += 1;
-            if *n == LANES {
-                // SAFETY: AVX2 and FMA were detected above.
-                let e = unsafe { exp_block_fma(z) };
-                ok &= e
-                    .iter()
-                    .zip(z.iter())
-                    .all(|(a, b)| a.to_bits() == b.exp().to_bits());
-                *n = 0;
-            }
-        };
-        // Every 2^12-th f32 between −110 and 89 (both signs of the bit patterns), and the
-        // edges of the main path.
-        for bits in (0u32..0x42b4_0000).step_by(1 << 12) {
-            check(f32::from_bits(bits), &mut z, &mut n);
-            let neg = f32::from_bits(bits | 0x8000_0000);
-            if neg > -110.0 {
-                check(neg, &mut z, &mut n);
-            }
-        }
-        for v in [EXP_LO, EXP_HI, EXP_ZERO, -0.0, 0.0, -1e-30, -88.0, -87.5] {
-            check(v, &mut z, &mut n);
-        }
-        while n != 0 {
-            check(-1.0, &mut z, &mut n);
-        }
-        ok
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    false
 }
 
 /// One network that owns its buffer: for tests, benches and tools. Populations use

@@ -866,10 +866,8 @@ fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f3
                 let n: [usize; MAX_DIM] = p.grid_n.map(|n| n as usize);
                 g.fill_grid(&n[..d], &p.grid_lo[..d], &p.grid_hi[..d])
                     .expect("grid validated against the capacity");
-                let count = g.count();
-                let no = shape.n_out;
-                for u in 0..count {
-                    g.weights[u * no..u * no + no].copy_from_slice(w);
+                for u in 0..g.count() {
+                    g.set_weights(u, w);
                 }
             } else {
                 g.add_unit(x, &p.mu[..lay.dim], w);
@@ -1288,10 +1286,12 @@ fn trace_and_noise<T: Task + ?Sized>(
         let (_, t0, _) = lay.pair_offsets(sv.pair);
         let decay = 1.0 - p.dt / p.kappa;
         let count = l.ctr.units[2 * sv.pair] as usize;
-        let trace = &mut l.nets[t0..t0 + count];
-        for (e, b) in trace.iter_mut().zip(&l.scratch[kc..kc + count]) {
-            *e = decay * *e + p.dt * b;
-        }
+        crate::gsbf::trace_step(
+            &mut l.nets[t0..t0 + count],
+            &l.scratch[kc..kc + count],
+            decay,
+            p.dt,
+        );
     }
     l.ctr.step += 1;
     l.ctr.total_steps += 1;

@@ -6,7 +6,7 @@
 //! ```text
 //! magic "STANDUPP" (8 bytes) | format version (u32) | header length H (u32)
 //! | header: H bytes of JSON (PolicyHeader)
-//! | per network, in header order: centres (units × dim f32) | μ (units × dim f32)
+//! | per network, in header order, unit-major: centres (units × dim f32) | μ (units × dim f32)
 //!   | weights (units × n_out f32)
 //! | FNV-1a 64 of every byte before it (u64)
 //! ```
@@ -80,15 +80,25 @@ pub struct PolicyHeader {
     pub evaluation: Evaluation,
 }
 
-/// One network's contents.
+/// One network's contents, in the input-major order of a network region of capacity
+/// `units` (`crate::gsbf`): input i of unit u at `i · units + u`. The file stores them
+/// unit-major; [`Policy::to_bytes`] and [`Policy::from_bytes`] transpose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NetworkData {
-    /// Centres, units × dim.
+    /// Centres, dim × units.
     pub centres: Vec<f32>,
-    /// Inverse widths μ, units × dim.
+    /// Inverse widths μ, dim × units.
     pub mu: Vec<f32>,
-    /// Output weights, units × n_out.
+    /// Output weights, n_out × units.
     pub weights: Vec<f32>,
+}
+
+/// `units × n` values in unit-major order from `n × units` input-major ones, or back (the
+/// same function with the two counts swapped).
+fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    (0..cols)
+        .flat_map(|c| (0..rows).map(move |r| v[r * cols + c]))
+        .collect()
 }
 
 /// A saved policy: header and networks.
@@ -130,7 +140,11 @@ impl Policy {
                 "network {} does not match its header",
                 info.name
             );
-            for v in n.centres.iter().chain(&n.mu).chain(&n.weights) {
+            let unit_major = transpose(&n.centres, d, u)
+                .into_iter()
+                .chain(transpose(&n.mu, d, u))
+                .chain(transpose(&n.weights, o, u));
+            for v in unit_major {
                 out.extend_from_slice(&v.to_le_bytes());
             }
         }
@@ -213,11 +227,11 @@ impl Policy {
             .networks
             .iter()
             .map(|i| {
-                let ud = i.units as usize * i.dim as usize;
+                let (u, d, o) = (i.units as usize, i.dim as usize, i.n_out as usize);
                 NetworkData {
-                    centres: take(ud),
-                    mu: take(ud),
-                    weights: take(i.units as usize * i.n_out as usize),
+                    centres: transpose(&take(u * d), u, d),
+                    mu: transpose(&take(u * d), u, d),
+                    weights: transpose(&take(u * o), u, o),
                 }
             })
             .collect();

@@ -289,6 +289,7 @@ pub fn networks_of(
         for actor in [false, true] {
             let v = learner::network(lay, nets, ctr, pair, actor);
             let (k, dd, no) = (v.count, v.shape.dim, v.shape.n_out);
+            let (centres, mu, weights) = v.packed();
             infos.push(NetworkInfo {
                 name: names[2 * pair + actor as usize].clone(),
                 dim: dd as u32,
@@ -297,9 +298,9 @@ pub fn networks_of(
                 units: k as u32,
             });
             data.push(NetworkData {
-                centres: v.centres[..k * dd].to_vec(),
-                mu: v.mu[..k * dd].to_vec(),
-                weights: v.weights[..k * no].to_vec(),
+                centres,
+                mu,
+                weights,
             });
         }
     }

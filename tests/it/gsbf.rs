@@ -338,15 +338,15 @@ fn preliminary_grid_has_13230_units_over_the_spec_ranges() {
     let hi = [pi, 16.7, pi, 16.7, 1.25, 6.0];
     for u in 0..13_230 {
         for i in 0..6 {
-            assert!((v.mu[u * 6 + i] - expect_mu[i]).abs() < 1e-4);
-            assert!(v.centres[u * 6 + i].abs() < hi[i]);
+            assert!((v.inv_width(u, i) - expect_mu[i]).abs() < 1e-4);
+            assert!(v.centre(u, i).abs() < hi[i]);
         }
     }
     // docs/model.md §5: the grid's μ agree with the published (2.3, 0.18, 2.3, 0.18, 8.0, 0.5).
     assert!((expect_mu[0] - 2.3).abs() < 0.1 && (expect_mu[1] - 0.18).abs() < 0.01);
     // First and last centres: the grid corners, half a width inside the range.
-    assert!((v.centres[0] + pi * 6.0 / 7.0).abs() < 1e-5);
-    assert!((v.centres[13_229 * 6 + 4] - 1.125).abs() < 1e-5);
+    assert!((v.centre(0, 0) + pi * 6.0 / 7.0).abs() < 1e-5);
+    assert!((v.centre(13_229, 4) - 1.125).abs() < 1e-5);
     // Capacity is checked.
     let mut small = Gsbf::new(2, 1, 8);
     assert!(small
@@ -508,7 +508,7 @@ fn unrolled_evaluation_and_lms_equal_the_generic_loops_bit_for_bit() {
             let w0 = 2 * 256 * dim;
             for u in 0..count {
                 for j in 0..n_out {
-                    expect[w0 + u * n_out + j] += 0.3 * err[j] * b1[u];
+                    expect[w0 + j * 256 + u] += 0.3 * err[j] * b1[u];
                 }
             }
             g.view_mut().lms(&b1, &err, 0.3);

@@ -18,26 +18,53 @@ fn same(a: f32, b: f32) -> bool {
     a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
 }
 
+/// Distance in units in the last place between an f32 and the exact value (an f64), measured
+/// in the f32 spacing at the exact value.
+fn ulps(got: f32, exact: f64) -> f64 {
+    let e = exact as f32;
+    let spacing = (f32::from_bits(e.to_bits() + 1) - e) as f64;
+    ((got as f64 - exact) / spacing).abs()
+}
+
 #[test]
-fn the_block_exp_equals_f32_exp_bit_for_bit() {
-    eprintln!("vectorised exp in use: {}", gsbf::fast_exp_available());
+fn the_fast_exp_is_within_two_ulp_of_the_exact_value_and_its_block_form_is_bit_identical() {
+    eprintln!("vectorised kernels in use: {}", gsbf::simd_available());
     let mut z = [0.0f32; LANES];
     let mut n = 0;
     let mut checked = 0u64;
+    let mut worst = 0.0f64;
     let mut run = |v: f32, z: &mut [f32; LANES], n: &mut usize| {
         z[*n] = v;
         *n += 1;
         if *n == LANES {
             let e = gsbf::exp_block(z);
             for j in 0..LANES {
-                assert!(same(e[j], z[j].exp()), "exp({:e})", z[j]);
+                let x = z[j];
+                let s = gsbf::exp_fast(x);
+                assert!(
+                    same(e[j], s),
+                    "exp_block({x:e}) = {} but exp_fast = {s}",
+                    e[j]
+                );
+                if x.is_nan() {
+                    assert!(s.is_nan());
+                } else if x < gsbf::EXP_FAST_MIN {
+                    assert_eq!(s.to_bits(), 0, "exp({x:e}) below the flush point");
+                } else if x > gsbf::EXP_FAST_MAX {
+                    assert_eq!(s, f32::INFINITY, "exp({x:e})");
+                } else {
+                    let exact = (x as f64).exp();
+                    let u = ulps(s, exact);
+                    worst = worst.max(u);
+                    assert!(u <= 2.0, "exp({x:e}) = {s:e}, exact {exact:e}: {u:.2} ulp");
+                }
             }
             checked += LANES as u64;
             *n = 0;
         }
     };
     // Every 16th f32 from 0 to 89 and from −0 to −110 (the range the softmax sees and past
-    // both ends of glibc's main path), then the special values.
+    // both ends), then the special values.
     for bits in (0u32..0x42b2_0000).step_by(16) {
         run(f32::from_bits(bits), &mut z, &mut n);
     }
@@ -52,15 +79,17 @@ fn the_block_exp_equals_f32_exp_bit_for_bit() {
         -f32::MIN_POSITIVE,
         1e-45,
         -1e-45,
-        88.72284,
+        gsbf::EXP_FAST_MAX,
         88.72283,
-        -103.27893,
-        -103.27894,
-        -103.97208,
+        88.5,
+        gsbf::EXP_FAST_MIN,
+        -87.33654,
+        -87.0,
         -105.0,
         -1e30,
         1e30,
         0.0,
+        -0.0,
     ] {
         run(v, &mut z, &mut n);
     }
@@ -68,6 +97,9 @@ fn the_block_exp_equals_f32_exp_bit_for_bit() {
         run(-0.5, &mut z, &mut n);
     }
     assert!(checked > 50_000_000);
+    assert_eq!(gsbf::exp_fast(0.0), 1.0);
+    assert_eq!(gsbf::exp_fast(-0.0), 1.0);
+    eprintln!("worst error: {worst:.3} ulp");
 }
 
 #[test]
@@ -109,7 +141,7 @@ fn network(rng: &mut StdRng, k: usize, n_out: usize) -> Gsbf {
     g
 }
 
-/// The evaluation written out unit by unit with `f32::exp`, as docs/model.md §4.3 and the module docs
+/// The evaluation written out unit by unit with `gsbf::exp_fast`, as docs/model.md §4.3 and the module docs
 /// state it: the reference every vectorised path must equal.
 fn reference(g: &Gsbf, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
     let v = g.view();
@@ -117,13 +149,14 @@ fn reference(g: &Gsbf, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
     let k = v.count;
     let mut lmax = f32::NEG_INFINITY;
     for u in 0..k {
-        basis[u] = gsbf::log_activation(x, &v.centres[u * d..][..d], &v.mu[u * d..][..d], 0);
+        let (c, m, _) = v.unit(u);
+        basis[u] = gsbf::log_activation(x, &c[..d], &m[..d], 0);
         lmax = lmax.max(basis[u]);
     }
     let mut lanes = [0.0f32; 64];
     for u in 0..k {
         let z = basis[u] - lmax;
-        basis[u] = if z < -105.0 { 0.0 } else { z.exp() };
+        basis[u] = gsbf::exp_fast(z);
         lanes[u % 64] += basis[u];
     }
     let inv = 1.0 / tree(&mut lanes);
@@ -135,7 +168,7 @@ fn reference(g: &Gsbf, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
     for j in 0..no {
         let mut lanes = [0.0f32; 64];
         for u in 0..k {
-            lanes[u % 64] += v.weights[u * no + j] * basis[u];
+            lanes[u % 64] += v.weight(u, j) * basis[u];
         }
         y[j] = tree(&mut lanes);
     }
@@ -237,20 +270,20 @@ fn full_network_evaluation_equals_the_unit_by_unit_reference_bit_for_bit() {
         if k >= 250 {
             assert!(
                 cut > 0,
-                "K {k}: no block of cut units, the skip went untested"
+                "K {k}: no block of cut units, the cut went untested"
             );
         }
     }
 }
 
 #[test]
-fn the_output_skip_falls_back_to_the_full_sum_on_a_non_finite_weight() {
+fn the_output_sum_adds_every_unit_so_a_cut_unit_with_a_non_finite_weight_makes_nan() {
     let mut rng = StdRng::seed_from_u64(5);
     let mut g = network(&mut rng, 64, 1);
     let mut basis = vec![0.0f32; 64];
     basis[40] = 0.5;
     let w0 = 2 * 1000 * 6;
-    g.data[w0 + 3] = f32::INFINITY; // in an all-zero block: inf · 0 = NaN in the full sum
+    g.data[w0 + 3] = f32::INFINITY; // a cut unit: inf · 0 = NaN, as in the reference
     let (mut y1, mut y2) = ([0.0f32], [0.0f32]);
     g.view().output_from_basis(&basis, &mut y1);
     g.view().output_from_basis_ref(&basis, &mut y2);

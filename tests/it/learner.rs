@@ -700,8 +700,8 @@ fn actor_weights_after(hyper: Hyper, steps: u32) -> f32 {
     let pop = drift_run(hyper, steps);
     let c = pop.counters[0];
     let actor = learner::network(&pop.layout, pop.nets_of(0), &c, 0, true);
-    actor.weights[..actor.count]
-        .iter()
+    (0..actor.count)
+        .flat_map(|u| (0..actor.shape.n_out).map(move |j| actor.weight(u, j)))
         .fold(0.0f32, |m, w| m.max(w.abs()))
 }
 
