@@ -61,7 +61,7 @@ fn timed(seconds: f64, mut work: impl FnMut()) -> (u64, f64) {
 }
 
 /// A rayon pool of exactly `threads` threads (built once per measurement, not per step).
-pub fn thread_pool(threads: usize) -> crate::Result<rayon::ThreadPool> {
+pub(crate) fn thread_pool(threads: usize) -> crate::Result<rayon::ThreadPool> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -69,14 +69,14 @@ pub fn thread_pool(threads: usize) -> crate::Result<rayon::ThreadPool> {
 }
 
 /// Control steps `train` gives one backend call: one trial of the task.
-pub fn trial_steps(task: &dyn Task, dt: f64) -> u32 {
+pub(crate) fn trial_steps(task: &dyn Task, dt: f64) -> u32 {
     ((task.trial_seconds() / dt as f32).ceil() as u32).max(1)
 }
 
 /// Advance every robot `steps` control steps of the plain task with the command `u`, on the
 /// threads of `pool`: the plant path of training ([`Task::advance`] then [`Task::observe`],
 /// one robot after the other in contiguous blocks, a few per thread). Trial ends are ignored.
-pub fn advance_all(
+pub(crate) fn advance_all(
     pool: &rayon::ThreadPool,
     task: &plain::Plain,
     states: &mut [f32],
@@ -137,7 +137,7 @@ pub fn physics_cpu(
 }
 
 /// How the CPU backend names itself in records: the processor model and the thread count.
-pub fn cpu_adapter_name(threads: usize) -> String {
+pub(crate) fn cpu_adapter_name(threads: usize) -> String {
     let model = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {

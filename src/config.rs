@@ -79,17 +79,17 @@ impl TaskKind {
     }
 
     /// `one of pendulum, plain, …`: what a message about an unknown task says.
-    pub fn names_message() -> String {
+    pub(crate) fn names_message() -> String {
         format!("one of {}", TaskKind::ALL.map(TaskKind::name).join(", "))
     }
 
     /// Whether the task's plant is the robot (every task but the pendulum).
-    pub fn is_robot(self) -> bool {
+    pub(crate) fn is_robot(self) -> bool {
         self != TaskKind::Pendulum
     }
 
     /// Whether the task is Exp. 2's (fixed or learned sub-goals).
-    pub fn is_hierarchical(self) -> bool {
+    pub(crate) fn is_hierarchical(self) -> bool {
         matches!(self, TaskKind::Hierarchical | TaskKind::HierarchicalLearned)
     }
 
@@ -339,7 +339,7 @@ impl Experiment {
 
     /// Read a TOML file over the task's defaults, then apply `--set` overrides: the one
     /// configuration parser of every command (files and `--set` alike; angles may carry a
-    /// `deg` suffix, see [`ANGLE_KEYS`]). Keys of sections the task does not use are refused,
+    /// `deg` suffix, see `ANGLE_KEYS`). Keys of sections the task does not use are refused,
     /// naming the task's sections ([`TaskKind::sections`]); `task` itself comes from `--task` only.
     pub fn load(task: TaskKind, file: Option<&str>, sets: &[String]) -> crate::Result<Experiment> {
         let mut table = toml::Value::try_from(Experiment::for_task(task))
@@ -389,7 +389,7 @@ impl Experiment {
 /// Keys whose values are angles in radians: in a file or `--set` each number may be written
 /// in degrees instead (`210deg`, `"210deg"` in a file), and every number must lie within
 /// ±2π, so that a value given in degrees without the suffix is caught.
-pub const ANGLE_KEYS: &[&str] = &[
+pub(crate) const ANGLE_KEYS: &[&str] = &[
     "robot.hip_min",
     "robot.hip_max",
     "robot.knee_min",
@@ -412,7 +412,7 @@ pub const ANGLE_KEYS: &[&str] = &[
 
 /// Angles in radians that may exceed a turn (a rotation count): `deg` is accepted, no ±2π
 /// bound.
-pub const ROTATION_KEYS: &[&str] = &["pendulum.over_rotation"];
+pub(crate) const ROTATION_KEYS: &[&str] = &["pendulum.over_rotation"];
 
 /// Refuse a file's sections that the task does not use, and `task` set to another task.
 fn check_sections(file: &toml::Value, task: &str, allowed: &[&str]) -> crate::Result<()> {
@@ -574,13 +574,13 @@ fn check_finite(v: &toml::Value, path: &str) -> crate::Result<()> {
 
 /// Most physics sub-steps per control step (`learner.dt / robot.dt_sim`): beyond it a trial
 /// takes hours of wall time for nothing the default 10 would not show.
-pub const MAX_SUBSTEPS: f64 = 10_000.0;
+pub(crate) const MAX_SUBSTEPS: f64 = 10_000.0;
 
 /// A control step must be a whole number of physics sub-steps: the plant advances
 /// round(Δt / dt_sim) sub-steps per control step ([`crate::robot::substeps_per_control`]), so
 /// any other ratio would silently run the physics faster or slower than the learner's clock.
 /// Tolerance 1e-6 relative (Δt is an f32).
-pub fn check_substeps(dt: f32, dt_sim: f64) -> crate::Result<()> {
+pub(crate) fn check_substeps(dt: f32, dt_sim: f64) -> crate::Result<()> {
     let ratio = dt as f64 / dt_sim;
     let n = ratio.round();
     if n < 1.0 || (ratio - n).abs() > 1e-6 * ratio {
@@ -795,7 +795,7 @@ fn merge(dst: &mut toml::Value, src: toml::Value, path: &str) -> crate::Result<(
 }
 
 /// Keys whose default is "absent" (derived from other values).
-pub const OPTIONAL_KEYS: [&str; 5] = [
+pub(crate) const OPTIONAL_KEYS: [&str; 5] = [
     "learner.v0",
     "learner.v1",
     "learner.v_fail",
@@ -804,7 +804,7 @@ pub const OPTIONAL_KEYS: [&str; 5] = [
 ];
 
 /// Whether `path` is one of [`OPTIONAL_KEYS`].
-pub fn is_optional(path: &str) -> bool {
+pub(crate) fn is_optional(path: &str) -> bool {
     OPTIONAL_KEYS.contains(&path)
 }
 

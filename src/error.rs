@@ -23,7 +23,7 @@ impl Error {
     /// A failed read or write of a file the user named (an output directory, a run file):
     /// the path and the system's reason, as bad input, since the fix is the user's (free
     /// space, a file where a directory should be, permissions).
-    pub fn io(path: &std::path::Path, e: std::io::Error) -> Self {
+    pub(crate) fn io(path: &std::path::Path, e: std::io::Error) -> Self {
         Error::BadInput(format!("{}: {e}", path.display()))
     }
 

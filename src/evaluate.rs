@@ -205,7 +205,7 @@ impl Assessment {
     }
 
     /// Whether the policy stands from x(0) and from at least `fraction` of the starts.
-    pub fn learned(&self, fraction: f32) -> bool {
+    pub(crate) fn learned(&self, fraction: f32) -> bool {
         self.from_x0.success && self.stands as f64 >= fraction as f64 * self.starts as f64 - 1e-9
     }
 }

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
 /// Trial length (s), docs/model.md §3.6.
-pub const TRIAL_TIME: f64 = 10.0;
+pub(crate) const TRIAL_TIME: f64 = 10.0;
 /// Control step Δt (s), docs/model.md §9.
 pub const DT_CONTROL: f64 = 0.01;
 /// Hip height (fraction of shank + thigh) above which the hip counts as lifted in the score.
@@ -36,7 +36,7 @@ const LIFTED_HIP: f64 = 0.25;
 /// CoM offset behind the foot centre (m) that counts as over the sole in the score.
 const OVER_FOOT: f64 = 0.05;
 /// The final window in which the head must stay above 0.9 l (s), docs/model.md §3.6.
-pub const FINAL_WINDOW: f64 = 1.0;
+pub(crate) const FINAL_WINDOW: f64 = 1.0;
 
 /// One set-point keyframe: held (or interpolated towards the next) for `duration` seconds.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -148,7 +148,7 @@ impl Controller {
     }
 
     /// Set-points (θd1, θd2) at time t given the observation and the hip lift-off flag.
-    pub fn target(&self, t: f64, o: &batch::Observation, hip_lifted: bool) -> [f32; 2] {
+    pub(crate) fn target(&self, t: f64, o: &batch::Observation, hip_lifted: bool) -> [f32; 2] {
         let (i, w) = self.phase(t);
         let k = self.keyframes[i];
         let (mut hip, mut knee) = (k.hip, k.knee);
@@ -177,7 +177,7 @@ impl Controller {
     }
 
     /// The same controller with every keyframe set-point shifted by (hip, knee) rad.
-    pub fn shifted(&self, hip: f64, knee: f64) -> Controller {
+    pub(crate) fn shifted(&self, hip: f64, knee: f64) -> Controller {
         let mut c = self.clone();
         for k in &mut c.keyframes {
             k.hip += hip;
@@ -385,7 +385,7 @@ pub fn trace(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Vec<TraceRow>
 
 /// Replay `ctrl`, and when `shift` > 0 also its four ±`shift` set-point shifts: the nominal
 /// outcome with the mean score, standing only if every replay stood.
-pub fn evaluate(pl: &Plant, start: &RobotState, ctrl: &Controller, shift: f64) -> Outcome {
+pub(crate) fn evaluate(pl: &Plant, start: &RobotState, ctrl: &Controller, shift: f64) -> Outcome {
     let mut o = replay(pl, start, ctrl);
     if shift > 0.0 {
         let mut total = o.score;
@@ -480,7 +480,7 @@ impl SearchSpace {
 
     /// The parameter vector of a controller (inverse of [`SearchSpace::controller`]); missing
     /// keyframes repeat the last one, missing gains are 0.
-    pub fn params(&self, c: &Controller) -> Vec<f64> {
+    pub(crate) fn params(&self, c: &Controller) -> Vec<f64> {
         let mut x = Vec::new();
         for i in 0..self.keyframes {
             let k = c.keyframes[i.min(c.keyframes.len() - 1)];
@@ -500,7 +500,7 @@ impl SearchSpace {
     }
 
     /// The controller of a parameter vector.
-    pub fn controller(&self, x: &[f64]) -> Controller {
+    pub(crate) fn controller(&self, x: &[f64]) -> Controller {
         let n = self.keyframes;
         let keyframes = (0..n)
             .map(|i| Keyframe {

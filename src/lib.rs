@@ -35,7 +35,7 @@ pub mod bench;
 #[doc(hidden)]
 pub mod cli;
 pub mod config;
-pub mod error;
+pub(crate) mod error;
 pub mod evaluate;
 pub mod feasibility;
 pub mod gpu;

@@ -17,9 +17,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Seconds between the frames of a film strip.
-pub const FRAME_PERIOD: f64 = 0.1;
+pub(crate) const FRAME_PERIOD: f64 = 0.1;
 /// Seconds between the key frames of an animation.
-pub const ANIMATION_PERIOD: f64 = 0.02;
+pub(crate) const ANIMATION_PERIOD: f64 = 0.02;
 
 /// The font family registered for plotters.
 const FONT: &str = "sans-serif";
@@ -34,17 +34,17 @@ fn register_font() {
 }
 
 /// An RGB colour.
-pub type Rgb = (u8, u8, u8);
+pub(crate) type Rgb = (u8, u8, u8);
 
 /// Colours of the sub-goals S1, S2, S3 (and more) in film strips.
-pub const SUBGOAL_COLOURS: [Rgb; 4] = [
+pub(crate) const SUBGOAL_COLOURS: [Rgb; 4] = [
     (214, 39, 40),
     (31, 119, 180),
     (44, 160, 44),
     (148, 103, 189),
 ];
 /// Colour of the head path.
-pub const HEAD_PATH_COLOUR: Rgb = (255, 127, 14);
+pub(crate) const HEAD_PATH_COLOUR: Rgb = (255, 127, 14);
 /// Colours of curves in learning-curve charts, in order.
 pub const CURVE_COLOURS: [Rgb; 8] = [
     (31, 119, 180),
@@ -96,7 +96,7 @@ pub struct Group {
 }
 
 /// Most pixels of a PNG picture: 5·10^7 (150 MB of RGB).
-pub const MAX_PIXELS: u64 = 50_000_000;
+pub(crate) const MAX_PIXELS: u64 = 50_000_000;
 
 /// A picture in world coordinates.
 #[derive(Debug, Clone, PartialEq)]
@@ -198,7 +198,7 @@ impl Scene {
         out
     }
 
-    /// The scene as PNG bytes (RGB, 8 bits); a picture of more than [`MAX_PIXELS`] is refused
+    /// The scene as PNG bytes (RGB, 8 bits); a picture of more than `MAX_PIXELS` is refused
     /// (its buffer alone would take gigabytes).
     pub fn to_png(&self) -> crate::Result<Vec<u8>> {
         register_font();
@@ -269,7 +269,7 @@ impl Scene {
 }
 
 /// RGB8 pixels as PNG bytes.
-pub fn encode_png(rgb: &[u8], w: u32, h: u32) -> crate::Result<Vec<u8>> {
+pub(crate) fn encode_png(rgb: &[u8], w: u32, h: u32) -> crate::Result<Vec<u8>> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, w, h);
@@ -303,7 +303,7 @@ fn frame_grey(i: usize, n: usize) -> Rgb {
 }
 
 /// Film strip steps: every [`FRAME_PERIOD`] and the last step.
-pub fn strip_steps(r: &Replay) -> Vec<usize> {
+pub(crate) fn strip_steps(r: &Replay) -> Vec<usize> {
     let every = ((FRAME_PERIOD / r.dt).round() as usize).max(1);
     let last = r.frames.len().saturating_sub(1);
     let mut v: Vec<usize> = (0..=last).step_by(every).collect();
@@ -355,114 +355,63 @@ pub fn film_strip(r: &Replay, spacing: f64) -> Scene {
     }
 }
 
-fn robot_strip(r: &Replay, pl: &crate::robot::Plant, spacing: f64) -> Scene {
-    let steps = strip_steps(r);
-    let per_step = spacing / (FRAME_PERIOD / r.dt);
-    let subgoals = r.task.subgoals();
-    // Room at the left for the sub-goal postures.
-    let lead = if subgoals.is_empty() {
-        0.0
-    } else {
-        0.9 * (subgoals.len() + 1) as f64 + 0.6
-    };
-    let mut groups = Vec::new();
-    let mut x_min = f64::INFINITY;
-    let mut x_max = f64::NEG_INFINITY;
-    let mut y_max: f64 = 1.6;
-    let mut track = |pts: &[[f32; 2]; 6], dx: f64| {
-        for p in pts {
-            x_min = x_min.min(p[0] as f64 + dx);
-            x_max = x_max.max(p[0] as f64 + dx);
-            y_max = y_max.max(p[1] as f64);
+/// The extent of a film strip's figures: x from `x_min` to `x_max`, y up to `y_max` (m).
+struct Extent {
+    x_min: f64,
+    x_max: f64,
+    y_max: f64,
+}
+
+impl Extent {
+    /// Nothing yet, and at least 1.6 m high.
+    fn new() -> Extent {
+        Extent {
+            x_min: f64::INFINITY,
+            x_max: f64::NEG_INFINITY,
+            y_max: 1.6,
         }
-    };
-    // Sub-goal postures (Fig. 6): the initial state, then S1, S2, ...
-    if !subgoals.is_empty() {
-        let first = r.frames[0].robot().expect("robot task");
-        let x0 = -lead;
-        let start = crate::robot::batch::link_points(pl, &first);
-        let shift = x0 - first.q[0] as f64;
-        let mut items = robot_items(&start, shift, (0, 0, 0), 2.0);
-        items.push(Item::Text {
-            at: (x0 - 0.25, -0.15),
-            text: "x(0)".into(),
-            size: 13.0,
-            colour: (0, 0, 0),
-        });
-        track(&start, shift);
-        for (k, g) in subgoals.iter().enumerate() {
-            let x = x0 + 0.9 * (k + 1) as f64;
-            let pts = posture_points(pl, *g, x as f32);
-            track(&pts, 0.0);
-            let c = SUBGOAL_COLOURS[k % SUBGOAL_COLOURS.len()];
-            items.extend(robot_items(&pts, 0.0, c, 2.0));
-            items.push(Item::Text {
-                at: (x - 0.1, -0.15),
-                text: format!("S{}", k + 1),
-                size: 13.0,
-                colour: c,
-            });
-        }
-        groups.push(Group {
-            class: "subgoals",
-            attrs: vec![],
-            items,
-        });
     }
-    // Head path, through every step.
-    let head: Vec<(f64, f64)> = r
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(k, f)| {
-            let pts = crate::robot::batch::link_points(pl, &f.robot().expect("robot task"));
+
+    /// Take in a figure's points shifted right by `dx`.
+    fn figure(&mut self, pts: &[[f32; 2]; 6], dx: f64) {
+        for p in pts {
+            self.x_min = self.x_min.min(p[0] as f64 + dx);
+            self.x_max = self.x_max.max(p[0] as f64 + dx);
+            self.y_max = self.y_max.max(p[1] as f64);
+        }
+    }
+
+    /// Take in a point.
+    fn point(&mut self, (x, y): (f64, f64)) {
+        self.x_min = self.x_min.min(x);
+        self.x_max = self.x_max.max(x);
+        self.y_max = self.y_max.max(y);
+    }
+}
+
+/// The robot's link points at frame `k` of a replay.
+fn frame_points(r: &Replay, pl: &crate::robot::Plant, k: usize) -> [[f32; 2]; 6] {
+    crate::robot::batch::link_points(pl, &r.frames[k].robot().expect("robot task"))
+}
+
+fn robot_strip(r: &Replay, pl: &crate::robot::Plant, spacing: f64) -> Scene {
+    let per_step = spacing / (FRAME_PERIOD / r.dt);
+    let mut ext = Extent::new();
+    let mut groups = Vec::new();
+    let subgoals = r.task.subgoals();
+    if !subgoals.is_empty() {
+        groups.push(subgoal_group(r, pl, &subgoals, &mut ext));
+    }
+    let head: Vec<(f64, f64)> = (0..r.frames.len())
+        .map(|k| {
+            let pts = frame_points(r, pl, k);
             (pts[5][0] as f64 + k as f64 * per_step, pts[5][1] as f64)
         })
         .collect();
-    // Frames.
-    let n = steps.len();
-    for (i, &k) in steps.iter().enumerate() {
-        let f = &r.frames[k];
-        let pts = crate::robot::batch::link_points(pl, &f.robot().expect("robot task"));
-        let dx = k as f64 * per_step;
-        track(&pts, dx);
-        groups.push(Group {
-            class: "frame",
-            attrs: vec![("data-t", format!("{:.2}", f.t))],
-            items: robot_items(&pts, dx, frame_grey(i, n), 1.5),
-        });
-    }
-    // The states at which sub-goals were reached, in their colours.
-    for (j, &s) in r.evaluation.subtask_steps.iter().enumerate() {
-        let k = s as usize;
-        if k >= r.frames.len() {
-            continue;
-        }
-        let f = &r.frames[k];
-        let pts = crate::robot::batch::link_points(pl, &f.robot().expect("robot task"));
-        let dx = k as f64 * per_step;
-        let c = SUBGOAL_COLOURS[j % SUBGOAL_COLOURS.len()];
-        let mut items = robot_items(&pts, dx, c, 2.5);
-        items.push(Item::Text {
-            at: (pts[5][0] as f64 + dx - 0.2, pts[5][1] as f64 + 0.12),
-            text: format!("S{} {:.2} s", j + 1, f.t),
-            size: 12.0,
-            colour: c,
-        });
-        y_max = y_max.max(pts[5][1] as f64 + 0.2);
-        groups.push(Group {
-            class: "reached",
-            attrs: vec![
-                ("data-subgoal", format!("{}", j + 1)),
-                ("data-t", format!("{:.2}", f.t)),
-            ],
-            items,
-        });
-    }
-    for &(x, y) in &head {
-        x_min = x_min.min(x);
-        x_max = x_max.max(x);
-        y_max = y_max.max(y);
+    groups.extend(frame_groups(r, pl, per_step, &mut ext));
+    groups.extend(reached_groups(r, pl, per_step, &mut ext));
+    for &p in &head {
+        ext.point(p);
     }
     groups.push(Group {
         class: "path",
@@ -473,48 +422,155 @@ fn robot_strip(r: &Replay, pl: &crate::robot::Plant, spacing: f64) -> Scene {
             width: 1.0,
         }],
     });
-    let (x0, x1) = (x_min - 0.3, x_max + 0.3);
-    groups.insert(
-        0,
-        Group {
-            class: "ground",
-            attrs: vec![],
-            items: vec![Item::Line {
-                points: vec![(x0, 0.0), (x1, 0.0)],
-                colour: (90, 90, 90),
-                width: 1.0,
-            }],
-        },
-    );
+    let (x0, x1) = (ext.x_min - 0.3, ext.x_max + 0.3);
+    groups.insert(0, ground_group(x0, x1));
+    groups.push(robot_label(r, (x0 + 0.05, ext.y_max + 0.25)));
+    Scene {
+        groups,
+        bounds: (x0, -0.3, x1, ext.y_max + 0.45),
+        scale: 100.0,
+    }
+}
+
+/// The sub-goal postures at the left of a strip (Fig. 6): the initial state, then S1, S2, ...
+fn subgoal_group(
+    r: &Replay,
+    pl: &crate::robot::Plant,
+    subgoals: &[[f32; 3]],
+    ext: &mut Extent,
+) -> Group {
+    // Room at the left for the postures.
+    let x0 = -(0.9 * (subgoals.len() + 1) as f64 + 0.6);
+    let first = r.frames[0].robot().expect("robot task");
+    let start = crate::robot::batch::link_points(pl, &first);
+    let shift = x0 - first.q[0] as f64;
+    let mut items = robot_items(&start, shift, (0, 0, 0), 2.0);
+    items.push(Item::Text {
+        at: (x0 - 0.25, -0.15),
+        text: "x(0)".into(),
+        size: 13.0,
+        colour: (0, 0, 0),
+    });
+    ext.figure(&start, shift);
+    for (k, g) in subgoals.iter().enumerate() {
+        let x = x0 + 0.9 * (k + 1) as f64;
+        let pts = posture_points(pl, *g, x as f32);
+        ext.figure(&pts, 0.0);
+        let c = SUBGOAL_COLOURS[k % SUBGOAL_COLOURS.len()];
+        items.extend(robot_items(&pts, 0.0, c, 2.0));
+        items.push(Item::Text {
+            at: (x - 0.1, -0.15),
+            text: format!("S{}", k + 1),
+            size: 13.0,
+            colour: c,
+        });
+    }
+    Group {
+        class: "subgoals",
+        attrs: vec![],
+        items,
+    }
+}
+
+/// A stick figure every [`FRAME_PERIOD`] s and at the end, shifted right by `per_step` m per
+/// control step, later frames darker.
+fn frame_groups(
+    r: &Replay,
+    pl: &crate::robot::Plant,
+    per_step: f64,
+    ext: &mut Extent,
+) -> Vec<Group> {
+    let steps = strip_steps(r);
+    let n = steps.len();
+    let mut groups = Vec::with_capacity(n);
+    for (i, &k) in steps.iter().enumerate() {
+        let pts = frame_points(r, pl, k);
+        let dx = k as f64 * per_step;
+        ext.figure(&pts, dx);
+        groups.push(Group {
+            class: "frame",
+            attrs: vec![("data-t", format!("{:.2}", r.frames[k].t))],
+            items: robot_items(&pts, dx, frame_grey(i, n), 1.5),
+        });
+    }
+    groups
+}
+
+/// The states at which sub-goals were reached, in their colours, with their times.
+fn reached_groups(
+    r: &Replay,
+    pl: &crate::robot::Plant,
+    per_step: f64,
+    ext: &mut Extent,
+) -> Vec<Group> {
+    let mut groups = Vec::new();
+    for (j, &s) in r.evaluation.subtask_steps.iter().enumerate() {
+        let k = s as usize;
+        if k >= r.frames.len() {
+            continue;
+        }
+        let t = r.frames[k].t;
+        let pts = frame_points(r, pl, k);
+        let dx = k as f64 * per_step;
+        let c = SUBGOAL_COLOURS[j % SUBGOAL_COLOURS.len()];
+        let mut items = robot_items(&pts, dx, c, 2.5);
+        items.push(Item::Text {
+            at: (pts[5][0] as f64 + dx - 0.2, pts[5][1] as f64 + 0.12),
+            text: format!("S{} {:.2} s", j + 1, t),
+            size: 12.0,
+            colour: c,
+        });
+        ext.y_max = ext.y_max.max(pts[5][1] as f64 + 0.2);
+        groups.push(Group {
+            class: "reached",
+            attrs: vec![
+                ("data-subgoal", format!("{}", j + 1)),
+                ("data-t", format!("{:.2}", t)),
+            ],
+            items,
+        });
+    }
+    groups
+}
+
+/// The ground line from `x0` to `x1`.
+fn ground_group(x0: f64, x1: f64) -> Group {
+    Group {
+        class: "ground",
+        attrs: vec![],
+        items: vec![Item::Line {
+            points: vec![(x0, 0.0), (x1, 0.0)],
+            colour: (90, 90, 90),
+            width: 1.0,
+        }],
+    }
+}
+
+/// A robot strip's caption at `at`: the run, whether it stood up, how the trial ended and when.
+fn robot_label(r: &Replay, at: (f64, f64)) -> Group {
     let e = &r.evaluation;
-    groups.push(Group {
+    let outcome = if e.success {
+        "stood up"
+    } else {
+        "did not stand up"
+    };
+    let end = match e.end {
+        crate::evaluate::EvalEnd::Failed => "fell",
+        crate::evaluate::EvalEnd::Timeout => "time up",
+        crate::evaluate::EvalEnd::Diverged => "diverged",
+    };
+    Group {
         class: "label",
         attrs: vec![],
         items: vec![Item::Text {
-            at: (x0 + 0.05, y_max + 0.25),
+            at,
             text: format!(
-                "{}: {} ({} at {:.2} s), frames every {FRAME_PERIOD} s",
-                r.header.run_id,
-                if e.success {
-                    "stood up"
-                } else {
-                    "did not stand up"
-                },
-                match e.end {
-                    crate::evaluate::EvalEnd::Failed => "fell",
-                    crate::evaluate::EvalEnd::Timeout => "time up",
-                    crate::evaluate::EvalEnd::Diverged => "diverged",
-                },
-                e.seconds
+                "{}: {outcome} ({end} at {:.2} s), frames every {FRAME_PERIOD} s",
+                r.header.run_id, e.seconds
             ),
             size: 14.0,
             colour: (0, 0, 0),
         }],
-    });
-    Scene {
-        groups,
-        bounds: (x0, -0.3, x1, y_max + 0.45),
-        scale: 100.0,
     }
 }
 
@@ -584,7 +640,7 @@ fn pendulum_strip(r: &Replay, length: f64) -> Scene {
 }
 
 /// An animated SVG (SMIL) of the replay: one stick figure (or pendulum) moving in real time,
-/// key frames every [`ANIMATION_PERIOD`] s, repeating; the ground line and the head path
+/// key frames every `ANIMATION_PERIOD` s, repeating; the ground line and the head path
 /// stay.
 pub fn animation_svg(r: &Replay) -> String {
     let every = ((ANIMATION_PERIOD / r.dt).round() as usize).max(1);
@@ -688,7 +744,7 @@ pub const DEFAULT_SPACING: f64 = 0.15;
 
 /// One trial's line of `trials.jsonl`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct TrialPoint {
+pub(crate) struct TrialPoint {
     /// 0-based trial index.
     pub trial: u32,
     /// Trial length (s).
@@ -706,7 +762,7 @@ pub struct TrialPoint {
 
 /// Per run id, its trials in order, from `DIR/trials.jsonl` (written by `train --log-trials`).
 /// A torn last line is skipped; any other bad line is an error naming it.
-pub fn read_trials(
+pub(crate) fn read_trials(
     path: &Path,
     dt_of: &BTreeMap<String, f64>,
 ) -> crate::Result<BTreeMap<String, Vec<TrialPoint>>> {
@@ -776,7 +832,7 @@ pub fn read_trials(
 }
 
 /// Per trial index t: (t + 1, q25, median, q75) of `value` over the runs that have trial t.
-pub fn quartiles_by_trial(
+pub(crate) fn quartiles_by_trial(
     runs: &BTreeMap<String, Vec<TrialPoint>>,
     value: impl Fn(&TrialPoint) -> Option<f64>,
 ) -> Vec<(f64, f64, f64, f64)> {
@@ -914,7 +970,7 @@ fn draw_chart<DB: DrawingBackend>(
 
 impl Chart {
     /// As SVG.
-    pub fn to_svg(&self) -> crate::Result<String> {
+    pub(crate) fn to_svg(&self) -> crate::Result<String> {
         let mut s = String::new();
         {
             let area = SVGBackend::with_string(&mut s, CHART_SIZE).into_drawing_area();
@@ -924,7 +980,7 @@ impl Chart {
     }
 
     /// As PNG bytes.
-    pub fn to_png(&self) -> crate::Result<Vec<u8>> {
+    pub(crate) fn to_png(&self) -> crate::Result<Vec<u8>> {
         let (w, h) = CHART_SIZE;
         let mut buf = vec![255u8; w as usize * h as usize * 3];
         {
@@ -1054,7 +1110,7 @@ fn trial_charts(records: &[RunRecord], log: &Path) -> crate::Result<Vec<(String,
 }
 
 /// Trials per window of the per-trial success rate.
-pub const RATE_WINDOW: u32 = 10;
+pub(crate) const RATE_WINDOW: u32 = 10;
 
 /// The per-trial success rate: per window of [`RATE_WINDOW`] trials, the share of the trials
 /// run in it (by every run still learning) that succeeded.

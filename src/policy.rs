@@ -21,9 +21,9 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The first bytes of a policy file.
-pub const MAGIC: &[u8; 8] = b"STANDUPP";
+pub(crate) const MAGIC: &[u8; 8] = b"STANDUPP";
 /// The format version this program writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub(crate) const FORMAT_VERSION: u32 = 1;
 /// Bytes before the header: magic, version, header length.
 const PREFIX: usize = 16;
 
@@ -82,7 +82,7 @@ pub struct PolicyHeader {
 
 /// One network's contents, in the input-major order of a network region of capacity
 /// `units` (`crate::gsbf`): input i of unit u at `i · units + u`. The file stores them
-/// unit-major; [`Policy::to_bytes`] and [`Policy::from_bytes`] transpose.
+/// unit-major; `Policy::to_bytes` and [`Policy::from_bytes`] transpose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NetworkData {
     /// Centres, dim × units.
@@ -126,7 +126,7 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
 
 impl Policy {
     /// The file's bytes.
-    pub fn to_bytes(&self) -> crate::Result<Vec<u8>> {
+    pub(crate) fn to_bytes(&self) -> crate::Result<Vec<u8>> {
         let header = serde_json::to_vec(&self.header).map_err(|e| anyhow::anyhow!(e))?;
         let mut out = Vec::with_capacity(PREFIX + header.len() + 8);
         out.extend_from_slice(MAGIC);
@@ -239,7 +239,7 @@ impl Policy {
     }
 
     /// Write to `path` (a temporary file renamed into place; the folder is created).
-    pub fn write(&self, path: &Path) -> crate::Result<()> {
+    pub(crate) fn write(&self, path: &Path) -> crate::Result<()> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }

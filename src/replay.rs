@@ -2,7 +2,7 @@
 //! final networks, exploration off (the actor's output without noise, σ = 0) and learning off.
 //!
 //! The same function makes the evaluation that `train --save-policies` records at the end of
-//! a run ([`save_final`]) and the replay ([`replay`]), from the same saved f32 networks and a
+//! a run (`save_final`) and the replay ([`replay`]), from the same saved f32 networks and a
 //! task rebuilt from the run's `params`; so a replay with the program that trained reproduces
 //! the recorded outcome exactly. A replay by a later program whose physics changed may differ;
 //! [`Replay::matches_record`] says whether it did.
@@ -21,7 +21,7 @@ use crate::task::AnyTask;
 
 /// A task rebuilt from a run's `params`: what the configuration's task builds, with what
 /// the pictures need.
-pub type ReplayTask = AnyTask;
+pub(crate) type ReplayTask = AnyTask;
 
 impl AnyTask {
     /// The robot's plant (robot tasks).
@@ -36,7 +36,7 @@ impl AnyTask {
     /// A learned hierarchical task with the upper level's plan fixed (a replay runs one
     /// trial with the networks of that plan); other tasks are returned as they are. A learned
     /// task needs a plan, and a plan needs a learned task.
-    pub fn with_plan(
+    pub(crate) fn with_plan(
         self,
         plan: Option<crate::task::hierarchical::upper::Plan>,
         what: &str,
@@ -65,7 +65,7 @@ impl AnyTask {
     }
 
     /// The sub-goal postures (θs1, θs2, θsp), rad (hierarchical; empty else).
-    pub fn subgoals(&self) -> Vec<[f32; 3]> {
+    pub(crate) fn subgoals(&self) -> Vec<[f32; 3]> {
         match self {
             AnyTask::Hierarchical(t) => t.params.subgoals.to_vec(),
             _ => Vec::new(),
@@ -88,7 +88,7 @@ fn section<T: serde::de::DeserializeOwned>(
 
 /// Rebuild the task and the learner's hot-path parameters from a run's `params`; `what`
 /// names the source in messages.
-pub fn rebuild(
+pub(crate) fn rebuild(
     task: &str,
     params: &serde_json::Value,
     what: &str,
@@ -122,7 +122,7 @@ pub fn rebuild(
 }
 
 impl Frame {
-    /// The robot's state (robot tasks: the plant state starts with a [`PlainState`]).
+    /// The robot's state (robot tasks: the plant state starts with a `PlainState`).
     pub fn robot(&self) -> Option<RobotState> {
         (self.plant.len() >= PLAIN_STATE_LEN).then(|| {
             bytemuck::pod_read_unaligned::<PlainState>(bytemuck::cast_slice(
@@ -214,7 +214,7 @@ fn saved_actor<'a>(
 /// ([`crate::evaluate::episode`]), from the start of trial `eval_trial`.
 /// `networks[2p]` is pair p's critic, `networks[2p + 1]` its actor. With `record`, every
 /// state is returned as a [`Frame`].
-pub fn evaluate(
+pub(crate) fn evaluate(
     rt: &ReplayTask,
     p: &Params,
     infos: &[NetworkInfo],
@@ -277,7 +277,7 @@ pub fn assess_policy(
 }
 
 /// The networks of one learner as saved data (active units only).
-pub fn networks_of(
+pub(crate) fn networks_of(
     lay: &Layout,
     nets: &[f32],
     ctr: &Counters,
@@ -310,7 +310,7 @@ pub fn networks_of(
 /// At the end of a run: save learner's final networks as `DIR/policies/RUN_ID.policy`, with
 /// the noise-free evaluation trial they give (returned, for the run record). The task is
 /// rebuilt from the record's `params`, as a replay does.
-pub fn save_final(
+pub(crate) fn save_final(
     dir: &Path,
     lay: &Layout,
     nets: &[f32],
@@ -345,7 +345,7 @@ pub fn save_final(
 }
 
 /// Replay a policy: rebuild its task and run its evaluation trial again, recording every step.
-pub fn replay_policy(policy: &Policy) -> crate::Result<Replay> {
+pub(crate) fn replay_policy(policy: &Policy) -> crate::Result<Replay> {
     let h = &policy.header;
     let what = format!("policy {}", h.run_id);
     let (rt, p) = rebuild(&h.task, &h.params, &what)?;

@@ -346,7 +346,7 @@ pub fn units_text(u: &BTreeMap<String, UnitStats>) -> String {
 
 /// The hold cell: runs that held for the success's time in some trial, and the median
 /// longest hold, e.g. `3 (0.46)`; `–` for a task that measures no progress.
-pub fn held_text(g: &Group) -> String {
+pub(crate) fn held_text(g: &Group) -> String {
     match (g.held, g.longest_hold_median) {
         (Some(k), Some(m)) => format!("{k} ({m:.2})"),
         _ => "–".into(),
@@ -361,7 +361,7 @@ fn censored_text(g: &Group) -> String {
 }
 
 /// Markdown.
-pub fn to_markdown(groups: &[Group]) -> String {
+pub(crate) fn to_markdown(groups: &[Group]) -> String {
     to_markdown_with(groups, true)
 }
 
@@ -419,12 +419,8 @@ fn csv_field(v: &str) -> String {
     }
 }
 
-/// CSV, one row per group; units as one column per network (mean).
-pub fn to_csv(groups: &[Group]) -> String {
-    to_csv_with(groups, true)
-}
-
-/// CSV; `wall`: with the `wall_seconds_max` column (it differs run to run).
+/// CSV, one row per group; units as one column per network (mean). `wall`: with the
+/// `wall_seconds_max` column (it differs run to run).
 pub fn to_csv_with(groups: &[Group], wall: bool) -> String {
     let keys: Vec<String> = groups
         .first()
@@ -514,12 +510,7 @@ pub fn to_csv_with(groups: &[Group], wall: bool) -> String {
     s
 }
 
-/// JSON: an array of groups.
-pub fn to_json(groups: &[Group]) -> String {
-    to_json_with(groups, true)
-}
-
-/// JSON; `wall`: with `wall_seconds_max` (it differs run to run).
+/// JSON: an array of groups. `wall`: with `wall_seconds_max` (it differs run to run).
 pub fn to_json_with(groups: &[Group], wall: bool) -> String {
     let mut v = serde_json::to_value(groups).expect("groups serialise");
     if !wall {
@@ -533,7 +524,7 @@ pub fn to_json_with(groups: &[Group], wall: bool) -> String {
 }
 
 /// The Markdown table of records grouped by task and config hash.
-pub fn table_md(records: &[RunRecord]) -> String {
+pub(crate) fn table_md(records: &[RunRecord]) -> String {
     to_markdown(&summarise(records, &[]).expect("default keys exist in every record"))
 }
 

@@ -94,7 +94,7 @@ pub struct RunRecord {
 }
 
 /// FNV-1a 64 of a string, as 16 hex digits: a stable hash across builds and platforms.
-pub fn fnv1a_hex(s: &str) -> String {
+pub(crate) fn fnv1a_hex(s: &str) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in s.bytes() {
         h ^= b as u64;
@@ -114,7 +114,7 @@ pub fn run_id(task: &str, config_hash: &str, seed: u32) -> String {
 }
 
 /// Network names of a learner with `n_pairs` actor–critic pairs, index 2p critic, 2p+1 actor.
-pub fn network_names(n_pairs: usize) -> Vec<String> {
+pub(crate) fn network_names(n_pairs: usize) -> Vec<String> {
     if n_pairs == 1 {
         return vec!["critic".into(), "actor".into()];
     }
@@ -124,7 +124,7 @@ pub fn network_names(n_pairs: usize) -> Vec<String> {
 }
 
 /// Outcome string of a finished learner.
-pub fn outcome(c: &Counters) -> &'static str {
+pub(crate) fn outcome(c: &Counters) -> &'static str {
     match c.status {
         status::SUCCEEDED => "succeeded",
         status::DIVERGED => "diverged",
@@ -191,7 +191,7 @@ pub fn read_ids(path: &Path) -> crate::Result<HashSet<String>> {
 /// ([`read_records`]) and appender ([`Appender::open`]) both follow it, so a run counted as
 /// done on `--resume` is never cut, and a cut run is rerun.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Tail {
+pub(crate) enum Tail {
     /// Empty, or ends with a newline.
     Terminated,
     /// The last line lacks its newline but is a whole entry.
@@ -202,7 +202,7 @@ pub enum Tail {
 
 /// Classify the end of `bytes` by [`Tail`]'s rule; `complete` says whether a line is a whole
 /// entry.
-pub fn tail_of(bytes: &[u8], complete: impl Fn(&[u8]) -> bool) -> Tail {
+pub(crate) fn tail_of(bytes: &[u8], complete: impl Fn(&[u8]) -> bool) -> Tail {
     if bytes.is_empty() || bytes.last() == Some(&b'\n') {
         return Tail::Terminated;
     }
@@ -229,7 +229,7 @@ fn note_torn(path: &Path, what: &str) {
 }
 
 /// All records of a `runs.jsonl` (empty when the file does not exist). A last line without
-/// its newline counts when it is a whole record; a torn one ([`Tail`]) is left out with a
+/// its newline counts when it is a whole record; a torn one (`Tail`) is left out with a
 /// note on stderr; any other bad line is an error.
 pub fn read_records(path: &Path) -> crate::Result<Vec<RunRecord>> {
     let text = match std::fs::read_to_string(path) {
@@ -295,7 +295,7 @@ pub struct Appender {
 }
 
 impl Appender {
-    /// Open (create) for appending, the end repaired by [`Tail`]'s rule first: a whole last
+    /// Open (create) for appending, the end repaired by `Tail`'s rule first: a whole last
     /// record without its newline gets it (the run is done, as [`read_records`] counts it); a
     /// torn last line is cut (it is not a record, and its run, absent from the complete
     /// lines, runs again). No complete line is ever touched.
@@ -313,7 +313,7 @@ impl Appender {
     }
 
     /// Append one record and flush it.
-    pub fn append(&mut self, r: &RunRecord) -> crate::Result<()> {
+    pub(crate) fn append(&mut self, r: &RunRecord) -> crate::Result<()> {
         let mut line = serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?;
         line.push('\n');
         self.file
@@ -332,7 +332,7 @@ fn is_trial_line(line: &[u8]) -> bool {
 /// Make a `trials.jsonl` agree with its `runs.jsonl` before a resumed run appends to it: keep
 /// the lines of the runs in `done` (the run ids recorded in runs.jsonl), drop those of runs
 /// that never finished (they run again from trial 0 and log their trials anew), and repair
-/// the end by [`Tail`]'s rule. Rewritten atomically, and only when something changes. A
+/// the end by `Tail`'s rule. Rewritten atomically, and only when something changes. A
 /// missing file is left missing.
 pub fn reconcile_trial_log(path: &Path, done: &HashSet<String>) -> crate::Result<()> {
     let bytes = match std::fs::read(path) {

@@ -17,17 +17,17 @@ pub mod stream {
     /// Exploration noise of the actor, output j uses `ACTOR_NOISE + j`.
     pub const ACTOR_NOISE: u32 = 0x100;
     /// Initial-state noise (when requested).
-    pub const INITIAL_STATE: u32 = 0x200;
+    pub(crate) const INITIAL_STATE: u32 = 0x200;
     /// The upper level's choices (task `hierarchical-learned`, CPU only).
-    pub const UPPER: u32 = 0x300;
+    pub(crate) const UPPER: u32 = 0x300;
     /// The shifts of a greedy evaluation's perturbed start (trial = the start's index,
     /// stream + the angle's index).
-    pub const EVAL_START: u32 = 0x400;
+    pub(crate) const EVAL_START: u32 = 0x400;
 }
 
 /// `lowbias32` integer hash (Wellons' hash-prospector): a bijection on u32 with low bias.
 #[inline]
-pub fn hash32(mut x: u32) -> u32 {
+pub(crate) fn hash32(mut x: u32) -> u32 {
     x ^= x >> 16;
     x = x.wrapping_mul(0x7feb_352d);
     x ^= x >> 15;
@@ -48,13 +48,13 @@ pub fn key(seed: u32, trial: u32, step: u32, stream: u32) -> u32 {
 
 /// Uniform in the open interval (0, 1), from the top 24 bits of a hash.
 #[inline]
-pub fn unit_open(h: u32) -> f32 {
+pub(crate) fn unit_open(h: u32) -> f32 {
     ((h >> 8) as f32 + 0.5) * (1.0 / 16_777_216.0)
 }
 
 /// One uniform number in (0, 1) for the counter tuple.
 #[inline]
-pub fn uniform(seed: u32, trial: u32, step: u32, stream: u32) -> f32 {
+pub(crate) fn uniform(seed: u32, trial: u32, step: u32, stream: u32) -> f32 {
     unit_open(key(seed, trial, step, stream))
 }
 

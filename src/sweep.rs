@@ -46,7 +46,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Ways to give an axis's values (besides a plain list).
-pub const VALUE_KINDS: &[&str] = &["values", "linear", "log", "uniform", "log_uniform"];
+pub(crate) const VALUE_KINDS: &[&str] = &["values", "linear", "log", "uniform", "log_uniform"];
 
 /// 24 GiB, the host memory the largest-population figure is given for.
 pub const HOST_BUDGET_BYTES: u64 = 24 << 30;
@@ -54,7 +54,7 @@ pub const HOST_BUDGET_BYTES: u64 = 24 << 30;
 /// Most configurations of a sweep (the product of its axes' lengths) and most values of one
 /// axis: 10^5. Each configuration is a validated experiment (about 0.1 ms each), counted
 /// before any is built.
-pub const MAX_CONFIGS: u64 = 100_000;
+pub(crate) const MAX_CONFIGS: u64 = 100_000;
 
 /// The host memory this machine has free now (`MemAvailable` of /proc/meminfo), or None where
 /// it cannot be read.
@@ -219,7 +219,7 @@ impl Shard {
     }
 
     /// Whether run `k` of the list belongs to this shard.
-    pub fn contains(&self, k: usize) -> bool {
+    pub(crate) fn contains(&self, k: usize) -> bool {
         k % self.count == self.index
     }
 }

@@ -126,7 +126,7 @@ pub fn gpu_for(
 
 /// What keeps a population off the GPU backend whatever the adapter, if anything: fixed-grid
 /// networks (`learner.basis = "grid"`), which it does not run.
-pub fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
+pub(crate) fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
     let i = pop.params.iter().position(|p| p.grid)?;
     Some(format!(
         "the networks are fixed grids (learner.basis = \"grid\", learner {i} of {}), which \
@@ -138,7 +138,7 @@ pub fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
 /// The backend for a population, by `opts.backend` ([`gpu_for`]); says which once on stderr
 /// when `opts.progress`. A population the GPU backend cannot run ([`gpu_obstacle`]) takes the CPU backend
 /// under `Auto`, with a one-line notice, and is an error under `Gpu`.
-pub fn open_backend<T: GpuTask + 'static>(
+pub(crate) fn open_backend<T: GpuTask + 'static>(
     pop: &Population<T>,
     opts: &RunOptions,
 ) -> crate::Result<Box<dyn Backend<T>>> {
@@ -172,7 +172,7 @@ pub fn open_backend<T: GpuTask + 'static>(
 }
 
 /// A task the driver can train. Every task runs on the CPU backend ([`cpu_backend`]); a task
-/// with WGSL kernels ([`GpuTask`]) also on the GPU ([`open_backend`]), and a task whose trials
+/// with WGSL kernels ([`GpuTask`]) also on the GPU (`open_backend`), and a task whose trials
 /// a learned upper level plans says so here.
 pub trait Trainable: Task + Sized + 'static {
     /// The backend for a population of this task by `opts.backend`; says which once on

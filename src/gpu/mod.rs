@@ -9,32 +9,32 @@ use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
 
 /// `shaders/robot.wgsl`: the plant (mirrors `src/robot/batch.rs`).
-pub const ROBOT_WGSL: &str = include_str!("../../shaders/robot.wgsl");
+pub(crate) const ROBOT_WGSL: &str = include_str!("../../shaders/robot.wgsl");
 /// `shaders/rng.wgsl`: counter-based randomness (mirrors `src/rng.rs`).
 pub const RNG_WGSL: &str = include_str!("../../shaders/rng.wgsl");
 /// `shaders/physics.wgsl`: the physics-only entry point.
-pub const PHYSICS_WGSL: &str = include_str!("../../shaders/physics.wgsl");
+pub(crate) const PHYSICS_WGSL: &str = include_str!("../../shaders/physics.wgsl");
 /// `shaders/buffers.wgsl`: the learner pipeline's types and bindings.
-pub const BUFFERS_WGSL: &str = include_str!("../../shaders/buffers.wgsl");
+pub(crate) const BUFFERS_WGSL: &str = include_str!("../../shaders/buffers.wgsl");
 /// `shaders/gsbf.wgsl`: GSBF networks (mirrors `src/gsbf.rs`).
-pub const GSBF_WGSL: &str = include_str!("../../shaders/gsbf.wgsl");
+pub(crate) const GSBF_WGSL: &str = include_str!("../../shaders/gsbf.wgsl");
 /// `shaders/pendulum.wgsl`: the pendulum task (mirrors `src/task/pendulum.rs`).
-pub const PENDULUM_WGSL: &str = include_str!("../../shaders/pendulum.wgsl");
+pub(crate) const PENDULUM_WGSL: &str = include_str!("../../shaders/pendulum.wgsl");
 /// `shaders/plain.wgsl`: the plain task (mirrors `src/task/plain.rs`).
-pub const PLAIN_WGSL: &str = include_str!("../../shaders/plain.wgsl");
+pub(crate) const PLAIN_WGSL: &str = include_str!("../../shaders/plain.wgsl");
 /// `shaders/hierarchical.wgsl`: the hierarchical task (mirrors `src/task/hierarchical.rs`).
-pub const HIERARCHICAL_WGSL: &str = include_str!("../../shaders/hierarchical.wgsl");
+pub(crate) const HIERARCHICAL_WGSL: &str = include_str!("../../shaders/hierarchical.wgsl");
 /// `shaders/task.wgsl`: the task interface, dispatching on the task kind.
-pub const TASK_WGSL: &str = include_str!("../../shaders/task.wgsl");
+pub(crate) const TASK_WGSL: &str = include_str!("../../shaders/task.wgsl");
 /// `shaders/learner.wgsl`: the actor–critic step (mirrors `src/learner.rs`).
-pub const LEARNER_WGSL: &str = include_str!("../../shaders/learner.wgsl");
+pub(crate) const LEARNER_WGSL: &str = include_str!("../../shaders/learner.wgsl");
 /// `shaders/step.wgsl`: the learner pipeline's entry point (mirrors `run_learner`).
-pub const STEP_WGSL: &str = include_str!("../../shaders/step.wgsl");
+pub(crate) const STEP_WGSL: &str = include_str!("../../shaders/step.wgsl");
 /// `shaders/probe.wgsl`: network evaluation only, for tests.
-pub const PROBE_WGSL: &str = include_str!("../../shaders/probe.wgsl");
+pub(crate) const PROBE_WGSL: &str = include_str!("../../shaders/probe.wgsl");
 
 /// Everything the learner entry points need, in dependency order (no entry point).
-pub fn learner_module() -> String {
+pub(crate) fn learner_module() -> String {
     [
         RNG_WGSL,
         ROBOT_WGSL,
@@ -55,7 +55,7 @@ pub fn step_source() -> String {
 }
 
 /// The source of the probe pipeline (`probe_main`).
-pub fn probe_source() -> String {
+pub(crate) fn probe_source() -> String {
     format!("{}\n{PROBE_WGSL}", learner_module())
 }
 
@@ -172,7 +172,7 @@ impl GpuContext {
     }
 
     /// Fail with a clear message when one binding of `bytes` would exceed the adapter's limits.
-    pub fn check_binding(&self, what: &str, bytes: u64) -> crate::Result<()> {
+    pub(crate) fn check_binding(&self, what: &str, bytes: u64) -> crate::Result<()> {
         let max = self
             .limits
             .max_storage_buffer_binding_size
@@ -211,7 +211,7 @@ impl GpuContext {
     }
 
     /// Read `count` elements from element `first` on.
-    pub fn read_back_range<T: Pod>(
+    pub(crate) fn read_back_range<T: Pod>(
         &self,
         buffer: &wgpu::Buffer,
         first: usize,
@@ -352,7 +352,7 @@ impl GpuPhysics {
     }
 
     /// Wait for the queue to drain.
-    pub fn wait(&self) {
+    pub(crate) fn wait(&self) {
         self.ctx
             .device
             .poll(wgpu::PollType::Wait {

@@ -18,12 +18,12 @@ pub struct CpuBackend {
 
 /// The most worker threads a backend takes: 4 per core (at least 16). More only cost memory
 /// and scheduling, and a huge count would try to start that many threads.
-pub fn max_threads() -> usize {
+pub(crate) fn max_threads() -> usize {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     (4 * cores).max(16)
 }
 
-/// Check a `--threads` value (0: one per core) against [`max_threads`].
+/// Check a `--threads` value (0: one per core) against `max_threads`.
 pub fn check_threads(threads: usize) -> crate::Result<()> {
     let max = max_threads();
     if threads > max {
@@ -35,7 +35,7 @@ pub fn check_threads(threads: usize) -> crate::Result<()> {
 }
 
 /// The worker threads a `--threads` value means: itself, or one per core for 0.
-pub fn resolve_threads(threads: usize) -> usize {
+pub(crate) fn resolve_threads(threads: usize) -> usize {
     if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {

@@ -383,6 +383,184 @@ fn storage_usage() -> wgpu::BufferUsages {
     wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC
 }
 
+/// Check every buffer of `pop` against the adapter's binding limit, naming the buffer and
+/// the population size. Returns the sizes of the counters and of the event lists (bytes),
+/// which are read back after every call.
+fn check_bindings<T: Task>(ctx: &GpuContext, pop: &Population<T>) -> crate::Result<(u64, u64)> {
+    let n = pop.len();
+    let lay = pop.layout;
+    let what = |buf: &str| format!("{buf} of a population of {n} learners");
+    let f = 4u64;
+    let nets_bytes = (n * lay.nets_len()) as u64 * f;
+    let scratch_bytes = (n * lay.scratch_len()) as u64 * f;
+    let state_bytes = (n * lay.state_len()) as u64 * f;
+    let counters_bytes = std::mem::size_of_val(pop.counters.as_slice()) as u64;
+    let events_bytes = (n * EVENT_STRIDE) as u64 * f;
+    let params_bytes = (n * std::mem::size_of::<GpuParams>()) as u64;
+    ctx.check_binding(&what("the networks"), nets_bytes)?;
+    ctx.check_binding(&what("the basis scratch"), scratch_bytes)?;
+    ctx.check_binding(&what("the plant states"), state_bytes)?;
+    ctx.check_binding(&what("the counters"), counters_bytes)?;
+    ctx.check_binding(&what("the event lists"), events_bytes)?;
+    ctx.check_binding(&what("the hyperparameters"), params_bytes)?;
+    Ok((counters_bytes, events_bytes))
+}
+
+/// The workgroups of a dispatch for `n` learners ([`learner_groups`]), or a message when the
+/// adapter cannot dispatch that many.
+fn dispatch_groups(ctx: &GpuContext, n: usize) -> crate::Result<(u32, u32)> {
+    let max_groups = ctx.limits.max_compute_workgroups_per_dimension;
+    learner_groups(n, max_groups).ok_or_else(|| {
+        crate::Error::bad(format!(
+            "a population of {n} learners needs one workgroup each, more than this \
+             adapter's limit of {max_groups} × {max_groups} ({}); use fewer learners per \
+             population",
+            ctx.info.name
+        ))
+    })
+}
+
+/// Check that the adapter can run the learner pipelines with `workgroup` invocations per
+/// learner.
+fn check_pipeline_limits(ctx: &GpuContext, workgroup: u32) -> crate::Result<()> {
+    if !WORKGROUP_SIZES.contains(&workgroup)
+        || workgroup > ctx.limits.max_compute_workgroup_size_x
+        || workgroup > ctx.limits.max_compute_invocations_per_workgroup
+    {
+        return Err(crate::Error::bad(format!(
+            "workgroup size {workgroup}: must be one of {WORKGROUP_SIZES:?} and within \
+             this adapter's limits ({})",
+            ctx.info.name
+        )));
+    }
+    if ctx.limits.max_storage_buffers_per_shader_stage < 6 {
+        return Err(crate::Error::bad(format!(
+            "the learner pipeline needs 6 storage buffers per shader stage; {} offers {}",
+            ctx.info.name, ctx.limits.max_storage_buffers_per_shader_stage
+        )));
+    }
+    Ok(())
+}
+
+/// The learner step and probe pipelines, built for `workgroup` invocations per learner.
+fn learner_pipelines(
+    ctx: &GpuContext,
+    layout: &wgpu::BindGroupLayout,
+    workgroup: u32,
+) -> (wgpu::ComputePipeline, wgpu::ComputePipeline) {
+    let pipeline_layout = ctx
+        .device
+        .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("learner"),
+            bind_group_layouts: &[Some(layout)],
+            immediate_size: 0,
+        });
+    let pipeline = |label: &str, src: String, entry: &str| {
+        let checks = wgpu::ShaderRuntimeChecks {
+            force_loop_bounding: false,
+            ..wgpu::ShaderRuntimeChecks::checked()
+        };
+        let module = unsafe {
+            ctx.device.create_shader_module_trusted(
+                wgpu::ShaderModuleDescriptor {
+                    label: Some(label),
+                    source: wgpu::ShaderSource::Wgsl(src.into()),
+                },
+                checks,
+            )
+        };
+        ctx.device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[("WG", workgroup as f64)],
+                    ..Default::default()
+                },
+                cache: None,
+            })
+    };
+    let step = pipeline("learner step", crate::gpu::step_source(), "step_main");
+    let probe = pipeline("learner probe", crate::gpu::probe_source(), "probe_main");
+    (step, probe)
+}
+
+/// The device buffers of a population, in binding order, and the read-back buffer.
+struct Buffers {
+    consts: wgpu::Buffer,
+    params: wgpu::Buffer,
+    nets: wgpu::Buffer,
+    scratch: wgpu::Buffer,
+    state: wgpu::Buffer,
+    counters: wgpu::Buffer,
+    events: wgpu::Buffer,
+    staging: wgpu::Buffer,
+}
+
+impl Buffers {
+    /// Upload `pop` and the task uniform `consts`; a read-back buffer of `staging_bytes`.
+    fn upload<T: Task>(
+        ctx: &GpuContext,
+        pop: &Population<T>,
+        consts: &TaskConsts,
+        staging_bytes: u64,
+    ) -> Buffers {
+        // wgpu refuses empty bindings: a population of 0 learners gets 16-byte buffers.
+        let make = |label: &str, bytes: &[u8], usage| {
+            let contents: &[u8] = if bytes.is_empty() { &[0; 16] } else { bytes };
+            ctx.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents,
+                    usage,
+                })
+        };
+        let storage = |label: &str, bytes: &[u8]| make(label, bytes, storage_usage());
+        let gp: Vec<GpuParams> = pop.params.iter().map(GpuParams::new).collect();
+        Buffers {
+            consts: make(
+                "task consts",
+                bytemuck::bytes_of(consts),
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            ),
+            params: storage("params", bytemuck::cast_slice(&gp)),
+            nets: storage("nets", bytemuck::cast_slice(&pop.nets)),
+            scratch: storage("scratch", bytemuck::cast_slice(&pop.scratch)),
+            state: storage("state", bytemuck::cast_slice(&pop.state)),
+            counters: storage("counters", bytemuck::cast_slice(&pop.counters)),
+            events: storage(
+                "events",
+                bytemuck::cast_slice(&vec![0u32; pop.len() * EVENT_STRIDE]),
+            ),
+            staging: ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("counters and events read-back"),
+                size: staging_bytes.max(16),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+        }
+    }
+
+    /// The learner bind group over the buffers (bindings 0–6 of `shaders/buffers.wgsl`).
+    fn bind_group(&self, ctx: &GpuContext, layout: &wgpu::BindGroupLayout) -> wgpu::BindGroup {
+        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("learner"),
+            layout,
+            entries: &[
+                entry(0, &self.consts),
+                entry(1, &self.params),
+                entry(2, &self.nets),
+                entry(3, &self.scratch),
+                entry(4, &self.state),
+                entry(5, &self.counters),
+                entry(6, &self.events),
+            ],
+        })
+    }
+}
+
 impl GpuBackend {
     /// Build the pipelines and upload `pop`. Fails with a message naming the population size
     /// when a buffer exceeds the adapter's limits, and naming the learner when one uses a
@@ -416,49 +594,12 @@ impl GpuBackend {
                  backend only for now; use --backend cpu or learner.basis = \"adaptive\""
             )));
         }
+        let (counters_bytes, events_bytes) = check_bindings(&ctx, pop)?;
+        let groups = dispatch_groups(&ctx, n)?;
         let lay = pop.layout;
-        let what = |buf: &str| format!("{buf} of a population of {n} learners");
-        let f = 4u64;
-        let nets_bytes = (n * lay.nets_len()) as u64 * f;
-        let scratch_bytes = (n * lay.scratch_len()) as u64 * f;
-        let state_bytes = (n * lay.state_len()) as u64 * f;
-        let counters_bytes = std::mem::size_of_val(pop.counters.as_slice()) as u64;
-        let events_bytes = (n * EVENT_STRIDE) as u64 * f;
-        let params_bytes = (n * std::mem::size_of::<GpuParams>()) as u64;
-        ctx.check_binding(&what("the networks"), nets_bytes)?;
-        ctx.check_binding(&what("the basis scratch"), scratch_bytes)?;
-        ctx.check_binding(&what("the plant states"), state_bytes)?;
-        ctx.check_binding(&what("the counters"), counters_bytes)?;
-        ctx.check_binding(&what("the event lists"), events_bytes)?;
-        ctx.check_binding(&what("the hyperparameters"), params_bytes)?;
-        let max_groups = ctx.limits.max_compute_workgroups_per_dimension;
-        let Some(groups) = learner_groups(n, max_groups) else {
-            return Err(crate::Error::bad(format!(
-                "a population of {n} learners needs one workgroup each, more than this \
-                 adapter's limit of {max_groups} × {max_groups} ({}); use fewer learners per \
-                 population",
-                ctx.info.name
-            )));
-        };
         let k_max = lay.critic.capacity.max(lay.actor.capacity);
         let workgroup = workgroup.unwrap_or_else(|| default_workgroup(&ctx.info, k_max));
-        if !WORKGROUP_SIZES.contains(&workgroup)
-            || workgroup > ctx.limits.max_compute_workgroup_size_x
-            || workgroup > ctx.limits.max_compute_invocations_per_workgroup
-        {
-            return Err(crate::Error::bad(format!(
-                "workgroup size {workgroup}: must be one of {WORKGROUP_SIZES:?} and within \
-                 this adapter's limits ({})",
-                ctx.info.name
-            )));
-        }
-        if ctx.limits.max_storage_buffers_per_shader_stage < 6 {
-            return Err(crate::Error::bad(format!(
-                "the learner pipeline needs 6 storage buffers per shader stage; {} offers {}",
-                ctx.info.name, ctx.limits.max_storage_buffers_per_shader_stage
-            )));
-        }
-
+        check_pipeline_limits(&ctx, workgroup)?;
         let max_steps_per_dispatch = match ctx.info.device_type {
             // Self-imitation runs a trial's record in one step: give it a dispatch of its own.
             wgpu::DeviceType::Cpu if pop.params.iter().any(|p| p.imitate > 0.0) => 1,
@@ -466,110 +607,23 @@ impl GpuBackend {
             _ => u32::MAX,
         };
         let layout = bind_group_layout(&ctx.device);
-        let pipeline_layout = ctx
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("learner"),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
-        let pipeline = |label: &str, src: String, entry: &str| {
-            let checks = wgpu::ShaderRuntimeChecks {
-                force_loop_bounding: false,
-                ..wgpu::ShaderRuntimeChecks::checked()
-            };
-            let module = unsafe {
-                ctx.device.create_shader_module_trusted(
-                    wgpu::ShaderModuleDescriptor {
-                        label: Some(label),
-                        source: wgpu::ShaderSource::Wgsl(src.into()),
-                    },
-                    checks,
-                )
-            };
-            ctx.device
-                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(label),
-                    layout: Some(&pipeline_layout),
-                    module: &module,
-                    entry_point: Some(entry),
-                    compilation_options: wgpu::PipelineCompilationOptions {
-                        constants: &[("WG", workgroup as f64)],
-                        ..Default::default()
-                    },
-                    cache: None,
-                })
-        };
-        let step = pipeline("learner step", crate::gpu::step_source(), "step_main");
-        let probe = pipeline("learner probe", crate::gpu::probe_source(), "probe_main");
-
+        let (step, probe) = learner_pipelines(&ctx, &layout, workgroup);
         let consts = task_consts(&pop.task, &lay, n);
-        // wgpu refuses empty bindings: a population of 0 learners gets 16-byte buffers.
-        let make = |label: &str, bytes: &[u8], usage| {
-            let contents: &[u8] = if bytes.is_empty() { &[0; 16] } else { bytes };
-            ctx.device
-                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some(label),
-                    contents,
-                    usage,
-                })
-        };
-        let consts_buf = make(
-            "task consts",
-            bytemuck::bytes_of(&consts),
-            wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-        );
-        let gp: Vec<GpuParams> = pop.params.iter().map(GpuParams::new).collect();
-        let params = make("params", bytemuck::cast_slice(&gp), storage_usage());
-        let nets = make("nets", bytemuck::cast_slice(&pop.nets), storage_usage());
-        let scratch = make(
-            "scratch",
-            bytemuck::cast_slice(&pop.scratch),
-            storage_usage(),
-        );
-        let state = make("state", bytemuck::cast_slice(&pop.state), storage_usage());
-        let counters = make(
-            "counters",
-            bytemuck::cast_slice(&pop.counters),
-            storage_usage(),
-        );
-        let events = make(
-            "events",
-            bytemuck::cast_slice(&vec![0u32; n * EVENT_STRIDE]),
-            storage_usage(),
-        );
-        let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("counters and events read-back"),
-            size: (counters_bytes + events_bytes).max(16),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("learner"),
-            layout: &layout,
-            entries: &[
-                entry(0, &consts_buf),
-                entry(1, &params),
-                entry(2, &nets),
-                entry(3, &scratch),
-                entry(4, &state),
-                entry(5, &counters),
-                entry(6, &events),
-            ],
-        });
+        let bufs = Buffers::upload(&ctx, pop, &consts, counters_bytes + events_bytes);
+        let bind_group = bufs.bind_group(&ctx, &layout);
         Ok(GpuBackend {
             ctx,
             step,
             probe,
             bind_group,
             consts,
-            consts_buf,
-            nets,
-            scratch,
-            state,
-            counters,
-            events,
-            staging,
+            consts_buf: bufs.consts,
+            nets: bufs.nets,
+            scratch: bufs.scratch,
+            state: bufs.state,
+            counters: bufs.counters,
+            events: bufs.events,
+            staging: bufs.staging,
             counters_bytes,
             events_bytes,
             event_words: vec![0; n * EVENT_STRIDE],

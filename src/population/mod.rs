@@ -179,7 +179,7 @@ impl<T: Task> Population<T> {
     }
 
     /// Whether learner i has finished (succeeded, budget spent or diverged).
-    pub fn finished(&self, i: usize) -> bool {
+    pub(crate) fn finished(&self, i: usize) -> bool {
         self.counters[i].status != learner::status::RUNNING
     }
 

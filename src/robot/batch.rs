@@ -35,20 +35,20 @@ use super::Switches;
 use bytemuck::{Pod, Zeroable};
 
 /// Number of contact points: heel, toe, knee, hip, head (bit order of the masks).
-pub const N_POINTS: usize = 5;
+pub(crate) const N_POINTS: usize = 5;
 /// Bit of each contact point in the `touching`/`touched`/`failure` masks.
-pub const HEEL: u32 = 1;
-pub const TOE: u32 = 2;
+pub(crate) const HEEL: u32 = 1;
+pub(crate) const TOE: u32 = 2;
 pub const KNEE: u32 = 4;
 pub const HIP: u32 = 8;
 pub const HEAD: u32 = 16;
 
 /// Flag bits of [`Plant::flags`].
-pub const FLAG_GRAVITY: u32 = 1;
-pub const FLAG_CONTACT: u32 = 2;
-pub const FLAG_SERVO: u32 = 4;
-pub const FLAG_SEMI_IMPLICIT: u32 = 8;
-pub const FLAG_FAIL_ON_KNEE: u32 = 16;
+pub(crate) const FLAG_GRAVITY: u32 = 1;
+pub(crate) const FLAG_CONTACT: u32 = 2;
+pub(crate) const FLAG_SERVO: u32 = 4;
+pub(crate) const FLAG_SEMI_IMPLICIT: u32 = 8;
+pub(crate) const FLAG_FAIL_ON_KNEE: u32 = 16;
 
 /// Per-learner plant constants (f32), derived once from [`RobotParams`].
 #[repr(C)]
@@ -286,7 +286,7 @@ fn point_kinematics(pl: &Plant, q: &[f32; 5], qd: &[f32; 5], tr: &Trig, i: usize
 
 /// Servo torque with saturation (docs/model.md §3.3).
 #[inline(always)]
-pub fn servo_torque(
+pub(crate) fn servo_torque(
     pl: &Plant,
     theta: [f32; 2],
     theta_dot: [f32; 2],
@@ -599,7 +599,7 @@ pub fn observe(pl: &Plant, st: &RobotState) -> Observation {
 }
 
 /// Kinetic + potential energy (J), as in `reference::Model::energy`.
-pub fn energy(pl: &Plant, st: &RobotState) -> f32 {
+pub(crate) fn energy(pl: &Plant, st: &RobotState) -> f32 {
     let tr = Trig::of(&st.q);
     let g = if pl.flags & FLAG_GRAVITY != 0 {
         pl.gravity
@@ -644,7 +644,7 @@ impl RobotState {
     }
 
     /// Clear the per-trial bookkeeping (touched, failure, hip lift-off).
-    pub fn clear_trial_flags(&mut self) {
+    pub(crate) fn clear_trial_flags(&mut self) {
         self.touched = 0;
         self.failure = 0;
         self.hip_lifted = 0;
@@ -658,7 +658,7 @@ impl RobotState {
 
 /// Where the robot's parts are, for drawing: (x, y) in metres of the heel, the toe, the foot
 /// centre (ankle), the knee, the hip and the head, in that order.
-pub fn link_points(pl: &Plant, st: &RobotState) -> [[f32; 2]; 6] {
+pub(crate) fn link_points(pl: &Plant, st: &RobotState) -> [[f32; 2]; 6] {
     let tr = Trig::of(&st.q);
     let foot = [st.q[0], st.q[1]];
     let heel = [

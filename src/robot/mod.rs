@@ -6,7 +6,7 @@
 //! - [`batch`]: f32 over `Pod` structs, what the population backends run and the shaders mirror.
 
 pub mod batch;
-pub mod params;
+pub(crate) mod params;
 pub mod reference;
 
 pub use batch::{Observation, Plant, RobotState};
@@ -14,7 +14,7 @@ pub use params::{Integrator, RobotParams};
 
 /// The contact points, in the bit order of the contact masks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Point {
+pub(crate) enum Point {
     Heel,
     Toe,
     Knee,
@@ -23,7 +23,7 @@ pub enum Point {
 }
 
 /// All contact points in mask order.
-pub const POINTS: [Point; 5] = [
+pub(crate) const POINTS: [Point; 5] = [
     Point::Heel,
     Point::Toe,
     Point::Knee,
@@ -33,7 +33,7 @@ pub const POINTS: [Point; 5] = [
 
 impl Point {
     /// One-letter name used in CSV logs: h heel, t toe, k knee, p hip, d head.
-    pub fn letter(self) -> char {
+    pub(crate) fn letter(self) -> char {
         match self {
             Point::Heel => 'h',
             Point::Toe => 't',
@@ -103,7 +103,7 @@ impl Default for Switches {
 }
 
 /// Number of physics sub-steps in a control step of `dt` seconds.
-pub fn substeps_per_control(dt: f64, dt_sim: f64) -> u32 {
+pub(crate) fn substeps_per_control(dt: f64, dt_sim: f64) -> u32 {
     ((dt / dt_sim).round() as u32).max(1)
 }
 

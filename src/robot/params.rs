@@ -223,14 +223,14 @@ impl Default for RobotParams {
 
 /// Smallest physics sub-step `robot.dt_sim` (s): a bound so that a typo cannot make every
 /// trial take days.
-pub const MIN_DT_SIM: f64 = 1e-6;
+pub(crate) const MIN_DT_SIM: f64 = 1e-6;
 
 /// Longest settle phase `robot.settle_time` (s), for the same reason.
-pub const MAX_SETTLE_TIME: f64 = 100.0;
+pub(crate) const MAX_SETTLE_TIME: f64 = 100.0;
 
 /// Most sub-steps of the settle phase (`settle_time / dt_sim`): 10^7, a few seconds of wall
 /// time.
-pub const MAX_SETTLE_STEPS: f64 = 1e7;
+pub(crate) const MAX_SETTLE_STEPS: f64 = 1e7;
 
 impl RobotParams {
     /// Total length l = trunk + thigh + shank (m); the Exp. 1 reward is (y/l)² − 1.

@@ -80,7 +80,7 @@ impl Model {
     }
 
     /// Mass matrix M(q).
-    pub fn mass_matrix(&self, q: &Vector5<f64>) -> Matrix5<f64> {
+    pub(crate) fn mass_matrix(&self, q: &Vector5<f64>) -> Matrix5<f64> {
         let phi = [q[2], q[3], q[4]];
         let mut m = Matrix5::zeros();
         m[(0, 0)] = self.total_mass;
@@ -98,7 +98,11 @@ impl Model {
     }
 
     /// Position of a contact point and its Jacobian rows ∂p/∂q (x row, y row).
-    pub fn point(&self, q: &Vector5<f64>, which: Point) -> (Vector2<f64>, [Vector5<f64>; 2]) {
+    pub(crate) fn point(
+        &self,
+        q: &Vector5<f64>,
+        which: Point,
+    ) -> (Vector2<f64>, [Vector5<f64>; 2]) {
         let e = |phi: f64| Vector2::new(phi.sin(), phi.cos());
         let t = |phi: f64| Vector2::new(phi.cos(), -phi.sin());
         let [l_s, l_h, l_t] = self.len;
@@ -132,12 +136,12 @@ impl Model {
     }
 
     /// Joint angles (θ1 hip, θ2 knee) and rates.
-    pub fn joints(q: &Vector5<f64>, qd: &Vector5<f64>) -> ([f64; 2], [f64; 2]) {
+    pub(crate) fn joints(q: &Vector5<f64>, qd: &Vector5<f64>) -> ([f64; 2], [f64; 2]) {
         ([q[4] - q[3], q[3] - q[2]], [qd[4] - qd[3], qd[3] - qd[2]])
     }
 
     /// Servo torque law of docs/model.md §3.3 with saturation.
-    pub fn servo(&self, theta: [f64; 2], theta_dot: [f64; 2], target: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn servo(&self, theta: [f64; 2], theta_dot: [f64; 2], target: [f64; 2]) -> [f64; 2] {
         let p = &self.p;
         let kp = [p.hip_kp, p.knee_kp];
         let kd = [p.hip_kd, p.knee_kd];
@@ -150,7 +154,7 @@ impl Model {
     /// Soft joint-stop torque (docs/model.md §3.4). Departure: the torque is clipped so that it only
     /// pushes out of the stop, never holds the joint in it (a pure −k·excess − b·θ̇ law pulls
     /// back while the joint leaves the stop fast).
-    pub fn stop(&self, theta: [f64; 2], theta_dot: [f64; 2]) -> [f64; 2] {
+    pub(crate) fn stop(&self, theta: [f64; 2], theta_dot: [f64; 2]) -> [f64; 2] {
         let p = &self.p;
         let lo = [p.hip_min, p.knee_min];
         let hi = [p.hip_max, p.knee_max];
@@ -166,7 +170,7 @@ impl Model {
     }
 
     /// Accelerations q̈ at (q, q̇) with the anchors of `anchor`.
-    pub fn acceleration(
+    pub(crate) fn acceleration(
         &self,
         q: &Vector5<f64>,
         qd: &Vector5<f64>,
@@ -293,7 +297,7 @@ impl Model {
     }
 
     /// CoM positions and velocities of the links [S, H, T].
-    pub fn link_coms(&self, s: &State) -> [(Vector2<f64>, Vector2<f64>); 3] {
+    pub(crate) fn link_coms(&self, s: &State) -> [(Vector2<f64>, Vector2<f64>); 3] {
         let e = |phi: f64| Vector2::new(phi.sin(), phi.cos());
         let t = |phi: f64| Vector2::new(phi.cos(), -phi.sin());
         let mut base = Vector2::new(s.q[0], s.q[1]);

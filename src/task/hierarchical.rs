@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use upper::UpperParams;
 
 /// Number of sub-tasks (the final one is the upright posture).
-pub const N_SUBTASKS: usize = 3;
+pub(crate) const N_SUBTASKS: usize = 3;
 
 /// Parameters of the hierarchical task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -200,7 +200,7 @@ pub enum FinalRule {
 
 impl FinalRule {
     /// Whether this is the default rule (records leave it out).
-    pub fn is_tube(&self) -> bool {
+    pub(crate) fn is_tube(&self) -> bool {
         *self == FinalRule::Tube
     }
 }
@@ -225,12 +225,12 @@ impl Default for HierarchicalParams {
 
 impl HierarchicalParams {
     /// σ_s of the final sub-task's reward: `final_sigma_s`, else `sigma_s`.
-    pub fn final_sigma(&self) -> f32 {
+    pub(crate) fn final_sigma(&self) -> f32 {
         self.final_sigma_s.unwrap_or(self.sigma_s)
     }
 
     /// Check the values; messages name the field.
-    pub fn validate(&self) -> crate::Result<()> {
+    pub(crate) fn validate(&self) -> crate::Result<()> {
         if !(self.sigma_s.is_finite() && self.sigma_s > 0.0) {
             return Err(crate::Error::bad(format!(
                 "hierarchical.sigma_s = {}: must be a finite number > 0",
@@ -267,7 +267,7 @@ impl HierarchicalParams {
 /// Per-learner plant state of the hierarchical task.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct HierState {
+pub(crate) struct HierState {
     pub base: PlainState,
     /// The learner's sub-goal sequence, (θs1, θs2, θsp) per sub-task.
     pub subgoals: [[f32; 3]; N_SUBTASKS],
@@ -278,8 +278,8 @@ pub struct HierState {
 }
 
 /// f32 words of a [`HierState`].
-pub const HIER_STATE_LEN: usize = std::mem::size_of::<HierState>() / 4;
-/// Word offset of [`HierState::subgoals`]; the plan is `HierState::subgoals` through
+pub(crate) const HIER_STATE_LEN: usize = std::mem::size_of::<HierState>() / 4;
+/// Word offset of `HierState::subgoals`; the plan is `HierState::subgoals` through
 /// `HierState::pairs`.
 pub const PLAN_OFFSET: usize = std::mem::offset_of!(HierState, subgoals) / 4;
 
@@ -294,7 +294,7 @@ pub fn plan_words(subgoals: [[f32; 3]; N_SUBTASKS], pairs: [u32; N_SUBTASKS]) ->
 
 /// The sub-goal reward F(Θ; Θs) = exp(−‖Θ − Θs‖² / σ_s²) − 1.
 #[inline]
-pub fn subgoal_reward(posture: [f32; 3], subgoal: [f32; 3], sigma_s: f32) -> f32 {
+pub(crate) fn subgoal_reward(posture: [f32; 3], subgoal: [f32; 3], sigma_s: f32) -> f32 {
     let mut d2 = 0.0;
     for i in 0..3 {
         let d = posture[i] - subgoal[i];
@@ -354,7 +354,7 @@ impl Hierarchical {
 
     /// A fixed sequence over a learned task's networks (the replay of a learned plan):
     /// sub-goals and pairs as given, `n_pairs` pairs.
-    pub fn with_plan(
+    pub(crate) fn with_plan(
         mut self,
         subgoals: [[f32; 3]; N_SUBTASKS],
         pairs: [u32; N_SUBTASKS],
@@ -437,7 +437,7 @@ impl Task for Hierarchical {
 impl Hierarchical {
     /// A learned upper level (task `hierarchical-learned`): its settings and the final
     /// sub-goal posture that ends every plan.
-    pub fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
+    pub(crate) fn upper(&self) -> Option<(&UpperParams, [f32; 3])> {
         self.upper
             .as_ref()
             .map(|u| (u, self.params.subgoals[N_SUBTASKS - 1]))

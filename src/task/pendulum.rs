@@ -74,13 +74,13 @@ impl Default for Pendulum {
 
 /// Indices into the plant state.
 mod ix {
-    pub const THETA: usize = 0;
-    pub const OMEGA: usize = 1;
-    pub const THETA_START: usize = 2;
-    pub const TIME: usize = 3;
-    pub const UP_TIME: usize = 4;
-    pub const SUCCESS: usize = 5;
-    pub const LEN: usize = 6;
+    pub(crate) const THETA: usize = 0;
+    pub(crate) const OMEGA: usize = 1;
+    pub(crate) const THETA_START: usize = 2;
+    pub(crate) const TIME: usize = 3;
+    pub(crate) const UP_TIME: usize = 4;
+    pub(crate) const SUCCESS: usize = 5;
+    pub(crate) const LEN: usize = 6;
 }
 
 /// θ wrapped into [−π, π).
@@ -91,7 +91,7 @@ pub fn wrap(theta: f32) -> f32 {
 
 impl Pendulum {
     /// Check the values.
-    pub fn validate(&self) -> crate::Result<()> {
+    pub(crate) fn validate(&self) -> crate::Result<()> {
         let pos = [
             ("mass", self.mass),
             ("length", self.length),
@@ -137,7 +137,7 @@ impl Pendulum {
 
     /// One RK4 step of length h with torque u held.
     #[inline]
-    pub fn rk4(&self, theta: f32, omega: f32, u: f32, h: f32) -> (f32, f32) {
+    pub(crate) fn rk4(&self, theta: f32, omega: f32, u: f32, h: f32) -> (f32, f32) {
         let k1t = omega;
         let k1w = self.accel(theta, omega, u);
         let k2t = omega + 0.5 * h * k1w;

@@ -5,7 +5,7 @@
 //! Success (docs/model.md §3.6, (c)): the trial reaches its end without a fall, and the head stayed at
 //! or above 0.9 l during the final second.
 //!
-//! Plant state (per learner): a [`PlainState`] — the robot's f32 state plus the step count
+//! Plant state (per learner): a `PlainState` — the robot's f32 state plus the step count
 //! and the time the head has continuously been high.
 
 use crate::robot::{self, batch, Plant, RobotParams, RobotState, Switches};
@@ -91,7 +91,7 @@ impl Default for PlainParams {
 
 impl PlainParams {
     /// Check the values; messages name the field.
-    pub fn validate(&self) -> crate::Result<()> {
+    pub(crate) fn validate(&self) -> crate::Result<()> {
         for (name, v) in [
             ("trial_seconds", self.trial_seconds),
             ("stand_fraction", self.stand_fraction),
@@ -124,7 +124,7 @@ impl PlainParams {
 /// Per-learner plant state of the robot tasks.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct PlainState {
+pub(crate) struct PlainState {
     pub robot: RobotState,
     /// Control steps taken in this trial.
     pub steps: u32,
@@ -138,7 +138,7 @@ pub struct PlainState {
 }
 
 /// f32 words of a [`PlainState`].
-pub const PLAIN_STATE_LEN: usize = std::mem::size_of::<PlainState>() / 4;
+pub(crate) const PLAIN_STATE_LEN: usize = std::mem::size_of::<PlainState>() / 4;
 
 /// The plain task, ready to run: parameters plus what is derived from them once.
 #[derive(Debug, Clone)]
@@ -179,7 +179,7 @@ impl Plain {
     }
 
     /// The same task under the name `grid`, for the fixed-grid baseline of docs/model.md §7.
-    pub fn grid(params: PlainParams, robot: RobotParams, dt: f64) -> crate::Result<Plain> {
+    pub(crate) fn grid(params: PlainParams, robot: RobotParams, dt: f64) -> crate::Result<Plain> {
         Ok(Plain {
             name: "grid",
             ..Plain::new(params, robot, dt)?
@@ -195,12 +195,12 @@ impl Plain {
     }
 
     /// Physics sub-steps per control step.
-    pub fn substeps(&self) -> u32 {
+    pub(crate) fn substeps(&self) -> u32 {
         self.substeps
     }
 
     /// Servo set-points (θd1, θd2) of squashed actor outputs s ∈ (−1, 1).
-    pub fn set_points(&self, s: [f32; 2]) -> [f32; 2] {
+    pub(crate) fn set_points(&self, s: [f32; 2]) -> [f32; 2] {
         let p = &self.params;
         let map = |s: f32, mid: f32, up: f32, down: f32| mid + s * if s > 0.0 { up } else { down };
         [
@@ -211,7 +211,7 @@ impl Plain {
 
     /// The seated start pose of x(0) with its angles (hip, knee, pitch) shifted by `shift`
     /// (rad), placed on the floor and settled as x(0) is ([`robot::settle`]).
-    pub fn shifted_start(&self, shift: [f32; 3]) -> RobotState {
+    pub(crate) fn shifted_start(&self, shift: [f32; 3]) -> RobotState {
         let r = &self.robot;
         let mut st = robot::place(
             &self.plant,
@@ -225,7 +225,7 @@ impl Plain {
     }
 
     /// The robot's observables in a plant state slice.
-    pub fn observation(&self, s: &[f32]) -> batch::Observation {
+    pub(crate) fn observation(&self, s: &[f32]) -> batch::Observation {
         batch::observe(&self.plant, &self.state(s).robot)
     }
 }
@@ -249,7 +249,7 @@ impl Task for Plain {
     fn default_mu(&self) -> Vec<f32> {
         self.params.mu.to_vec()
     }
-    /// The learner's command is the squashed output s itself; [`Plain::set_points`] maps it.
+    /// The learner's command is the squashed output s itself; `Plain::set_points` maps it.
     fn action_map(&self, _j: usize) -> (f32, f32) {
         (0.0, 1.0)
     }
@@ -329,7 +329,7 @@ impl Task for Plain {
 
 /// The shifts (hip, knee, pitch) of perturbed evaluation start `k` of the run with `seed`:
 /// uniform in ±`perturb` rad each.
-pub fn eval_shift(seed: u32, k: u32, perturb: f32) -> [f32; 3] {
+pub(crate) fn eval_shift(seed: u32, k: u32, perturb: f32) -> [f32; 3] {
     std::array::from_fn(|j| {
         let u = crate::rng::uniform(seed, k, 0, crate::rng::stream::EVAL_START + j as u32);
         perturb * (2.0 * u - 1.0)

@@ -9,7 +9,7 @@
 //!   around its sub-goal (0.325 σ_s at r_c = −0.1), so the state after choosing c is 1 + c,
 //!   known when the choice is made. Both choices of a trial are therefore drawn at its start
 //!   (the second from state 1 + first choice), which is exactly what choosing at the boundary
-//!   would do, and the kernels need no upper-level code. [`UpperParams::validate`] keeps the
+//!   would do, and the kernels need no upper-level code. `UpperParams::validate` keeps the
 //!   candidates more than ρ apart, so that none completes another's sub-task where it stands.
 //! * **Actions**: a candidate index. Choosing the candidate just reached is a *skip*: the
 //!   next sub-task completes at once (one intermediate sub-goal instead of two).
@@ -22,14 +22,14 @@
 //!   − Q(s, a) (no bootstrap at the end), e(s, a) += 1, Q += α δ e, then e ← γλ e if the next
 //!   action was greedy, else e ← 0.
 //! * **Exploration**: ε-greedy, ties broken at random; all randomness is counter-based
-//!   ([`crate::rng`], stream [`crate::rng::stream::UPPER`]) on (seed, trial), so a learner's
+//!   ([`crate::rng`], stream `crate::rng::stream::UPPER`) on (seed, trial), so a learner's
 //!   run does not depend on the backend or on the population around it.
 
 use crate::rng;
 use serde::{Deserialize, Serialize};
 
 /// Choices per trial (the intermediate sub-goals; the last sub-goal is the final posture).
-pub const CHOICES: usize = 2;
+pub(crate) const CHOICES: usize = 2;
 
 /// Settings of the upper level (config section `[upper]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -109,12 +109,12 @@ impl Default for UpperParams {
 /// Most candidates (one actor–critic pair each, the final posture's pair besides): one fewer
 /// than the learner's most pairs, `learner::MAX_PAIRS` (checked in `population`, which depends
 /// on both).
-pub const MAX_CANDIDATES: usize = 7;
+pub(crate) const MAX_CANDIDATES: usize = 7;
 
 impl UpperParams {
     /// Check the values against the sub-goal reward's width σ_s and completion level r_c;
     /// messages name the field.
-    pub fn validate(&self, sigma_s: f32, completion: f32) -> crate::Result<()> {
+    pub(crate) fn validate(&self, sigma_s: f32, completion: f32) -> crate::Result<()> {
         let n = self.candidates.len();
         if n == 0 || n > MAX_CANDIDATES {
             return Err(crate::Error::bad(format!(
@@ -164,7 +164,7 @@ impl UpperParams {
 }
 
 /// Radius of the ball in which the sub-goal reward exp(−d²/σ_s²) − 1 exceeds `completion`.
-pub fn completion_radius(sigma_s: f32, completion: f32) -> f32 {
+pub(crate) fn completion_radius(sigma_s: f32, completion: f32) -> f32 {
     sigma_s * (-(1.0 + completion).ln()).sqrt()
 }
 
@@ -209,7 +209,7 @@ pub struct QLambda {
 }
 
 /// A trial's choices: candidate indices, the first from x(0), the second from the first.
-pub type Plan = [usize; CHOICES];
+pub(crate) type Plan = [usize; CHOICES];
 
 impl QLambda {
     /// Q = q_init everywhere.
@@ -238,7 +238,7 @@ impl QLambda {
     }
 
     /// The greedy action of state s (lowest index among ties).
-    pub fn greedy(&self, s: usize) -> usize {
+    pub(crate) fn greedy(&self, s: usize) -> usize {
         let m = self.max(s);
         self.row(s).iter().position(|&v| v >= m).unwrap_or(0)
     }
@@ -412,13 +412,13 @@ impl Scheduler {
     }
 
     /// The plant words of learner i's greedy plan (the one a greedy evaluation follows).
-    pub fn greedy_words(&self, i: usize) -> Vec<f32> {
+    pub(crate) fn greedy_words(&self, i: usize) -> Vec<f32> {
         let (goals, pairs) = plan_subgoals(&self.params, self.q[i].greedy_plan(), self.last);
         crate::task::hierarchical::plan_words(goals, pairs)
     }
 
     /// Learner i's record.
-    pub fn record(&self, i: usize) -> UpperRecord {
+    pub(crate) fn record(&self, i: usize) -> UpperRecord {
         let q = &self.q[i];
         let plan = q.greedy_plan();
         let deg = 180.0 / std::f32::consts::PI;
