@@ -1,8 +1,8 @@
 //! One learner step (critic and 2-output actor evaluation, TD update, allocation test) on a
 //! 6-D input, with K = 32, 128, 512, 1000 units per network; one evaluation of the 13,230-unit
 //! fixed grid, generic against separable; and the step's kernels at K = 1000: the block exp
-//! against `f32::exp`, the softmax sum against its scalar reference, a full evaluation, and
-//! the output sum with and without the skip of cut blocks.
+//! against `f32::exp`, the softmax sum against its scalar reference, a full evaluation, the
+//! output sum against its unit-by-unit reference, the LMS step and the trace step.
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use standup::gsbf::Gsbf;
@@ -205,6 +205,13 @@ fn bench_kernels(c: &mut Criterion) {
     });
     g.bench_function("output_from_basis_ref", |b| {
         b.iter(|| net.view().output_from_basis_ref(black_box(&basis), &mut y))
+    });
+    g.bench_function("lms_2_outputs", |b| {
+        b.iter(|| net.view_mut().lms(black_box(&basis), &[1e-6, -1e-6], 0.01))
+    });
+    let mut trace = vec![0.0f32; 1000];
+    g.bench_function("trace_step", |b| {
+        b.iter(|| standup::gsbf::trace_step(&mut trace, black_box(&basis), 0.98, 0.01))
     });
     g.finish();
 }

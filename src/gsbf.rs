@@ -819,9 +819,7 @@ const EXP_POLY: [f32; 6] = [
 ///
 /// Every step is an IEEE operation or an explicit fused multiply-add (`mul_add`, correctly
 /// rounded with or without FMA hardware), so the result is the same bits whatever the CPU and
-/// however many lanes the compiler packs into one instruction. It replaced a bit-exact copy of
-/// glibc's `expf`, whose double-precision core and table lookups cost ≈ 2 ns per value
-/// against ≈ 0.3 ns here.
+/// however many lanes the compiler packs into one instruction (docs/throughput.md).
 #[inline(always)]
 pub fn exp_fast(z: f32) -> f32 {
     let zc = z.clamp(EXP_FAST_MIN, EXP_FAST_MAX);
@@ -839,12 +837,11 @@ pub fn exp_fast(z: f32) -> f32 {
     let top = ni > 127;
     let scale = f32::from_bits(((ni.min(127) + 127) as u32) << 23);
     let v = e * scale * if top { 2.0 } else { 1.0 };
+    // Selects, not branches, so that the compiler vectorises; a NaN z passes the clamp and
+    // every step as NaN, and fails both tests.
+    let v = if z > EXP_FAST_MAX { f32::INFINITY } else { v };
     if z < EXP_FAST_MIN {
         0.0
-    } else if z.is_nan() {
-        z
-    } else if z > EXP_FAST_MAX {
-        f32::INFINITY
     } else {
         v
     }
@@ -857,7 +854,11 @@ simd_dispatch! {
 
 #[inline(always)]
 fn exp_block_impl(z: &[f32; LANES]) -> [f32; LANES] {
-    z.map(exp_fast)
+    let mut e = [0.0f32; LANES];
+    for j in 0..LANES {
+        e[j] = exp_fast(z[j]);
+    }
+    e
 }
 
 /// Whether the CPU has AVX-512F and VL beside AVX2 and FMA (decided once).
