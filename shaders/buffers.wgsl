@@ -29,7 +29,7 @@ struct Counters {
     refused: array<u32, 16>,
 }
 
-// Mirrors src/learner.rs `Params` (flags and the schedule as u32).
+// src/learner.rs `Params`, member for member (its flags are u32 0/1).
 struct LearnerParams {
     dt: f32,
     tau: f32,
@@ -63,6 +63,16 @@ struct LearnerParams {
     imitate: f32,
     imitate_epochs: u32,
     mu: array<f32, 8>,
+    // Read by the host only (the evaluation settings; fixed grids run on the CPU backend).
+    eval_starts: u32,
+    eval_perturb: f32,
+    learned_fraction: f32,
+    stop_when_learned: u32,
+    grid: u32,
+    separable: u32,
+    grid_n: array<u32, 8>,
+    grid_lo: array<f32, 8>,
+    grid_hi: array<f32, 8>,
 }
 
 // What every learner of the population shares: the task and the buffer layout.

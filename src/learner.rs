@@ -408,15 +408,34 @@ impl Schedule {
         }
         Ok(())
     }
+}
 
-    /// Whether the greedy evaluation is due when `trials` trials have ended (the run goes on).
-    pub fn eval_due(&self, trials: u32) -> bool {
-        self.eval_every > 0 && trials > 0 && trials % self.eval_every == 0
+/// A yes/no of [`Params`] as one `u32` word, 0 or 1: the form the GPU reads (WGSL has no
+/// `bool` in a storage buffer).
+#[repr(transparent)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Flag(u32);
+
+impl Flag {
+    /// Whether the flag is set.
+    #[inline]
+    pub const fn get(self) -> bool {
+        self.0 != 0
     }
 }
 
-/// Hot-path copy of a learner's resolved parameters: no heap, `Copy`, mirrors a GPU uniform.
-#[derive(Debug, Clone, Copy, PartialEq)]
+impl From<bool> for Flag {
+    fn from(b: bool) -> Flag {
+        Flag(b as u32)
+    }
+}
+
+/// A learner's resolved parameters: the hot-path copy (no heap, `Copy`) and, member for
+/// member, the GPU's `LearnerParams` (`shaders/buffers.wgsl`), which the GPU backend uploads
+/// as it is. The last members (evaluation settings, the grid) are read by the host only;
+/// they stay here so that one struct holds all a learner's driver reads.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Params {
     /// Δt.
     pub dt: f32,
@@ -440,53 +459,69 @@ pub struct Params {
     pub v_fail: f32,
     /// δ_max (0 = off).
     pub delta_max: f32,
-    /// The actor's own δ clip (0 = off).
-    pub actor_delta_max: f32,
-    /// Scale the actor's update by σ/σ0.
-    pub actor_sigma_scaled: bool,
-    /// Bootstrap a finished sub-task from the next sub-task's critic.
-    pub completion_bootstrap: bool,
-    /// η_I (0 = off).
-    pub imitate: f32,
-    /// Self-imitation passes.
-    pub imitate_epochs: u32,
     /// e_max.
     pub e_max: f32,
     /// a_min.
     pub a_min: f32,
-    /// μ of new units.
-    pub mu: [f32; MAX_DIM],
     /// New-unit weight is 0 instead of the target.
-    pub zero_new_weight: bool,
-    /// η_c.
-    pub eta_c: f32,
-    /// η_M.
-    pub eta_m: f32,
-    /// Weight of a critic's first unit.
-    pub v_init: f32,
-    /// The output function ([`Squash::code`]).
-    pub squash: u32,
+    pub zero_new_weight: Flag,
     /// K_max of each critic (≤ the layout's capacity).
     pub k_max_critic: u32,
     /// K_max of each actor.
     pub k_max_actor: u32,
-    /// Scheduling.
-    pub schedule: Schedule,
-    /// Fixed-grid networks ([`Basis::Grid`]): filled at first use, no allocation.
-    pub grid: bool,
+    /// [`Schedule::trials`].
+    pub trials: u32,
+    /// [`Schedule::stop_at_success`].
+    pub stop_at_success: Flag,
+    /// [`Schedule::chunk`].
+    pub chunk: u32,
+    /// Weight of a critic's first unit.
+    pub v_init: f32,
+    /// The output function ([`Squash::code`]).
+    pub squash: u32,
+    /// η_c.
+    pub eta_c: f32,
+    /// η_M.
+    pub eta_m: f32,
+    /// The actor's own δ clip (0 = off).
+    pub actor_delta_max: f32,
+    /// Scale the actor's update by σ/σ0.
+    pub actor_sigma_scaled: Flag,
+    /// Bootstrap a finished sub-task from the next sub-task's critic.
+    pub completion_bootstrap: Flag,
+    /// [`Schedule::eval_every`]: a learner stops at the end of every such trial for its
+    /// driver's greedy evaluation.
+    pub eval_every: u32,
+    /// η_I (0 = off).
+    pub imitate: f32,
+    /// Self-imitation passes.
+    pub imitate_epochs: u32,
+    /// μ of new units.
+    pub mu: [f32; MAX_DIM],
+    /// [`Schedule::eval_starts`] (host only).
+    pub eval_starts: u32,
+    /// [`Schedule::eval_perturb`] (host only).
+    pub eval_perturb: f32,
+    /// [`Schedule::learned_fraction`] (host only).
+    pub learned_fraction: f32,
+    /// [`Schedule::stop_when_learned`] (host only).
+    pub stop_when_learned: Flag,
+    /// Fixed-grid networks ([`Basis::Grid`]): filled at first use, no allocation (CPU
+    /// backend only).
+    pub grid: Flag,
+    /// Evaluate grids with [`crate::gsbf::GsbfView::evaluate_grid`]: set for grids without
+    /// centre/shape learning (which would break the grid's regularity).
+    pub separable: Flag,
     /// Grid units per input (0 past the input dimension).
     pub grid_n: [u32; MAX_DIM],
     /// Grid range lower ends.
     pub grid_lo: [f32; MAX_DIM],
     /// Grid range upper ends.
     pub grid_hi: [f32; MAX_DIM],
-    /// Evaluate grids with [`crate::gsbf::GsbfView::evaluate_grid`]: set for grids without
-    /// centre/shape learning (which would break the grid's regularity).
-    pub separable: bool,
 }
 
 impl Params {
-    /// From resolved hyperparameters ([`Hyper::resolve`]).
+    /// From resolved hyperparameters ([`Hyper::resolve`]) and the learner's schedule.
     pub fn new(h: &Hyper, schedule: Schedule) -> Params {
         let mut mu = [1.0; MAX_DIM];
         mu[..h.mu.len()].copy_from_slice(&h.mu);
@@ -509,28 +544,40 @@ impl Params {
             v1: h.v1.expect("resolved"),
             v_fail: h.v_fail.expect("resolved"),
             delta_max: h.delta_max,
-            actor_delta_max: h.actor_delta_max,
-            actor_sigma_scaled: h.actor_sigma_scaled,
-            completion_bootstrap: h.completion_bootstrap,
-            imitate: h.imitate,
-            imitate_epochs: h.imitate_epochs,
             e_max: h.e_max,
             a_min: h.a_min,
-            mu,
-            zero_new_weight: h.new_weight == NewWeight::Zero,
-            eta_c: h.eta_c,
-            eta_m: h.eta_m,
-            v_init: h.v_init,
-            squash: h.squash.code(),
+            zero_new_weight: (h.new_weight == NewWeight::Zero).into(),
             k_max_critic: h.k_max_critic,
             k_max_actor: h.k_max_actor,
-            schedule,
-            grid,
+            trials: schedule.trials,
+            stop_at_success: schedule.stop_at_success.into(),
+            chunk: schedule.chunk,
+            v_init: h.v_init,
+            squash: h.squash.code(),
+            eta_c: h.eta_c,
+            eta_m: h.eta_m,
+            actor_delta_max: h.actor_delta_max,
+            actor_sigma_scaled: h.actor_sigma_scaled.into(),
+            completion_bootstrap: h.completion_bootstrap.into(),
+            eval_every: schedule.eval_every,
+            imitate: h.imitate,
+            imitate_epochs: h.imitate_epochs,
+            mu,
+            eval_starts: schedule.eval_starts,
+            eval_perturb: schedule.eval_perturb,
+            learned_fraction: schedule.learned_fraction,
+            stop_when_learned: schedule.stop_when_learned.into(),
+            grid: grid.into(),
+            separable: (grid && h.eta_c == 0.0 && h.eta_m == 0.0).into(),
             grid_n,
             grid_lo,
             grid_hi,
-            separable: grid && h.eta_c == 0.0 && h.eta_m == 0.0,
         }
+    }
+
+    /// Whether the greedy evaluation is due when `trials` trials have ended (the run goes on).
+    pub fn eval_due(&self, trials: u32) -> bool {
+        self.eval_every > 0 && trials > 0 && trials % self.eval_every == 0
     }
 }
 
@@ -861,7 +908,7 @@ fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f3
     ] {
         if l.ctr.units[net] == 0 {
             let mut g = shape.view_mut(&mut l.nets[off..], &mut l.ctr.units[net]);
-            if p.grid {
+            if p.grid.get() {
                 let d = lay.dim;
                 let n: [usize; MAX_DIM] = p.grid_n.map(|n| n as usize);
                 g.fill_grid(&n[..d], &p.grid_lo[..d], &p.grid_hi[..d])
@@ -886,7 +933,7 @@ pub fn eval(
     basis: &mut [f32],
     y: &mut [f32],
 ) -> f32 {
-    if p.separable {
+    if p.separable.get() {
         let n: [usize; MAX_DIM] = p.grid_n.map(|n| n as usize);
         view.evaluate_grid(&n[..view.shape.dim], x, basis, y)
     } else {
@@ -1137,7 +1184,7 @@ fn bootstrap<T: Task + ?Sized>(
         StepEnd::Failed => p.v_fail,
         // docs/model.md §6.3: a finished sub-task's critic sees the best achievable value, 0, or with
         // `completion_bootstrap` the next sub-task's value of x_{k+1}.
-        StepEnd::SubtaskDone if p.completion_bootstrap && subtask + 1 < lay.n_subtasks => {
+        StepEnd::SubtaskDone if p.completion_bootstrap.get() && subtask + 1 < lay.n_subtasks => {
             let next = task.pair_of(&l.state[..lay.plant_len], subtask + 1);
             let count = l.ctr.units[2 * next];
             if count == 0 {
@@ -1210,7 +1257,12 @@ fn weight_updates(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &mut StepVar
             );
         }
     }
-    let delta_a = actor_delta(delta, sv.share, p.actor_delta_max, p.actor_sigma_scaled);
+    let delta_a = actor_delta(
+        delta,
+        sv.share,
+        p.actor_delta_max,
+        p.actor_sigma_scaled.get(),
+    );
     for j in 0..na {
         sv.err_a[j] = delta_a * sv.noise[j];
     }
@@ -1235,13 +1287,13 @@ fn allocation_requests(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &StepVa
     let (d, na) = (lay.dim, lay.n_act);
     let pair = sv.pair;
     let x = &sv.x[..d];
-    if !p.grid && allocation_wanted(sv.delta.abs(), sv.max_c, p.e_max, p.a_min) {
+    if !p.grid.get() && allocation_wanted(sv.delta.abs(), sv.max_c, p.e_max, p.a_min) {
         // Departure: the target uses the discrete TD error Δt·δ (the error of the equivalent
         // discrete TD, docs/model.md §4.1), not δ itself. With the continuous δ = ΔV/Δt + ..., a unit
         // set to V + δ next to its neighbours makes the next δ about 1/Δt times larger, and
         // the next unit larger still: on the pendulum the weights grew to 1e29 within 60
         // trials. V + Δt δ = r Δt + (1 − Δt/τ) V(x_{k+1}) is the one-step TD target.
-        let w = if p.zero_new_weight {
+        let w = if p.zero_new_weight.get() {
             0.0
         } else {
             sv.v + p.dt * sv.delta
@@ -1249,9 +1301,9 @@ fn allocation_requests(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &StepVa
         request(lay, l.state, l.ctr, 2 * pair, x, &[w]);
     }
     let err_norm = sv.err_a[..na].iter().map(|e| e * e).sum::<f32>().sqrt();
-    if !p.grid && allocation_wanted(err_norm, sv.max_a, p.e_max, p.a_min) {
+    if !p.grid.get() && allocation_wanted(err_norm, sv.max_a, p.e_max, p.a_min) {
         let mut w = [0.0f32; MAX_ACT];
-        if !p.zero_new_weight {
+        if !p.zero_new_weight.get() {
             // Same departure as the critic's: A + Δt δ n.
             for j in 0..na {
                 w[j] = sv.a[j] + p.dt * sv.err_a[j];
@@ -1325,7 +1377,7 @@ fn trial_end(
         StepEnd::Timeout => Some(TrialEnd::Timeout),
         // A last sub-task that reports completion ends the trial like a timeout.
         StepEnd::SubtaskDone if subtask_reached.is_none() => Some(TrialEnd::Timeout),
-        _ if success && p.schedule.stop_at_success => Some(TrialEnd::Succeeded),
+        _ if success && p.stop_at_success.get() => Some(TrialEnd::Succeeded),
         _ => None,
     };
     if how.is_some() {
@@ -1337,7 +1389,7 @@ fn trial_end(
     // (Not for the separable grid path, whose output sums in another order.)
     let cache = &mut l.scratch[lay.cache_offset()..lay.scratch_len()];
     if let (Some(max_next), None, None) = (sv.max_next, how, subtask_reached) {
-        if p.eta_c == 0.0 && p.eta_m == 0.0 && !p.separable {
+        if p.eta_c == 0.0 && p.eta_m == 0.0 && !p.separable.get() {
             let d = lay.dim;
             cache[0] = f32::from_bits(l.ctr.total_steps.wrapping_add(1));
             cache[1] = f32::from_bits(sv.pair as u32);
@@ -1411,9 +1463,9 @@ fn end_trial(p: &Params, l: &mut LearnerMut, success: bool) {
     } else {
         c.consecutive = 0;
     }
-    if success && p.schedule.stop_at_success {
+    if success && p.stop_at_success.get() {
         c.status = status::SUCCEEDED;
-    } else if c.trial >= p.schedule.trials {
+    } else if c.trial >= p.trials {
         c.status = if c.first_success > 0 {
             status::SUCCEEDED
         } else {

@@ -255,8 +255,8 @@ pub fn assess_policy(
     let rt = rt.with_plan(h.plan, &what)?;
     let task = rt.as_task();
     check_networks(task, &h.networks, &policy.networks)?;
-    let n = starts.unwrap_or(p.schedule.eval_starts);
-    let states = crate::evaluate::starts(task, h.seed, n, p.schedule.eval_perturb);
+    let n = starts.unwrap_or(p.eval_starts);
+    let states = crate::evaluate::starts(task, h.seed, n, p.eval_perturb);
     let actor = |pair: usize| saved_actor(task, &h.networks, &policy.networks, pair);
     let max_units = h
         .networks

@@ -32,7 +32,7 @@
 
 use crate::config::{is_optional, Experiment, TaskKind, MAX_RUNS, OPTIONAL_KEYS};
 use crate::learner::{Counters, Hyper, Layout, Params};
-use crate::population::gpu::{GpuParams, EVENT_STRIDE};
+use crate::population::gpu::EVENT_STRIDE;
 use crate::population::{Event, LearnerSpec};
 use crate::results;
 use crate::task::AnyTask;
@@ -1134,7 +1134,7 @@ impl Memory {
         let state = lay.state_len() as u64 * f;
         let counters = std::mem::size_of::<Counters>() as u64;
         let events = EVENT_STRIDE as u64 * f;
-        let gpu_params = std::mem::size_of::<GpuParams>() as u64;
+        let gpu_params = std::mem::size_of::<Params>() as u64;
         // The population keeps each learner's resolved Hyper, hot Params, an event list of 16,
         // and the trainer its RunSpec, Δt and a finished flag.
         let host = nets

@@ -127,7 +127,7 @@ pub fn gpu_for(
 /// What keeps a population off the GPU backend whatever the adapter, if anything: fixed-grid
 /// networks (`learner.basis = "grid"`), which it does not run.
 pub fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
-    let i = pop.params.iter().position(|p| p.grid)?;
+    let i = pop.params.iter().position(|p| p.grid.get())?;
     Some(format!(
         "the networks are fixed grids (learner.basis = \"grid\", learner {i} of {}), which \
          the GPU backend does not run",
@@ -366,7 +366,7 @@ pub fn run_population<T: Trainable>(
             .iter()
             .filter_map(|(i, ev)| match ev {
                 Event::TrialEnded { trial, .. }
-                    if !pop.finished(*i) && pop.params[*i].schedule.eval_due(trial + 1) =>
+                    if !pop.finished(*i) && pop.params[*i].eval_due(trial + 1) =>
                 {
                     Some(*i)
                 }
@@ -379,13 +379,13 @@ pub fn run_population<T: Trainable>(
         let assessed = assess_learners(&pop, backend.as_ref(), upper.as_ref(), &mut judges, &due);
         for (i, a) in due.iter().zip(assessed) {
             let trials = pop.counters[*i].trial;
-            let sched = pop.params[*i].schedule;
+            let p = pop.params[*i];
             let j = &mut judges[*i];
             j.curve.push([trials, a.stands, a.tried]);
-            if j.learned_at.is_none() && a.learned(sched.learned_fraction) {
+            if j.learned_at.is_none() && a.learned(p.learned_fraction) {
                 j.learned_at = Some(trials);
                 learned += 1;
-                if sched.stop_when_learned && !pop.finished(*i) {
+                if p.stop_when_learned.get() && !pop.finished(*i) {
                     backend.finish(&mut pop, *i, status::LEARNED);
                 }
             }
@@ -477,8 +477,8 @@ fn assess_learners<T: Task>(
     let made: Vec<Vec<Vec<f32>>> = missing
         .par_iter()
         .map(|&i| {
-            let s = pop.params[i].schedule;
-            crate::evaluate::starts(task, pop.counters[i].seed, s.eval_starts, s.eval_perturb)
+            let p = pop.params[i];
+            crate::evaluate::starts(task, pop.counters[i].seed, p.eval_starts, p.eval_perturb)
         })
         .collect();
     for (i, s) in missing.into_iter().zip(made) {

@@ -29,7 +29,7 @@
 
 use super::{Backend, Event, Population};
 use crate::gpu::GpuContext;
-use crate::learner::{Counters, Layout, Params, TrialEnd, MAX_DIM};
+use crate::learner::{Counters, Layout, Params, TrialEnd};
 use crate::robot::{Plant, RobotState};
 use crate::task::hierarchical::{FinalRule, Hierarchical, N_SUBTASKS};
 use crate::task::pendulum::Pendulum;
@@ -172,83 +172,6 @@ pub struct TaskConsts {
     /// [`Layout::traj_steps`]: the steps of a trial's record in the scratch.
     pub traj_steps: u32,
     pub _pad: [u32; 2],
-}
-
-/// A learner's [`Params`] as the shader reads them (`LearnerParams` in `shaders/buffers.wgsl`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct GpuParams {
-    pub dt: f32,
-    pub tau: f32,
-    pub kappa: f32,
-    pub eta_v: f32,
-    pub eta_a: f32,
-    pub sigma0: f32,
-    pub noise_a: f32,
-    pub v0: f32,
-    pub v1: f32,
-    pub v_fail: f32,
-    pub delta_max: f32,
-    pub e_max: f32,
-    pub a_min: f32,
-    pub zero_new_weight: u32,
-    pub k_max_critic: u32,
-    pub k_max_actor: u32,
-    pub trials: u32,
-    pub stop_at_success: u32,
-    pub chunk: u32,
-    pub v_init: f32,
-    pub squash: u32,
-    pub eta_c: f32,
-    pub eta_m: f32,
-    pub actor_delta_max: f32,
-    pub actor_sigma_scaled: u32,
-    pub completion_bootstrap: u32,
-    /// [`crate::learner::Schedule::eval_every`]: a learner waits at the end of every such
-    /// trial for its driver's greedy evaluation.
-    pub eval_every: u32,
-    /// η_I of the self-imitation (0: off) and its passes ([`crate::learner::Hyper::imitate`]).
-    pub imitate: f32,
-    pub imitate_epochs: u32,
-    pub mu: [f32; MAX_DIM],
-}
-
-impl GpuParams {
-    /// From the hot-path parameters.
-    pub fn new(p: &Params) -> GpuParams {
-        GpuParams {
-            dt: p.dt,
-            tau: p.tau,
-            kappa: p.kappa,
-            eta_v: p.eta_v,
-            eta_a: p.eta_a,
-            sigma0: p.sigma0,
-            noise_a: p.noise_a,
-            v0: p.v0,
-            v1: p.v1,
-            v_fail: p.v_fail,
-            delta_max: p.delta_max,
-            e_max: p.e_max,
-            a_min: p.a_min,
-            zero_new_weight: p.zero_new_weight as u32,
-            k_max_critic: p.k_max_critic,
-            k_max_actor: p.k_max_actor,
-            trials: p.schedule.trials,
-            stop_at_success: p.schedule.stop_at_success as u32,
-            chunk: p.schedule.chunk,
-            v_init: p.v_init,
-            squash: p.squash,
-            eta_c: p.eta_c,
-            eta_m: p.eta_m,
-            actor_delta_max: p.actor_delta_max,
-            actor_sigma_scaled: p.actor_sigma_scaled as u32,
-            completion_bootstrap: p.completion_bootstrap as u32,
-            eval_every: p.schedule.eval_every,
-            imitate: p.imitate,
-            imitate_epochs: p.imitate_epochs,
-            mu: p.mu,
-        }
-    }
 }
 
 /// A task the GPU backend can run: its kind and constants, written into [`TaskConsts`]
@@ -410,7 +333,7 @@ impl GpuBackend {
         workgroup: Option<u32>,
     ) -> crate::Result<GpuBackend> {
         let n = pop.len();
-        if let Some(i) = pop.params.iter().position(|p| p.grid) {
+        if let Some(i) = pop.params.iter().position(|p| p.grid.get()) {
             return Err(crate::Error::bad(format!(
                 "learner {i}: learner.basis = \"grid\": fixed-grid networks run on the CPU \
                  backend only for now; use --backend cpu or learner.basis = \"adaptive\""
@@ -424,7 +347,7 @@ impl GpuBackend {
         let state_bytes = (n * lay.state_len()) as u64 * f;
         let counters_bytes = std::mem::size_of_val(pop.counters.as_slice()) as u64;
         let events_bytes = (n * EVENT_STRIDE) as u64 * f;
-        let params_bytes = (n * std::mem::size_of::<GpuParams>()) as u64;
+        let params_bytes = std::mem::size_of_val(pop.params.as_slice()) as u64;
         ctx.check_binding(&what("the networks"), nets_bytes)?;
         ctx.check_binding(&what("the basis scratch"), scratch_bytes)?;
         ctx.check_binding(&what("the plant states"), state_bytes)?;
@@ -519,8 +442,7 @@ impl GpuBackend {
             bytemuck::bytes_of(&consts),
             wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         );
-        let gp: Vec<GpuParams> = pop.params.iter().map(GpuParams::new).collect();
-        let params = make("params", bytemuck::cast_slice(&gp), storage_usage());
+        let params = make("params", bytemuck::cast_slice(&pop.params), storage_usage());
         let nets = make("nets", bytemuck::cast_slice(&pop.nets), storage_usage());
         let scratch = make(
             "scratch",
@@ -848,6 +770,7 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
 
 // The uniform's layout is fixed by WGSL's rules for `TaskConsts`: 560 bytes.
 const _: () = assert!(std::mem::size_of::<TaskConsts>() == 560);
-// `LearnerParams` (37 four-byte words; tests/gpu_learner.rs checks both against naga's layout).
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 148);
+// The storage buffer of `LearnerParams` is `Params` as it is: 67 four-byte words
+// (src/population/gpu_layout.rs checks both structs against naga's layout, member by member).
+const _: () = assert!(std::mem::size_of::<Params>() == 268);
 const _: () = assert!(std::mem::size_of::<RobotState>() == 88);

@@ -1,10 +1,12 @@
-//! The GPU backend's uniform and storage structs (`GpuParams`, `TaskConsts`, `Plant`,
-//! `Counters`) have the layout the WGSL declares, member by member: names, offsets and types as naga lays out the assembled shader source, against
-//! `offset_of!` of the Rust fields. A size check alone would pass two same-typed fields
-//! declared in a different order on the two sides; this one names the field that moved.
+//! The GPU backend's uniform and storage structs (`Params`, `TaskConsts`, `Plant`,
+//! `Counters`) have the layout the WGSL declares, member by member: names, offsets and types
+//! as naga lays out the assembled shader source, against `offset_of!` of the Rust fields. A
+//! size check alone would pass two same-typed fields declared in a different order on the
+//! two sides; this one names the field that moved. The shader's copies of Rust constants
+//! (sizes, status codes, noise streams) are checked too.
 
-use crate::learner::Counters;
-use crate::population::gpu::{GpuParams, TaskConsts};
+use crate::learner::{Counters, Flag, Params};
+use crate::population::gpu::TaskConsts;
 use crate::robot::batch::Plant;
 use wgpu::naga;
 
@@ -19,10 +21,13 @@ struct Field {
 }
 
 /// The scalar of a Rust field's type name (`[[f32; 4]; 3]` → `f32`), or the struct's own
-/// name (`standup::robot::batch::Plant` → `Plant`).
+/// name (`standup::robot::batch::Plant` → `Plant`); a [`Flag`] is its `u32` word.
 fn leaf_of(type_name: &str) -> String {
     let t = type_name.trim_start_matches('[');
     let t = t.split(';').next().unwrap_or(t);
+    if t == std::any::type_name::<Flag>() {
+        return "u32".into();
+    }
     t.rsplit("::").next().unwrap_or(t).to_string()
 }
 
@@ -54,8 +59,8 @@ macro_rules! fields {
     }};
 }
 
-fn gpu_params() -> Vec<Field> {
-    fields!(GpuParams {
+fn params() -> Vec<Field> {
+    fields!(Params {
         dt,
         tau,
         kappa,
@@ -85,7 +90,16 @@ fn gpu_params() -> Vec<Field> {
         eval_every,
         imitate,
         imitate_epochs,
-        mu
+        mu,
+        eval_starts,
+        eval_perturb,
+        learned_fraction,
+        stop_when_learned,
+        grid,
+        separable,
+        grid_n,
+        grid_lo,
+        grid_hi
     })
 }
 
@@ -311,15 +325,15 @@ fn shader() -> naga::Module {
 }
 
 #[test]
-fn gpu_params_match_learner_params_member_by_member() {
+fn params_match_learner_params_member_by_member() {
     let bad = compare(
         &members(&shader(), "LearnerParams"),
-        &gpu_params(),
-        std::mem::size_of::<GpuParams>(),
+        &params(),
+        std::mem::size_of::<Params>(),
     );
     assert!(
         bad.is_empty(),
-        "GpuParams vs LearnerParams:\n{}",
+        "Params vs LearnerParams:\n{}",
         bad.join("\n")
     );
 }
@@ -344,43 +358,50 @@ fn plant_matches_member_by_member() {
     assert!(bad.is_empty(), "Plant:\n{}", bad.join("\n"));
 }
 
-/// Two same-typed fields declared in the other order are caught, by name.
+/// Two same-typed neighbours declared in the other order are caught, by name: two f32, two
+/// flags, a flag and a count.
 #[test]
 fn a_swap_of_two_same_typed_fields_is_caught() {
-    let mut rust = gpu_params();
-    let i = rust.iter().position(|f| f.name == "eta_v").unwrap();
-    let j = rust.iter().position(|f| f.name == "eta_a").unwrap();
-    let (a, b) = (rust[i].offset, rust[j].offset);
-    rust[i].offset = b;
-    rust[j].offset = a;
-    let bad = compare(
-        &members(&shader(), "LearnerParams"),
-        &rust,
-        std::mem::size_of::<GpuParams>(),
-    );
-    assert_eq!(bad.len(), 2, "{bad:?}");
-    assert!(
-        bad[0].starts_with("`eta_v`") && bad[1].starts_with("`eta_a`"),
-        "{bad:?}"
-    );
-    // And in the WGSL: the same struct source with the two members exchanged.
-    let src = crate::gpu::step_source().replacen(
-        "    eta_v: f32,\n    eta_a: f32,",
-        "    eta_a: f32,\n    eta_v: f32,",
-        1,
-    );
-    assert_ne!(
-        src,
-        crate::gpu::step_source(),
-        "the members are declared in this order"
-    );
-    let module = naga::front::wgsl::parse_str(&src).unwrap();
-    let bad = compare(
-        &members(&module, "LearnerParams"),
-        &gpu_params(),
-        std::mem::size_of::<GpuParams>(),
-    );
-    assert_eq!(bad.len(), 2, "{bad:?}");
+    for (x, y, ty) in [
+        ("eta_v", "eta_a", "f32"),
+        ("actor_sigma_scaled", "completion_bootstrap", "u32"),
+        ("zero_new_weight", "k_max_critic", "u32"),
+    ] {
+        let mut rust = params();
+        let i = rust.iter().position(|f| f.name == x).unwrap();
+        let j = rust.iter().position(|f| f.name == y).unwrap();
+        let (a, b) = (rust[i].offset, rust[j].offset);
+        rust[i].offset = b;
+        rust[j].offset = a;
+        let bad = compare(
+            &members(&shader(), "LearnerParams"),
+            &rust,
+            std::mem::size_of::<Params>(),
+        );
+        assert_eq!(bad.len(), 2, "{bad:?}");
+        assert!(
+            bad[0].starts_with(&format!("`{x}`")) && bad[1].starts_with(&format!("`{y}`")),
+            "{bad:?}"
+        );
+        // And in the WGSL: the same struct source with the two members exchanged.
+        let src = crate::gpu::step_source().replacen(
+            &format!("    {x}: {ty},\n    {y}: {ty},"),
+            &format!("    {y}: {ty},\n    {x}: {ty},"),
+            1,
+        );
+        assert_ne!(
+            src,
+            crate::gpu::step_source(),
+            "`{x}` and `{y}` are declared in this order"
+        );
+        let module = naga::front::wgsl::parse_str(&src).unwrap();
+        let bad = compare(
+            &members(&module, "LearnerParams"),
+            &params(),
+            std::mem::size_of::<Params>(),
+        );
+        assert_eq!(bad.len(), 2, "{bad:?}");
+    }
 }
 
 #[test]
@@ -388,6 +409,7 @@ fn the_field_list_is_read_from_the_struct() {
     assert_eq!(leaf_of("[[f32; 4]; 3]"), "f32");
     assert_eq!(leaf_of("u32"), "u32");
     assert_eq!(leaf_of("standup::robot::batch::Plant"), "Plant");
+    assert_eq!(leaf_of(std::any::type_name::<[Flag; 2]>()), "u32");
     let f = task_consts();
     let start = f.iter().find(|f| f.name == "start").unwrap();
     assert_eq!((start.size, start.ty.as_str()), (96, "u32"));
@@ -401,4 +423,45 @@ fn counters_match_member_by_member() {
         std::mem::size_of::<Counters>(),
     );
     assert!(bad.is_empty(), "Counters:\n{}", bad.join("\n"));
+}
+
+/// The value of the shader's `const name: u32`.
+fn constant(module: &naga::Module, name: &str) -> u32 {
+    let (_, c) = module
+        .constants
+        .iter()
+        .find(|(_, c)| c.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no const {name} in the shader"));
+    match module.global_expressions[c.init] {
+        naga::Expression::Literal(naga::Literal::U32(v)) => v,
+        ref e => panic!("const {name} = {e:?}: not a u32"),
+    }
+}
+
+/// The shader's copies of the Rust constants that size its structs, buffers and loops, and
+/// of the codes both sides write.
+#[test]
+fn wgsl_constants_match_the_rust_ones() {
+    use crate::learner::status;
+    let m = shader();
+    for (name, rust) in [
+        ("MAX_DIM", crate::learner::MAX_DIM as u32),
+        ("MAX_ACT", crate::learner::MAX_ACT as u32),
+        ("MAX_NETS", crate::learner::MAX_NETS as u32),
+        (
+            "EVENT_CAPACITY",
+            crate::population::gpu::EVENT_CAPACITY as u32,
+        ),
+        ("EVENT_STRIDE", crate::population::gpu::EVENT_STRIDE as u32),
+        ("SUM_LANES", crate::gsbf::SUM_LANES as u32),
+        ("N_SUBTASKS", crate::task::hierarchical::N_SUBTASKS as u32),
+        ("STATUS_RUNNING", status::RUNNING),
+        ("STATUS_SUCCEEDED", status::SUCCEEDED),
+        ("STATUS_BUDGET", status::BUDGET),
+        ("STATUS_DIVERGED", status::DIVERGED),
+        ("STREAM_ACTOR_NOISE", crate::rng::stream::ACTOR_NOISE),
+        ("STREAM_INITIAL_STATE", crate::rng::stream::INITIAL_STATE),
+    ] {
+        assert_eq!(constant(&m, name), rust, "const {name} in the shader");
+    }
 }

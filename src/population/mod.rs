@@ -271,7 +271,7 @@ pub fn run_learner<T: Task + ?Sized>(
                 progress: task.progress(&l.state[..lay.plant_len]),
             });
         }
-        if l.ctr.total_steps % p.schedule.chunk == 0 {
+        if l.ctr.total_steps % p.chunk == 0 {
             learner::apply_allocations(lay, p, l);
         }
         if l.ctr.status != learner::status::RUNNING {
@@ -279,7 +279,7 @@ pub fn run_learner<T: Task + ?Sized>(
         }
         // A planned task waits for its scheduler to write the next trial's plan, and a learner
         // due for a greedy evaluation waits for its driver.
-        if info.trial_end.is_some() && (task.planned() || p.schedule.eval_due(l.ctr.trial)) {
+        if info.trial_end.is_some() && (task.planned() || p.eval_due(l.ctr.trial)) {
             break;
         }
     }

@@ -190,7 +190,8 @@ fn learner_shaders_validate_offline() {
 
 #[test]
 fn host_structs_match_their_wgsl_mirrors_in_size() {
-    use standup::population::gpu::{GpuParams, TaskConsts};
+    use standup::learner::Params;
+    use standup::population::gpu::TaskConsts;
     let src = gpu::step_source();
     let module = wgpu::naga::front::wgsl::parse_str(&src).expect("the step module parses");
     let size = |name: &str| {
@@ -202,7 +203,7 @@ fn host_structs_match_their_wgsl_mirrors_in_size() {
         ty.inner.size(module.to_ctx()) as usize
     };
     // `params` is an array of LearnerParams: its element size is the stride the host writes.
-    assert_eq!(size("LearnerParams"), std::mem::size_of::<GpuParams>());
+    assert_eq!(size("LearnerParams"), std::mem::size_of::<Params>());
     assert_eq!(size("TaskConsts"), std::mem::size_of::<TaskConsts>());
     assert_eq!(size("Counters"), std::mem::size_of::<Counters>());
 }

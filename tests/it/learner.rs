@@ -488,7 +488,7 @@ fn grid_networks_are_filled_at_the_start_and_never_allocate() {
     assert_eq!(pop.hypers[0].k_max_critic, 500);
     let lay = pop.layout;
     let p = pop.params[0];
-    assert!(p.grid && p.separable);
+    assert!(p.grid.get() && p.separable.get());
     {
         let mut l = pop.learner_mut(0);
         learner::start_trial(&task, &lay, &p, &mut l);
@@ -548,7 +548,7 @@ fn separable_and_generic_grid_evaluation_give_the_same_run() {
     let lay = a.layout;
     let pa = a.params[0];
     let pb = Params {
-        separable: false,
+        separable: false.into(),
         ..pa
     };
     let mut max_dv = 0.0f32;
