@@ -225,7 +225,7 @@ impl<'a> GsbfView<'a> {
 
     /// The active units' centres, inverse widths and weights in the same input-major order,
     /// packed with stride `count` (a region of capacity `count`).
-    pub fn packed(&self) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    pub(crate) fn packed(&self) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let (k, cap) = (self.count, self.shape.capacity);
         let runs = |part: &[f32], n: usize| -> Vec<f32> {
             (0..n)
@@ -574,12 +574,12 @@ impl<'a> GsbfMut<'a> {
     }
 
     /// Active units.
-    pub fn count(&self) -> usize {
+    pub(crate) fn count(&self) -> usize {
         *self.count as usize
     }
 
     /// Set unit u's weights (one per output).
-    pub fn set_weights(&mut self, u: usize, w: &[f32]) {
+    pub(crate) fn set_weights(&mut self, u: usize, w: &[f32]) {
         let cap = self.shape.capacity;
         for (j, &v) in w[..self.shape.n_out].iter().enumerate() {
             self.weights[j * cap + u] = v;
@@ -862,7 +862,7 @@ fn exp_block_impl(z: &[f32; LANES]) -> [f32; LANES] {
 }
 
 /// Whether the CPU has AVX-512F and VL beside AVX2 and FMA (decided once).
-pub fn avx512_available() -> bool {
+pub(crate) fn avx512_available() -> bool {
     use std::sync::atomic::{AtomicU8, Ordering};
     static STATE: AtomicU8 = AtomicU8::new(0);
     match STATE.load(Ordering::Relaxed) {

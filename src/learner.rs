@@ -5,7 +5,7 @@
 //! * `nets` (f32): per actor–critic pair, `[critic GSBF | critic trace e (K_max) | actor GSBF]`
 //!   (see [`crate::gsbf`] for a GSBF region);
 //! * `scratch` (f32): basis values `b(x_k)`, `b(x_{k+1})` of the critic and `b^A(x_k)`, then
-//!   [`CACHE_WORDS`] words that let the next step reuse `b(x_{k+1})` (see [`step`]);
+//!   `CACHE_WORDS` words that let the next step reuse `b(x_{k+1})` (see [`step`]);
 //! * `state` (f32): the plant, the current input x_k, the noise n_k, and one pending
 //!   unit-allocation request (x, target) per network;
 //! * `ctr` ([`Counters`], u32 and one f32): seed, trial and step counters, the trial's return,
@@ -35,20 +35,20 @@ use crate::task::{StepEnd, Task, Transition};
 use serde::{Deserialize, Serialize};
 
 /// Largest input dimension a learner supports (the robot tasks use 6).
-pub const MAX_DIM: usize = 8;
+pub(crate) const MAX_DIM: usize = 8;
 /// Scratch words after the bases: the stamp of the critic basis `b(x_{k+1})` left by the last
 /// step, `[total_steps + 1, pair, unit count, max_k a_k(x_{k+1}), x_{k+1} (MAX_DIM)]`, the
 /// integers as f32 bits. The GPU kernel keeps and checks them the same way (an adapter that
 /// flushed the integers' bits, subnormal as f32, would only lose the reuse).
-pub const CACHE_WORDS: usize = 4 + MAX_DIM;
+pub(crate) const CACHE_WORDS: usize = 4 + MAX_DIM;
 
 /// Largest action dimension.
-pub const MAX_ACT: usize = 4;
+pub(crate) const MAX_ACT: usize = 4;
 /// Largest number of actor–critic pairs (the hierarchical task uses 3, the learned one one
 /// per candidate sub-goal plus one).
-pub const MAX_PAIRS: usize = 8;
+pub(crate) const MAX_PAIRS: usize = 8;
 /// Networks per learner at most (critic 2p, actor 2p + 1).
-pub const MAX_NETS: usize = 2 * MAX_PAIRS;
+pub(crate) const MAX_NETS: usize = 2 * MAX_PAIRS;
 
 /// Weight of a newly allocated unit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -191,7 +191,7 @@ impl Default for Hyper {
 
 impl Hyper {
     /// Check the values and fill the task-dependent defaults (V0, V1, V_fail, μ).
-    pub fn resolve(&self, task: &dyn Task) -> crate::Result<Hyper> {
+    pub(crate) fn resolve(&self, task: &dyn Task) -> crate::Result<Hyper> {
         let bad = |name: &str, v: f32, allowed: &str| {
             Err(crate::Error::bad(format!(
                 "learner.{name} = {v}: must be {allowed}"
@@ -381,7 +381,7 @@ impl Default for Schedule {
 
 impl Schedule {
     /// Check the values; messages name the key.
-    pub fn validate(&self) -> crate::Result<()> {
+    pub(crate) fn validate(&self) -> crate::Result<()> {
         if self.chunk == 0 || self.trials == 0 {
             return Err(crate::Error::bad(format!(
                 "schedule: chunk = {} and trials = {} must be ≥ 1",
@@ -521,7 +521,7 @@ pub struct Params {
 }
 
 impl Params {
-    /// From resolved hyperparameters ([`Hyper::resolve`]) and the learner's schedule.
+    /// From resolved hyperparameters (`Hyper::resolve`) and the learner's schedule.
     pub fn new(h: &Hyper, schedule: Schedule) -> Params {
         let mut mu = [1.0; MAX_DIM];
         mu[..h.mu.len()].copy_from_slice(&h.mu);
@@ -576,7 +576,7 @@ impl Params {
     }
 
     /// Whether the greedy evaluation is due when `trials` trials have ended (the run goes on).
-    pub fn eval_due(&self, trials: u32) -> bool {
+    pub(crate) fn eval_due(&self, trials: u32) -> bool {
         self.eval_every > 0 && trials > 0 && trials % self.eval_every == 0
     }
 }
@@ -668,16 +668,16 @@ pub fn noise_next(n: f32, a: f32, xi: f32) -> f32 {
 /// Run status of a learner.
 pub mod status {
     /// Still learning.
-    pub const RUNNING: u32 = 0;
+    pub(crate) const RUNNING: u32 = 0;
     /// Finished with at least one successful trial.
-    pub const SUCCEEDED: u32 = 1;
+    pub(crate) const SUCCEEDED: u32 = 1;
     /// Finished its trial budget without success.
     pub const BUDGET: u32 = 2;
     /// A non-finite value appeared; stopped.
     pub const DIVERGED: u32 = 3;
     /// Stopped by its driver at the greedy evaluation where it had learned
     /// ([`super::Schedule::stop_when_learned`]).
-    pub const LEARNED: u32 = 4;
+    pub(crate) const LEARNED: u32 = 4;
 }
 
 /// A learner's counters and running sums (plain old data: one block per learner in the
@@ -785,7 +785,7 @@ impl Layout {
     }
 
     /// The same layout keeping a record of `steps` control steps per trial in the scratch.
-    pub fn with_trajectory(self, steps: usize) -> Layout {
+    pub(crate) fn with_trajectory(self, steps: usize) -> Layout {
         Layout {
             traj_steps: steps,
             ..self
@@ -886,7 +886,7 @@ pub struct StepInfo {
 }
 
 /// Zero a learner's slices and set its seed: no units, no trial started.
-pub fn init(l: &mut LearnerMut, seed: u32) {
+pub(crate) fn init(l: &mut LearnerMut, seed: u32) {
     l.nets.fill(0.0);
     l.scratch.fill(0.0);
     l.state.fill(0.0);
@@ -926,7 +926,7 @@ fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f3
 /// Evaluate a learner's network: the separable grid path when [`Params::separable`], else the
 /// generic [`crate::gsbf::GsbfView::evaluate`] (the same values; see `evaluate_grid`).
 #[inline]
-pub fn eval(
+pub(crate) fn eval(
     p: &Params,
     view: &crate::gsbf::GsbfView,
     x: &[f32],

@@ -3,7 +3,7 @@
 //! learner's units (unit u belongs to invocation u mod W) and step the scalar part together
 //! (`shaders/learner.wgsl`). The workgroup size W divides 64, the lanes of the fixed order
 //! both backends sum over units in ([`crate::gsbf::SUM_LANES`]), so W does not change results;
-//! it is chosen per adapter ([`default_workgroup`]).
+//! it is chosen per adapter (`default_workgroup`).
 //!
 //! [`GpuBackend::new`] uploads a population's buffers once; each [`Backend::run`] is one
 //! submission that advances every learner up to `steps` control steps (a few dispatches of
@@ -24,7 +24,7 @@
 //! (trial, how | success << 8 | has-progress << 9, total steps, the return's f32 bits, the
 //! peak head's f32 bits, the longest hold in steps), 2 = sub-task reached (trial, sub-task,
 //! the trial's step), 3 = diverged (total steps). A learner stops early within a call when
-//! its event list is nearly full (at most [`EVENT_CAPACITY`] per call); the next call goes on
+//! its event list is nearly full (at most `EVENT_CAPACITY` per call); the next call goes on
 //! from there.
 
 use super::{Backend, Event, Population};
@@ -39,26 +39,26 @@ use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
 
 /// Events one learner can record per call (`EVENT_CAPACITY` in `shaders/buffers.wgsl`).
-pub const EVENT_CAPACITY: usize = 15;
+pub(crate) const EVENT_CAPACITY: usize = 15;
 /// u32 words of one learner's event header: event count, steps done in the current call.
 const EVENT_HEADER: usize = 2;
 /// u32 words of one learner's event list.
 /// Words per event: kind, six arguments, the learner's unit counts at the event.
 const EVENT_WORDS: usize = 7 + crate::learner::MAX_NETS;
-pub const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
+pub(crate) const EVENT_STRIDE: usize = EVENT_HEADER + EVENT_WORDS * EVENT_CAPACITY;
 const _: () = assert!(EVENT_STRIDE == 347, "EVENT_STRIDE in shaders/buffers.wgsl");
 /// Default control steps per dispatch (see [`GpuBackend::set_steps_per_dispatch`]).
-pub const STEPS_PER_DISPATCH: u32 = 10;
+pub(crate) const STEPS_PER_DISPATCH: u32 = 10;
 /// Workgroup sizes the learner kernels accept: the divisors of [`crate::gsbf::SUM_LANES`]
 /// from 2 (one invocation per learner would own every unit, the old kernel's layout, which
 /// measured slower and meets lavapipe's loop limit first; see [`UNITS_PER_INVOCATION`]).
-pub const WORKGROUP_SIZES: [u32; 6] = [2, 4, 8, 16, 32, 64];
+pub(crate) const WORKGROUP_SIZES: [u32; 6] = [2, 4, 8, 16, 32, 64];
 
 /// The workgroup size (invocations per learner) for an adapter and the population's largest
 /// network capacity `k_max`: on a GPU, 32 (a warp); on a CPU adapter (lavapipe), 8 (its SIMD
 /// width, measured fastest, docs/performance.md), or more where the networks are so large
 /// that each invocation would own more than [`UNITS_PER_INVOCATION`] units.
-pub fn default_workgroup(info: &wgpu::AdapterInfo, k_max: usize) -> u32 {
+pub(crate) fn default_workgroup(info: &wgpu::AdapterInfo, k_max: usize) -> u32 {
     match info.device_type {
         wgpu::DeviceType::Cpu => {
             let want = k_max.div_ceil(UNITS_PER_INVOCATION).next_power_of_two();
@@ -76,19 +76,19 @@ pub fn default_workgroup(info: &wgpu::AdapterInfo, k_max: usize) -> u32 {
 /// grow with the units it owns (≈ [`LOOP_ITERATIONS_PER_UNIT`] per unit, plus
 /// [`LOOP_ITERATIONS_PER_STEP`] for the sums), so the workgroup size and the steps per
 /// dispatch ([`lavapipe_steps_per_dispatch`]) keep a dispatch inside the limit.
-pub const UNITS_PER_INVOCATION: usize = 64;
+pub(crate) const UNITS_PER_INVOCATION: usize = 64;
 /// Loop iterations per owned unit and control step (log-activations over the inputs, exp, cut,
 /// outputs, LMS, trace: counted from the kernel, rounded up).
-pub const LOOP_ITERATIONS_PER_UNIT: u64 = 48;
+pub(crate) const LOOP_ITERATIONS_PER_UNIT: u64 = 48;
 /// Loop iterations per control step independent of the units (five sums' lane copies and
 /// trees, the scalar part), rounded up.
-pub const LOOP_ITERATIONS_PER_STEP: u64 = 1000;
+pub(crate) const LOOP_ITERATIONS_PER_STEP: u64 = 1000;
 /// lavapipe's limit of loop iterations per shader invocation, with a margin.
 const LAVAPIPE_LOOP_BUDGET: u64 = 50_000;
 
 /// The most control steps per dispatch that keep every invocation of a workgroup of
 /// `workgroup` inside lavapipe's loop limit for networks of `k_max` units (at least 1).
-pub fn lavapipe_steps_per_dispatch(k_max: usize, workgroup: u32) -> u32 {
+pub(crate) fn lavapipe_steps_per_dispatch(k_max: usize, workgroup: u32) -> u32 {
     let owned = (k_max as u64).div_ceil(workgroup as u64);
     let per_step = LOOP_ITERATIONS_PER_UNIT * owned + LOOP_ITERATIONS_PER_STEP;
     (LAVAPIPE_LOOP_BUDGET / per_step).clamp(1, u32::MAX as u64) as u32
@@ -96,7 +96,7 @@ pub fn lavapipe_steps_per_dispatch(k_max: usize, workgroup: u32) -> u32 {
 
 /// Workgroups (x, y) of a dispatch with one workgroup per learner, within `max` per
 /// dimension; learner i = y · x_count + x. None when even a square grid is too small.
-pub fn learner_groups(n: usize, max: u32) -> Option<(u32, u32)> {
+pub(crate) fn learner_groups(n: usize, max: u32) -> Option<(u32, u32)> {
     let max = max.max(1) as u64;
     let n = (n as u64).max(1);
     let x = n.min(max);
@@ -107,7 +107,7 @@ pub fn learner_groups(n: usize, max: u32) -> Option<(u32, u32)> {
 /// Which task the shader runs (`TASK_*` in `shaders/task.wgsl`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
-pub enum TaskKind {
+pub(crate) enum TaskKind {
     Pendulum = 0,
     Plain = 1,
     Hierarchical = 2,
@@ -235,7 +235,7 @@ impl GpuTask for Hierarchical {
 }
 
 /// The task uniform for a population's task and layout.
-pub fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskConsts {
+pub(crate) fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskConsts {
     let mut c = TaskConsts::zeroed();
     task.task_consts(&mut c);
     for j in 0..lay.n_act {
@@ -486,7 +486,7 @@ impl Buffers {
 impl GpuBackend {
     /// Build the pipelines and upload `pop`. Fails with a message naming the population size
     /// when a buffer exceeds the adapter's limits, and naming the learner when one uses a
-    /// fixed grid (CPU-only). The workgroup size is the adapter's [`default_workgroup`].
+    /// fixed grid (CPU-only). The workgroup size is the adapter's `default_workgroup`.
     ///
     /// The environment variable `STANDUP_GPU_WORKGROUP` overrides the default (for measuring
     /// an adapter; docs/performance.md).
@@ -503,7 +503,7 @@ impl GpuBackend {
     }
 
     /// [`GpuBackend::new`] with `workgroup` invocations per learner (one of
-    /// [`WORKGROUP_SIZES`]; None: the adapter's default). Results do not depend on it.
+    /// `WORKGROUP_SIZES`; None: the adapter's default). Results do not depend on it.
     pub fn with_workgroup<T: GpuTask>(
         ctx: GpuContext,
         pop: &Population<T>,
@@ -569,7 +569,7 @@ impl GpuBackend {
     }
 
     /// Give the adapter back (e.g. to build the next population's backend).
-    pub fn into_context(self) -> GpuContext {
+    pub(crate) fn into_context(self) -> GpuContext {
         self.ctx
     }
 
@@ -585,7 +585,7 @@ impl GpuBackend {
     /// Control steps per dispatch: a call of `steps` steps is recorded as ⌈steps / T⌉
     /// dispatches in one submission (results do not depend on T). Short dispatches keep each
     /// one well inside a driver's time limits; 0 is taken as 1.
-    /// On a CPU adapter T is capped by [`lavapipe_steps_per_dispatch`].
+    /// On a CPU adapter T is capped by `lavapipe_steps_per_dispatch`.
     pub fn set_steps_per_dispatch(&mut self, t: u32) {
         self.steps_per_dispatch = t.max(1).min(self.max_steps_per_dispatch);
     }

@@ -217,7 +217,7 @@ pub trait Backend<T: Task> {
         pop.write_plant(i, offset, words);
     }
     /// End learner i's run with `status` between calls (a driver's decision, e.g.
-    /// [`learner::status::LEARNED`]). A backend that keeps the counters elsewhere writes them
+    /// `learner::status::LEARNED`). A backend that keeps the counters elsewhere writes them
     /// there too.
     fn finish(&mut self, pop: &mut Population<T>, i: usize, status: u32) {
         pop.counters[i].status = status;
