@@ -582,10 +582,17 @@ fn integer_key(key: &str, kind: &str, default: Option<&toml::Value>) -> Result<b
     match default {
         Some(toml::Value::Integer(_)) => Ok(true),
         Some(toml::Value::Float(_)) | None => Ok(false),
-        Some(d) => Err(format!(
-            "sweep.{key}: {kind} needs a numeric key, but `{key}` is a {}; give a list",
-            d.type_str()
-        )),
+        Some(d) => {
+            let t = d.type_str();
+            let a = if t.starts_with(['a', 'e', 'i', 'o', 'u']) {
+                "an"
+            } else {
+                "a"
+            };
+            Err(format!(
+                "sweep.{key}: {kind} needs a numeric key, but `{key}` is {a} {t}; give a list"
+            ))
+        }
     }
 }
 
