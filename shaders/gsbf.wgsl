@@ -105,8 +105,8 @@ fn neg_inf() -> f32 {
 }
 
 // y = Σ_k w_k b_k from the basis at scratch[basis..] (src/gsbf.rs `output_from_basis`):
-// each owner adds its units' terms to its lanes (a cut unit's term, an exact 0, is skipped),
-// then every invocation forms the same lane tree.
+// each owner adds every one of its units' terms to its lanes (a cut unit's is ±0, as on the
+// CPU), then every invocation forms the same lane tree.
 fn gsbf_output(s: Shape, off: u32, count: u32, basis: u32) -> array<f32, MAX_ACT> {
     // The previous sum's lanes have been read by everyone.
     workgroupBarrier();
@@ -118,11 +118,9 @@ fn gsbf_output(s: Shape, off: u32, count: u32, basis: u32) -> array<f32, MAX_ACT
     let w0 = off + weights_offset(s);
     for (var u = lid; u < count; u += WG) {
         let b = scratch[basis + u];
-        if b != 0.0 {
-            let lane = u % SUM_LANES;
-            for (var j = 0u; j < s.n_out; j++) {
-                wg_y[j * SUM_LANES + lane] += nets[w0 + j * s.capacity + u] * b;
-            }
+        let lane = u % SUM_LANES;
+        for (var j = 0u; j < s.n_out; j++) {
+            wg_y[j * SUM_LANES + lane] += nets[w0 + j * s.capacity + u] * b;
         }
     }
     workgroupBarrier();
@@ -209,10 +207,7 @@ fn gsbf_evaluate_alone(s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>, b
     for (var j = 0u; j < s.n_out; j++) {
         var ly: array<f32, 64>;
         for (var u = 0u; u < count; u++) {
-            let b = scratch[basis + u];
-            if b != 0.0 {
-                ly[u % SUM_LANES] += nets[w0 + j * s.capacity + u] * b;
-            }
+            ly[u % SUM_LANES] += nets[w0 + j * s.capacity + u] * scratch[basis + u];
         }
         out.y[j] = lane_tree_sum(&ly);
     }

@@ -47,13 +47,12 @@ macro_rules! simd_dispatch {
                 unsafe fn avx2($($a: $t),*) -> $r {
                     $imp($($a),*)
                 }
-                if avx512_available() {
+                match simd_level() {
                     // SAFETY: the CPU has AVX-512F/VL, AVX2 and FMA.
-                    return unsafe { wide($($a),*) };
-                }
-                if simd_available() {
+                    2 => return unsafe { wide($($a),*) },
                     // SAFETY: the CPU has AVX2 and FMA.
-                    return unsafe { avx2($($a),*) };
+                    1 => return unsafe { avx2($($a),*) },
+                    _ => {}
                 }
             }
             $imp($($a),*)
@@ -242,9 +241,10 @@ impl<'a> GsbfView<'a> {
     /// Evaluate at `x`: writes b_k(x) into `basis[..count]` and y(x) into `y[..n_out]`, and
     /// returns the raw max_k a_k(x) (0 for a network with no units).
     ///
-    /// Four passes over the units: log-activations (input by input over blocks of units),
-    /// the shifted exps and their ordered sum, the cut, the output sums. Built for AVX2 + FMA
-    /// where the CPU has them ([`simd_available`]); both builds give the same bits.
+    /// Three passes over the units: log-activations (input by input over blocks of units), the
+    /// shifted exps and their ordered sum, then the cut and the output sums together. Built for
+    /// the widest vector instructions the CPU has (`simd_dispatch!`); every build gives the
+    /// same bits.
     pub fn evaluate(&self, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
         evaluate_simd(self, x, basis, y)
     }
@@ -861,44 +861,33 @@ fn exp_block_impl(z: &[f32; LANES]) -> [f32; LANES] {
     e
 }
 
-/// Whether the CPU has AVX-512F and VL beside AVX2 and FMA (decided once).
-pub(crate) fn avx512_available() -> bool {
-    use std::sync::atomic::{AtomicU8, Ordering};
-    static STATE: AtomicU8 = AtomicU8::new(0);
-    match STATE.load(Ordering::Relaxed) {
-        1 => true,
-        2 => false,
-        _ => {
-            #[cfg(target_arch = "x86_64")]
-            let ok = simd_available()
-                && std::env::var_os("STANDUP_NO_AVX512").is_none()
-                && is_x86_feature_detected!("avx512f")
-                && is_x86_feature_detected!("avx512vl");
-            #[cfg(not(target_arch = "x86_64"))]
-            let ok = false;
-            STATE.store(if ok { 1 } else { 2 }, Ordering::Relaxed);
-            ok
+/// The widest build of the CPU kernels this CPU runs: 2 AVX-512F/VL (unless
+/// `STANDUP_NO_AVX512` is set, for measurements), 1 AVX2 + FMA, 0 the baseline. Decided once;
+/// afterwards one atomic load.
+fn simd_level() -> u8 {
+    static LEVEL: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+            let avx512 = is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512vl")
+                && std::env::var_os("STANDUP_NO_AVX512").is_none();
+            match (avx2, avx512) {
+                (true, true) => 2,
+                (true, false) => 1,
+                _ => 0,
+            }
         }
-    }
+        #[cfg(not(target_arch = "x86_64"))]
+        0
+    })
 }
 
-/// Whether the CPU kernels run their AVX2 + FMA builds (decided once; afterwards one atomic
-/// load). Both builds give the same bits: this changes only speed.
+/// Whether the CPU kernels run a vectorised build (AVX2 + FMA or wider). Every build gives the
+/// same bits: this changes only speed.
 pub fn simd_available() -> bool {
-    use std::sync::atomic::{AtomicU8, Ordering};
-    static STATE: AtomicU8 = AtomicU8::new(0);
-    match STATE.load(Ordering::Relaxed) {
-        1 => true,
-        2 => false,
-        _ => {
-            #[cfg(target_arch = "x86_64")]
-            let ok = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
-            #[cfg(not(target_arch = "x86_64"))]
-            let ok = false;
-            STATE.store(if ok { 1 } else { 2 }, Ordering::Relaxed);
-            ok
-        }
-    }
+    simd_level() >= 1
 }
 
 /// One network that owns its buffer: for tests, benches and tools. Populations use
