@@ -78,11 +78,45 @@ struct Trig {
     c: array<f32, 3>,
 }
 
+// (sin x, cos x) as `batch::sincos_fast`: x = n·π/2 + r, Cephes' polynomials on r, the
+// quadrant's signs; the built-in sin and cos beyond SINCOS_FAST_MAX.
+const SINCOS_FAST_MAX: f32 = 8192.0;
+const FRAC_2_PI: f32 = 0.63661977236758134;
+const PIO2_1: f32 = 1.5707964;
+const PIO2_2: f32 = -4.371139e-8;
+const PIO2_3: f32 = -1.7158834e-15;
+const SIN_P0: f32 = -1.9515296e-4;
+const SIN_P1: f32 = 8.332161e-3;
+const SIN_P2: f32 = -1.6666655e-1;
+const COS_P0: f32 = 2.4433157e-5;
+const COS_P1: f32 = -1.3887316e-3;
+const COS_P2: f32 = 4.1666646e-2;
+
+fn sincos_fast(x: f32) -> vec2<f32> {
+    if abs(x) > SINCOS_FAST_MAX {
+        return vec2<f32>(sin(x), cos(x));
+    }
+    let n = round(x * FRAC_2_PI);
+    var r = fma(-n, PIO2_1, x);
+    r = fma(-n, PIO2_2, r);
+    r = fma(-n, PIO2_3, r);
+    let z = r * r;
+    let ps = fma(fma(SIN_P0, z, SIN_P1), z, SIN_P2);
+    let sin_r = fma(ps * z, r, r);
+    let pc = fma(fma(COS_P0, z, COS_P1), z, COS_P2);
+    let cos_r = fma(pc * z, z, fma(-0.5, z, 1.0));
+    let q = i32(n) & 3;
+    var sc = select(vec2<f32>(sin_r, cos_r), vec2<f32>(cos_r, -sin_r), (q & 1) != 0);
+    sc = select(sc, -sc, (q & 2) != 0);
+    return sc;
+}
+
 fn trig_of(q: array<f32, 5>) -> Trig {
     var tr: Trig;
     for (var j = 0u; j < 3u; j++) {
-        tr.s[j] = sin(q[2u + j]);
-        tr.c[j] = cos(q[2u + j]);
+        let sc = sincos_fast(q[2u + j]);
+        tr.s[j] = sc.x;
+        tr.c[j] = sc.y;
     }
     return tr;
 }

@@ -47,7 +47,7 @@ macro_rules! simd_dispatch {
                 unsafe fn avx2($($a: $t),*) -> $r {
                     $imp($($a),*)
                 }
-                match simd_level() {
+                match $crate::gsbf::simd_level() {
                     // SAFETY: the CPU has AVX-512F/VL, AVX2 and FMA.
                     2 => return unsafe { wide($($a),*) },
                     // SAFETY: the CPU has AVX2 and FMA.
@@ -59,6 +59,7 @@ macro_rules! simd_dispatch {
         }
     };
 }
+pub(crate) use simd_dispatch;
 
 /// Basis values below this are set to 0 (docs/model.md §4.3, from Morimoto's code). The remaining
 /// values are not renormalised, as in the code, so Σ b_k ≥ 1 − (number cut) × 0.001.
@@ -864,7 +865,7 @@ fn exp_block_impl(z: &[f32; LANES]) -> [f32; LANES] {
 /// The widest build of the CPU kernels this CPU runs: 2 AVX-512F/VL (unless
 /// `STANDUP_NO_AVX512` is set, for measurements), 1 AVX2 + FMA, 0 the baseline. Decided once;
 /// afterwards one atomic load.
-fn simd_level() -> u8 {
+pub(crate) fn simd_level() -> u8 {
     static LEVEL: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
     *LEVEL.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]

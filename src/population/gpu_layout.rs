@@ -465,3 +465,23 @@ fn wgsl_constants_match_the_rust_ones() {
         assert_eq!(constant(&m, name), rust, "const {name} in the shader");
     }
 }
+
+/// The shader's copies of the f32 constants of the plant's sines and cosines
+/// (`batch::sincos_fast`), bit for bit.
+#[test]
+fn wgsl_sincos_constants_match_the_rust_ones() {
+    let m = shader();
+    for (name, rust) in crate::robot::batch::sincos_constants() {
+        let (_, c) = m
+            .constants
+            .iter()
+            .find(|(_, c)| c.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("no const {name} in the shader"));
+        match m.global_expressions[c.init] {
+            naga::Expression::Literal(naga::Literal::F32(v)) => {
+                assert_eq!(v.to_bits(), rust.to_bits(), "const {name} in the shader")
+            }
+            ref e => panic!("const {name} = {e:?}: not an f32"),
+        }
+    }
+}

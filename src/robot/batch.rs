@@ -22,9 +22,11 @@
 //!   and 0.48 µs when the other core was busy (ratio 2.7).
 //!
 //! Training steps each learner's plant on its own with this form, so it is the plant path
-//! `standup bench --mode physics` measures. (An eight-robot SIMD form was removed: nothing in
-//! training ran it, and its polynomial sin/cos differs from `sincosf` in the last bits, so
-//! training could not switch to it without changing every result.)
+//! `standup bench --mode physics` measures. Two things make it fast without changing its
+//! equations: the sines and cosines come from [`sincos_fast`] (a polynomial within 1e-7,
+//! three angles side by side, instead of libm's `sincosf`, which took a fifth of the time),
+//! and [`advance`] is compiled for AVX-512 and AVX2 too (no fused operations, so the same
+//! bits in every build). `shaders/robot.wgsl` computes the same polynomial.
 //!
 //! The learners' reward depends on fast transients through contact and on long smooth
 //! swings; RK4 keeps energy and is accurate to 1e-3 rad through both. A population that
@@ -198,16 +200,95 @@ struct Trig {
 }
 
 impl Trig {
+    /// By [`sincos_fast`], the three angles side by side (one vector of lanes where the build
+    /// has them); an angle beyond [`SINCOS_FAST_MAX`] takes `sin_cos`.
     #[inline(always)]
     fn of(q: &[f32; 5]) -> Trig {
-        let (s0, c0) = q[2].sin_cos();
-        let (s1, c1) = q[3].sin_cos();
-        let (s2, c2) = q[4].sin_cos();
-        Trig {
-            s: [s0, s1, s2],
-            c: [c0, c1, c2],
+        let mut tr = Trig {
+            s: [0.0; 3],
+            c: [0.0; 3],
+        };
+        let mut far = false;
+        for j in 0..3 {
+            (tr.s[j], tr.c[j]) = sincos_reduced(q[2 + j]);
+            far |= q[2 + j].abs() > SINCOS_FAST_MAX;
         }
+        if far {
+            for j in 0..3 {
+                (tr.s[j], tr.c[j]) = sincos_fast(q[2 + j]);
+            }
+        }
+        tr
     }
+}
+
+/// The largest |x| that [`sincos_fast`] reduces itself; beyond it (a robot spun 1,300 turns)
+/// it is `f32::sin_cos`.
+pub const SINCOS_FAST_MAX: f32 = 8192.0;
+/// 2/π, and π/2 in three parts for the reduction x − n·π/2 by fused multiply-adds.
+const FRAC_2_PI: f32 = std::f32::consts::FRAC_2_PI;
+const PIO2_1: f32 = 1.570_796_4;
+const PIO2_2: f32 = -4.371_139e-8;
+const PIO2_3: f32 = -1.715_883_4e-15;
+/// The named constants of [`sincos_fast`], which `shaders/robot.wgsl` copies (checked).
+#[cfg(test)]
+pub(crate) fn sincos_constants() -> [(&'static str, f32); 11] {
+    [
+        ("SIN_P0", SIN_POLY[0]),
+        ("SIN_P1", SIN_POLY[1]),
+        ("SIN_P2", SIN_POLY[2]),
+        ("COS_P0", COS_POLY[0]),
+        ("COS_P1", COS_POLY[1]),
+        ("COS_P2", COS_POLY[2]),
+        ("SINCOS_FAST_MAX", SINCOS_FAST_MAX),
+        ("FRAC_2_PI", FRAC_2_PI),
+        ("PIO2_1", PIO2_1),
+        ("PIO2_2", PIO2_2),
+        ("PIO2_3", PIO2_3),
+    ]
+}
+
+/// Minimax polynomials on |r| ≤ π/4 (Cephes `sinf`, `cosf`): sin r = r + r³·S(r²),
+/// cos r = 1 − r²/2 + r⁴·C(r²), highest degree first.
+const SIN_POLY: [f32; 3] = [-1.951_529_6e-4, 8.332_161e-3, -1.666_665_5e-1];
+const COS_POLY: [f32; 3] = [2.443_315_7e-5, -1.388_731_6e-3, 4.166_664_6e-2];
+
+/// (sin x, cos x) in f32 arithmetic for the plant's link angles: x = n·π/2 + r, then the two
+/// polynomials on r and the quadrant's signs and swap. Within 1e-7 of the exact values for
+/// |x| ≤ [`SINCOS_FAST_MAX`] (tested on every 64th f32 of the range in tests/it/robot.rs),
+/// `f32::sin_cos` beyond. Like `gsbf::exp_fast`, every step is an IEEE operation or an
+/// explicit `mul_add`, so the bits are the same in every build and lane; about a third of
+/// the time of libm's `sincosf`, which took a fifth of the plant's time.
+#[inline(always)]
+pub fn sincos_fast(x: f32) -> (f32, f32) {
+    if x.abs() > SINCOS_FAST_MAX {
+        return x.sin_cos();
+    }
+    sincos_reduced(x)
+}
+
+/// [`sincos_fast`] without the range check (garbage beyond [`SINCOS_FAST_MAX`]).
+#[inline(always)]
+fn sincos_reduced(x: f32) -> (f32, f32) {
+    let n = (x * FRAC_2_PI).round_ties_even();
+    let r = (-n).mul_add(PIO2_1, x);
+    let r = (-n).mul_add(PIO2_2, r);
+    let r = (-n).mul_add(PIO2_3, r);
+    let z = r * r;
+    let ps = SIN_POLY[0].mul_add(z, SIN_POLY[1]).mul_add(z, SIN_POLY[2]);
+    let sin_r = (ps * z).mul_add(r, r);
+    let pc = COS_POLY[0].mul_add(z, COS_POLY[1]).mul_add(z, COS_POLY[2]);
+    let cos_r = (pc * z).mul_add(z, (-0.5f32).mul_add(z, 1.0));
+    // Quadrant n mod 4: (s, c), (c, −s), (−s, −c), (−c, s). Selects, so that it vectorises.
+    let q = (n as i32) & 3;
+    let (s, c) = if q & 1 != 0 {
+        (cos_r, -sin_r)
+    } else {
+        (sin_r, cos_r)
+    };
+    let s = if q & 2 != 0 { -s } else { s };
+    let c = if q & 2 != 0 { -c } else { c };
+    (s, c)
 }
 
 /// Position, velocity and the angular Jacobian columns of one contact point:
@@ -493,7 +574,7 @@ pub fn substep(pl: &Plant, st: &mut RobotState, target: [f32; 2]) {
 
 /// [`substep`] given the sines and cosines of the state's link angles; returns those of the
 /// new state (computed anyway by the contact bookkeeping), for the next sub-step.
-#[inline]
+#[inline(always)]
 fn substep_at(pl: &Plant, st: &mut RobotState, tr: Trig, target: [f32; 2]) -> Trig {
     let h = pl.dt_sim;
     if pl.flags & FLAG_SEMI_IMPLICIT != 0 {
@@ -536,9 +617,15 @@ fn substep_at(pl: &Plant, st: &mut RobotState, tr: Trig, target: [f32; 2]) -> Tr
     after_substep(pl, st)
 }
 
-/// Advance `n` sub-steps holding `target` (zero-order hold over a control step).
-#[inline]
-pub fn advance(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) {
+crate::gsbf::simd_dispatch! {
+    /// Advance `n` sub-steps holding `target` (zero-order hold over a control step). Compiled
+    /// for AVX-512 and AVX2 too (`gsbf::simd_dispatch!`): the wider register files and
+    /// three-operand forms spill less; the same bits in every build (nothing is fused).
+    pub fn advance(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) -> () = advance_impl
+}
+
+#[inline(always)]
+fn advance_impl(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) {
     let mut tr = Trig::of(&st.q);
     for _ in 0..n {
         tr = substep_at(pl, st, tr, target);

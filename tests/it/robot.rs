@@ -311,3 +311,39 @@ fn advance_equals_repeated_substeps_bit_for_bit() {
     assert_ne!(a.q, start.q);
     assert_ne!(a.touched, 0);
 }
+
+/// The plant's sines and cosines (`batch::sincos_fast`) are within 1e-7 of the exact values
+/// on every 64th f32 of |x| ≤ `SINCOS_FAST_MAX` (libm's `sinf` itself is within 6e-8 there),
+/// and are `sin_cos` beyond it.
+#[test]
+fn sincos_fast_is_within_1e_7_of_the_exact_values() {
+    let max = batch::SINCOS_FAST_MAX;
+    let mut worst = (0.0f64, 0.0f32);
+    let mut n = 0u64;
+    let mut bits = 0u32;
+    loop {
+        let a = f32::from_bits(bits);
+        if a > max {
+            break;
+        }
+        for x in [a, -a] {
+            let (s, c) = batch::sincos_fast(x);
+            let e = (s as f64 - (x as f64).sin())
+                .abs()
+                .max((c as f64 - (x as f64).cos()).abs());
+            if e > worst.0 {
+                worst = (e, x);
+            }
+            n += 1;
+        }
+        bits += 64;
+    }
+    assert!(n > 30_000_000, "{n} values");
+    eprintln!("sincos worst {:e} at {}", worst.0, worst.1);
+    assert!(worst.0 <= 1e-7, "worst error {:e} at {}", worst.0, worst.1);
+    for x in [max * 1.5, -1.0e6, 3.0e9] {
+        assert_eq!(batch::sincos_fast(x), x.sin_cos());
+    }
+    assert_eq!(batch::sincos_fast(0.0), (0.0, 1.0));
+    assert!(batch::sincos_fast(f32::NAN).0.is_nan());
+}
