@@ -1117,7 +1117,7 @@ pub fn describe(values: &[(String, toml::Value)]) -> String {
 pub struct Memory {
     /// Host bytes per learner: population buffers, parameters, event list, bookkeeping.
     pub host: u64,
-    /// GPU bytes per learner in each storage buffer (each buffer is one binding).
+    /// GPU bytes per learner in each storage buffer (one binding per buffer and chunk of learners).
     pub gpu_buffers: Vec<(&'static str, u64)>,
 }
 
@@ -1181,43 +1181,48 @@ impl Memory {
         bytes / self.host.max(1)
     }
 
-    /// The largest population a GPU with these limits takes: every buffer within its
-    /// bindings ([`crate::gpu::BINDINGS_PER_BUFFER`] each, each within the adapter's binding
-    /// size), the workgroup count within its limit, and (when known) the total within
-    /// `memory`.
-    pub fn max_gpu(&self, limits: &wgpu::Limits, memory: Option<u64>) -> u64 {
-        let binding = limits
-            .max_storage_buffer_binding_size
-            .min(limits.max_buffer_size);
-        self.max_gpu_with(
-            binding,
-            crate::gpu::BINDINGS_PER_BUFFER,
+    /// Bytes per learner of each buffer one chunk of a GPU population binds, then of the
+    /// chunk's read-back buffer (its counters and event lists together).
+    fn gpu_chunk_buffers(&self) -> impl Iterator<Item = u64> + '_ {
+        let read_back: u64 = self
+            .gpu_buffers
+            .iter()
+            .filter(|(name, _)| matches!(*name, "counters" | "events"))
+            .map(|(_, b)| b)
+            .sum();
+        self.gpu_buffers
+            .iter()
+            .map(|(_, b)| *b)
+            .chain(std::iter::once(read_back))
+    }
+
+    /// The learners of one chunk of a GPU population at these limits (the backend splits a
+    /// population into such chunks, each of its buffers one binding):
+    /// [`crate::gpu::learners_per_chunk`], 0 when one learner does not fit.
+    pub fn gpu_chunk(&self, limits: &wgpu::Limits) -> u64 {
+        self.gpu_chunk_with(
+            limits
+                .max_storage_buffer_binding_size
+                .min(limits.max_buffer_size),
             limits.max_compute_workgroups_per_dimension,
-            memory,
         )
     }
 
-    /// The largest population when each buffer is spread over `bindings_per_buffer` bindings
-    /// of at most `binding_bytes` each, at most `max_workgroups` workgroups are dispatched,
-    /// and (when known) all buffers together fit in `memory` bytes.
-    pub fn max_gpu_with(
-        &self,
-        binding_bytes: u64,
-        bindings_per_buffer: u64,
-        max_workgroups: u32,
-        memory: Option<u64>,
-    ) -> u64 {
-        let mut n = crate::gpu::max_learners_in_bindings(
-            self.gpu_buffers.iter().map(|(_, b)| *b),
-            binding_bytes,
-            bindings_per_buffer,
-        );
-        // One workgroup per learner, in a grid of at most max × max.
-        let groups = max_workgroups as u64;
-        n = n.min(groups * groups);
-        if let Some(m) = memory {
-            n = n.min(m / self.gpu_total().max(1));
+    /// The learners of one chunk at `binding_bytes` per binding and at most `max_workgroups`
+    /// workgroups per dimension.
+    pub fn gpu_chunk_with(&self, binding_bytes: u64, max_workgroups: u32) -> u64 {
+        crate::gpu::learners_per_chunk(self.gpu_chunk_buffers(), binding_bytes, max_workgroups)
+    }
+
+    /// The largest population a GPU with these limits takes: 0 when one learner's slice of a
+    /// buffer exceeds a binding; else as many learners as fit in `memory` bytes (all buffers
+    /// together), or `u64::MAX` when the memory is not known (wgpu does not report it). The
+    /// population is split into chunks of [`Memory::gpu_chunk`] learners, so the binding
+    /// limit bounds a learner, not the population.
+    pub fn max_gpu(&self, limits: &wgpu::Limits, memory: Option<u64>) -> u64 {
+        if self.gpu_chunk(limits) == 0 {
+            return 0;
         }
-        n
+        memory.map_or(u64::MAX, |m| m / self.gpu_total().max(1))
     }
 }

@@ -34,8 +34,9 @@ pub struct BenchArgs {
     #[arg(long)]
     pub steps_per_call: Option<u32>,
     /// Print the GPU adapter wgpu offers (name, device type, driver), the limits the GPU
-    /// backend depends on and the largest population of each task they allow, as one JSON
-    /// object, and exit.
+    /// backend depends on and, per task, the learners one binding holds and the GPU bytes per
+    /// learner (a population is split into bindings of that many learners, up to the device's
+    /// memory), as one JSON object, and exit.
     #[arg(long)]
     pub adapter_info: bool,
     /// Wall seconds per measurement.
@@ -197,7 +198,8 @@ fn print_result(r: &BenchResult, json: bool) -> crate::Result<()> {
 }
 
 /// The `--adapter-info` object: the adapter, its limits, and per task (default configuration)
-/// the largest population on it.
+/// the learners one binding per buffer holds and the GPU bytes per learner (a population is
+/// split into chunks of that many learners, bounded by the device's memory).
 fn adapter_info(ctx: &crate::gpu::GpuContext) -> crate::Result<serde_json::Value> {
     let l = &ctx.limits;
     let mut max = serde_json::Map::new();
@@ -205,7 +207,13 @@ fn adapter_info(ctx: &crate::gpu::GpuContext) -> crate::Result<serde_json::Value
         let e = crate::config::Experiment::load(task, None, &[])?;
         let t = task.build(&e)?;
         let m = crate::sweep::Memory::of(t.as_task(), std::slice::from_ref(&e.learner))?;
-        max.insert(task.name().to_string(), m.max_gpu(l, None).into());
+        max.insert(
+            task.name().to_string(),
+            serde_json::json!({
+                "learners_per_binding": m.gpu_chunk(l),
+                "gpu_bytes_per_learner": m.gpu_total(),
+            }),
+        );
     }
     Ok(serde_json::json!({
         "adapter": ctx.adapter_name(),
@@ -226,7 +234,8 @@ fn adapter_info(ctx: &crate::gpu::GpuContext) -> crate::Result<serde_json::Value
             "max_compute_workgroup_storage_size": l.max_compute_workgroup_storage_size,
         },
         "wgpu_binding_cap": crate::gpu::MAX_BINDING_BYTES,
-        "bindings_per_buffer": crate::gpu::BINDINGS_PER_BUFFER,
-        "max_learners": max,
+        "population_bound": "the device's memory (wgpu does not report it): a population is \
+            split into chunks of learners_per_binding learners, each of its buffers one binding",
+        "tasks": max,
     }))
 }

@@ -266,39 +266,55 @@ fn dry_run_text(
         "largest population in 24 GiB of RAM: {} learners",
         memory.max_host(HOST_BUDGET_BYTES)
     );
+    // The GPU backend splits a population into chunks of learners, each of its buffers one
+    // binding: the binding limit bounds a learner, the device's memory the population.
+    let largest = pops.iter().map(Vec::len).max().unwrap_or(0) as u64;
+    let split = |per_chunk: u64| match crate::gpu::chunks_of(largest, per_chunk) {
+        0 => "one learner does not fit".to_string(),
+        1 => format!("{per_chunk} learners per binding, so 1 binding per buffer"),
+        k => format!("{per_chunk} learners per binding, so {k} bindings per buffer"),
+    };
+    let cap = crate::gpu::MAX_BINDING_BYTES;
+    let vulkan = memory.gpu_chunk_with(cap, 65535);
+    let _ = writeln!(
+        s,
+        "GPU memory of the largest population here ({largest} learners): {} bytes, bounded by \
+         the device's memory (wgpu does not report it)",
+        largest * memory.gpu_total()
+    );
+    let _ = writeln!(
+        s,
+        "on a Vulkan or DX12 GPU (wgpu's cap of {cap} bytes per binding): {}",
+        split(vulkan)
+    );
     let webgpu = wgpu::Limits::default();
     let _ = writeln!(
         s,
-        "largest population on a GPU at WebGPU's default limits ({} MiB per binding): {} \
-         learners",
+        "at WebGPU's default limits ({} MiB per binding): {}",
         webgpu
             .max_storage_buffer_binding_size
             .min(webgpu.max_buffer_size)
             >> 20,
-        memory.max_gpu(&webgpu, None)
+        split(memory.gpu_chunk(&webgpu))
     );
     let _ = writeln!(
         s,
         "largest population on any Vulkan or DX12 GPU with 80 GB of memory (wgpu's cap of \
-         {} bytes per binding, {} binding per buffer): {} learners",
-        crate::gpu::MAX_BINDING_BYTES,
-        crate::gpu::BINDINGS_PER_BUFFER,
-        memory.max_gpu_with(
-            crate::gpu::MAX_BINDING_BYTES,
-            crate::gpu::BINDINGS_PER_BUFFER,
-            65535,
-            Some(80_000_000_000)
-        )
+         {cap} bytes per binding, {} learners per binding): {} learners",
+        vulkan,
+        if vulkan == 0 {
+            0
+        } else {
+            80_000_000_000 / memory.gpu_total().max(1)
+        }
     );
     if let Some(ctx) = gpu {
         let _ = writeln!(
             s,
-            "largest population on {} (its limits: {} bytes per binding): {} learners",
+            "on {} (its limits: {} bytes per binding): {}",
             ctx.adapter_name(),
-            ctx.limits
-                .max_storage_buffer_binding_size
-                .min(ctx.limits.max_buffer_size),
-            memory.max_gpu(&ctx.limits, None)
+            ctx.binding_bytes(),
+            split(memory.gpu_chunk(&ctx.limits))
         );
     }
     s

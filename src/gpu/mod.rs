@@ -101,22 +101,34 @@ pub fn validate_wgsl(src: &str) -> Result<wgpu::naga::valid::ModuleInfo, String>
 /// driver, for one, reports 4 GiB − 1, and wgpu offers this; Mesa's lavapipe reports 128 MiB).
 pub const MAX_BINDING_BYTES: u64 = i32::MAX as u64;
 
-/// How many bindings the GPU backend spreads each population buffer over: one, today.
-pub const BINDINGS_PER_BUFFER: u64 = 1;
-
-/// The largest population whose buffers fit in their bindings: each buffer (`per_learner`
-/// bytes of it per learner) is spread over `bindings_per_buffer` bindings of at most
-/// `binding_bytes` each, and a learner's slice of a buffer never straddles two bindings.
-pub fn max_learners_in_bindings(
+/// The most learners one chunk of a GPU population holds (the backend splits a population
+/// into chunks of contiguous learners, each chunk's buffers one binding each): every buffer's
+/// slice of the chunk (`per_learner` bytes per learner, the read-back buffer of counters and
+/// event lists among them) within one binding of `binding_bytes`, and one workgroup per
+/// learner within a grid of `max_workgroups` × `max_workgroups`. 0 when one learner does not
+/// fit; a population is then refused, else bounded only by the device's memory.
+pub fn learners_per_chunk(
     per_learner: impl IntoIterator<Item = u64>,
     binding_bytes: u64,
-    bindings_per_buffer: u64,
+    max_workgroups: u32,
 ) -> u64 {
+    let groups = max_workgroups as u64;
     per_learner
         .into_iter()
-        .map(|b| (binding_bytes / b.max(1)).saturating_mul(bindings_per_buffer))
+        .map(|b| binding_bytes / b.max(1))
         .min()
         .unwrap_or(0)
+        .min(groups * groups)
+}
+
+/// The chunks, and so the bindings per buffer, of a population of `n` learners at
+/// `per_chunk` learners per chunk (at least one; 0 when `per_chunk` is).
+pub fn chunks_of(n: u64, per_chunk: u64) -> u64 {
+    if per_chunk == 0 {
+        0
+    } else {
+        n.div_ceil(per_chunk).max(1)
+    }
 }
 
 /// An adapter and its device.
@@ -169,6 +181,14 @@ impl GpuContext {
             "{} ({:?}, {:?})",
             self.info.name, self.info.backend, self.info.device_type
         )
+    }
+
+    /// The most bytes one storage binding may hold here (the storage-binding and the buffer
+    /// size limits).
+    pub fn binding_bytes(&self) -> u64 {
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
     }
 
     /// Fail with a clear message when one binding of `bytes` would exceed the adapter's limits.

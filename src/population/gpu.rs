@@ -14,6 +14,12 @@
 //! the device: [`GpuBackend::sync_to_host`] downloads them (for tests, records, saving), and
 //! [`GpuBackend::upload`] sends host changes back.
 //!
+//! A storage binding holds at most the adapter's `max_storage_buffer_binding_size` (2 GiB − 1
+//! on Vulkan and DX12), far less than a GPU's memory, so the population is split into chunks
+//! of contiguous learners, as many per chunk as fit that limit in every buffer: each chunk has
+//! its own buffers, task uniform, bind group and dispatch grid, over the shared pipelines, and
+//! a call dispatches every chunk in the one submission. One chunk when everything fits.
+//!
 //! Per-learner hyperparameters sit in a storage buffer and the task in a uniform, so one
 //! pipeline, built once, serves a whole sweep, centre and shape learning (η_c, η_M)
 //! included. Fixed-grid networks (`learner.basis = "grid"`) are CPU-only: such learners are
@@ -36,7 +42,6 @@ use crate::task::pendulum::Pendulum;
 use crate::task::plain::Plain;
 use crate::task::Task;
 use bytemuck::{Pod, Zeroable};
-use wgpu::util::DeviceExt;
 
 /// Events one learner can record per call (`EVENT_CAPACITY` in `shaders/buffers.wgsl`).
 pub(crate) const EVENT_CAPACITY: usize = 15;
@@ -277,19 +282,13 @@ pub struct GpuBackend {
     ctx: GpuContext,
     step: wgpu::ComputePipeline,
     probe: wgpu::ComputePipeline,
-    bind_group: wgpu::BindGroup,
-    consts: TaskConsts,
-    consts_buf: wgpu::Buffer,
-    nets: wgpu::Buffer,
-    scratch: wgpu::Buffer,
-    state: wgpu::Buffer,
-    counters: wgpu::Buffer,
-    events: wgpu::Buffer,
-    /// Counters then events, mapped after every call.
-    staging: wgpu::Buffer,
-    counters_bytes: u64,
-    events_bytes: u64,
-    /// Host copy of the last call's event lists (kept, so calls do not allocate).
+    /// The population in chunks of contiguous learners, each within one binding per buffer;
+    /// one chunk when the whole population fits.
+    chunks: Vec<Chunk>,
+    /// Learners of every chunk but the last (which holds the rest), ≥ 1.
+    per_chunk: usize,
+    /// Host copy of the last call's event lists, all chunks' in learner order (kept, so calls
+    /// do not allocate).
     event_words: Vec<u32>,
     n: usize,
     layout: Layout,
@@ -298,35 +297,66 @@ pub struct GpuBackend {
     max_steps_per_dispatch: u32,
     /// Invocations per learner.
     workgroup: u32,
+}
+
+/// Learners `first..first + n` of the population: their buffers (each one binding), their task
+/// uniform (`n_learners` = n), bind group and dispatch grid. The shaders index the buffers by
+/// the learner's index within the chunk and use it for nothing else (seeds sit in the
+/// counters), so a chunked population computes what an unchunked one does, bit for bit.
+struct Chunk {
+    first: usize,
+    n: usize,
+    consts: TaskConsts,
+    bufs: Buffers,
+    bind_group: wgpu::BindGroup,
     /// Workgroups of a dispatch (x, y), one per learner.
     groups: (u32, u32),
+    counters_bytes: u64,
+    events_bytes: u64,
 }
 
 fn storage_usage() -> wgpu::BufferUsages {
     wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC
 }
 
-/// Check every buffer of `pop` against the adapter's binding limit, naming the buffer and
-/// the population size. Returns the sizes of the counters and of the event lists (bytes),
-/// which are read back after every call.
-fn check_bindings<T: Task>(ctx: &GpuContext, pop: &Population<T>) -> crate::Result<(u64, u64)> {
-    let n = pop.len();
-    let lay = pop.layout;
-    let what = |buf: &str| format!("{buf} of a population of {n} learners");
+/// Bytes per learner of each buffer a chunk binds, named as messages name them, and of its
+/// read-back buffer (counters and event lists).
+fn per_learner_bytes(lay: &Layout) -> [(&'static str, u64); 7] {
     let f = 4u64;
-    let nets_bytes = (n * lay.nets_len()) as u64 * f;
-    let scratch_bytes = (n * lay.scratch_len()) as u64 * f;
-    let state_bytes = (n * lay.state_len()) as u64 * f;
-    let counters_bytes = std::mem::size_of_val(pop.counters.as_slice()) as u64;
-    let events_bytes = (n * EVENT_STRIDE) as u64 * f;
-    let params_bytes = std::mem::size_of_val(pop.params.as_slice()) as u64;
-    ctx.check_binding(&what("the networks"), nets_bytes)?;
-    ctx.check_binding(&what("the basis scratch"), scratch_bytes)?;
-    ctx.check_binding(&what("the plant states"), state_bytes)?;
-    ctx.check_binding(&what("the counters"), counters_bytes)?;
-    ctx.check_binding(&what("the event lists"), events_bytes)?;
-    ctx.check_binding(&what("the hyperparameters"), params_bytes)?;
-    Ok((counters_bytes, events_bytes))
+    let counters = std::mem::size_of::<Counters>() as u64;
+    let events = EVENT_STRIDE as u64 * f;
+    [
+        ("the networks", lay.nets_len() as u64 * f),
+        ("the basis scratch", lay.scratch_len() as u64 * f),
+        ("the plant states", lay.state_len() as u64 * f),
+        ("the counters", counters),
+        ("the event lists", events),
+        ("the hyperparameters", std::mem::size_of::<Params>() as u64),
+        (
+            "the read-back of the counters and event lists",
+            counters + events,
+        ),
+    ]
+}
+
+/// The learners of one chunk ([`crate::gpu::learners_per_chunk`]) for buffers of at most
+/// `binding_bytes` each; fails naming the buffer when one learner's slice of it does not fit.
+fn chunk_learners(ctx: &GpuContext, lay: &Layout, binding_bytes: u64) -> crate::Result<usize> {
+    let sizes = per_learner_bytes(lay);
+    if let Some((what, bytes)) = sizes.iter().find(|(_, b)| *b > binding_bytes) {
+        return Err(crate::Error::bad(format!(
+            "{what} of one learner need {bytes} bytes, more than this adapter's limit of \
+             {binding_bytes} bytes per binding ({}); use smaller networks \
+             (learner.k_max_critic, learner.k_max_actor)",
+            ctx.info.name
+        )));
+    }
+    let per = crate::gpu::learners_per_chunk(
+        sizes.iter().map(|(_, b)| *b),
+        binding_bytes,
+        ctx.limits.max_compute_workgroups_per_dimension,
+    );
+    Ok(per.clamp(1, usize::MAX as u64) as usize)
 }
 
 /// The workgroups of a dispatch for `n` learners ([`learner_groups`]), or a message when the
@@ -410,7 +440,7 @@ fn learner_pipelines(
     (step, probe)
 }
 
-/// The device buffers of a population, in binding order, and the read-back buffer.
+/// The device buffers of a chunk, in binding order, and its read-back buffer.
 struct Buffers {
     consts: wgpu::Buffer,
     params: wgpu::Buffer,
@@ -423,45 +453,37 @@ struct Buffers {
 }
 
 impl Buffers {
-    /// Upload `pop` and the task uniform `consts`; a read-back buffer of `staging_bytes`.
-    fn upload<T: Task>(
-        ctx: &GpuContext,
-        pop: &Population<T>,
-        consts: &TaskConsts,
-        staging_bytes: u64,
-    ) -> Buffers {
+    /// Create (zeroed) the buffers of `n` learners of layout `lay`.
+    fn create(ctx: &GpuContext, lay: &Layout, n: usize) -> Buffers {
         // wgpu refuses empty bindings: a population of 0 learners gets 16-byte buffers.
-        let make = |label: &str, bytes: &[u8], usage| {
-            let contents: &[u8] = if bytes.is_empty() { &[0; 16] } else { bytes };
-            ctx.device
-                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some(label),
-                    contents,
-                    usage,
-                })
+        let make = |label: &str, bytes: usize, usage| {
+            ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: (bytes as u64).max(16),
+                usage,
+                mapped_at_creation: false,
+            })
         };
-        let storage = |label: &str, bytes: &[u8]| make(label, bytes, storage_usage());
+        let storage = |label: &str, words: usize| make(label, n * words * 4, storage_usage());
+        let counters = n * std::mem::size_of::<Counters>();
+        let events = n * EVENT_STRIDE * 4;
         Buffers {
             consts: make(
                 "task consts",
-                bytemuck::bytes_of(consts),
+                std::mem::size_of::<TaskConsts>(),
                 wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             ),
-            params: storage("params", bytemuck::cast_slice(&pop.params)),
-            nets: storage("nets", bytemuck::cast_slice(&pop.nets)),
-            scratch: storage("scratch", bytemuck::cast_slice(&pop.scratch)),
-            state: storage("state", bytemuck::cast_slice(&pop.state)),
-            counters: storage("counters", bytemuck::cast_slice(&pop.counters)),
-            events: storage(
-                "events",
-                bytemuck::cast_slice(&vec![0u32; pop.len() * EVENT_STRIDE]),
+            params: make("params", n * std::mem::size_of::<Params>(), storage_usage()),
+            nets: storage("nets", lay.nets_len()),
+            scratch: storage("scratch", lay.scratch_len()),
+            state: storage("state", lay.state_len()),
+            counters: make("counters", counters, storage_usage()),
+            events: storage("events", EVENT_STRIDE),
+            staging: make(
+                "counters and events read-back",
+                counters + events,
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             ),
-            staging: ctx.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("counters and events read-back"),
-                size: staging_bytes.max(16),
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }),
         }
     }
 
@@ -483,13 +505,61 @@ impl Buffers {
     }
 }
 
+impl Chunk {
+    /// The range of learner-major words (`per` words per learner) this chunk holds.
+    fn words(&self, per: usize) -> std::ops::Range<usize> {
+        self.first * per..(self.first + self.n) * per
+    }
+
+    /// Write `pop`'s hyperparameters (with `params`), networks, scratch, plant states and
+    /// counters of this chunk's learners into its buffers.
+    fn write<T: Task>(&self, ctx: &GpuContext, pop: &Population<T>, params: bool) {
+        if self.n == 0 {
+            return;
+        }
+        let q = &ctx.queue;
+        let lay = &pop.layout;
+        if params {
+            let p = &pop.params[self.words(1)];
+            q.write_buffer(&self.bufs.params, 0, bytemuck::cast_slice(p));
+        }
+        let nets = &pop.nets[self.words(lay.nets_len())];
+        q.write_buffer(&self.bufs.nets, 0, bytemuck::cast_slice(nets));
+        let scratch = &pop.scratch[self.words(lay.scratch_len())];
+        q.write_buffer(&self.bufs.scratch, 0, bytemuck::cast_slice(scratch));
+        let state = &pop.state[self.words(lay.state_len())];
+        q.write_buffer(&self.bufs.state, 0, bytemuck::cast_slice(state));
+        let counters = &pop.counters[self.words(1)];
+        q.write_buffer(&self.bufs.counters, 0, bytemuck::cast_slice(counters));
+    }
+}
+
+/// The message for an out-of-memory error while the buffers of `n` learners (`bytes` in all,
+/// in `chunks` chunks) are created or filled.
+fn out_of_memory(
+    ctx: &GpuContext,
+    n: usize,
+    bytes: u64,
+    chunks: usize,
+    e: wgpu::Error,
+) -> crate::Error {
+    crate::Error::bad(format!(
+        "a population of {n} learners needs {bytes} bytes of GPU memory ({chunks} bindings \
+         per buffer), more than {} can give: {e}; use fewer learners per population",
+        ctx.info.name
+    ))
+}
+
 impl GpuBackend {
-    /// Build the pipelines and upload `pop`. Fails with a message naming the population size
-    /// when a buffer exceeds the adapter's limits, and naming the learner when one uses a
-    /// fixed grid (CPU-only). The workgroup size is the adapter's `default_workgroup`.
+    /// Build the pipelines and upload `pop`. Fails with a message naming the buffer when one
+    /// learner's slice of it exceeds the adapter's binding limit, naming the population size
+    /// when the device runs out of memory, and naming the learner when one uses a fixed grid
+    /// (CPU-only). The workgroup size is the adapter's `default_workgroup`.
     ///
-    /// The environment variable `STANDUP_GPU_WORKGROUP` overrides the default (for measuring
-    /// an adapter; docs/performance.md).
+    /// The environment variables `STANDUP_GPU_WORKGROUP` (overrides the default workgroup
+    /// size) and `STANDUP_GPU_MAX_BINDING` (bytes: lowers the adapter's limit per binding, so
+    /// that the population is split into more chunks) are for measuring an adapter
+    /// (docs/performance.md).
     pub fn new<T: GpuTask>(ctx: GpuContext, pop: &Population<T>) -> crate::Result<GpuBackend> {
         let workgroup = match std::env::var("STANDUP_GPU_WORKGROUP") {
             Ok(v) => Some(v.trim().parse::<u32>().map_err(|_| {
@@ -499,7 +569,20 @@ impl GpuBackend {
             })?),
             Err(_) => None,
         };
-        Self::with_workgroup(ctx, pop, workgroup)
+        let max_binding =
+            match std::env::var("STANDUP_GPU_MAX_BINDING") {
+                Ok(v) => Some(v.trim().parse::<u64>().ok().filter(|&b| b > 0).ok_or_else(
+                    || {
+                        crate::Error::bad(format!(
+                            "STANDUP_GPU_MAX_BINDING = {v:?}: must be a whole number of bytes \
+                             ≥ 1 (the most bytes per storage binding; it only lowers the \
+                             adapter's limit)"
+                        ))
+                    },
+                )?),
+                Err(_) => None,
+            };
+        Self::with_limits(ctx, pop, workgroup, max_binding)
     }
 
     /// [`GpuBackend::new`] with `workgroup` invocations per learner (one of
@@ -509,6 +592,19 @@ impl GpuBackend {
         pop: &Population<T>,
         workgroup: Option<u32>,
     ) -> crate::Result<GpuBackend> {
+        Self::with_limits(ctx, pop, workgroup, None)
+    }
+
+    /// [`GpuBackend::with_workgroup`] with at most `max_binding` bytes per storage binding
+    /// (None: the adapter's limit; a larger value changes nothing), for tests and
+    /// measurements: the population is split into chunks of as many contiguous learners as
+    /// fit that limit in every buffer. Results do not depend on it.
+    pub fn with_limits<T: GpuTask>(
+        ctx: GpuContext,
+        pop: &Population<T>,
+        workgroup: Option<u32>,
+        max_binding: Option<u64>,
+    ) -> crate::Result<GpuBackend> {
         let n = pop.len();
         if let Some(i) = pop.params.iter().position(|p| p.grid.get()) {
             return Err(crate::Error::bad(format!(
@@ -516,9 +612,9 @@ impl GpuBackend {
                  backend only for now; use --backend cpu or learner.basis = \"adaptive\""
             )));
         }
-        let (counters_bytes, events_bytes) = check_bindings(&ctx, pop)?;
-        let groups = dispatch_groups(&ctx, n)?;
         let lay = pop.layout;
+        let binding_bytes = ctx.binding_bytes().min(max_binding.unwrap_or(u64::MAX));
+        let per_chunk = chunk_learners(&ctx, &lay, binding_bytes)?.min(n.max(1));
         let k_max = lay.critic.capacity.max(lay.actor.capacity);
         let workgroup = workgroup.unwrap_or_else(|| default_workgroup(&ctx.info, k_max));
         check_pipeline_limits(&ctx, workgroup)?;
@@ -528,39 +624,80 @@ impl GpuBackend {
             wgpu::DeviceType::Cpu => lavapipe_steps_per_dispatch(k_max, workgroup),
             _ => u32::MAX,
         };
+        // Chunks of `per_chunk` learners, the last one the rest; one (empty) for 0 learners.
+        let mut ranges = Vec::new();
+        let mut first = 0;
+        loop {
+            let len = per_chunk.min(n - first);
+            ranges.push((first, len, dispatch_groups(&ctx, len)?));
+            first += len;
+            if first >= n {
+                break;
+            }
+        }
+        let total: u64 = per_learner_bytes(&lay).iter().map(|(_, b)| b).sum::<u64>() * n as u64;
+        let oom = |e| out_of_memory(&ctx, n, total, ranges.len(), e);
+        let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let bufs: Vec<Buffers> = ranges
+            .iter()
+            .map(|&(_, len, _)| Buffers::create(&ctx, &lay, len))
+            .collect();
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(oom(e));
+        }
         let layout = bind_group_layout(&ctx.device);
         let (step, probe) = learner_pipelines(&ctx, &layout, workgroup);
-        let consts = task_consts(&pop.task, &lay, n);
-        let bufs = Buffers::upload(&ctx, pop, &consts, counters_bytes + events_bytes);
-        let bind_group = bufs.bind_group(&ctx, &layout);
+        let consts = task_consts(&pop.task, &lay, 0);
+        let chunks: Vec<Chunk> = ranges
+            .iter()
+            .zip(bufs)
+            .map(|(&(first, len, groups), bufs)| Chunk {
+                first,
+                n: len,
+                consts: TaskConsts {
+                    n_learners: len as u32,
+                    ..consts
+                },
+                bind_group: bufs.bind_group(&ctx, &layout),
+                bufs,
+                groups,
+                counters_bytes: (len * std::mem::size_of::<Counters>()) as u64,
+                events_bytes: (len * EVENT_STRIDE * 4) as u64,
+            })
+            .collect();
+        let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        for c in &chunks {
+            ctx.queue
+                .write_buffer(&c.bufs.consts, 0, bytemuck::bytes_of(&c.consts));
+            c.write(&ctx, pop, true);
+        }
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(oom(e));
+        }
         Ok(GpuBackend {
             ctx,
             step,
             probe,
-            bind_group,
-            consts,
-            consts_buf: bufs.consts,
-            nets: bufs.nets,
-            scratch: bufs.scratch,
-            state: bufs.state,
-            counters: bufs.counters,
-            events: bufs.events,
-            staging: bufs.staging,
-            counters_bytes,
-            events_bytes,
+            chunks,
+            per_chunk,
             event_words: vec![0; n * EVENT_STRIDE],
             n,
             layout: lay,
             steps_per_dispatch: STEPS_PER_DISPATCH.min(max_steps_per_dispatch),
             max_steps_per_dispatch,
             workgroup,
-            groups,
         })
     }
 
     /// Invocations per learner (the workgroup size the pipelines were built with).
     pub fn workgroup(&self) -> u32 {
         self.workgroup
+    }
+
+    /// The learners of each chunk, in order (one chunk unless the population exceeds the
+    /// binding limit).
+    pub fn chunk_lens(&self) -> Vec<usize> {
+        self.chunks.iter().map(|c| c.n).collect()
     }
 
     /// The adapter.
@@ -582,6 +719,12 @@ impl GpuBackend {
         );
     }
 
+    /// The chunk of learner `i` and its index there.
+    fn locate(&self, i: usize) -> (&Chunk, usize) {
+        let c = &self.chunks[i / self.per_chunk];
+        (c, i - c.first)
+    }
+
     /// Control steps per dispatch: a call of `steps` steps is recorded as ⌈steps / T⌉
     /// dispatches in one submission (results do not depend on T). Short dispatches keep each
     /// one well inside a driver's time limits; 0 is taken as 1.
@@ -595,49 +738,57 @@ impl GpuBackend {
         self.steps_per_dispatch
     }
 
-    /// Record `call_steps` steps (or one probe) and the read-back copies; submit.
+    /// Record `call_steps` steps (or one probe) for every chunk, and the read-back copies;
+    /// submit once.
     fn dispatch(&mut self, probe: bool, call_steps: u32) {
         let per = self.steps_per_dispatch.min(call_steps.max(1));
-        if self.consts.steps != per || self.consts.call_steps != call_steps {
-            self.consts.steps = per;
-            self.consts.call_steps = call_steps;
-            self.ctx
-                .queue
-                .write_buffer(&self.consts_buf, 0, bytemuck::bytes_of(&self.consts));
+        for c in &mut self.chunks {
+            if c.consts.steps != per || c.consts.call_steps != call_steps {
+                c.consts.steps = per;
+                c.consts.call_steps = call_steps;
+                self.ctx
+                    .queue
+                    .write_buffer(&c.bufs.consts, 0, bytemuck::bytes_of(&c.consts));
+            }
         }
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        enc.clear_buffer(&self.events, 0, None);
+        for c in &self.chunks {
+            enc.clear_buffer(&c.bufs.events, 0, None);
+        }
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_bind_group(0, &self.bind_group, &[]);
-            let (gx, gy) = self.groups;
-            if probe {
-                pass.set_pipeline(&self.probe);
-                pass.dispatch_workgroups(gx, gy, 1);
+            let (pipeline, dispatches) = if probe {
+                (&self.probe, 1)
             } else {
-                pass.set_pipeline(&self.step);
-                for _ in 0..call_steps.div_ceil(per) {
+                (&self.step, call_steps.div_ceil(per))
+            };
+            pass.set_pipeline(pipeline);
+            for _ in 0..dispatches {
+                for c in &self.chunks {
+                    pass.set_bind_group(0, &c.bind_group, &[]);
+                    let (gx, gy) = c.groups;
                     pass.dispatch_workgroups(gx, gy, 1);
                 }
             }
         }
-        enc.copy_buffer_to_buffer(&self.counters, 0, &self.staging, 0, self.counters_bytes);
-        enc.copy_buffer_to_buffer(
-            &self.events,
-            0,
-            &self.staging,
-            self.counters_bytes,
-            self.events_bytes,
-        );
+        for c in &self.chunks {
+            let b = &c.bufs;
+            enc.copy_buffer_to_buffer(&b.counters, 0, &b.staging, 0, c.counters_bytes);
+            enc.copy_buffer_to_buffer(&b.events, 0, &b.staging, c.counters_bytes, c.events_bytes);
+        }
         self.ctx.queue.submit([enc.finish()]);
     }
 
-    /// Map the staging buffer and copy counters and event words out of it.
+    /// Map every chunk's read-back buffer and copy counters and event words out of it.
     fn read_staging(&mut self, counters: &mut [Counters]) {
-        let slice = self.staging.slice(..);
-        slice.map_async(wgpu::MapMode::Read, |r| {
-            r.expect("map the read-back buffer")
-        });
+        for c in &self.chunks {
+            c.bufs
+                .staging
+                .slice(..)
+                .map_async(wgpu::MapMode::Read, |r| {
+                    r.expect("map the read-back buffer")
+                });
+        }
         self.ctx
             .device
             .poll(wgpu::PollType::Wait {
@@ -645,14 +796,22 @@ impl GpuBackend {
                 timeout: None,
             })
             .expect("device poll");
-        {
-            let view = slice.get_mapped_range().expect("mapped range");
-            let cb = self.counters_bytes as usize;
-            bytemuck::cast_slice_mut::<Counters, u8>(counters).copy_from_slice(&view[..cb]);
-            bytemuck::cast_slice_mut::<u32, u8>(&mut self.event_words)
-                .copy_from_slice(&view[cb..cb + self.events_bytes as usize]);
+        for c in &self.chunks {
+            {
+                let view = c
+                    .bufs
+                    .staging
+                    .slice(..)
+                    .get_mapped_range()
+                    .expect("mapped range");
+                let cb = c.counters_bytes as usize;
+                bytemuck::cast_slice_mut::<Counters, u8>(&mut counters[c.words(1)])
+                    .copy_from_slice(&view[..cb]);
+                bytemuck::cast_slice_mut::<u32, u8>(&mut self.event_words[c.words(EVENT_STRIDE)])
+                    .copy_from_slice(&view[cb..cb + c.events_bytes as usize]);
+            }
+            c.bufs.staging.unmap();
         }
-        self.staging.unmap();
     }
 
     /// Download the networks, scratch, plant states and counters into `pop`.
@@ -661,24 +820,28 @@ impl GpuBackend {
         if self.n == 0 {
             return;
         }
-        pop.nets = self.ctx.read_back(&self.nets, pop.nets.len());
-        pop.scratch = self.ctx.read_back(&self.scratch, pop.scratch.len());
-        pop.state = self.ctx.read_back(&self.state, pop.state.len());
-        pop.counters = self.ctx.read_back(&self.counters, pop.counters.len());
+        let lay = self.layout;
+        for c in &self.chunks {
+            let b = &c.bufs;
+            self.read_into(&b.nets, &mut pop.nets[c.words(lay.nets_len())]);
+            self.read_into(&b.scratch, &mut pop.scratch[c.words(lay.scratch_len())]);
+            self.read_into(&b.state, &mut pop.state[c.words(lay.state_len())]);
+            self.read_into(&b.counters, &mut pop.counters[c.words(1)]);
+        }
+    }
+
+    /// Fill `dst` from the start of `buf`.
+    fn read_into<P: Pod>(&self, buf: &wgpu::Buffer, dst: &mut [P]) {
+        dst.copy_from_slice(&self.ctx.read_back::<P>(buf, dst.len()));
     }
 
     /// Send `pop`'s networks, scratch, plant states and counters to the device (after the host
     /// changed them).
     pub fn upload<T: Task>(&self, pop: &Population<T>) {
         self.check(pop);
-        if self.n == 0 {
-            return;
+        for c in &self.chunks {
+            c.write(&self.ctx, pop, false);
         }
-        let q = &self.ctx.queue;
-        q.write_buffer(&self.nets, 0, bytemuck::cast_slice(&pop.nets));
-        q.write_buffer(&self.scratch, 0, bytemuck::cast_slice(&pop.scratch));
-        q.write_buffer(&self.state, 0, bytemuck::cast_slice(&pop.state));
-        q.write_buffer(&self.counters, 0, bytemuck::cast_slice(&pop.counters));
     }
 
     /// Evaluate every learner's active critic and actor at its stored input x_k on the device,
@@ -700,7 +863,6 @@ impl GpuBackend {
             .collect()
     }
 }
-
 fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
     wgpu::BindGroupEntry {
         binding,
@@ -754,15 +916,18 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
     fn learner_nets(&self, pop: &Population<T>, i: usize) -> Vec<f32> {
         self.check(pop);
         let n = pop.layout.nets_len();
-        self.ctx.read_back_range(&self.nets, i * n, n)
+        let (c, j) = self.locate(i);
+        self.ctx.read_back_range(&c.bufs.nets, j * n, n)
     }
 
     fn write_plant(&mut self, pop: &mut Population<T>, i: usize, offset: usize, words: &[f32]) {
         self.check(pop);
         let o = pop.write_plant(i, offset, words);
+        let (c, _) = self.locate(i);
+        let local = o - c.first * self.layout.state_len();
         self.ctx.queue.write_buffer(
-            &self.state,
-            (o * 4) as u64,
+            &c.bufs.state,
+            (local * 4) as u64,
             bytemuck::cast_slice(&pop.state[o..o + words.len()]),
         );
     }
@@ -771,9 +936,10 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         self.check(pop);
         pop.counters[i].status = status;
         let size = std::mem::size_of::<Counters>();
+        let (c, j) = self.locate(i);
         self.ctx.queue.write_buffer(
-            &self.counters,
-            (i * size) as u64,
+            &c.bufs.counters,
+            (j * size) as u64,
             bytemuck::bytes_of(&pop.counters[i]),
         );
     }

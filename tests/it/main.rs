@@ -10,6 +10,7 @@ mod cpu_only;
 mod docs;
 mod evaluate;
 mod feasibility;
+mod gpu_chunks;
 mod gpu_dispatch;
 mod gpu_learner;
 mod gpu_physics;

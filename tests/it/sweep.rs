@@ -642,17 +642,22 @@ fn the_example_sweep_files_all_expand() {
     assert!(n >= 4, "{n} sweep files found");
 }
 
-/// The GPU learner cap: one function of the per-learner buffer sizes, the binding cap (wgpu's
-/// 2 GiB − 1 on Vulkan and DX12, whatever the driver reports) and the bindings per buffer;
-/// `--dry-run` prints it for a plain population: about 19,000 learners.
+/// The GPU population cap: the binding cap (wgpu's 2 GiB − 1 on Vulkan and DX12, whatever the
+/// driver reports) bounds the learners per binding, and a population is split into as many
+/// bindings per buffer as it needs, so the device's memory bounds the population; `--dry-run`
+/// prints both for a plain population: about 19,000 learners per binding, about 630,000 in
+/// 80 GB.
 #[test]
-fn the_gpu_learner_cap_follows_the_binding_cap_and_the_bindings_per_buffer() {
-    use standup::gpu::{max_learners_in_bindings, BINDINGS_PER_BUFFER, MAX_BINDING_BYTES};
+fn the_gpu_population_cap_is_the_device_memory_not_one_binding() {
+    use standup::gpu::{chunks_of, learners_per_chunk, MAX_BINDING_BYTES};
     assert_eq!(MAX_BINDING_BYTES, (1 << 31) - 1);
     // The largest buffer per learner decides; a learner never straddles two bindings.
-    assert_eq!(max_learners_in_bindings([100, 1000], 10_999, 1), 10);
-    assert_eq!(max_learners_in_bindings([100, 1000], 10_999, 3), 30);
-    assert_eq!(max_learners_in_bindings([100, 1000], 999, 4), 0);
+    assert_eq!(learners_per_chunk([100, 1000], 10_999, 65535), 10);
+    assert_eq!(learners_per_chunk([100, 1000], 10_999, 3), 9);
+    assert_eq!(learners_per_chunk([100, 1000], 999, 65535), 0);
+    assert_eq!(chunks_of(11, 4), 3);
+    assert_eq!(chunks_of(0, 4), 1);
+    assert_eq!(chunks_of(5, 0), 0);
     let t = tempfile::tempdir().unwrap();
     let sweep = t.path().join("plain.toml");
     std::fs::write(
@@ -685,16 +690,43 @@ fn the_gpu_learner_cap_follows_the_binding_cap_and_the_bindings_per_buffer() {
         .collect();
     assert_eq!(buffers.len(), 6, "{line}");
     let total: u64 = buffers.iter().sum();
-    let want = max_learners_in_bindings(buffers.iter().copied(), MAX_BINDING_BYTES, 1)
-        .min(80_000_000_000 / total)
-        .min(65535 * 64);
-    assert_eq!(BINDINGS_PER_BUFFER, 1);
-    assert!((18_000..20_000).contains(&want), "{want}: {line}");
+    // The read-back buffer (counters and events) is bound by the same limit.
+    let read_back = buffers[3] + buffers[4];
+    let per_binding = learners_per_chunk(
+        buffers.iter().copied().chain([read_back]),
+        MAX_BINDING_BYTES,
+        65535,
+    );
+    assert!(
+        (18_000..20_000).contains(&per_binding),
+        "{per_binding}: {line}"
+    );
+    let want = 80_000_000_000 / total;
+    assert!((600_000..700_000).contains(&want), "{want}: {line}");
     let cap = text
         .lines()
         .find(|l| l.starts_with("largest population on any Vulkan or DX12 GPU"))
         .unwrap_or_else(|| panic!("{text}"));
     assert!(cap.contains("2147483647 bytes per binding"), "{cap}");
+    assert!(
+        cap.contains(&format!("{per_binding} learners per binding")),
+        "{cap}"
+    );
     assert!(cap.ends_with(&format!(": {want} learners")), "{cap}");
+    let split = text
+        .lines()
+        .find(|l| l.starts_with("on a Vulkan or DX12 GPU"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(
+        split.ends_with(&format!(
+            "{per_binding} learners per binding, so 1 binding per buffer"
+        )),
+        "{split}"
+    );
+    let bytes = text
+        .lines()
+        .find(|l| l.starts_with("GPU memory of the largest population here (2 learners): "))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(bytes.contains(&format!(": {} bytes", 2 * total)), "{bytes}");
     assert!(!text.contains("4 GiB bindings"), "{text}");
 }
