@@ -359,8 +359,8 @@ fn chunk_learners(ctx: &GpuContext, lay: &Layout, binding_bytes: u64) -> crate::
     Ok(per.clamp(1, usize::MAX as u64) as usize)
 }
 
-/// The workgroups of a dispatch for `n` learners ([`learner_groups`]), or a message when the
-/// adapter cannot dispatch that many.
+/// The workgroups of a dispatch for a chunk of `n` learners ([`learner_groups`]), or a message
+/// when the adapter cannot dispatch that many (chunks are sized to fit the grid).
 fn dispatch_groups(ctx: &GpuContext, n: usize) -> crate::Result<(u32, u32)> {
     let max_groups = ctx.limits.max_compute_workgroups_per_dimension;
     learner_groups(n, max_groups).ok_or_else(|| {
