@@ -131,7 +131,8 @@ struct TaskConsts {
     head_success: u32,
     // Control steps of a trial's record in the scratch (self-imitation; Layout::traj_steps).
     traj_steps: u32,
-    _pad2: u32,
+    // 2: the trips of step_main's closing canary loop (LOOP_LIMIT_HIT).
+    canary_trips: u32,
     _pad3: u32,
 }
 
@@ -140,6 +141,8 @@ struct TaskConsts {
 // at the event); src/population/gpu.rs decodes them.
 const EVENT_CAPACITY: u32 = 15u;
 const EVENT_HEADER: u32 = 2u;
+// Set in a learner's event count when lavapipe's loop limit cut its dispatch (step_main).
+const LOOP_LIMIT_HIT: u32 = 0x80000000u;
 const EVENT_WORDS: u32 = 23u;
 const EVENT_STRIDE: u32 = 347u;
 

@@ -36,6 +36,9 @@ fn learner_index(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wid.y * nwg.x + wid.x;
 }
 
+// 1 when the canary loop of any invocation of the workgroup was cut (step_main).
+var<workgroup> wg_loop_cut: atomic<u32>;
+
 @compute @workgroup_size(WG)
 fn step_main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
              @builtin(local_invocation_index) li: u32) {
@@ -94,6 +97,20 @@ fn step_main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
             done = max(done, tc.call_steps);
             break;
         }
+    }
+    // The canary: lavapipe stops every loop of an invocation after its first trip once the
+    // invocation's loops have run 65,535 iterations in all. A loop of two trips that ran one
+    // says this dispatch was cut (the host stops; src/population/gpu.rs, LOOP_LIMIT_HIT).
+    var trips = 0u;
+    for (var k = 0u; k < tc.canary_trips; k++) {
+        trips += 1u;
+    }
+    if trips < tc.canary_trips {
+        atomicOr(&wg_loop_cut, 1u);
+    }
+    workgroupBarrier();
+    if atomicLoad(&wg_loop_cut) != 0u {
+        n_events |= LOOP_LIMIT_HIT;
     }
     // Every invocation has read the event header before invocation 0 rewrites it.
     storageBarrier();

@@ -341,6 +341,7 @@ pub fn run_population<T: Trainable>(
     let (mut successes, mut learned) = (0, 0);
     while !pop.all_finished() {
         backend.run(&mut pop, steps_per_call);
+        backend.fault()?;
         let sim: f64 = pop
             .counters
             .iter()

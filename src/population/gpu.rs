@@ -176,8 +176,18 @@ pub struct TaskConsts {
     pub head_success: u32,
     /// [`Layout::traj_steps`]: the steps of a trial's record in the scratch.
     pub traj_steps: u32,
-    pub _pad: [u32; 2],
+    /// Trips of the kernel's closing canary loop: 2 (a uniform, so that no compiler can fold
+    /// the loop away). See [`LOOP_LIMIT_HIT`].
+    pub canary_trips: u32,
+    pub _pad: u32,
 }
+
+/// Bit of a learner's event count that the kernel sets when its closing two-trip loop ran
+/// fewer than two trips: lavapipe's loop limit (65,535 iterations per invocation over all its
+/// loops, after which every loop runs once and stops, without an error) cut the dispatch, and
+/// the learner skipped work. The host then stops with a message rather than go on with wrong
+/// results; a hardware GPU has no such limit.
+pub(crate) const LOOP_LIMIT_HIT: u32 = 1 << 31;
 
 /// A task the GPU backend can run: its kind and constants, written into [`TaskConsts`]
 /// (the layout fields are filled by the backend).
@@ -274,6 +284,7 @@ pub(crate) fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskC
     c.state_len = lay.state_len() as u32;
     c.traj_steps = lay.traj_steps as u32;
     c.n_learners = n as u32;
+    c.canary_trips = 2;
     c
 }
 
@@ -297,6 +308,9 @@ pub struct GpuBackend {
     max_steps_per_dispatch: u32,
     /// Invocations per learner.
     workgroup: u32,
+    /// Why the results are wrong since a call (the loop limit's canary, [`LOOP_LIMIT_HIT`]);
+    /// reported by [`Backend::fault`], and a further call panics.
+    fault: Option<String>,
 }
 
 /// Learners `first..first + n` of the population: their buffers (each one binding), their task
@@ -686,6 +700,7 @@ impl GpuBackend {
             steps_per_dispatch: STEPS_PER_DISPATCH.min(max_steps_per_dispatch),
             max_steps_per_dispatch,
             workgroup,
+            fault: None,
         })
     }
 
@@ -952,13 +967,35 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
         self.sync_to_host(pop);
     }
 
+    fn fault(&self) -> crate::Result<()> {
+        match &self.fault {
+            Some(f) => Err(crate::Error::bad(f.clone())),
+            None => Ok(()),
+        }
+    }
+
     fn run(&mut self, pop: &mut Population<T>, steps: u32) {
         self.check(pop);
+        if let Some(f) = &self.fault {
+            panic!("a GPU population run on after its fault: {f}");
+        }
         if self.n == 0 || steps == 0 {
             return;
         }
         self.dispatch(false, steps);
         self.read_staging(&mut pop.counters);
+        if let Some(i) =
+            (0..self.n).find(|i| self.event_words[i * EVENT_STRIDE] & LOOP_LIMIT_HIT != 0)
+        {
+            self.fault = Some(format!(
+                "{}: the loop limit of this software adapter cut learner {i}'s dispatch of {} \
+                 step(s) short, so the population's results would be wrong from here on \
+                 (docs/performance.md, \"Runs on a software adapter\"); run it with --backend cpu",
+                self.ctx.adapter_name(),
+                self.steps_per_dispatch.min(steps),
+            ));
+            return;
+        }
         for (i, events) in pop.events.iter_mut().enumerate() {
             let w = &self.event_words[i * EVENT_STRIDE..(i + 1) * EVENT_STRIDE];
             let count = (w[0] as usize).min(EVENT_CAPACITY);

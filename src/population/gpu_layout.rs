@@ -151,6 +151,7 @@ fn task_consts() -> Vec<Field> {
         final_sigma_s,
         head_success,
         traj_steps,
+        canary_trips,
         _pad
     })
 }

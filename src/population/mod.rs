@@ -229,6 +229,12 @@ pub trait Backend<T: Task> {
     /// Bring every buffer the backend keeps elsewhere back into `pop`, so that another backend
     /// can go on from here (a GPU reads them back).
     fn download(&mut self, _pop: &mut Population<T>) {}
+    /// An error when the last [`Backend::run`] could not do its work and the population's
+    /// results are wrong from there on (a software adapter's loop limit); checked by the driver
+    /// after every call.
+    fn fault(&self) -> crate::Result<()> {
+        Ok(())
+    }
 }
 
 /// Advance one learner by up to `steps` control steps, applying its allocation requests every

@@ -653,9 +653,14 @@ pub struct Observation {
     pub hip_height: f32,
 }
 
-/// Observables of a state.
-#[inline]
-pub fn observe(pl: &Plant, st: &RobotState) -> Observation {
+crate::gsbf::simd_dispatch! {
+    /// Observables of a state (compiled like [`advance`]: every control step reads them, and
+    /// the baseline build computes [`sincos_fast`]'s fused multiply-adds in software).
+    pub fn observe(pl: &Plant, st: &RobotState) -> Observation = observe_impl
+}
+
+#[inline(always)]
+fn observe_impl(pl: &Plant, st: &RobotState) -> Observation {
     let tr = Trig::of(&st.q);
     let (q, qd) = (&st.q, &st.qd);
     let c = [pl.c_s, pl.c_h, pl.c_t];

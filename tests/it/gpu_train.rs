@@ -557,3 +557,38 @@ fn sweep_and_bench_records_name_the_adapter_and_its_device_type() {
         assert!(a.starts_with(&name) && a.ends_with(kind), "{a}");
     }
 }
+
+#[test]
+fn a_dispatch_cut_by_a_software_loop_limit_stops_the_run_with_a_clear_error() {
+    // Self-imitation runs a trial's record in one step: four passes over a 1-s record pass
+    // lavapipe's limit of 65,535 loop iterations per invocation, which silently ends every loop.
+    // The kernel's canary loop sees it and the run stops (exit 2) instead of going on with
+    // skipped work; a hardware GPU has no such limit and runs it.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("x");
+    let set = [
+        "--set",
+        "learner.basis=adaptive",
+        "--set",
+        "pendulum.upright=4",
+        "--set",
+        "pendulum.hold_seconds=0.1",
+        "--set",
+        "pendulum.trial_seconds=1",
+        "--set",
+        "schedule.stop_when_learned=false",
+        "--set",
+        "learner.imitate=1",
+        "--set",
+        "learner.imitate_epochs=4",
+    ];
+    let o = train_task(&dir, "pendulum", "gpu", &set);
+    let err = String::from_utf8_lossy(&o.stderr);
+    if software() {
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("loop limit of this software adapter"), "{err}");
+        assert!(err.contains("--backend cpu"), "{err}");
+    } else {
+        assert!(o.status.success(), "{err}");
+    }
+}
