@@ -1043,10 +1043,10 @@ impl Plan {
             .collect()
     }
 
-    /// Cut runs into populations: grouped by what learners of a population must share, in
-    /// order of first appearance, each group in pieces of at most `max_learners`.
-    pub fn populations(&self, runs: &[PlannedRun], max_learners: usize) -> Vec<Vec<PlannedRun>> {
-        let max = max_learners.max(1);
+    /// Group runs into populations by what learners of a population must share, in order of
+    /// first appearance, runs in order: each group's runs flow through one population's
+    /// slots (`max_learners` of them at most, refilled as learners finish).
+    pub fn populations(&self, runs: &[PlannedRun]) -> Vec<Vec<PlannedRun>> {
         let mut order: Vec<&str> = Vec::new();
         let mut groups: BTreeMap<&str, Vec<PlannedRun>> = BTreeMap::new();
         for r in runs {
@@ -1056,13 +1056,10 @@ impl Plan {
             }
             groups.entry(key).or_default().push(r.clone());
         }
-        let mut out = Vec::new();
-        for key in order {
-            for piece in groups[key].chunks(max) {
-                out.push(piece.to_vec());
-            }
-        }
-        out
+        order
+            .into_iter()
+            .map(|key| groups.remove(key).unwrap_or_default())
+            .collect()
     }
 
     /// What the trainer needs to create and record a run.

@@ -40,6 +40,10 @@ pub struct RunOptions {
     /// GPU backend: hand the learners still running to the CPU backend once at most this many
     /// remain ([`tail_limit`]); None: the default rule.
     pub gpu_tail: Option<usize>,
+    /// Learners held at once (`--slots`): the runs flow through this many population slots,
+    /// each refilled with the next run when its learner finishes (continuous batching;
+    /// [`run_population`]). None: every run at once. Records do not depend on it.
+    pub slots: Option<usize>,
 }
 
 /// How many running learners a GPU population hands to the CPU backend: `requested`, or by
@@ -127,11 +131,11 @@ pub fn gpu_for(
 /// What keeps a population off the GPU backend whatever the adapter, if anything: fixed-grid
 /// networks (`learner.basis = "grid"`), which it does not run.
 pub(crate) fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
-    let i = pop.params.iter().position(|p| p.grid.get())?;
+    let i = pop.queued_params().position(|p| p.grid.get())?;
     Some(format!(
         "the networks are fixed grids (learner.basis = \"grid\", learner {i} of {}), which \
          the GPU backend does not run",
-        pop.len()
+        pop.queued_params().count()
     ))
 }
 
@@ -276,8 +280,14 @@ pub fn train<T: Trainable>(
 
 /// Run one population of learner-runs (any mix of hyperparameters and schedules) on `task`
 /// until every learner has finished; returns the records in the order the learners finished
-/// (ties in population order), each appended to `opts.out/runs.jsonl` as it finishes.
+/// (ties in slot order), each appended to `opts.out/runs.jsonl` as it finishes.
 /// `opts.skip` is not consulted: the caller chooses the runs.
+///
+/// The population holds `opts.slots` learners (default: every run): the runs start in
+/// order, and when a learner has finished and its record is written, its slot takes the next
+/// run (continuous batching: the last few slow learners of a batch do not leave the other
+/// threads or workgroups idle while runs wait). A run's record does not depend on the slot
+/// it ran in nor on what ran beside it; only the records' order does.
 ///
 /// Every learner is assessed greedily ([`crate::evaluate`]) at the end of every
 /// `schedule.eval_every`-th trial, where it waits for the driver, and when its run ends; a
@@ -288,11 +298,15 @@ pub fn run_population<T: Trainable>(
     opts: &RunOptions,
 ) -> crate::Result<Vec<RunRecord>> {
     let specs: Vec<LearnerSpec> = runs.iter().map(|r| r.learner.clone()).collect();
-    let mut pop = Population::new(task, &specs)?;
+    if opts.slots == Some(0) {
+        return Err(crate::Error::bad("--slots 0: must be ≥ 1"));
+    }
+    let slots = opts.slots.unwrap_or(specs.len());
+    let mut pop = Population::with_slots(task, &specs, slots)?;
     // A learned upper level plans every learner's first trial before the backend takes the
     // state, and each next trial as the last one's end comes in.
     let mut upper = pop.task.upper().map(|(p, last)| {
-        let seeds: Vec<u32> = specs.iter().map(|s| s.seed).collect();
+        let seeds: Vec<u32> = specs[..pop.len()].iter().map(|s| s.seed).collect();
         crate::task::hierarchical::upper::Scheduler::new(p, last, &seeds)
     });
     if let Some(s) = upper.as_mut() {
@@ -313,13 +327,16 @@ pub fn run_population<T: Trainable>(
         )?),
         _ => None,
     };
-    let bar = progress_bar(opts.progress, pop.len());
+    let bar = progress_bar(opts.progress, runs.len());
     let start = Instant::now();
-    // Δt of each learner (a population may mix them); a call advances about one trial of the
-    // learner with the smallest step.
-    let dts: Vec<f64> = pop.hypers.iter().map(|h| h.dt as f64).collect();
-    let dt_min = dts.iter().copied().fold(f64::INFINITY, f64::min);
-    let steps_per_call = if dts.is_empty() {
+    // Δt of each slot's learner (a population may mix them); a call advances about one trial
+    // of the queued run with the smallest step.
+    let mut dts: Vec<f64> = pop.hypers.iter().map(|h| h.dt as f64).collect();
+    let dt_min = pop
+        .queued_params()
+        .map(|p| p.dt as f64)
+        .fold(f64::INFINITY, f64::min);
+    let steps_per_call = if runs.is_empty() {
         1
     } else {
         ((pop.task.trial_seconds() / dt_min as f32).ceil() as u32).max(1)
@@ -330,7 +347,8 @@ pub fn run_population<T: Trainable>(
         start,
     };
     let tail = tail_limit(opts.gpu_tail, backend.device_type(), opts.threads);
-    // Trials each learner had run when the population moved to the CPU backend.
+    // Trials each learner had run when the population moved to the CPU backend (once the
+    // queue is empty).
     let mut handed_at: Option<Vec<u32>> = None;
     let mut recorded = vec![false; pop.len()];
     // Per learner: the best trial's peak head (m) and longest hold (control steps).
@@ -339,7 +357,7 @@ pub fn run_population<T: Trainable>(
     let mut eval_seconds = 0.0;
     let mut out = Vec::new();
     let (mut successes, mut learned) = (0, 0);
-    while !pop.all_finished() {
+    while !pop.all_finished() || pop.pending() > 0 {
         backend.run(&mut pop, steps_per_call);
         let sim: f64 = pop
             .counters
@@ -357,7 +375,7 @@ pub fn run_population<T: Trainable>(
             plan_next_trials(s, &events, &mut pop, backend.as_mut());
         }
         if let Some(w) = trial_log.as_mut() {
-            w.write_events(runs, &events, &dts)?;
+            w.write_events(runs, &pop.run_of, &events, &dts)?;
         }
         // Greedy evaluations: learners waiting at an evaluation trial, and learners whose run
         // has just ended.
@@ -390,7 +408,7 @@ pub fn run_population<T: Trainable>(
                 }
             }
             if let Some(w) = trial_log.as_mut() {
-                w.write_evaluation(&runs[*i].run_id, trials, &a)?;
+                w.write_evaluation(&runs[pop.run_of[*i]].run_id, trials, &a)?;
             }
             j.last = Some(a);
         }
@@ -400,7 +418,8 @@ pub fn run_population<T: Trainable>(
                 continue;
             }
             recorded[i] = true;
-            let mut rec = record(&pop, i, &runs[i], &ctx, &judges[i], best[i], dts[i]);
+            let run = &runs[pop.run_of[i]];
+            let mut rec = record(&pop, i, run, &ctx, &judges[i], best[i], dts[i]);
             if let Some(at) = &handed_at {
                 rec.cpu_tail_from_trial = Some(at[i]);
             }
@@ -418,10 +437,24 @@ pub fn run_population<T: Trainable>(
             }
             out.push(rec);
             bar.inc(1);
+            // The slot takes the next queued run, started as a fresh population starts it.
+            if pop.refill(i).is_some() {
+                recorded[i] = false;
+                best[i] = None;
+                judges[i] = Judge::default();
+                dts[i] = pop.hypers[i].dt as f64;
+                if let Some(s) = upper.as_mut() {
+                    s.restart(i, pop.counters[i].seed);
+                    let w = s.plan_trial(i, 0);
+                    pop.write_plant(i, crate::task::hierarchical::PLAN_OFFSET, &w);
+                }
+                backend.replace_learner(&mut pop, i);
+            }
         }
-        // The tail: once few learners remain on a GPU, the CPU backend finishes them.
+        // The tail: once few learners remain on a GPU and no run waits, the CPU backend
+        // finishes them.
         let running = (0..pop.len()).filter(|&i| !pop.finished(i)).count();
-        if handed_at.is_none() && running > 0 && running <= tail {
+        if handed_at.is_none() && pop.pending() == 0 && running > 0 && running <= tail {
             backend.download(&mut pop);
             backend = Box::new(CpuBackend::new(opts.threads)?);
             handed_at = Some(pop.counters.iter().map(|c| c.trial).collect());
@@ -658,14 +691,17 @@ impl TrialLog {
         self.w.flush().map_err(|e| crate::Error::io(&self.path, e))
     }
 
+    /// The events of a call; slot i holds run `run_of[i]`.
     fn write_events(
         &mut self,
         runs: &[RunSpec],
+        run_of: &[usize],
         events: &[(usize, Event)],
         dts: &[f64],
     ) -> crate::Result<()> {
         for (i, ev) in events {
-            let mut line = serde_json::json!({"run_id": runs[*i].run_id, "event": ev});
+            let run = &runs[run_of[*i]];
+            let mut line = serde_json::json!({"run_id": run.run_id, "event": ev});
             if let Event::TrialEnded {
                 units, progress, ..
             } = ev

@@ -317,6 +317,7 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             allow_software_adapter: a.allow_software_adapter,
             threads: a.threads,
             gpu_tail: None,
+            slots: None,
             config: None,
             sets: e.sets.clone(),
             resume,

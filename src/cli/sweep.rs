@@ -1,5 +1,6 @@
 //! `standup sweep SWEEP.toml --out DIR [--shard i/n] [--resume]`: the learner-runs of a sweep
-//! (or of one shard of it), as few populations as fit; writes `DIR/runs.jsonl` and
+//! (or of one shard of it), one population per group of runs that can share one, each group's
+//! runs flowing through at most `max_learners` slots; writes `DIR/runs.jsonl` and
 //! `DIR/table.md` (docs/cli.md). The file format is in [`crate::sweep`].
 
 use crate::gpu::GpuContext;
@@ -33,8 +34,10 @@ pub struct SweepArgs {
     /// schedule.trials wins).
     #[arg(long)]
     pub trials: Option<u32>,
-    /// Most learners per population (overrides the file's max_learners; default: as many as
-    /// fit in 24 GiB, and on the GPU within the adapter's limits).
+    /// Most learners held at once: each population's runs flow through this many slots,
+    /// each taking the next run when its learner finishes (overrides the file's
+    /// max_learners; default: as many as fit in 24 GiB, and on the GPU within the adapter's
+    /// limits).
     #[arg(long)]
     pub max_learners: Option<usize>,
     /// Backend: auto | cpu | gpu.
@@ -101,7 +104,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         .or(plan.max_learners)
         .unwrap_or_else(|| gpu_max.unwrap_or(u64::MAX).min(host_max) as usize);
     let runs = plan.shard_runs(shard);
-    let pops = plan.populations(&runs, max_learners);
+    let pops = plan.populations(&runs);
     if a.dry_run {
         out!(
             "{}",
@@ -118,7 +121,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         return Ok(());
     }
     drop(gpu);
-    if let Some(largest) = pops.iter().map(Vec::len).max() {
+    if let Some(largest) = pops.iter().map(|p| p.len().min(max_learners)).max() {
         crate::sweep::check_population_memory(
             &format!("population of {largest} learners (max_learners {max_learners})"),
             largest as u64,
@@ -149,6 +152,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         out: Some(dir.to_path_buf()),
         threads: a.threads,
         gpu_tail: a.gpu_tail,
+        slots: Some(max_learners),
         progress: !a.quiet,
         log_trials: false,
         save_policies: false,
@@ -174,11 +178,12 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         successes += recs.iter().filter(|r| r.success).count();
         if !a.quiet {
             eprintln!(
-                "standup: population {}/{}: {} learners, {} configurations: {sim:.0} sim-s in \
-                 {wall:.2} s wall, {:.0} sim-s/s",
+                "standup: population {}/{}: {} learner-runs through {} slots, {} \
+                 configurations: {sim:.0} sim-s in {wall:.2} s wall, {:.0} sim-s/s",
                 k + 1,
                 pops.len(),
                 specs.len(),
+                specs.len().min(max_learners),
                 configs.len(),
                 sim / wall.max(1e-9)
             );
@@ -224,7 +229,9 @@ fn dry_run_text(
     }
     let _ = writeln!(
         s,
-        "shard {shard}: {} learner-runs in {} populations of at most {max_learners} learners",
+        "shard {shard}: {} learner-runs in {} populations, each through at most \
+         {max_learners} learner slots (max_learners: a slot takes the next run when its \
+         learner finishes)",
         runs.len(),
         pops.len()
     );
@@ -243,9 +250,10 @@ fn dry_run_text(
         let configs: HashSet<usize> = p.iter().map(|r| r.config).collect();
         let _ = writeln!(
             s,
-            "population {}: {} learners, {} configurations",
+            "population {}: {} learner-runs through {} slots, {} configurations",
             k + 1,
             p.len(),
+            p.len().min(max_learners),
             configs.len()
         );
     }
@@ -268,7 +276,11 @@ fn dry_run_text(
     );
     // The GPU backend splits a population into chunks of learners, each of its buffers one
     // binding: the binding limit bounds a learner, the device's memory the population.
-    let largest = pops.iter().map(Vec::len).max().unwrap_or(0) as u64;
+    let largest = pops
+        .iter()
+        .map(|p| p.len().min(max_learners))
+        .max()
+        .unwrap_or(0) as u64;
     let split = |per_chunk: u64| match crate::gpu::chunks_of(largest, per_chunk) {
         0 => "one learner does not fit".to_string(),
         1 => format!("{per_chunk} learners per binding, so 1 binding per buffer"),

@@ -42,6 +42,11 @@ pub struct TrainArgs {
     /// hardware GPU).
     #[arg(long, value_name = "N")]
     pub gpu_tail: Option<usize>,
+    /// Hold at most N learners at once: the runs flow through N slots, each taking the next
+    /// run when its learner finishes (continuous batching; default: every run at once).
+    /// Records do not depend on it, only their order in runs.jsonl.
+    #[arg(long, value_name = "N")]
+    pub slots: Option<usize>,
     /// TOML configuration file: any of the task's keys (`standup config TASK` prints them
     /// all with their defaults); keys of sections the task does not read are refused.
     #[arg(long)]
@@ -69,6 +74,9 @@ pub struct TrainArgs {
 pub fn run(a: &TrainArgs) -> crate::Result<String> {
     let backend = a.backend;
     crate::population::cpu::check_threads(a.threads)?;
+    if a.slots == Some(0) {
+        return Err(crate::Error::bad("--slots 0: must be ≥ 1"));
+    }
     let seeds = match (&a.seeds, a.learners) {
         (Some(s), _) => parse_seeds(s)?,
         (None, Some(0)) => return Err(crate::Error::bad("--learners 0: must be ≥ 1")),
@@ -92,14 +100,19 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
     // directory.
     let task = e.task.build(&e)?;
     let params = e.task.params_json(&e, task.as_task())?;
-    // The whole population is allocated at once: refuse one that cannot fit.
+    // The whole population (its slots) is allocated at once: refuse one that cannot fit.
     let memory = crate::sweep::Memory::of(task.as_task(), std::slice::from_ref(&e.learner))?;
     let what = match (&a.seeds, a.learners) {
         (Some(s), _) => format!("--seeds {s}"),
         (None, Some(n)) => format!("--learners {n}"),
         (None, None) => "the default seeds".to_string(),
     };
-    crate::sweep::check_population_memory(&what, seeds.len() as u64, memory.host)?;
+    let held = a.slots.map_or(seeds.len(), |n| n.min(seeds.len()));
+    let what = match a.slots {
+        Some(n) if n < seeds.len() => format!("{what} in --slots {n}"),
+        _ => what,
+    };
+    crate::sweep::check_population_memory(&what, held as u64, memory.host)?;
     let dir = a.out.as_path();
     let runs = dir.join("runs.jsonl");
     std::fs::create_dir_all(dir)
@@ -123,6 +136,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         out: Some(dir.to_path_buf()),
         threads: a.threads,
         gpu_tail: a.gpu_tail,
+        slots: a.slots,
         progress: !a.quiet,
         log_trials: a.log_trials,
         save_policies: a.save_policies,

@@ -606,7 +606,7 @@ impl GpuBackend {
         max_binding: Option<u64>,
     ) -> crate::Result<GpuBackend> {
         let n = pop.len();
-        if let Some(i) = pop.params.iter().position(|p| p.grid.get()) {
+        if let Some(i) = pop.queued_params().position(|p| p.grid.get()) {
             return Err(crate::Error::bad(format!(
                 "learner {i}: learner.basis = \"grid\": fixed-grid networks run on the CPU \
                  backend only for now; use --backend cpu or learner.basis = \"adaptive\""
@@ -620,7 +620,8 @@ impl GpuBackend {
         check_pipeline_limits(&ctx, workgroup)?;
         let max_steps_per_dispatch = match ctx.info.device_type {
             // Self-imitation runs a trial's record in one step: give it a dispatch of its own.
-            wgpu::DeviceType::Cpu if pop.params.iter().any(|p| p.imitate > 0.0) => 1,
+            // Every queued run counts: a slot may take any of them.
+            wgpu::DeviceType::Cpu if pop.queued_params().any(|p| p.imitate > 0.0) => 1,
             wgpu::DeviceType::Cpu => lavapipe_steps_per_dispatch(k_max, workgroup),
             _ => u32::MAX,
         };
@@ -942,6 +943,30 @@ impl<T: GpuTask> Backend<T> for GpuBackend {
             (j * size) as u64,
             bytemuck::bytes_of(&pop.counters[i]),
         );
+    }
+
+    fn replace_learner(&mut self, pop: &mut Population<T>, i: usize) {
+        self.check(pop);
+        let (c, j) = self.locate(i);
+        let q = &self.ctx.queue;
+        let lay = &pop.layout;
+        let b = &c.bufs;
+        // Learner i's words of each buffer, at its index j within the chunk.
+        let put = |buf: &wgpu::Buffer, bytes: &[u8]| {
+            q.write_buffer(buf, (j * bytes.len()) as u64, bytes);
+        };
+        put(&b.params, bytemuck::bytes_of(&pop.params[i]));
+        let (n, s, st) = (lay.nets_len(), lay.scratch_len(), lay.state_len());
+        put(&b.nets, bytemuck::cast_slice(&pop.nets[i * n..(i + 1) * n]));
+        put(
+            &b.scratch,
+            bytemuck::cast_slice(&pop.scratch[i * s..(i + 1) * s]),
+        );
+        put(
+            &b.state,
+            bytemuck::cast_slice(&pop.state[i * st..(i + 1) * st]),
+        );
+        put(&b.counters, bytemuck::bytes_of(&pop.counters[i]));
     }
 
     fn device_type(&self) -> Option<wgpu::DeviceType> {

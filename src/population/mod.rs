@@ -100,45 +100,112 @@ pub struct Population<T: Task> {
     pub counters: Vec<Counters>,
     /// Events since the last [`Population::take_events`], per learner.
     pub events: Vec<Vec<Event>>,
+    /// The run of the queue each slot holds (its index there; [`Population::with_slots`]).
+    pub run_of: Vec<usize>,
+    /// Every run the slots hold in turn, resolved, in queue order.
+    queue: Vec<Queued>,
+    /// The queue's next run to start.
+    next: usize,
+}
+
+/// A run of a population's queue, resolved against the task.
+#[derive(Debug)]
+struct Queued {
+    seed: u32,
+    hyper: Hyper,
+    params: Params,
 }
 
 impl<T: Task> Population<T> {
     /// Build a population: validates every learner's hyperparameters against the task.
     pub fn new(task: T, learners: &[LearnerSpec]) -> crate::Result<Self> {
-        let mut hypers = Vec::with_capacity(learners.len());
-        let mut params = Vec::with_capacity(learners.len());
-        for s in learners {
+        Self::with_slots(task, learners, learners.len())
+    }
+
+    /// A population of `slots` learners (at most `queue.len()`) through which every run of
+    /// `queue` passes in order (0 slots are taken as 1): the first `slots` start now, and [`Population::refill`] puts
+    /// the next one into a slot whose learner has finished. Validates every queued run, and
+    /// lays the buffers out for all of them, so any run fits any slot.
+    pub fn with_slots(task: T, queue: &[LearnerSpec], slots: usize) -> crate::Result<Self> {
+        let slots = slots.clamp(1, queue.len().max(1)).min(queue.len());
+        let mut resolved = Vec::with_capacity(queue.len());
+        for s in queue {
             let h = s.hyper.resolve(&task)?;
             s.schedule.validate()?;
-            params.push(Params::new(&h, s.schedule));
-            hypers.push(h);
+            resolved.push(Queued {
+                seed: s.seed,
+                params: Params::new(&h, s.schedule),
+                hyper: h,
+            });
         }
-        let kc = hypers.iter().map(|h| h.k_max_critic).max().unwrap_or(1) as usize;
-        let ka = hypers.iter().map(|h| h.k_max_actor).max().unwrap_or(1) as usize;
-        // Self-imitation keeps a record of each trial: as many steps as the longest trial.
-        let traj = params
+        let kc = resolved
             .iter()
-            .filter(|p| p.imitate > 0.0)
-            .map(|p| (task.trial_seconds() / p.dt).ceil() as usize + 2)
+            .map(|q| q.hyper.k_max_critic)
+            .max()
+            .unwrap_or(1) as usize;
+        let ka = resolved
+            .iter()
+            .map(|q| q.hyper.k_max_actor)
+            .max()
+            .unwrap_or(1) as usize;
+        // Self-imitation keeps a record of each trial: as many steps as the longest trial.
+        let traj = resolved
+            .iter()
+            .filter(|q| q.params.imitate > 0.0)
+            .map(|q| (task.trial_seconds() / q.params.dt).ceil() as usize + 2)
             .max()
             .unwrap_or(0);
         let layout = Layout::new(&task, kc, ka)?.with_trajectory(traj);
-        let n = learners.len();
+        let n = slots;
         let mut pop = Population {
             task,
             layout,
-            hypers,
-            params,
+            hypers: resolved[..n].iter().map(|q| q.hyper.clone()).collect(),
+            params: resolved[..n].iter().map(|q| q.params).collect(),
             nets: vec![0.0; n * layout.nets_len()],
             scratch: vec![0.0; n * layout.scratch_len()],
             state: vec![0.0; n * layout.state_len()],
             counters: vec![Counters::default(); n],
             events: (0..n).map(|_| Vec::with_capacity(16)).collect(),
+            run_of: (0..n).collect(),
+            queue: resolved,
+            next: n,
         };
-        for (i, s) in learners.iter().enumerate() {
-            learner::init(&mut pop.learner_mut(i), s.seed);
+        for i in 0..n {
+            let seed = pop.queue[i].seed;
+            learner::init(&mut pop.learner_mut(i), seed);
         }
         Ok(pop)
+    }
+
+    /// Runs of the queue not yet in a slot.
+    pub fn pending(&self) -> usize {
+        self.queue.len() - self.next
+    }
+
+    /// Every run of the queue (those in the slots, done and to come), in queue order: what
+    /// a backend sizes itself for.
+    pub fn queued_params(&self) -> impl Iterator<Item = &Params> {
+        self.queue.iter().map(|q| &q.params)
+    }
+
+    /// Put the next queued run into slot i, whose learner has finished, exactly as
+    /// [`Population::with_slots`] starts a run: its hyperparameters, zeroed slices and
+    /// counters, its seed, no events. Returns the run's index in the queue, or None (and
+    /// changes nothing) when the queue is empty. A backend that keeps the buffers elsewhere
+    /// must be told ([`Backend::replace_learner`]).
+    pub fn refill(&mut self, i: usize) -> Option<usize> {
+        debug_assert!(self.finished(i), "slot {i} still runs");
+        let k = self.next;
+        let q = self.queue.get(k)?;
+        self.next += 1;
+        self.hypers[i] = q.hyper.clone();
+        self.params[i] = q.params;
+        self.run_of[i] = k;
+        self.events[i].clear();
+        let seed = q.seed;
+        learner::init(&mut self.learner_mut(i), seed);
+        Some(k)
     }
 
     /// Number of learners.
@@ -222,6 +289,10 @@ pub trait Backend<T: Task> {
     fn finish(&mut self, pop: &mut Population<T>, i: usize, status: u32) {
         pop.counters[i].status = status;
     }
+    /// Slot i now holds another run ([`Population::refill`]): a backend that keeps the
+    /// buffers elsewhere writes that learner's parameters, networks, scratch, state and
+    /// counters there too.
+    fn replace_learner(&mut self, _pop: &mut Population<T>, _i: usize) {}
     /// The adapter's device type, for a GPU backend.
     fn device_type(&self) -> Option<wgpu::DeviceType> {
         None

@@ -4,6 +4,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod batching;
 mod cli_simulate;
 mod config;
 mod cpu_only;

@@ -178,9 +178,10 @@ mass = [1.0, 1.5]
     let mut all = runs.clone();
     all.sort_by(|a, b| a.run_id.cmp(&b.run_id));
     assert_eq!(seen, all);
-    // Populations: at most the limit, never two pendulum masses in one, covering every run.
-    let pops = plan.populations(&runs, 10);
-    assert!(pops.iter().all(|p| !p.is_empty() && p.len() <= 10));
+    // Populations: one per pendulum mass (its runs flow through max_learners slots),
+    // covering every run in order.
+    let pops = plan.populations(&runs);
+    assert!(pops.iter().all(|p| !p.is_empty()));
     for p in &pops {
         let keys: HashSet<&str> = p
             .iter()
@@ -189,9 +190,9 @@ mass = [1.0, 1.5]
         assert_eq!(keys.len(), 1);
     }
     assert_eq!(pops.iter().map(Vec::len).sum::<usize>(), runs.len());
-    // 54 runs per mass: 6 populations each.
-    assert_eq!(pops.len(), 12);
-    assert_eq!(plan.populations(&runs, 1000).len(), 2);
+    // 54 runs per mass.
+    assert_eq!(pops.len(), 2);
+    assert!(pops.iter().all(|p| p.len() == 54));
 }
 
 #[test]
@@ -388,7 +389,7 @@ fn a_killed_sweep_resumes_without_losing_or_repeating_a_run() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("killed");
     let runs = out.join("runs.jsonl");
-    // Four populations of four learners, one after the other: records arrive in bursts
+    // One population of four slots, each refilled as its learner finishes: records arrive
     // over the whole run, so the kill lands between the first and the last.
     let mut child = Command::new(env!("CARGO_BIN_EXE_standup"))
         .args(sweep_args(&out, &["--max-learners", "4"]))
@@ -601,7 +602,7 @@ fn dry_run_prints_the_plan_and_memory_and_writes_nothing() {
         "{text}"
     );
     assert!(
-        text.contains("16 learner-runs in 4 populations of at most 5 learners"),
+        text.contains("16 learner-runs in 1 populations, each through at most 5 learner slots"),
         "{text}"
     );
     let host: u64 = text

@@ -389,6 +389,17 @@ impl Scheduler {
         crate::task::hierarchical::plan_words(goals, pairs)
     }
 
+    /// Start learner i afresh with `seed`, as [`Scheduler::new`] starts each learner (a
+    /// population slot that takes the next run); plan its trial 0 with
+    /// [`Scheduler::plan_trial`] next.
+    pub fn restart(&mut self, i: usize, seed: u32) {
+        self.seeds[i] = seed;
+        self.q[i] = QLambda::new(self.params.candidates.len(), self.params.q_init);
+        self.plans[i] = [0; CHOICES];
+        self.completed[i] = 0;
+        self.history[i].clear();
+    }
+
     /// A sub-task was completed in learner i's current trial; `subtask` is now active.
     pub fn subtask_reached(&mut self, i: usize, subtask: u32) {
         self.completed[i] = self.completed[i].max(subtask as usize);
