@@ -6,7 +6,7 @@
 //! task = "pendulum"
 //! config = "base.toml"      # optional, relative to this file: a `--config` file of train
 //! seeds = "0..8"            # a half-open range, a count (8 = 0..8) or a list [1, 5, 9]
-//! max_learners = 4096       # optional: the most learners one population holds
+//! max_learners = 4096       # optional: the most learners held at once (a population's slots)
 //!
 //! [base]                    # optional: config sections, as in a --config file
 //! schedule.trials = 100
@@ -27,8 +27,9 @@
 //!
 //! Learners of one population share the task's parameters (the plant, the reward) and their
 //! Δt, and differ in anything else (`learner.*` but `dt`, `schedule.*`): a shard's runs are
-//! grouped by the former, in order of first appearance, and each group is cut into
-//! populations of at most `max_learners`.
+//! grouped by the former, in order of first appearance, and each group is one population
+//! whose runs flow through at most `max_learners` slots (a slot takes the next run when its
+//! learner finishes: [`crate::train::run_population`]).
 
 use crate::config::{is_optional, Experiment, TaskKind, MAX_RUNS, OPTIONAL_KEYS};
 use crate::learner::{Counters, Hyper, Layout, Params};

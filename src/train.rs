@@ -357,14 +357,17 @@ pub fn run_population<T: Trainable>(
     let mut eval_seconds = 0.0;
     let mut out = Vec::new();
     let (mut successes, mut learned) = (0, 0);
+    // Simulated seconds of the runs whose slots took another run since.
+    let mut sim_done = 0.0;
     while !pop.all_finished() || pop.pending() > 0 {
         backend.run(&mut pop, steps_per_call);
-        let sim: f64 = pop
-            .counters
-            .iter()
-            .zip(&dts)
-            .map(|(c, dt)| c.total_steps as f64 * dt)
-            .sum::<f64>();
+        let sim: f64 = sim_done
+            + pop
+                .counters
+                .iter()
+                .zip(&dts)
+                .map(|(c, dt)| c.total_steps as f64 * dt)
+                .sum::<f64>();
         bar.set_message(format!(
             "{learned} learned, {successes} with a successful trial, {:.0} sim-s/s",
             sim / start.elapsed().as_secs_f64().max(1e-9)
@@ -438,7 +441,9 @@ pub fn run_population<T: Trainable>(
             out.push(rec);
             bar.inc(1);
             // The slot takes the next queued run, started as a fresh population starts it.
+            let sim = pop.counters[i].total_steps as f64 * dts[i];
             if pop.refill(i).is_some() {
+                sim_done += sim;
                 recorded[i] = false;
                 best[i] = None;
                 judges[i] = Judge::default();

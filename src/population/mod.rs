@@ -5,6 +5,8 @@
 //! backend advances every running learner a number of control steps per call; the CPU backend
 //! ([`cpu`]) does it with threads, a GPU backend will do the same step in WGSL over the same
 //! buffers. Hyperparameters are per learner ([`Params`]), so one population can hold a sweep.
+//! It may hold fewer learners than runs: its slots then take queued runs in turn, each as the
+//! last one's learner finishes ([`Population::with_slots`], [`Population::refill`]).
 //!
 //! Results depend only on each learner's seed and parameters: noise is counter-based
 //! ([`crate::rng`]), learners share nothing, and the unit-allocation scheduler runs on each
