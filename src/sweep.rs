@@ -6,7 +6,7 @@
 //! task = "pendulum"
 //! config = "base.toml"      # optional, relative to this file: a `--config` file of train
 //! seeds = "0..8"            # a half-open range, a count (8 = 0..8) or a list [1, 5, 9]
-//! max_learners = 4096       # optional: the most learners one population holds
+//! max_learners = 4096       # optional: the most learners held at once (a population's slots)
 //!
 //! [base]                    # optional: config sections, as in a --config file
 //! schedule.trials = 100
@@ -27,8 +27,9 @@
 //!
 //! Learners of one population share the task's parameters (the plant, the reward) and their
 //! Δt, and differ in anything else (`learner.*` but `dt`, `schedule.*`): a shard's runs are
-//! grouped by the former, in order of first appearance, and each group is cut into
-//! populations of at most `max_learners`.
+//! grouped by the former, in order of first appearance, and each group is one population
+//! whose runs flow through at most `max_learners` slots (a slot takes the next run when its
+//! learner finishes: [`crate::train::run_population`]).
 
 use crate::config::{is_optional, Experiment, TaskKind, MAX_RUNS, OPTIONAL_KEYS};
 use crate::learner::{Counters, Hyper, Layout, Params};
@@ -1043,10 +1044,10 @@ impl Plan {
             .collect()
     }
 
-    /// Cut runs into populations: grouped by what learners of a population must share, in
-    /// order of first appearance, each group in pieces of at most `max_learners`.
-    pub fn populations(&self, runs: &[PlannedRun], max_learners: usize) -> Vec<Vec<PlannedRun>> {
-        let max = max_learners.max(1);
+    /// Group runs into populations by what learners of a population must share, in order of
+    /// first appearance, runs in order: each group's runs flow through one population's
+    /// slots (`max_learners` of them at most, refilled as learners finish).
+    pub fn populations(&self, runs: &[PlannedRun]) -> Vec<Vec<PlannedRun>> {
         let mut order: Vec<&str> = Vec::new();
         let mut groups: BTreeMap<&str, Vec<PlannedRun>> = BTreeMap::new();
         for r in runs {
@@ -1056,13 +1057,10 @@ impl Plan {
             }
             groups.entry(key).or_default().push(r.clone());
         }
-        let mut out = Vec::new();
-        for key in order {
-            for piece in groups[key].chunks(max) {
-                out.push(piece.to_vec());
-            }
-        }
-        out
+        order
+            .into_iter()
+            .map(|key| groups.remove(key).unwrap_or_default())
+            .collect()
     }
 
     /// What the trainer needs to create and record a run.
