@@ -10,6 +10,12 @@
 // state.
 // Prepended at load time: rng.wgsl, robot.wgsl, buffers.wgsl, gsbf.wgsl, the tasks, task.wgsl.
 
+// The population's input and action dimensions (`Layout::dim`, `Layout::n_act`), set by the
+// host when it builds the pipelines (src/population/gpu.rs), so that the compiler knows the
+// trip count of every loop over inputs and actions.
+override DIM: u32 = 6u;
+override N_ACT: u32 = 2u;
+
 // std::f32::consts::FRAC_2_PI and FRAC_PI_2 as Rust rounds them.
 const FRAC_2_PI_F32: f32 = 0.63661975;
 const FRAC_PI_2_F32: f32 = 1.5707964;
@@ -37,11 +43,11 @@ fn learner_at(i: u32) -> Learner {
 }
 
 fn critic_shape() -> Shape {
-    return Shape(tc.dim, 1u, tc.critic_cap, tc.periodic);
+    return Shape(DIM, 1u, tc.critic_cap, tc.periodic);
 }
 
 fn actor_shape() -> Shape {
-    return Shape(tc.dim, tc.n_act, tc.actor_cap, tc.periodic);
+    return Shape(DIM, N_ACT, tc.actor_cap, tc.periodic);
 }
 
 // Layout::pair_offsets, split in three.
@@ -62,11 +68,11 @@ fn obs_offset(l: Learner) -> u32 {
 }
 
 fn noise_offset(l: Learner) -> u32 {
-    return obs_offset(l) + tc.dim;
+    return obs_offset(l) + DIM;
 }
 
 fn req_offset(l: Learner, net: u32) -> u32 {
-    return noise_offset(l) + tc.n_act + net * (tc.dim + tc.n_act);
+    return noise_offset(l) + N_ACT + net * (DIM + N_ACT);
 }
 
 // s(z) = (2/π) atan(π z / 2).
@@ -120,7 +126,7 @@ fn is_finite(x: f32) -> bool {
 fn load_obs(l: Learner) -> array<f32, MAX_DIM> {
     var x: array<f32, MAX_DIM>;
     let o = obs_offset(l);
-    for (var i = 0u; i < tc.dim; i++) {
+    for (var i = 0u; i < DIM; i++) {
         x[i] = state_f32(o + i);
     }
     return x;
@@ -131,7 +137,7 @@ fn store_obs(l: Learner, x: array<f32, MAX_DIM>) {
         return;
     }
     let o = obs_offset(l);
-    for (var i = 0u; i < tc.dim; i++) {
+    for (var i = 0u; i < DIM; i++) {
         set_state_f32(o + i, x[i]);
     }
 }
@@ -195,7 +201,7 @@ fn start_trial(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
     start_trace(l, p, ctr, pair, x);
     if lid == 0u {
         let n0 = noise_offset(l);
-        for (var j = 0u; j < tc.n_act; j++) {
+        for (var j = 0u; j < N_ACT; j++) {
             set_state_f32(n0 + j, normal(seed, trial, 0u, STREAM_ACTOR_NOISE + j));
         }
     }
@@ -212,11 +218,11 @@ fn request(l: Learner, ctr: ptr<function, Counters>, net: u32, x: array<f32, MAX
         return;
     }
     let o = req_offset(l, net);
-    for (var i = 0u; i < tc.dim; i++) {
+    for (var i = 0u; i < DIM; i++) {
         set_state_f32(o + i, x[i]);
     }
     for (var j = 0u; j < n_goal; j++) {
-        set_state_f32(o + tc.dim + j, goal[j]);
+        set_state_f32(o + DIM + j, goal[j]);
     }
 }
 
@@ -281,7 +287,7 @@ fn values_at_x(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: p
     var hit = bitcast<u32>(scratch[co]) == (*ctr).total_steps + 1u
         && bitcast<u32>(scratch[co + 1u]) == pair
         && bitcast<u32>(scratch[co + 2u]) == count_c;
-    for (var i = 0u; i < tc.dim; i++) {
+    for (var i = 0u; i < DIM; i++) {
         hit = hit && bitcast<u32>(scratch[co + 4u + i]) == bitcast<u32>((*sv).x[i]);
     }
     if hit {
@@ -304,13 +310,13 @@ fn values_at_x(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: p
     let k_rec = (*ctr).step;
     if lid == 0u && p.imitate > 0.0 && k_rec < tc.traj_steps {
         let o = traj_offset(l) + k_rec * traj_words();
-        for (var i = 0u; i < tc.dim; i++) {
+        for (var i = 0u; i < DIM; i++) {
             scratch[o + i] = (*sv).x[i];
         }
-        for (var j = 0u; j < tc.n_act; j++) {
-            scratch[o + tc.dim + j] = (*sv).a[j] + (*sv).sigma * (*sv).noise[j];
+        for (var j = 0u; j < N_ACT; j++) {
+            scratch[o + DIM + j] = (*sv).a[j] + (*sv).sigma * (*sv).noise[j];
         }
-        scratch[o + tc.dim + tc.n_act] = bitcast<f32>(pair);
+        scratch[o + DIM + N_ACT] = bitcast<f32>(pair);
     }
 }
 
@@ -318,7 +324,7 @@ fn values_at_x(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: p
 // outcome reaches every invocation through workgroup memory.
 fn command_and_plant(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
                      sv: ptr<function, StepVars>) {
-    for (var j = 0u; j < tc.n_act; j++) {
+    for (var j = 0u; j < N_ACT; j++) {
         (*sv).u[j] = tc.action_mid[j]
             + tc.action_half[j] * squash_with(p.squash, (*sv).a[j] + (*sv).sigma * (*sv).noise[j]);
     }
@@ -380,10 +386,10 @@ fn td_error_phase(p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<functi
     }
     (*sv).delta = delta;
     var finite = is_finite(delta);
-    for (var j = 0u; j < tc.n_act; j++) {
+    for (var j = 0u; j < N_ACT; j++) {
         finite = finite && is_finite((*sv).u[j]);
     }
-    for (var i = 0u; i < tc.dim; i++) {
+    for (var i = 0u; i < DIM; i++) {
         finite = finite && is_finite((*sv).x_next[i]);
     }
     if !finite {
@@ -419,7 +425,7 @@ fn weight_updates(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv
     }
     let delta_a = actor_delta((*sv).delta, (*sv).share, p.actor_delta_max,
                               p.actor_sigma_scaled != 0u);
-    for (var j = 0u; j < tc.n_act; j++) {
+    for (var j = 0u; j < N_ACT; j++) {
         (*sv).err_a[j] = delta_a * (*sv).noise[j];
     }
     gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, (*sv).err_a,
@@ -433,7 +439,7 @@ fn weight_updates(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv
 // 6. Allocation tests at x_k; the units are added by `apply_allocations`.
 fn allocation_requests(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
                        sv: ptr<function, StepVars>) {
-    let na = tc.n_act;
+    let na = N_ACT;
     let pair = (*sv).pair;
     if allocation_wanted(abs((*sv).delta), (*sv).max_c, p.e_max, p.a_min) {
         // The one-step TD target V + Δt δ (src/learner.rs explains the departure).
@@ -487,7 +493,7 @@ fn trace_and_noise(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
     if lid == 0u {
         let k1 = (*ctr).step;
         let no = noise_offset(l);
-        for (var j = 0u; j < tc.n_act; j++) {
+        for (var j = 0u; j < N_ACT; j++) {
             let xi = normal((*ctr).seed, (*ctr).trial, k1, STREAM_ACTOR_NOISE + j);
             set_state_f32(no + j, noise_next((*sv).noise[j], p.noise_a, xi));
         }
@@ -534,7 +540,7 @@ fn trial_end(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr
             scratch[co + 1u] = bitcast<f32>((*sv).pair);
             scratch[co + 2u] = bitcast<f32>((*ctr).units[2u * (*sv).pair]);
             scratch[co + 3u] = (*sv).max_next;
-            for (var i = 0u; i < tc.dim; i++) {
+            for (var i = 0u; i < DIM; i++) {
                 scratch[co + 4u + i] = (*sv).x_next[i];
             }
         }
@@ -561,7 +567,7 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
     sv.pair = task_pair_of(l.state, sv.subtask);
     sv.x = load_obs(l);
     let no = noise_offset(l);
-    for (var j = 0u; j < tc.n_act; j++) {
+    for (var j = 0u; j < N_ACT; j++) {
         sv.noise[j] = state_f32(no + j);
     }
     values_at_x(l, p, ctr, &sv);
@@ -587,7 +593,7 @@ fn traj_offset(l: Learner) -> u32 {
 }
 
 fn traj_words() -> u32 {
-    return tc.dim + tc.n_act + 1u;
+    return DIM + N_ACT + 1u;
 }
 
 // Self-imitation (src/learner.rs `imitate`): each actor moved towards the commands the trial
@@ -598,21 +604,21 @@ fn imitate(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
     if lid == 0u {
         let steps = min((*ctr).step, tc.traj_steps);
         let basis_a = l.scratch + 2u * tc.critic_cap;
-        let na = tc.n_act;
+        let na = N_ACT;
         for (var e = 0u; e < p.imitate_epochs; e++) {
             for (var k = 0u; k < steps; k++) {
                 let o = traj_offset(l) + k * traj_words();
                 var x: array<f32, MAX_DIM>;
-                for (var i = 0u; i < tc.dim; i++) {
+                for (var i = 0u; i < DIM; i++) {
                     x[i] = scratch[o + i];
                 }
-                let pair = bitcast<u32>(scratch[o + tc.dim + na]);
+                let pair = bitcast<u32>(scratch[o + DIM + na]);
                 let a0 = actor_offset(l, pair);
                 let count = (*ctr).units[2u * pair + 1u];
                 let ev = gsbf_evaluate_alone(actor_shape(), a0, count, x, basis_a);
                 var err: array<f32, MAX_ACT>;
                 for (var j = 0u; j < na; j++) {
-                    err[j] = scratch[o + tc.dim + j] - ev.y[j];
+                    err[j] = scratch[o + DIM + j] - ev.y[j];
                 }
                 gsbf_lms_alone(actor_shape(), a0, count, basis_a, err, p.imitate);
             }
@@ -672,12 +678,12 @@ fn apply_request(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, net
     if k < k_max {
         let ro = req_offset(l, net);
         var x: array<f32, MAX_DIM>;
-        for (var i = 0u; i < tc.dim; i++) {
+        for (var i = 0u; i < DIM; i++) {
             x[i] = state_f32(ro + i);
         }
         var w: array<f32, MAX_ACT>;
         for (var j = 0u; j < shape.n_out; j++) {
-            w[j] = state_f32(ro + tc.dim + j);
+            w[j] = state_f32(ro + DIM + j);
         }
         added = gsbf_add_unit(shape, off, k, x, p.mu, w);
     }

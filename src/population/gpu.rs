@@ -414,6 +414,7 @@ fn learner_pipelines(
     ctx: &GpuContext,
     layout: &wgpu::BindGroupLayout,
     workgroup: u32,
+    lay: &Layout,
 ) -> (wgpu::ComputePipeline, wgpu::ComputePipeline) {
     let pipeline_layout = ctx
         .device
@@ -443,7 +444,11 @@ fn learner_pipelines(
                 module: &module,
                 entry_point: Some(entry),
                 compilation_options: wgpu::PipelineCompilationOptions {
-                    constants: &[("WG", workgroup as f64)],
+                    constants: &[
+                        ("WG", workgroup as f64),
+                        ("DIM", lay.dim as f64),
+                        ("N_ACT", lay.n_act as f64),
+                    ],
                     ..Default::default()
                 },
                 cache: None,
@@ -661,7 +666,7 @@ impl GpuBackend {
             return Err(oom(e));
         }
         let layout = bind_group_layout(&ctx.device);
-        let (step, probe) = learner_pipelines(&ctx, &layout, workgroup);
+        let (step, probe) = learner_pipelines(&ctx, &layout, workgroup, &lay);
         let consts = task_consts(&pop.task, &lay, 0);
         let chunks: Vec<Chunk> = ranges
             .iter()
