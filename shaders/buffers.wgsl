@@ -92,8 +92,6 @@ struct TaskConsts {
     kind: u32,
     n_pairs: u32,
     n_subtasks: u32,
-    dim: u32,
-    n_act: u32,
     plant_len: u32,
     substeps: u32,
     periodic: u32,
@@ -133,6 +131,8 @@ struct TaskConsts {
     traj_steps: u32,
     // 2: the trips of step_main's closing canary loop (LOOP_LIMIT_HIT).
     canary_trips: u32,
+    _pad1: u32,
+    _pad2: u32,
     _pad3: u32,
 }
 

@@ -32,8 +32,7 @@
 //! learner finishes: [`crate::train::run_population`]).
 
 use crate::config::{is_optional, Experiment, TaskKind, MAX_RUNS, OPTIONAL_KEYS};
-use crate::learner::{Counters, Hyper, Layout, Params};
-use crate::population::gpu::EVENT_STRIDE;
+use crate::learner::{Hyper, Layout, Params};
 use crate::population::{Event, LearnerSpec};
 use crate::results;
 use crate::task::AnyTask;
@@ -1117,6 +1116,9 @@ pub struct Memory {
     pub host: u64,
     /// GPU bytes per learner in each storage buffer (one binding per buffer and chunk of learners).
     pub gpu_buffers: Vec<(&'static str, u64)>,
+    /// GPU bytes per learner of each buffer one chunk of a GPU population binds or maps (the
+    /// above and the read-back of counters and event lists; `population::gpu::chunk_buffer_bytes`).
+    pub gpu_chunk_buffers: Vec<u64>,
 }
 
 impl Memory {
@@ -1133,13 +1135,8 @@ impl Memory {
             heap = heap.max(4 * (r.mu.len() + r.grid_n.len() + r.grid_lo.len() + r.grid_hi.len()));
         }
         let lay = Layout::new(task, kc, ka)?;
-        let f = 4u64;
-        let nets = lay.nets_len() as u64 * f;
-        let scratch = lay.scratch_len() as u64 * f;
-        let state = lay.state_len() as u64 * f;
-        let counters = std::mem::size_of::<Counters>() as u64;
-        let events = EVENT_STRIDE as u64 * f;
-        let gpu_params = std::mem::size_of::<Params>() as u64;
+        let gpu = crate::population::gpu::learner_buffers(&lay);
+        let (nets, scratch, state, counters) = (gpu[0].2, gpu[1].2, gpu[2].2, gpu[3].2);
         // The population keeps each learner's resolved Hyper, hot Params, an event list of 16,
         // and the trainer its RunSpec, Δt and a finished flag.
         let host = nets
@@ -1158,14 +1155,11 @@ impl Memory {
                 + 1) as u64;
         Ok(Memory {
             host,
-            gpu_buffers: vec![
-                ("nets", nets),
-                ("scratch", scratch),
-                ("state", state),
-                ("counters", counters),
-                ("events", events),
-                ("params", gpu_params),
-            ],
+            gpu_buffers: gpu.iter().map(|&(name, _, b)| (name, b)).collect(),
+            gpu_chunk_buffers: crate::population::gpu::chunk_buffer_bytes(&lay)
+                .iter()
+                .map(|&(_, b)| b)
+                .collect(),
         })
     }
 
@@ -1177,21 +1171,6 @@ impl Memory {
     /// The largest population whose host buffers fit in `bytes`.
     pub fn max_host(&self, bytes: u64) -> u64 {
         bytes / self.host.max(1)
-    }
-
-    /// Bytes per learner of each buffer one chunk of a GPU population binds, then of the
-    /// chunk's read-back buffer (its counters and event lists together).
-    fn gpu_chunk_buffers(&self) -> impl Iterator<Item = u64> + '_ {
-        let read_back: u64 = self
-            .gpu_buffers
-            .iter()
-            .filter(|(name, _)| matches!(*name, "counters" | "events"))
-            .map(|(_, b)| b)
-            .sum();
-        self.gpu_buffers
-            .iter()
-            .map(|(_, b)| *b)
-            .chain(std::iter::once(read_back))
     }
 
     /// The learners of one chunk of a GPU population at these limits (the backend splits a
@@ -1209,7 +1188,11 @@ impl Memory {
     /// The learners of one chunk at `binding_bytes` per binding and at most `max_workgroups`
     /// workgroups per dimension.
     pub fn gpu_chunk_with(&self, binding_bytes: u64, max_workgroups: u32) -> u64 {
-        crate::gpu::learners_per_chunk(self.gpu_chunk_buffers(), binding_bytes, max_workgroups)
+        crate::gpu::learners_per_chunk(
+            self.gpu_chunk_buffers.iter().copied(),
+            binding_bytes,
+            max_workgroups,
+        )
     }
 
     /// The largest population a GPU with these limits takes: 0 when one learner's slice of a

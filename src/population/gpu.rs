@@ -137,8 +137,6 @@ pub struct TaskConsts {
     pub kind: u32,
     pub n_pairs: u32,
     pub n_subtasks: u32,
-    pub dim: u32,
-    pub n_act: u32,
     pub plant_len: u32,
     pub substeps: u32,
     pub periodic: u32,
@@ -179,7 +177,7 @@ pub struct TaskConsts {
     /// Trips of the kernel's closing canary loop: 2 (a uniform, so that no compiler can fold
     /// the loop away). See [`LOOP_LIMIT_HIT`].
     pub canary_trips: u32,
-    pub _pad: u32,
+    pub _pad: [u32; 3],
 }
 
 /// Bit of a learner's event count that the kernel sets when its closing two-trip loop ran
@@ -270,8 +268,6 @@ pub(crate) fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskC
     );
     c.n_pairs = lay.n_pairs as u32;
     c.n_subtasks = lay.n_subtasks as u32;
-    c.dim = lay.dim as u32;
-    c.n_act = lay.n_act as u32;
     c.plant_len = lay.plant_len as u32;
     c.periodic = lay.critic.periodic;
     c.critic_cap = lay.critic.capacity as u32;
@@ -333,30 +329,53 @@ fn storage_usage() -> wgpu::BufferUsages {
     wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC
 }
 
-/// Bytes per learner of each buffer a chunk binds, named as messages name them, and of its
-/// read-back buffer (counters and event lists).
-fn per_learner_bytes(lay: &Layout) -> [(&'static str, u64); 7] {
+/// Bytes per learner of each storage buffer of a GPU population, in binding order: (short
+/// name, what it holds as messages say it, bytes). `sweep --dry-run` lists them; a chunk also
+/// keeps a read-back of its counters and event lists ([`chunk_buffer_bytes`]).
+pub(crate) fn learner_buffers(lay: &Layout) -> [(&'static str, &'static str, u64); 6] {
     let f = 4u64;
-    let counters = std::mem::size_of::<Counters>() as u64;
-    let events = EVENT_STRIDE as u64 * f;
     [
-        ("the networks", lay.nets_len() as u64 * f),
-        ("the basis scratch", lay.scratch_len() as u64 * f),
-        ("the plant states", lay.state_len() as u64 * f),
-        ("the counters", counters),
-        ("the event lists", events),
-        ("the hyperparameters", std::mem::size_of::<Params>() as u64),
+        ("nets", "the networks", lay.nets_len() as u64 * f),
+        ("scratch", "the basis scratch", lay.scratch_len() as u64 * f),
+        ("state", "the plant states", lay.state_len() as u64 * f),
         (
-            "the read-back of the counters and event lists",
-            counters + events,
+            "counters",
+            "the counters",
+            std::mem::size_of::<Counters>() as u64,
         ),
+        ("events", "the event lists", EVENT_STRIDE as u64 * f),
+        (
+            "params",
+            "the hyperparameters",
+            std::mem::size_of::<Params>() as u64,
+        ),
+    ]
+}
+
+/// Bytes per learner of each buffer one chunk binds or maps: every buffer of
+/// [`learner_buffers`], then the read-back of the counters and event lists. Each must fit one
+/// binding.
+pub(crate) fn chunk_buffer_bytes(lay: &Layout) -> [(&'static str, u64); 7] {
+    let b = learner_buffers(lay);
+    let read_back = (
+        "the read-back of the counters and event lists",
+        b[3].2 + b[4].2,
+    );
+    [
+        (b[0].1, b[0].2),
+        (b[1].1, b[1].2),
+        (b[2].1, b[2].2),
+        (b[3].1, b[3].2),
+        (b[4].1, b[4].2),
+        (b[5].1, b[5].2),
+        read_back,
     ]
 }
 
 /// The learners of one chunk ([`crate::gpu::learners_per_chunk`]) for buffers of at most
 /// `binding_bytes` each; fails naming the buffer when one learner's slice of it does not fit.
 fn chunk_learners(ctx: &GpuContext, lay: &Layout, binding_bytes: u64) -> crate::Result<usize> {
-    let sizes = per_learner_bytes(lay);
+    let sizes = chunk_buffer_bytes(lay);
     if let Some((what, bytes)) = sizes.iter().find(|(_, b)| *b > binding_bytes) {
         return Err(crate::Error::bad(format!(
             "{what} of one learner need {bytes} bytes, more than this adapter's limit of \
@@ -655,7 +674,7 @@ impl GpuBackend {
                 break;
             }
         }
-        let total: u64 = per_learner_bytes(&lay).iter().map(|(_, b)| b).sum::<u64>() * n as u64;
+        let total: u64 = chunk_buffer_bytes(&lay).iter().map(|(_, b)| b).sum::<u64>() * n as u64;
         let oom = |e| out_of_memory(&ctx, n, total, ranges.len(), e);
         let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let bufs: Vec<Buffers> = ranges

@@ -116,8 +116,6 @@ fn task_consts() -> Vec<Field> {
         kind,
         n_pairs,
         n_subtasks,
-        dim,
-        n_act,
         plant_len,
         substeps,
         periodic,
