@@ -280,22 +280,48 @@ impl<'a> GsbfView<'a> {
 
     /// The cut (b = e · inv, 0 below [`BASIS_CUTOFF`]) and the `NO` output sums in one pass
     /// over the units: each unit's term goes to its lane as in [`GsbfView::output_impl`].
+    /// Whole chunks of [`SUM_LANES`] units as fixed-size arrays, so the lanes stay in vector
+    /// registers; the last partial chunk is padded with zero weights and a zero basis, whose
+    /// +0 terms leave every lane unchanged (a lane starts at +0 and is never −0).
     #[inline(always)]
     fn cut_and_output<const NO: usize>(&self, basis: &mut [f32], inv: f32, y: &mut [f32]) {
+        #[inline(always)]
+        fn chunk<const NO: usize>(
+            b: &mut [f32; SUM_LANES],
+            w: [&[f32; SUM_LANES]; NO],
+            inv: f32,
+            lanes: &mut [[f32; SUM_LANES]; NO],
+        ) {
+            for l in 0..SUM_LANES {
+                let v = b[l] * inv;
+                let v = if v < BASIS_CUTOFF { 0.0 } else { v };
+                b[l] = v;
+                for j in 0..NO {
+                    lanes[j][l] += w[j][l] * v;
+                }
+            }
+        }
         let (k, cap) = (basis.len(), self.shape.capacity);
         let w: [&[f32]; NO] = std::array::from_fn(|j| &self.weights[j * cap..j * cap + k]);
         let mut lanes = [[0.0f32; SUM_LANES]; NO];
-        for (c, bc) in basis.chunks_mut(SUM_LANES).enumerate() {
+        let full = k / SUM_LANES * SUM_LANES;
+        let (head, tail) = basis.split_at_mut(full);
+        for (c, bc) in head.chunks_exact_mut(SUM_LANES).enumerate() {
             let u0 = c * SUM_LANES;
-            let wc: [&[f32]; NO] = std::array::from_fn(|j| &w[j][u0..u0 + bc.len()]);
-            for (l, b) in bc.iter_mut().enumerate() {
-                let v = *b * inv;
-                let v = if v < BASIS_CUTOFF { 0.0 } else { v };
-                *b = v;
-                for j in 0..NO {
-                    lanes[j][l] += wc[j][l] * v;
-                }
+            let wc: [&[f32; SUM_LANES]; NO] =
+                std::array::from_fn(|j| w[j][u0..u0 + SUM_LANES].try_into().expect("a chunk"));
+            chunk(bc.try_into().expect("a chunk"), wc, inv, &mut lanes);
+        }
+        if !tail.is_empty() {
+            let n = tail.len();
+            let mut b = [0.0f32; SUM_LANES];
+            b[..n].copy_from_slice(tail);
+            let mut wp = [[0.0f32; SUM_LANES]; NO];
+            for j in 0..NO {
+                wp[j][..n].copy_from_slice(&w[j][full..]);
             }
+            chunk(&mut b, std::array::from_fn(|j| &wp[j]), inv, &mut lanes);
+            tail.copy_from_slice(&b[..n]);
         }
         for j in 0..NO {
             y[j] = lane_tree_sum(&mut lanes[j]);
@@ -315,13 +341,26 @@ impl<'a> GsbfView<'a> {
     fn output_impl(&self, basis: &[f32], y: &mut [f32]) {
         let (k, cap) = (self.count, self.shape.capacity);
         let basis = &basis[..k];
+        let full = k / SUM_LANES * SUM_LANES;
         for j in 0..self.shape.n_out {
             let w = &self.weights[j * cap..j * cap + k];
             let mut lanes = [0.0f32; SUM_LANES];
-            for (bc, wc) in basis.chunks(SUM_LANES).zip(w.chunks(SUM_LANES)) {
-                for ((a, &b), &w) in lanes.iter_mut().zip(bc).zip(wc) {
-                    *a += w * b;
-                }
+            for (bc, wc) in basis[..full]
+                .chunks_exact(SUM_LANES)
+                .zip(w[..full].chunks_exact(SUM_LANES))
+            {
+                add_products(
+                    &mut lanes,
+                    bc.try_into().expect("a chunk"),
+                    wc.try_into().expect("a chunk"),
+                );
+            }
+            if full < k {
+                // Zero padding: its +0 terms leave every lane unchanged.
+                let (mut b, mut wp) = ([0.0f32; SUM_LANES], [0.0f32; SUM_LANES]);
+                b[..k - full].copy_from_slice(&basis[full..]);
+                wp[..k - full].copy_from_slice(&w[full..]);
+                add_products(&mut lanes, &b, &wp);
             }
             y[j] = lane_tree_sum(&mut lanes);
         }
@@ -766,14 +805,36 @@ pub fn exp_shifted_sum_ref(v: &mut [f32], lmax: f32) -> f32 {
 /// same operations in the same order, in a form the compiler vectorises.
 #[inline(always)]
 fn exp_shifted_sum_lanes(v: &mut [f32], lmax: f32) -> f32 {
-    let mut lanes = [0.0f32; SUM_LANES];
-    for c in v.chunks_mut(SUM_LANES) {
-        for (l, a) in c.iter_mut().zip(lanes.iter_mut()) {
-            *l = exp_fast(*l - lmax);
-            *a += *l;
+    #[inline(always)]
+    fn chunk(c: &mut [f32; SUM_LANES], lmax: f32, lanes: &mut [f32; SUM_LANES]) {
+        for l in 0..SUM_LANES {
+            c[l] = exp_fast(c[l] - lmax);
+            lanes[l] += c[l];
         }
     }
+    let mut lanes = [0.0f32; SUM_LANES];
+    let full = v.len() / SUM_LANES * SUM_LANES;
+    let (head, tail) = v.split_at_mut(full);
+    for c in head.chunks_exact_mut(SUM_LANES) {
+        chunk(c.try_into().expect("a chunk"), lmax, &mut lanes);
+    }
+    if !tail.is_empty() {
+        // Padding of −∞, whose e^(−∞) = +0 leaves every lane unchanged.
+        let mut c = [f32::NEG_INFINITY; SUM_LANES];
+        c[..tail.len()].copy_from_slice(tail);
+        chunk(&mut c, lmax, &mut lanes);
+        let n = tail.len();
+        tail.copy_from_slice(&c[..n]);
+    }
     lane_tree_sum(&mut lanes)
+}
+
+/// lanes[l] += w[l] · b[l] over one chunk of [`SUM_LANES`] units.
+#[inline(always)]
+fn add_products(lanes: &mut [f32; SUM_LANES], b: &[f32; SUM_LANES], w: &[f32; SUM_LANES]) {
+    for l in 0..SUM_LANES {
+        lanes[l] += w[l] * b[l];
+    }
 }
 
 simd_dispatch! {
