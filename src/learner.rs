@@ -1135,8 +1135,11 @@ fn values_at_x(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &mut StepVars) 
     cache[0] = 0.0;
     sv.max_c = match hit {
         Some(max_c) => {
-            basis_c[..critic.count].copy_from_slice(&basis_next[..critic.count]);
-            critic.output_from_basis(basis_c, &mut v);
+            critic.output_from_basis(basis_next, &mut v);
+            if p.eta_c > 0.0 || p.eta_m > 0.0 {
+                // Shape learning reads b(x_k) after the bootstrap has overwritten this one.
+                basis_c[..critic.count].copy_from_slice(&basis_next[..critic.count]);
+            }
             max_c
         }
         None => eval(p, &critic, x, basis_c, &mut v),
