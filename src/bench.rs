@@ -2,14 +2,18 @@
 //! advanced per wall second, summed over all learners.
 //!
 //! Every mode measures the code that `standup train` runs: `physics` steps the plain task's
-//! plant ([`crate::task::plain::Plain`], scalar [`crate::robot::batch`]) control step by control step
-//! with a fixed command; the learning modes run [`crate::population::run_learner`] with the
+//! plant ([`crate::task::plain::Plain`]) control step by control step with a fixed command,
+//! in groups of [`LANES`] robots side by side ([`Task::advance_many`], as the CPU backend
+//! steps its learners' robots); the learning modes run [`crate::population::run_learner`] with the
 //! task's training hyperparameters, optionally from networks pre-grown to K units
 //! ([`prefill`]), a trial of control steps per call by default (as `train` calls its backend).
 
 use crate::population::{Backend, Population};
+use crate::robot::lane::LANES;
 use crate::robot::RobotParams;
 use crate::task::{hierarchical, plain, Task};
+use crate::task::{StepEnd, Transition};
+use arrayvec::ArrayVec;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -74,8 +78,9 @@ pub(crate) fn trial_steps(task: &dyn Task, dt: f64) -> u32 {
 }
 
 /// Advance every robot `steps` control steps of the plain task with the command `u`, on the
-/// threads of `pool`: the plant path of training ([`Task::advance`] then [`Task::observe`],
-/// one robot after the other in contiguous blocks, a few per thread). Trial ends are ignored.
+/// threads of `pool`: the plant path of training ([`Task::advance_many`] over groups of
+/// [`LANES`] robots, then [`Task::observe`] of each, in contiguous blocks, a few per thread).
+/// Trial ends are ignored.
 pub(crate) fn advance_all(
     pool: &rayon::ThreadPool,
     task: &plain::Plain,
@@ -86,14 +91,32 @@ pub(crate) fn advance_all(
 ) {
     let len = task.state_len();
     let n = states.len() / len;
-    let block = n.div_ceil(4 * pool.current_num_threads()).max(1);
+    let block = n
+        .div_ceil(4 * pool.current_num_threads())
+        .next_multiple_of(LANES);
     pool.install(|| {
         states.par_chunks_mut(block * len).for_each(|st| {
             let mut obs = [0.0f32; 6];
-            for s in st.chunks_exact_mut(len) {
+            let mut out = [Transition {
+                reward: 0.0,
+                end: StepEnd::Running,
+                success: false,
+            }; LANES];
+            for group in st.chunks_mut(LANES * len) {
                 for _ in 0..steps {
-                    task.advance(s, &u, 0, dt);
-                    task.observe(s, 0, &mut obs);
+                    let mut refs: ArrayVec<&mut [f32], LANES> =
+                        group.chunks_exact_mut(len).collect();
+                    let m = refs.len();
+                    task.advance_many(
+                        &mut refs,
+                        &[&u[..]; LANES][..m],
+                        &[0; LANES][..m],
+                        dt,
+                        &mut out,
+                    );
+                    for s in refs.iter() {
+                        task.observe(s, 0, &mut obs);
+                    }
                 }
             }
         })

@@ -1056,6 +1056,42 @@ pub fn step<T: Task + ?Sized>(
     p: &Params,
     l: &mut LearnerMut,
 ) -> Option<StepInfo> {
+    let mut sv = step_begin(task, lay, p, l)?;
+    let tr = task.advance(
+        &mut l.state[..lay.plant_len],
+        &sv.command()[..lay.n_act],
+        sv.subtask(),
+        p.dt,
+    );
+    Some(step_end(task, lay, p, l, &mut sv, tr))
+}
+
+/// A control step between its two halves ([`step_begin`], [`step_end`]): x_k's values and the
+/// command, waiting for the plant step.
+#[derive(Clone, Copy, Debug)]
+pub struct Pending(StepVars);
+
+impl Pending {
+    /// The command u_k (the first `n_act` entries).
+    pub fn command(&self) -> &[f32; MAX_ACT] {
+        &self.0.u
+    }
+
+    /// The active sub-task.
+    pub fn subtask(&self) -> usize {
+        self.0.subtask
+    }
+}
+
+/// The first half of [`step`], up to the command: the trial started if due, V(x_k), A(x_k),
+/// σ and u_k. None for a finished learner. The plant step ([`Task::advance`], or
+/// [`Task::advance_many`] for several learners side by side) and [`step_end`] complete it.
+pub fn step_begin<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+) -> Option<Pending> {
     if l.ctr.status != status::RUNNING {
         return None;
     }
@@ -1094,9 +1130,25 @@ pub fn step<T: Task + ?Sized>(
     sv.noise[..na].copy_from_slice(&l.state[no..no + na]);
 
     values_at_x(lay, p, l, &mut sv);
-    command_and_plant(task, lay, p, l, &mut sv);
-    bootstrap(task, lay, p, l, &mut sv);
-    let finite = td_error_phase(lay, p, l, &mut sv);
+    command(task, lay, p, &mut sv);
+    Some(Pending(sv))
+}
+
+/// The second half of [`step`], given the plant step's outcome `tr` (the plant already
+/// advanced): x_{k+1} observed, bootstrap, TD error, updates, allocation requests, trace and
+/// noise, trial end.
+pub fn step_end<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+    pending: &mut Pending,
+    tr: Transition,
+) -> StepInfo {
+    let sv = &mut pending.0;
+    after_plant(task, lay, l, sv, tr);
+    bootstrap(task, lay, p, l, sv);
+    let finite = td_error_phase(lay, p, l, sv);
     let info = |sv: &StepVars, trial_end, subtask_reached| StepInfo {
         reward: sv.tr.reward,
         v: sv.v,
@@ -1107,13 +1159,13 @@ pub fn step<T: Task + ?Sized>(
         subtask_reached,
     };
     if !finite {
-        return Some(info(&sv, None, None));
+        return info(sv, None, None);
     }
-    weight_updates(lay, p, l, &mut sv);
-    allocation_requests(lay, p, l, &sv);
-    let subtask_reached = trace_and_noise(task, lay, p, l, &sv);
-    let trial_end = trial_end(lay, p, l, &sv, subtask_reached);
-    Some(info(&sv, trial_end, subtask_reached))
+    weight_updates(lay, p, l, sv);
+    allocation_requests(lay, p, l, sv);
+    let subtask_reached = trace_and_noise(task, lay, p, l, sv);
+    let trial_end = trial_end(lay, p, l, sv, subtask_reached);
+    info(sv, trial_end, subtask_reached)
 }
 
 /// Phase 1: V(x_k), A(x_k) with the current weights; σ; the trial's record for self-imitation.
@@ -1161,20 +1213,24 @@ fn values_at_x(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &mut StepVars) 
     }
 }
 
-/// Phase 2: Command and plant step: u, the plant advanced Δt, x_{k+1} observed and stored.
-fn command_and_plant<T: Task + ?Sized>(
-    task: &T,
-    lay: &Layout,
-    p: &Params,
-    l: &mut LearnerMut,
-    sv: &mut StepVars,
-) {
-    let (d, na) = (lay.dim, lay.n_act);
-    for j in 0..na {
+/// Phase 2a: the command u_k = m + h s(A(x_k) + σ n_k).
+fn command<T: Task + ?Sized>(task: &T, lay: &Layout, p: &Params, sv: &mut StepVars) {
+    for j in 0..lay.n_act {
         let (m, h) = task.action_map(j);
         sv.u[j] = m + h * squash_with(p.squash, sv.a[j] + sv.sigma * sv.noise[j]);
     }
-    sv.tr = task.advance(&mut l.state[..lay.plant_len], &sv.u[..na], sv.subtask, p.dt);
+}
+
+/// Phase 2b: after the plant step (outcome `tr`): x_{k+1} observed and stored.
+fn after_plant<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    l: &mut LearnerMut,
+    sv: &mut StepVars,
+    tr: Transition,
+) {
+    let d = lay.dim;
+    sv.tr = tr;
     if sv.tr.success {
         l.ctr.trial_success = 1;
     }

@@ -1,12 +1,16 @@
 //! The CPU backend: rayon threads over contiguous blocks of learners.
 //!
 //! Each worker takes a block of neighbouring learners (contiguous in every buffer) and runs
-//! them one after the other with [`super::run_learner`]. Nothing is shared between learners,
+//! them in groups of [`LANES`] with [`super::run_group`]: each step, the learners' networks one
+//! after the other and their robots side by side in vector lanes. Nothing is shared between learners,
 //! nothing is locked, and the hot path allocates nothing (events are pushed into vectors that
 //! keep their capacity), so the result is the same for any thread count.
 
-use super::{run_learner, Backend, Population};
+use super::{run_group, Backend, Population};
+use crate::learner::LearnerMut;
+use crate::robot::lane::LANES;
 use crate::task::Task;
+use arrayvec::ArrayVec;
 use rayon::prelude::*;
 
 /// Multi-threaded CPU backend.
@@ -75,8 +79,9 @@ impl<T: Task> Backend<T> for CpuBackend {
         if n == 0 {
             return;
         }
-        // Blocks of contiguous learners; a few per thread so that early finishers balance.
-        let block = n.div_ceil(4 * self.threads).max(1);
+        // Blocks of contiguous learners, a few per thread so that early finishers balance, in
+        // whole groups of LANES (their robots step side by side).
+        let block = n.div_ceil(4 * self.threads).next_multiple_of(LANES);
         let lay = pop.layout;
         let (ln, ls, lst) = (lay.nets_len(), lay.scratch_len(), lay.state_len());
         let task = &pop.task;
@@ -94,14 +99,27 @@ impl<T: Task> Backend<T> for CpuBackend {
                 .zip(events)
                 .zip(params)
                 .for_each(|(((((nets, scratch), state), counters), events), params)| {
-                    for (i, ctr) in counters.iter_mut().enumerate() {
-                        let mut l = crate::learner::LearnerMut {
-                            nets: &mut nets[i * ln..(i + 1) * ln],
-                            scratch: &mut scratch[i * ls..(i + 1) * ls],
-                            state: &mut state[i * lst..(i + 1) * lst],
-                            ctr,
-                        };
-                        run_learner(task, &lay, &params[i], &mut l, &mut events[i], steps);
+                    let groups = nets
+                        .chunks_mut(LANES * ln)
+                        .zip(scratch.chunks_mut(LANES * ls))
+                        .zip(state.chunks_mut(LANES * lst))
+                        .zip(counters.chunks_mut(LANES))
+                        .zip(events.chunks_mut(LANES))
+                        .zip(params.chunks(LANES));
+                    for (((((nets, scratch), state), counters), events), params) in groups {
+                        let mut group: ArrayVec<LearnerMut, LANES> = nets
+                            .chunks_mut(ln)
+                            .zip(scratch.chunks_mut(ls))
+                            .zip(state.chunks_mut(lst))
+                            .zip(counters.iter_mut())
+                            .map(|(((nets, scratch), state), ctr)| LearnerMut {
+                                nets,
+                                scratch,
+                                state,
+                                ctr,
+                            })
+                            .collect();
+                        run_group(task, &lay, params, &mut group, events, steps);
                     }
                 });
         });

@@ -17,8 +17,11 @@ pub mod gpu;
 #[cfg(test)]
 mod gpu_layout;
 
-use crate::learner::{self, Counters, Hyper, Layout, LearnerMut, Params, Schedule, TrialEnd};
-use crate::task::Task;
+use crate::learner::{
+    self, Counters, Hyper, Layout, LearnerMut, Params, Pending, Schedule, StepInfo, TrialEnd,
+};
+use crate::robot::lane::LANES;
+use crate::task::{StepEnd, Task, Transition};
 use serde::Serialize;
 
 // A learned upper level's candidates and its final posture each hold an actor–critic pair.
@@ -311,8 +314,9 @@ pub trait Backend<T: Task> {
 }
 
 /// Advance one learner by up to `steps` control steps, applying its allocation requests every
-/// `chunk` steps of its own step count and recording events. Shared by the CPU backend and
-/// single-learner tools; this is the reference for the GPU kernel's per-learner loop.
+/// `chunk` steps of its own step count and recording events. Shared by the CPU backend (as
+/// [`run_group`]) and single-learner tools; this is the reference for the GPU kernel's
+/// per-learner loop.
 pub fn run_learner<T: Task + ?Sized>(
     task: &T,
     lay: &Layout,
@@ -321,45 +325,129 @@ pub fn run_learner<T: Task + ?Sized>(
     events: &mut Vec<Event>,
     steps: u32,
 ) {
+    run_group(
+        task,
+        lay,
+        std::slice::from_ref(p),
+        std::slice::from_mut(l),
+        std::slice::from_mut(events),
+        steps,
+    );
+}
+
+/// [`run_learner`] for a group of up to [`LANES`] learners in lockstep: each control step,
+/// every learner's networks up to its command ([`learner::step_begin`]), then their robots
+/// side by side ([`Task::advance_many`]: one vector lane each), then every learner's
+/// updates ([`learner::step_end`]). Each learner gets the results, events and stops
+/// [`run_learner`] gives it alone; a stopped learner leaves the group.
+pub fn run_group<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    params: &[Params],
+    ls: &mut [LearnerMut],
+    events: &mut [Vec<Event>],
+    steps: u32,
+) {
+    let n = ls.len();
+    assert!(n <= LANES, "a group of {n} learners (at most {LANES})");
+    let mut live = [false; LANES];
+    live[..n].fill(true);
+    let none = Transition {
+        reward: 0.0,
+        end: StepEnd::Running,
+        success: false,
+    };
     for _ in 0..steps {
-        let trial = l.ctr.trial;
-        let Some(info) = learner::step(task, lay, p, l) else {
+        let mut pending: [Option<Pending>; LANES] = [None; LANES];
+        let mut trial = [0u32; LANES];
+        for i in 0..n {
+            if live[i] {
+                trial[i] = ls[i].ctr.trial;
+                pending[i] = learner::step_begin(task, lay, &params[i], &mut ls[i]);
+                live[i] = pending[i].is_some();
+            }
+        }
+        let Some(first) = (0..n).find(|&i| live[i]) else {
             break;
         };
-        if l.ctr.status == learner::status::DIVERGED {
-            events.push(Event::Diverged {
-                step: l.ctr.diverged_at,
-            });
-            break;
+        let mut tr = [none; LANES];
+        {
+            let mut states: [&mut [f32]; LANES] = std::array::from_fn(|_| &mut [][..]);
+            let mut actions: [&[f32]; LANES] = [&[]; LANES];
+            let mut subtasks = [0usize; LANES];
+            let mut m = 0;
+            for (i, l) in ls.iter_mut().enumerate() {
+                if let Some(p) = &pending[i] {
+                    states[m] = &mut l.state[..lay.plant_len];
+                    actions[m] = &p.command()[..lay.n_act];
+                    subtasks[m] = p.subtask();
+                    m += 1;
+                }
+            }
+            let dt = params[first].dt;
+            if (0..n).all(|i| !live[i] || params[i].dt == dt) {
+                task.advance_many(&mut states[..m], &actions[..m], &subtasks[..m], dt, &mut tr);
+            } else {
+                let dts = (0..n).filter(|&i| live[i]).map(|i| params[i].dt);
+                for (k, dt) in dts.enumerate() {
+                    tr[k] = task.advance(states[k], actions[k], subtasks[k], dt);
+                }
+            }
         }
-        if let Some(subtask) = info.subtask_reached {
-            events.push(Event::SubtaskReached {
-                trial,
-                subtask,
-                step: l.ctr.step,
-            });
-        }
-        if let Some((how, success)) = info.trial_end {
-            events.push(Event::TrialEnded {
-                trial,
-                how,
-                success,
-                steps: l.ctr.total_steps,
-                ret: l.ctr.trial_return,
-                units: l.ctr.units,
-                progress: task.progress(&l.state[..lay.plant_len]),
-            });
-        }
-        if l.ctr.total_steps % p.chunk == 0 {
-            learner::apply_allocations(lay, p, l);
-        }
-        if l.ctr.status != learner::status::RUNNING {
-            break;
-        }
-        // A planned task waits for its scheduler to write the next trial's plan, and a learner
-        // due for a greedy evaluation waits for its driver.
-        if info.trial_end.is_some() && (task.planned() || p.eval_due(l.ctr.trial)) {
-            break;
+        let mut m = 0;
+        for i in 0..n {
+            let Some(mut pend) = pending[i] else {
+                continue;
+            };
+            let (p, l) = (&params[i], &mut ls[i]);
+            let info = learner::step_end(task, lay, p, l, &mut pend, tr[m]);
+            m += 1;
+            live[i] = record_step(task, lay, p, l, &mut events[i], trial[i], &info);
         }
     }
+}
+
+/// A step's events and bookkeeping ([`run_learner`]); false when the learner stops here.
+fn record_step<T: Task + ?Sized>(
+    task: &T,
+    lay: &Layout,
+    p: &Params,
+    l: &mut LearnerMut,
+    events: &mut Vec<Event>,
+    trial: u32,
+    info: &StepInfo,
+) -> bool {
+    if l.ctr.status == learner::status::DIVERGED {
+        events.push(Event::Diverged {
+            step: l.ctr.diverged_at,
+        });
+        return false;
+    }
+    if let Some(subtask) = info.subtask_reached {
+        events.push(Event::SubtaskReached {
+            trial,
+            subtask,
+            step: l.ctr.step,
+        });
+    }
+    if let Some((how, success)) = info.trial_end {
+        events.push(Event::TrialEnded {
+            trial,
+            how,
+            success,
+            steps: l.ctr.total_steps,
+            ret: l.ctr.trial_return,
+            units: l.ctr.units,
+            progress: task.progress(&l.state[..lay.plant_len]),
+        });
+    }
+    if l.ctr.total_steps % p.chunk == 0 {
+        learner::apply_allocations(lay, p, l);
+    }
+    if l.ctr.status != learner::status::RUNNING {
+        return false;
+    }
+    // A planned task waits for its scheduler to write the next trial's plan, and a learner
+    // due for a greedy evaluation waits for its driver.
+    !(info.trial_end.is_some() && (task.planned() || p.eval_due(l.ctr.trial)))
 }

@@ -32,6 +32,7 @@
 //! swings; RK4 keeps energy and is accurate to 1e-3 rad through both. A population that
 //! wants speed over accuracy can set `robot.integrator = "semi_implicit_euler"`.
 
+use super::lane::{Lane, F8, LANES, M8};
 use super::params::{Integrator, RobotParams};
 use super::Switches;
 use bytemuck::{Pod, Zeroable};
@@ -194,28 +195,31 @@ impl Plant {
 
 /// sin and cos of the three link angles.
 #[derive(Clone, Copy)]
-struct Trig {
-    s: [f32; 3],
-    c: [f32; 3],
+struct Trig<L: Lane = f32> {
+    s: [L; 3],
+    c: [L; 3],
 }
 
-impl Trig {
+impl<L: Lane> Trig<L> {
     /// By [`sincos_fast`], the three angles side by side (one vector of lanes where the build
     /// has them); an angle beyond [`SINCOS_FAST_MAX`] takes `sin_cos`.
     #[inline(always)]
-    fn of(q: &[f32; 5]) -> Trig {
+    fn of(q: &[L; 5]) -> Trig<L> {
+        let zero = L::splat(0.0);
         let mut tr = Trig {
-            s: [0.0; 3],
-            c: [0.0; 3],
+            s: [zero; 3],
+            c: [zero; 3],
         };
-        let mut far = false;
+        let max = L::splat(SINCOS_FAST_MAX);
+        let mut far = L::mask(false);
         for j in 0..3 {
             (tr.s[j], tr.c[j]) = sincos_reduced(q[2 + j]);
-            far |= q[2 + j].abs() > SINCOS_FAST_MAX;
+            far = far | q[2 + j].abs().gt(max);
         }
-        if far {
+        if L::any(far) {
             for j in 0..3 {
-                (tr.s[j], tr.c[j]) = sincos_fast(q[2 + j]);
+                let x = q[2 + j];
+                (tr.s[j], tr.c[j]) = x.sin_cos_where(x.abs().gt(max), tr.s[j], tr.c[j]);
             }
         }
         tr
@@ -269,65 +273,74 @@ pub fn sincos_fast(x: f32) -> (f32, f32) {
 
 /// [`sincos_fast`] without the range check (garbage beyond [`SINCOS_FAST_MAX`]).
 #[inline(always)]
-fn sincos_reduced(x: f32) -> (f32, f32) {
-    let n = (x * FRAC_2_PI).round_ties_even();
-    let r = (-n).mul_add(PIO2_1, x);
-    let r = (-n).mul_add(PIO2_2, r);
-    let r = (-n).mul_add(PIO2_3, r);
+fn sincos_reduced<L: Lane>(x: L) -> (L, L) {
+    let k = L::splat;
+    let n = (x * k(FRAC_2_PI)).round_ties_even();
+    let r = (-n).mul_add(k(PIO2_1), x);
+    let r = (-n).mul_add(k(PIO2_2), r);
+    let r = (-n).mul_add(k(PIO2_3), r);
     let z = r * r;
-    let ps = SIN_POLY[0].mul_add(z, SIN_POLY[1]).mul_add(z, SIN_POLY[2]);
+    let ps = k(SIN_POLY[0])
+        .mul_add(z, k(SIN_POLY[1]))
+        .mul_add(z, k(SIN_POLY[2]));
     let sin_r = (ps * z).mul_add(r, r);
-    let pc = COS_POLY[0].mul_add(z, COS_POLY[1]).mul_add(z, COS_POLY[2]);
-    let cos_r = (pc * z).mul_add(z, (-0.5f32).mul_add(z, 1.0));
-    // Quadrant n mod 4: (s, c), (c, −s), (−s, −c), (−c, s). Selects, so that it vectorises.
-    let q = (n as i32) & 3;
-    let (s, c) = if q & 1 != 0 {
-        (cos_r, -sin_r)
-    } else {
-        (sin_r, cos_r)
-    };
-    let s = if q & 2 != 0 { -s } else { s };
-    let c = if q & 2 != 0 { -c } else { c };
-    (s, c)
+    let pc = k(COS_POLY[0])
+        .mul_add(z, k(COS_POLY[1]))
+        .mul_add(z, k(COS_POLY[2]));
+    let cos_r = (pc * z).mul_add(z, k(-0.5).mul_add(z, k(1.0)));
+    // Quadrant n mod 4: (s, c), (c, −s), (−s, −c), (−c, s).
+    let (odd, two) = L::quadrant(n);
+    let s = L::select(odd, cos_r, sin_r);
+    let c = L::select(odd, -sin_r, cos_r);
+    (L::select(two, -s, s), L::select(two, -c, c))
 }
 
 /// Position, velocity and the angular Jacobian columns of one contact point:
 /// ∂p/∂φj = (jx[j], jy[j]); ∂p/∂(x, y) is the identity.
 #[derive(Clone, Copy)]
-struct PointKin {
-    px: f32,
-    py: f32,
-    vx: f32,
-    vy: f32,
-    jx: [f32; 3],
-    jy: [f32; 3],
+struct PointKin<L: Lane> {
+    px: L,
+    py: L,
+    vx: L,
+    vy: L,
+    jx: [L; 3],
+    jy: [L; 3],
 }
 
 /// Heights of the five contact points (heel, toe, knee, hip, head), cheaply.
 #[inline(always)]
-fn point_heights(pl: &Plant, q: &[f32; 5], tr: &Trig) -> [f32; N_POINTS] {
-    let knee = q[1] + pl.len_s * tr.c[0];
-    let hip = knee + pl.len_h * tr.c[1];
+fn point_heights<L: Lane>(pl: &Plant, q: &[L; 5], tr: &Trig<L>) -> [L; N_POINTS] {
+    let k = L::splat;
+    let knee = q[1] + k(pl.len_s) * tr.c[0];
+    let hip = knee + k(pl.len_h) * tr.c[1];
     [
-        q[1] + pl.half_width * tr.s[0],
-        q[1] - pl.half_width * tr.s[0],
+        q[1] + k(pl.half_width) * tr.s[0],
+        q[1] - k(pl.half_width) * tr.s[0],
         knee,
         hip,
-        hip + pl.len_t * tr.c[2],
+        hip + k(pl.len_t) * tr.c[2],
     ]
 }
 
 #[inline(always)]
-fn point_kinematics(pl: &Plant, q: &[f32; 5], qd: &[f32; 5], tr: &Trig, i: usize) -> PointKin {
-    let mut jx = [0.0f32; 3];
-    let mut jy = [0.0f32; 3];
+fn point_kinematics<L: Lane>(
+    pl: &Plant,
+    q: &[L; 5],
+    qd: &[L; 5],
+    tr: &Trig<L>,
+    i: usize,
+) -> PointKin<L> {
+    let k = L::splat;
+    let mut jx = [k(0.0); 3];
+    let mut jy = [k(0.0); 3];
     if i < 2 {
         // Heel (i = 0) and toe (i = 1): p = foot ∓ (w/2) t(φS), ∂p/∂φS = ±(w/2) e(φS).
         let s = if i == 0 { 1.0 } else { -1.0 };
-        jx[0] = s * pl.half_width * tr.s[0];
-        jy[0] = s * pl.half_width * tr.c[0];
-        let px = q[0] - s * pl.half_width * tr.c[0];
-        let py = q[1] + s * pl.half_width * tr.s[0];
+        let sw = k(s * pl.half_width);
+        jx[0] = sw * tr.s[0];
+        jy[0] = sw * tr.c[0];
+        let px = q[0] - sw * tr.c[0];
+        let py = q[1] + sw * tr.s[0];
         return PointKin {
             px,
             py,
@@ -348,12 +361,12 @@ fn point_kinematics(pl: &Plant, q: &[f32; 5], qd: &[f32; 5], tr: &Trig, i: usize
     let mut vx = qd[0];
     let mut vy = qd[1];
     for j in 0..3 {
-        px += a[j] * tr.s[j];
-        py += a[j] * tr.c[j];
-        jx[j] = a[j] * tr.c[j];
-        jy[j] = -a[j] * tr.s[j];
-        vx += jx[j] * qd[2 + j];
-        vy += jy[j] * qd[2 + j];
+        px = px + k(a[j]) * tr.s[j];
+        py = py + k(a[j]) * tr.c[j];
+        jx[j] = k(a[j]) * tr.c[j];
+        jy[j] = k(-a[j]) * tr.s[j];
+        vx = vx + jx[j] * qd[2 + j];
+        vy = vy + jy[j] * qd[2 + j];
     }
     PointKin {
         px,
@@ -367,47 +380,137 @@ fn point_kinematics(pl: &Plant, q: &[f32; 5], qd: &[f32; 5], tr: &Trig, i: usize
 
 /// Servo torque with saturation (docs/model.md §3.3).
 #[inline(always)]
-pub(crate) fn servo_torque(
+pub(crate) fn servo_torque<L: Lane>(
     pl: &Plant,
-    theta: [f32; 2],
-    theta_dot: [f32; 2],
-    target: [f32; 2],
-) -> [f32; 2] {
-    let t1 = (pl.hip_kp * (target[0] - theta[0]) - pl.hip_kd * theta_dot[0])
-        .clamp(-pl.hip_torque_max, pl.hip_torque_max);
-    let t2 = (pl.knee_kp * (target[1] - theta[1]) - pl.knee_kd * theta_dot[1])
-        .clamp(-pl.knee_torque_max, pl.knee_torque_max);
+    theta: [L; 2],
+    theta_dot: [L; 2],
+    target: [L; 2],
+) -> [L; 2] {
+    let k = L::splat;
+    let t1 = (k(pl.hip_kp) * (target[0] - theta[0]) - k(pl.hip_kd) * theta_dot[0])
+        .clamp(k(-pl.hip_torque_max), k(pl.hip_torque_max));
+    let t2 = (k(pl.knee_kp) * (target[1] - theta[1]) - k(pl.knee_kd) * theta_dot[1])
+        .clamp(k(-pl.knee_torque_max), k(pl.knee_torque_max));
     [t1, t2]
 }
 
 /// Soft joint stop of one joint; pushes out of the stop only (see `reference::Model::stop`).
 #[inline(always)]
-fn stop_torque(pl: &Plant, theta: f32, theta_dot: f32, lo: f32, hi: f32) -> f32 {
-    if theta > hi {
-        (-pl.stop_stiffness * (theta - hi) - pl.stop_damping * theta_dot).min(0.0)
-    } else if theta < lo {
-        (-pl.stop_stiffness * (theta - lo) - pl.stop_damping * theta_dot).max(0.0)
-    } else {
-        0.0
+fn stop_torque<L: Lane>(pl: &Plant, theta: L, theta_dot: L, lo: f32, hi: f32) -> L {
+    let k = L::splat;
+    let (above, below) = (theta.gt(k(hi)), theta.lt(k(lo)));
+    if !L::any(above | below) {
+        return k(0.0);
     }
+    let push_down =
+        (k(-pl.stop_stiffness) * (theta - k(hi)) - k(pl.stop_damping) * theta_dot).min(k(0.0));
+    let push_up =
+        (k(-pl.stop_stiffness) * (theta - k(lo)) - k(pl.stop_damping) * theta_dot).max(k(0.0));
+    L::select(above, push_down, L::select(below, push_up, k(0.0)))
 }
 
 /// Solve S x = r for a symmetric positive definite 3×3 S (upper triangle given), by the
 /// adjugate: one division.
 #[inline(always)]
-fn solve_spd3(s: &[[f32; 3]; 3], r: &[f32; 3]) -> [f32; 3] {
+fn solve_spd3<L: Lane>(s: &[[L; 3]; 3], r: &[L; 3]) -> [L; 3] {
     let a00 = s[1][1] * s[2][2] - s[1][2] * s[1][2];
     let a01 = s[0][2] * s[1][2] - s[0][1] * s[2][2];
     let a02 = s[0][1] * s[1][2] - s[0][2] * s[1][1];
     let a11 = s[0][0] * s[2][2] - s[0][2] * s[0][2];
     let a12 = s[0][2] * s[0][1] - s[0][0] * s[1][2];
     let a22 = s[0][0] * s[1][1] - s[0][1] * s[0][1];
-    let inv_det = 1.0 / (s[0][0] * a00 + s[0][1] * a01 + s[0][2] * a02);
+    let inv_det = L::splat(1.0) / (s[0][0] * a00 + s[0][1] * a01 + s[0][2] * a02);
     [
         (a00 * r[0] + a01 * r[1] + a02 * r[2]) * inv_det,
         (a01 * r[0] + a11 * r[1] + a12 * r[2]) * inv_det,
         (a02 * r[0] + a12 * r[1] + a22 * r[2]) * inv_det,
     ]
+}
+
+/// A robot's state in the plant's number type: [`RobotState`] with each contact mask as one
+/// condition per point.
+#[derive(Clone, Copy)]
+struct State<L: Lane> {
+    q: [L; 5],
+    qd: [L; 5],
+    anchor: [L; 5],
+    touching: [L::Mask; N_POINTS],
+    touched: [L::Mask; N_POINTS],
+    failure: [L::Mask; N_POINTS],
+    hip_lifted: L::Mask,
+    tau: [L; 2],
+}
+
+/// Bit i of `m` as a condition.
+fn bits_to_masks(m: u32) -> [bool; N_POINTS] {
+    std::array::from_fn(|i| m & (1 << i) != 0)
+}
+
+/// The conditions as bits.
+fn masks_to_bits(m: &[bool; N_POINTS]) -> u32 {
+    (0..N_POINTS).filter(|&i| m[i]).map(|i| 1 << i).sum()
+}
+
+impl State<f32> {
+    #[inline(always)]
+    fn load(st: &RobotState) -> Self {
+        State {
+            q: st.q,
+            qd: st.qd,
+            anchor: st.anchor,
+            touching: bits_to_masks(st.touching),
+            touched: bits_to_masks(st.touched),
+            failure: bits_to_masks(st.failure),
+            hip_lifted: st.hip_lifted != 0,
+            tau: st.tau,
+        }
+    }
+
+    #[inline(always)]
+    fn store(&self, st: &mut RobotState) {
+        st.q = self.q;
+        st.qd = self.qd;
+        st.anchor = self.anchor;
+        st.touching = masks_to_bits(&self.touching);
+        st.touched = masks_to_bits(&self.touched);
+        st.failure = masks_to_bits(&self.failure);
+        st.hip_lifted = self.hip_lifted as u32;
+        st.tau = self.tau;
+    }
+}
+
+impl State<F8> {
+    #[inline(always)]
+    fn load(st: &[RobotState; LANES]) -> Self {
+        let f = |get: &dyn Fn(&RobotState) -> f32| F8(std::array::from_fn(|l| get(&st[l])));
+        let m = |get: &dyn Fn(&RobotState) -> bool| M8::from_fn(|l| get(&st[l]));
+        State {
+            q: std::array::from_fn(|i| f(&|s| s.q[i])),
+            qd: std::array::from_fn(|i| f(&|s| s.qd[i])),
+            anchor: std::array::from_fn(|i| f(&|s| s.anchor[i])),
+            touching: std::array::from_fn(|i| m(&|s| s.touching & (1 << i) != 0)),
+            touched: std::array::from_fn(|i| m(&|s| s.touched & (1 << i) != 0)),
+            failure: std::array::from_fn(|i| m(&|s| s.failure & (1 << i) != 0)),
+            hip_lifted: m(&|s| s.hip_lifted != 0),
+            tau: std::array::from_fn(|i| f(&|s| s.tau[i])),
+        }
+    }
+
+    #[inline(always)]
+    fn store(&self, st: &mut [RobotState; LANES]) {
+        let bits =
+            |m: &[M8; N_POINTS], l: usize| masks_to_bits(&std::array::from_fn(|i| m[i].get(l)));
+        for (l, s) in st.iter_mut().enumerate() {
+            s.q = self.q.map(|v| v.0[l]);
+            s.qd = self.qd.map(|v| v.0[l]);
+            s.anchor = self.anchor.map(|v| v.0[l]);
+            s.touching = bits(&self.touching, l);
+            s.touched = bits(&self.touched, l);
+            s.failure = bits(&self.failure, l);
+            s.hip_lifted = self.hip_lifted.get(l) as u32;
+            s.tau = self.tau.map(|v| v.0[l]);
+        }
+    }
 }
 
 /// q̈ at (q, q̇). `anchor`/`touching` are the contact anchors at the start of the sub-step;
@@ -421,20 +524,22 @@ pub fn acceleration(
     touching: u32,
     target: [f32; 2],
 ) -> ([f32; 5], [f32; 2]) {
-    acceleration_at(pl, q, qd, Trig::of(q), anchor, touching, target)
+    let touching = bits_to_masks(touching);
+    acceleration_at(pl, q, qd, Trig::of(q), anchor, &touching, target)
 }
 
 /// [`acceleration`] with the sines and cosines of q's link angles already at hand.
 #[inline(always)]
-fn acceleration_at(
+fn acceleration_at<L: Lane>(
     pl: &Plant,
-    q: &[f32; 5],
-    qd: &[f32; 5],
-    tr: Trig,
-    anchor: &[f32; 5],
-    touching: u32,
-    target: [f32; 2],
-) -> ([f32; 5], [f32; 2]) {
+    q: &[L; 5],
+    qd: &[L; 5],
+    tr: Trig<L>,
+    anchor: &[L; 5],
+    touching: &[L::Mask; N_POINTS],
+    target: [L; 2],
+) -> ([L; 5], [L; 2]) {
+    let k = L::splat;
     let g = if pl.flags & FLAG_GRAVITY != 0 {
         pl.gravity
     } else {
@@ -445,7 +550,7 @@ fn acceleration_at(
     let servo = if pl.flags & FLAG_SERVO != 0 {
         servo_torque(pl, theta, theta_dot, target)
     } else {
-        [0.0, 0.0]
+        [k(0.0), k(0.0)]
     };
     let tau1 = servo[0] + stop_torque(pl, theta[0], theta_dot[0], pl.hip_min, pl.hip_max);
     let tau2 = servo[1] + stop_torque(pl, theta[1], theta_dot[1], pl.knee_min, pl.knee_max);
@@ -461,156 +566,164 @@ fn acceleration_at(
         [pl.e_sh, pl.e_hh, pl.e_ht],
         [pl.e_st, pl.e_ht, pl.e_tt],
     ];
-    let mut f = [0.0, 0.0, -tau2, tau2 - tau1, tau1];
+    let mut f = [k(0.0), k(0.0), -tau2, tau2 - tau1, tau1];
     // The angular block of M is S_jk = D_jk cos(φj − φk); with the base eliminated (Schur
     // complement) it becomes e_jk cos(φj − φk), e_jk = D_jk − c_j c_k / M.
-    let mut schur = [[0.0f32; 3]; 3];
+    let mut schur = [[k(0.0); 3]; 3];
     for j in 0..3 {
         let w2 = qd[2 + j] * qd[2 + j];
-        f[0] += c[j] * tr.s[j] * w2;
-        f[1] += c[j] * tr.c[j] * w2;
-        f[2 + j] += g * c[j] * tr.s[j];
-        for k in 0..3 {
+        f[0] = f[0] + k(c[j]) * tr.s[j] * w2;
+        f[1] = f[1] + k(c[j]) * tr.c[j] * w2;
+        f[2 + j] = f[2 + j] + k(g * c[j]) * tr.s[j];
+        for m in 0..3 {
             // cos(φj − φk) and sin(φj − φk) by the angle-sum identities.
-            let cos_jk = tr.c[j] * tr.c[k] + tr.s[j] * tr.s[k];
-            let sin_jk = tr.s[j] * tr.c[k] - tr.c[j] * tr.s[k];
-            f[2 + j] -= d[j][k] * sin_jk * qd[2 + k] * qd[2 + k];
-            schur[j][k] = e[j][k] * cos_jk;
+            let cos_jk = tr.c[j] * tr.c[m] + tr.s[j] * tr.s[m];
+            let sin_jk = tr.s[j] * tr.c[m] - tr.c[j] * tr.s[m];
+            f[2 + j] = f[2 + j] - k(d[j][m]) * sin_jk * qd[2 + m] * qd[2 + m];
+            schur[j][m] = k(e[j][m]) * cos_jk;
         }
     }
-    f[1] -= pl.total_mass * g;
+    f[1] = f[1] - k(pl.total_mass * g);
 
     if pl.flags & FLAG_CONTACT != 0 {
         let heights = point_heights(pl, q, &tr);
         for i in 0..N_POINTS {
-            if heights[i] >= 0.0 {
+            let down = !heights[i].ge(k(0.0));
+            if !L::any(down) {
                 continue;
             }
-            let k = point_kinematics(pl, q, qd, &tr, i);
-            let f_n = (-pl.contact_stiffness * k.py - pl.contact_damping * k.vy).max(0.0);
-            let a = if touching & (1 << i) != 0 {
-                anchor[i]
-            } else {
-                k.px
-            };
-            let limit = pl.friction * f_n;
-            let f_t = (-pl.friction_stiffness * (k.px - a) - pl.friction_damping * k.vx)
+            let p = point_kinematics(pl, q, qd, &tr, i);
+            let f_n = (k(-pl.contact_stiffness) * p.py - k(pl.contact_damping) * p.vy).max(k(0.0));
+            let a = L::select(touching[i], anchor[i], p.px);
+            let limit = k(pl.friction) * f_n;
+            let f_t = (k(-pl.friction_stiffness) * (p.px - a) - k(pl.friction_damping) * p.vx)
                 .clamp(-limit, limit);
-            f[0] += f_t;
-            f[1] += f_n;
+            f[0] = L::select(down, f[0] + f_t, f[0]);
+            f[1] = L::select(down, f[1] + f_n, f[1]);
             for j in 0..3 {
-                f[2 + j] += k.jx[j] * f_t + k.jy[j] * f_n;
+                f[2 + j] = L::select(down, f[2 + j] + (p.jx[j] * f_t + p.jy[j] * f_n), f[2 + j]);
             }
         }
     }
     // M q̈ = f with M = [[M·I, B], [Bᵀ, S]], B = [c_j cos φj; −c_j sin φj]:
     // (S − BᵀB/M) φ̈ = f_φ − Bᵀ f_xy / M, then (ẍ, ÿ) = (f_xy − B φ̈) / M.
     let inv_m = 1.0 / pl.total_mass;
-    let mut r = [0.0f32; 3];
+    let mut r = [k(0.0); 3];
     for j in 0..3 {
-        r[j] = f[2 + j] - c[j] * inv_m * (tr.c[j] * f[0] - tr.s[j] * f[1]);
+        r[j] = f[2 + j] - k(c[j] * inv_m) * (tr.c[j] * f[0] - tr.s[j] * f[1]);
     }
     let a = solve_spd3(&schur, &r);
     let mut ax = f[0];
     let mut ay = f[1];
     for j in 0..3 {
-        ax -= c[j] * tr.c[j] * a[j];
-        ay += c[j] * tr.s[j] * a[j];
+        ax = ax - k(c[j]) * tr.c[j] * a[j];
+        ay = ay + k(c[j]) * tr.s[j] * a[j];
     }
-    ([ax * inv_m, ay * inv_m, a[0], a[1], a[2]], servo)
+    ([ax * k(inv_m), ay * k(inv_m), a[0], a[1], a[2]], servo)
 }
 
 /// Stick–slip anchor update after a sub-step (see `reference::Model::update_anchors`), and the
 /// fall bookkeeping of docs/model.md §3.6: head contact, or hip contact once the hip has lifted off.
 /// Returns the sines and cosines of the new state's link angles.
 #[inline(always)]
-fn after_substep(pl: &Plant, st: &mut RobotState) -> Trig {
+fn after_substep<L: Lane>(pl: &Plant, st: &mut State<L>) -> Trig<L> {
+    let k = L::splat;
     let tr = Trig::of(&st.q);
-    let mut touching = 0u32;
+    let mut touching = [L::mask(false); N_POINTS];
     if pl.flags & FLAG_CONTACT != 0 {
         let heights = point_heights(pl, &st.q, &tr);
         for i in 0..N_POINTS {
-            if heights[i] >= 0.0 {
+            let down = !heights[i].ge(k(0.0));
+            if !L::any(down) {
                 continue;
             }
-            let k = point_kinematics(pl, &st.q, &st.qd, &tr, i);
-            let bit = 1u32 << i;
-            touching |= bit;
-            if st.touching & bit == 0 {
-                st.anchor[i] = k.px;
-                continue;
-            }
-            let f_n = (-pl.contact_stiffness * k.py - pl.contact_damping * k.vy).max(0.0);
-            let limit = pl.friction * f_n;
-            let f_t = -pl.friction_stiffness * (k.px - st.anchor[i]) - pl.friction_damping * k.vx;
-            if f_t.abs() > limit {
-                let f_c = if f_t > 0.0 { limit } else { -limit };
-                st.anchor[i] = k.px + (f_c + pl.friction_damping * k.vx) / pl.friction_stiffness;
-            }
+            let p = point_kinematics(pl, &st.q, &st.qd, &tr, i);
+            touching[i] = down;
+            // A new contact anchors where it touched; a held one slips to the friction
+            // cone's edge when its spring force leaves the cone.
+            let was = st.touching[i];
+            let f_n = (k(-pl.contact_stiffness) * p.py - k(pl.contact_damping) * p.vy).max(k(0.0));
+            let limit = k(pl.friction) * f_n;
+            let f_t =
+                k(-pl.friction_stiffness) * (p.px - st.anchor[i]) - k(pl.friction_damping) * p.vx;
+            let slips = f_t.abs().gt(limit);
+            let f_c = L::select(f_t.gt(k(0.0)), limit, -limit);
+            let slipped = p.px + (f_c + k(pl.friction_damping) * p.vx) / k(pl.friction_stiffness);
+            let held = L::select(slips & was, slipped, st.anchor[i]);
+            st.anchor[i] = L::select(down & !was, p.px, L::select(down, held, st.anchor[i]));
         }
     }
     st.touching = touching;
-    st.touched |= touching;
-    let mut fall = touching & HEAD;
-    if st.hip_lifted != 0 {
-        fall |= touching & HIP;
+    for i in 0..N_POINTS {
+        st.touched[i] = st.touched[i] | touching[i];
     }
+    let head = 4;
+    let hip = 3;
+    let knee = 2;
+    st.failure[head] = st.failure[head] | touching[head];
+    st.failure[hip] = st.failure[hip] | (touching[hip] & st.hip_lifted);
     if pl.flags & FLAG_FAIL_ON_KNEE != 0 {
-        fall |= touching & KNEE;
+        st.failure[knee] = st.failure[knee] | touching[knee];
     }
-    st.failure |= fall;
-    let hip_y = st.q[1] + pl.len_s * tr.c[0] + pl.len_h * tr.c[1];
-    if hip_y > pl.hip_lift_height {
-        st.hip_lifted = 1;
-    }
+    let hip_y = st.q[1] + k(pl.len_s) * tr.c[0] + k(pl.len_h) * tr.c[1];
+    st.hip_lifted = st.hip_lifted | hip_y.gt(k(pl.hip_lift_height));
     tr
 }
 
 /// Advance one physics sub-step with servo set-points `target` (θd1, θd2).
 #[inline]
 pub fn substep(pl: &Plant, st: &mut RobotState, target: [f32; 2]) {
-    substep_at(pl, st, Trig::of(&st.q), target);
+    let mut s = State::<f32>::load(st);
+    let tr = Trig::of(&s.q);
+    substep_at(pl, &mut s, tr, target);
+    s.store(st);
 }
 
 /// [`substep`] given the sines and cosines of the state's link angles; returns those of the
 /// new state (computed anyway by the contact bookkeeping), for the next sub-step.
 #[inline(always)]
-fn substep_at(pl: &Plant, st: &mut RobotState, tr: Trig, target: [f32; 2]) -> Trig {
+fn substep_at<L: Lane>(pl: &Plant, st: &mut State<L>, tr: Trig<L>, target: [L; 2]) -> Trig<L> {
+    let k = L::splat;
     let h = pl.dt_sim;
     if pl.flags & FLAG_SEMI_IMPLICIT != 0 {
-        let (a, tau) = acceleration_at(pl, &st.q, &st.qd, tr, &st.anchor, st.touching, target);
+        let (a, tau) = acceleration_at(pl, &st.q, &st.qd, tr, &st.anchor, &st.touching, target);
         for i in 0..5 {
-            st.qd[i] += a[i] * h;
-            st.q[i] += st.qd[i] * h;
+            st.qd[i] = st.qd[i] + a[i] * k(h);
+            st.q[i] = st.q[i] + st.qd[i] * k(h);
         }
         st.tau = tau;
     } else {
         let (q0, v0) = (st.q, st.qd);
-        let (a1, tau) = acceleration_at(pl, &q0, &v0, tr, &st.anchor, st.touching, target);
+        let acc = |q: &[L; 5], v: &[L; 5]| {
+            acceleration_at(pl, q, v, Trig::of(q), &st.anchor, &st.touching, target).0
+        };
+        let (a1, tau) = acceleration_at(pl, &q0, &v0, tr, &st.anchor, &st.touching, target);
+        let half = k(0.5 * h);
         let mut q1 = q0;
         let mut v1 = v0;
         for i in 0..5 {
-            q1[i] = q0[i] + 0.5 * h * v0[i];
-            v1[i] = v0[i] + 0.5 * h * a1[i];
+            q1[i] = q0[i] + half * v0[i];
+            v1[i] = v0[i] + half * a1[i];
         }
-        let (a2, _) = acceleration(pl, &q1, &v1, &st.anchor, st.touching, target);
+        let a2 = acc(&q1, &v1);
         let mut q2 = q0;
         let mut v2 = v0;
         for i in 0..5 {
-            q2[i] = q0[i] + 0.5 * h * v1[i];
-            v2[i] = v0[i] + 0.5 * h * a2[i];
+            q2[i] = q0[i] + half * v1[i];
+            v2[i] = v0[i] + half * a2[i];
         }
-        let (a3, _) = acceleration(pl, &q2, &v2, &st.anchor, st.touching, target);
+        let a3 = acc(&q2, &v2);
         let mut q3 = q0;
         let mut v3 = v0;
         for i in 0..5 {
-            q3[i] = q0[i] + h * v2[i];
-            v3[i] = v0[i] + h * a3[i];
+            q3[i] = q0[i] + k(h) * v2[i];
+            v3[i] = v0[i] + k(h) * a3[i];
         }
-        let (a4, _) = acceleration(pl, &q3, &v3, &st.anchor, st.touching, target);
+        let a4 = acc(&q3, &v3);
+        let (sixth, two) = (k(h / 6.0), k(2.0));
         for i in 0..5 {
-            st.q[i] = q0[i] + (h / 6.0) * (v0[i] + 2.0 * v1[i] + 2.0 * v2[i] + v3[i]);
-            st.qd[i] = v0[i] + (h / 6.0) * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]);
+            st.q[i] = q0[i] + sixth * (v0[i] + two * v1[i] + two * v2[i] + v3[i]);
+            st.qd[i] = v0[i] + sixth * (a1[i] + two * a2[i] + two * a3[i] + a4[i]);
         }
         st.tau = tau;
     }
@@ -626,6 +739,39 @@ crate::gsbf::simd_dispatch! {
 
 #[inline(always)]
 fn advance_impl(pl: &Plant, st: &mut RobotState, target: [f32; 2], n: u32) {
+    let mut s = State::<f32>::load(st);
+    advance_state(pl, &mut s, target, n);
+    s.store(st);
+}
+
+crate::gsbf::simd_dispatch! {
+    /// [`advance`] for [`LANES`] robots side by side, one per vector lane, each with its own
+    /// set-points: every robot ends with the bits [`advance`] gives it alone (the equations'
+    /// branches are selects between values both computed). Training steps its learners'
+    /// robots in groups of [`LANES`] this way (`population::run_group`).
+    pub fn advance_lanes(
+        pl: &Plant,
+        st: &mut [RobotState; LANES],
+        target: &[[f32; 2]; LANES],
+        n: u32
+    ) -> () = advance_lanes_impl
+}
+
+#[inline(always)]
+fn advance_lanes_impl(
+    pl: &Plant,
+    st: &mut [RobotState; LANES],
+    target: &[[f32; 2]; LANES],
+    n: u32,
+) {
+    let mut s = State::<F8>::load(st);
+    let target = [0, 1].map(|j| F8(std::array::from_fn(|l| target[l][j])));
+    advance_state(pl, &mut s, target, n);
+    s.store(st);
+}
+
+#[inline(always)]
+fn advance_state<L: Lane>(pl: &Plant, st: &mut State<L>, target: [L; 2], n: u32) {
     let mut tr = Trig::of(&st.q);
     for _ in 0..n {
         tr = substep_at(pl, st, tr, target);

@@ -6,6 +6,7 @@
 //! - [`batch`]: f32 over `Pod` structs, what the population backends run and the shaders mirror.
 
 pub mod batch;
+pub mod lane;
 pub(crate) mod params;
 pub mod reference;
 

@@ -430,7 +430,21 @@ impl Task for Hierarchical {
         obs[..6].copy_from_slice(&[o.theta1, o.dtheta1, o.theta2, o.dtheta2, o.pitch, o.dpitch]);
     }
     fn advance(&self, s: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition {
-        self.advance_goals(s, action, subtask, dt)
+        let base = self.base.advance(s, action, subtask, dt);
+        self.goals(s, base, subtask, dt)
+    }
+    fn advance_many(
+        &self,
+        states: &mut [&mut [f32]],
+        actions: &[&[f32]],
+        subtasks: &[usize],
+        dt: f32,
+        out: &mut [Transition],
+    ) {
+        self.base.advance_robots(states, actions, dt, out);
+        for (i, s) in states.iter_mut().enumerate() {
+            out[i] = self.goals(s, out[i], subtasks[i], dt);
+        }
     }
 }
 
@@ -455,10 +469,10 @@ impl Hierarchical {
         st.final_steps = 0;
     }
 
-    /// One control step of the sub-task `subtask` ([`Task::advance`]).
-    fn advance_goals(&self, s: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition {
-        // The plain step moves the robot, counts steps and detects falls and the timeout.
-        let base = self.base.advance(s, action, subtask, dt);
+    /// One control step of the sub-task `subtask` ([`Task::advance`]) after the plain step,
+    /// whose outcome is `base`: the plain step moves the robot, counts steps and detects falls
+    /// and the timeout; this adds the sub-goal's reward, completion and the final hold.
+    fn goals(&self, s: &mut [f32], base: Transition, subtask: usize, dt: f32) -> Transition {
         let completion = self.params.completion_reward;
         let last = subtask + 1 >= N_SUBTASKS;
         let sigma_s = if last {

@@ -114,6 +114,23 @@ pub trait Task: Sync + Send {
     fn observe(&self, state: &[f32], subtask: usize, obs: &mut [f32]);
     /// Advance one control step of `dt` seconds holding `action`.
     fn advance(&self, state: &mut [f32], action: &[f32], subtask: usize, dt: f32) -> Transition;
+    /// [`Task::advance`] for several learners at once: `states[i]` with `actions[i]` and
+    /// `subtasks[i]`, its outcome into `out[i]`, each with the bits `advance` gives it alone.
+    /// The default steps them one by one; the robot tasks step up to
+    /// [`crate::robot::lane::LANES`] robots side by side in vector lanes
+    /// ([`crate::robot::batch::advance_lanes`]).
+    fn advance_many(
+        &self,
+        states: &mut [&mut [f32]],
+        actions: &[&[f32]],
+        subtasks: &[usize],
+        dt: f32,
+        out: &mut [Transition],
+    ) {
+        for (i, s) in states.iter_mut().enumerate() {
+            out[i] = self.advance(s, actions[i], subtasks[i], dt);
+        }
+    }
     /// The trial's progress so far, if the task measures one.
     fn progress(&self, _state: &[f32]) -> Option<Progress> {
         None

@@ -8,6 +8,7 @@
 //! Plant state (per learner): a `PlainState` — the robot's f32 state plus the step count
 //! and the time the head has continuously been high.
 
+use crate::robot::lane::LANES;
 use crate::robot::{self, batch, Plant, RobotParams, RobotState, Switches};
 use crate::task::{Progress, StepEnd, Task, Transition};
 use bytemuck::{Pod, Zeroable};
@@ -293,8 +294,66 @@ impl Task for Plain {
     }
     fn advance(&self, s: &mut [f32], action: &[f32], _subtask: usize, dt: f32) -> Transition {
         let set_points = self.set_points([action[0], action[1]]);
+        batch::advance(
+            &self.plant,
+            &mut self.state_mut(s).robot,
+            set_points,
+            self.substeps,
+        );
+        self.after_robot(s, dt)
+    }
+    fn advance_many(
+        &self,
+        states: &mut [&mut [f32]],
+        actions: &[&[f32]],
+        _subtasks: &[usize],
+        dt: f32,
+        out: &mut [Transition],
+    ) {
+        self.advance_robots(states, actions, dt, out);
+    }
+}
+
+impl Plain {
+    /// [`Task::advance_many`]: the robots [`LANES`] at a time in vector lanes (a lone one by
+    /// [`batch::advance`]), then each learner's bookkeeping ([`Plain::after_robot`]).
+    pub(crate) fn advance_robots(
+        &self,
+        states: &mut [&mut [f32]],
+        actions: &[&[f32]],
+        dt: f32,
+        out: &mut [Transition],
+    ) {
+        for (c, group) in states.chunks_mut(LANES).enumerate() {
+            let i0 = c * LANES;
+            if group.len() == 1 {
+                let set_points = self.set_points([actions[i0][0], actions[i0][1]]);
+                let st = self.state_mut(group[0]);
+                batch::advance(&self.plant, &mut st.robot, set_points, self.substeps);
+            } else {
+                // Lanes past the group's end step a copy of its first robot, and are dropped.
+                let first = self.state(group[0]).robot;
+                let mut robots = [first; LANES];
+                let mut targets = [self.set_points([actions[i0][0], actions[i0][1]]); LANES];
+                for (l, s) in group.iter().enumerate() {
+                    robots[l] = self.state(s).robot;
+                    targets[l] = self.set_points([actions[i0 + l][0], actions[i0 + l][1]]);
+                }
+                batch::advance_lanes(&self.plant, &mut robots, &targets, self.substeps);
+                for (l, s) in group.iter_mut().enumerate() {
+                    self.state_mut(s).robot = robots[l];
+                }
+            }
+            for (l, s) in group.iter_mut().enumerate() {
+                out[i0 + l] = self.after_robot(s, dt);
+            }
+        }
+    }
+
+    /// The control step's bookkeeping after the robot moved: step count, head height, the
+    /// reward, failure, timeout and success ([`Task::advance`]).
+    fn after_robot(&self, s: &mut [f32], dt: f32) -> Transition {
         let st = self.state_mut(s);
-        batch::advance(&self.plant, &mut st.robot, set_points, self.substeps);
         st.steps += 1;
         let o = batch::observe(&self.plant, &st.robot);
         st.peak_head = st.peak_head.max(o.head_height);

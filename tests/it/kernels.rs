@@ -323,7 +323,10 @@ fn evaluation_with_uniform_widths_equals_the_general_one_bit_for_bit() {
             let x = vec![0.1; dim];
             g.view().evaluate(&x, &mut b1, &mut y1);
             g.view().evaluate_uniform(&x, &mu, &mut b2, &mut y2);
-            assert!(!same(b1[k], b2[k]), "dim {dim}: the widths were read after all");
+            assert!(
+                !same(b1[k], b2[k]),
+                "dim {dim}: the widths were read after all"
+            );
         }
     }
 }
@@ -443,12 +446,15 @@ fn prefilled_networks_are_deterministic_and_the_same_for_any_thread_count() {
 fn widths_all(lay: &standup::learner::Layout, nets: &[f32], units: &[u32], mu: &[f32]) -> bool {
     (0..lay.n_pairs).all(|p| {
         let (c0, _, a0) = lay.pair_offsets(p);
-        [(lay.critic, c0, units[2 * p]), (lay.actor, a0, units[2 * p + 1])]
-            .into_iter()
-            .all(|(shape, off, k)| {
-                let v = shape.view(&nets[off..], k);
-                (0..v.count).all(|u| (0..lay.dim).all(|i| v.inv_width(u, i) == mu[i]))
-            })
+        [
+            (lay.critic, c0, units[2 * p]),
+            (lay.actor, a0, units[2 * p + 1]),
+        ]
+        .into_iter()
+        .all(|(shape, off, k)| {
+            let v = shape.view(&nets[off..], k);
+            (0..v.count).all(|u| (0..lay.dim).all(|i| v.inv_width(u, i) == mu[i]))
+        })
     })
 }
 

@@ -312,6 +312,79 @@ fn advance_equals_repeated_substeps_bit_for_bit() {
     assert_ne!(a.touched, 0);
 }
 
+/// `batch::advance_lanes` steps eight robots side by side, one per vector lane; every robot
+/// must end with the bits `batch::advance` gives it alone, through everything the equations
+/// branch on: new, held and slipping contacts, joint stops, a lift-off, falls, the knee's
+/// failure flag, an angle beyond the polynomial sin/cos range, a non-finite state, and the
+/// other integrator.
+#[test]
+fn eight_robots_in_lanes_equal_each_robot_alone_bit_for_bit() {
+    use standup::robot::lane::LANES;
+    let p = RobotParams::default();
+    for (semi, fail_on_knee) in [(false, false), (true, true)] {
+        let mut p = p.clone();
+        if semi {
+            p.integrator = standup::robot::Integrator::SemiImplicitEuler;
+        }
+        p.fail_on_knee = fail_on_knee;
+        let pl = Plant::new(&p, Switches::default());
+        let seated = robot::initial_state(&p, &pl);
+        let mut alone: [RobotState; LANES] = std::array::from_fn(|l| {
+            let mut s = seated;
+            match l {
+                // Seated, in contact; different set-points below.
+                0..=2 => {}
+                // Dropped from 0.3 m with a spin: new contacts and slips on landing.
+                3 => {
+                    s = RobotState::at_pose(0.5, -2.0, 0.2, 0.0, 0.6);
+                    s.qd = [1.5, -0.5, 4.0, -6.0, 8.0];
+                }
+                // Driven into the knee stop.
+                4 => s.qd[3] = 40.0,
+                // An angle past the polynomial range.
+                5 => {
+                    s.q[2] += 9000.0 * std::f32::consts::TAU;
+                    s.q[3] += 9000.0 * std::f32::consts::TAU;
+                    s.q[4] += 9000.0 * std::f32::consts::TAU;
+                }
+                // Sliding fast along the ground.
+                6 => s.qd[0] = 3.0,
+                // Not finite.
+                _ => s.qd[2] = f32::NAN,
+            }
+            s
+        });
+        let mut lanes = alone;
+        let targets = [
+            [3.5f32, -2.6],
+            [1.0, -0.3],
+            [0.0, 0.0],
+            [2.8, -2.7],
+            [-0.6, -2.9],
+        ];
+        for k in 0..300 {
+            let t: [[f32; 2]; LANES] =
+                std::array::from_fn(|l| targets[(k / 40 + l) % targets.len()]);
+            for l in 0..LANES {
+                batch::advance(&pl, &mut alone[l], t[l], 10);
+            }
+            batch::advance_lanes(&pl, &mut lanes, &t, 10);
+            for l in 0..LANES {
+                assert_eq!(
+                    bytemuck::bytes_of(&lanes[l]),
+                    bytemuck::bytes_of(&alone[l]),
+                    "semi-implicit {semi}, control step {k}, lane {l}"
+                );
+            }
+        }
+        // The branches were taken: contacts, falls, a lift-off, non-finite values.
+        assert!(alone.iter().any(|s| s.failure != 0));
+        assert!(alone.iter().any(|s| s.hip_lifted != 0));
+        assert!(alone.iter().all(|s| s.touched != 0));
+        assert!(!alone[7].is_finite());
+    }
+}
+
 /// The plant's sines and cosines (`batch::sincos_fast`) are within 1e-7 of the exact values
 /// on every 64th f32 of |x| ≤ `SINCOS_FAST_MAX` (libm's `sinf` itself is within 6e-8 there),
 /// and are `sin_cos` beyond it.
