@@ -575,16 +575,6 @@ impl Params {
         }
     }
 
-    /// Whether every unit of this learner's networks has the inverse widths [`Params::mu`]:
-    /// units are allocated with them ([`seed_units`], [`apply_allocations`]) and nothing else
-    /// writes widths unless the basis is a grid (μ = 1/width per input) or shapes are learned
-    /// (η_c or η_M > 0). Then the evaluations need not read the per-unit widths
-    /// ([`crate::gsbf::GsbfView::evaluate_uniform`], the same bits).
-    #[inline]
-    pub(crate) fn widths_uniform(&self) -> bool {
-        !self.grid.get() && self.eta_c == 0.0 && self.eta_m == 0.0
-    }
-
     /// Whether the greedy evaluation is due when `trials` trials have ended (the run goes on).
     pub(crate) fn eval_due(&self, trials: u32) -> bool {
         self.eval_every > 0 && trials > 0 && trials % self.eval_every == 0
@@ -934,8 +924,7 @@ fn seed_units(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f3
 }
 
 /// Evaluate a learner's network: the separable grid path when [`Params::separable`], else the
-/// generic [`crate::gsbf::GsbfView::evaluate`] (the same values; see `evaluate_grid`), without
-/// reading the per-unit widths when they are all [`Params::mu`] ([`Params::widths_uniform`]).
+/// generic [`crate::gsbf::GsbfView::evaluate`] (the same values; see `evaluate_grid`).
 #[inline]
 pub(crate) fn eval(
     p: &Params,
@@ -947,8 +936,6 @@ pub(crate) fn eval(
     if p.separable.get() {
         let n: [usize; MAX_DIM] = p.grid_n.map(|n| n as usize);
         view.evaluate_grid(&n[..view.shape.dim], x, basis, y)
-    } else if p.widths_uniform() {
-        view.evaluate_uniform(x, &p.mu, basis, y)
     } else {
         view.evaluate(x, basis, y)
     }
