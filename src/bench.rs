@@ -4,7 +4,7 @@
 //! Every mode measures the code that `standup train` runs: `physics` steps the plain task's
 //! plant ([`crate::task::plain::Plain`]) control step by control step with a fixed command,
 //! in groups of [`LANES`] robots side by side ([`Task::advance_many`], as the CPU backend
-//! steps its learners' robots); the learning modes run [`crate::population::run_learner`] with the
+//! steps its learners' robots); the learning modes run [`crate::population::run_group`] with the
 //! task's training hyperparameters, optionally from networks pre-grown to K units
 //! ([`prefill`]), a trial of control steps per call by default (as `train` calls its backend).
 

@@ -21,12 +21,16 @@
 //!   semi-implicit Euler 129 ns per robot-sub-step on an idle machine (ratio 2.1); 1.29 µs
 //!   and 0.48 µs when the other core was busy (ratio 2.7).
 //!
-//! Training steps each learner's plant on its own with this form, so it is the plant path
-//! `standup bench --mode physics` measures. Two things make it fast without changing its
-//! equations: the sines and cosines come from [`sincos_fast`] (a polynomial within 1e-7,
-//! three angles side by side, instead of libm's `sincosf`, which took a fifth of the time),
-//! and [`advance`] is compiled for AVX-512 and AVX2 too (no fused operations, so the same
-//! bits in every build). `shaders/robot.wgsl` computes the same polynomial.
+//! The equations are written once, over a number type ([`super::lane::Lane`]): `f32` for one
+//! robot ([`advance`]) or [`F8`] for eight side by side in the lanes of a vector
+//! ([`advance_lanes`]), with the equations' branches as selects between values both computed,
+//! so each lane gets the bits its robot gets alone. Training steps its learners' robots eight
+//! at a time this way (`population::run_group`), and that is the plant path
+//! `standup bench --mode physics` measures. The sines and cosines come from [`sincos_fast`]
+//! (a polynomial within 1e-7, instead of libm's `sincosf`, which took a fifth of the time),
+//! and both forms are compiled for AVX-512 and AVX2 too (no fused operations but the explicit
+//! `mul_add`s, so the same bits in every build). `shaders/robot.wgsl` computes the same
+//! polynomial.
 //!
 //! The learners' reward depends on fast transients through contact and on long smooth
 //! swings; RK4 keeps energy and is accurate to 1e-3 rad through both. A population that
