@@ -587,9 +587,10 @@ fn step(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) -> StepInfo 
 }
 
 // Words of the scratch before a trial's record: the bases and the cache (src/learner.rs
-// `Layout::traj_offset`, CACHE_WORDS = 4 + MAX_DIM).
+// `Layout::traj_offset`, CACHE_WORDS = 4 + MAX_DIM + MAX_NETS: the last MAX_NETS words are
+// the CPU's records of the networks' widths, which this kernel leaves alone).
 fn traj_offset(l: Learner) -> u32 {
-    return l.scratch + 2u * tc.critic_cap + tc.actor_cap + 4u + MAX_DIM;
+    return l.scratch + 2u * tc.critic_cap + tc.actor_cap + 4u + MAX_DIM + MAX_NETS;
 }
 
 fn traj_words() -> u32 {

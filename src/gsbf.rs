@@ -247,11 +247,25 @@ impl<'a> GsbfView<'a> {
     /// the widest vector instructions the CPU has (`simd_dispatch!`); every build gives the
     /// same bits.
     pub fn evaluate(&self, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
-        evaluate_simd(self, x, basis, y)
+        evaluate_simd(self, x, None, basis, y)
+    }
+
+    /// [`GsbfView::evaluate`] for a network whose every unit has the inverse widths `mu`
+    /// (`dim` values; the caller guarantees it, e.g. a learner that allocates every unit with
+    /// the same μ and learns no shapes): the same bits, without reading the per-unit widths,
+    /// which are half of the bytes the log-activation pass reads.
+    pub fn evaluate_uniform(&self, x: &[f32], mu: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
+        evaluate_simd(self, x, Some(&mu[..self.shape.dim]), basis, y)
     }
 
     #[inline(always)]
-    fn evaluate_impl(&self, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 {
+    fn evaluate_impl(
+        &self,
+        x: &[f32],
+        mu: Option<&[f32]>,
+        basis: &mut [f32],
+        y: &mut [f32],
+    ) -> f32 {
         let d = self.shape.dim;
         let no = self.shape.n_out;
         let k = self.count;
@@ -261,7 +275,7 @@ impl<'a> GsbfView<'a> {
         }
         let x = &x[..d];
         let basis = &mut basis[..k];
-        let lmax = self.log_activations(x, basis);
+        let lmax = self.log_activations(x, mu, basis);
         let sum = exp_shifted_sum_lanes(basis, lmax);
         let inv = 1.0 / sum;
         match no {
@@ -380,23 +394,28 @@ impl<'a> GsbfView<'a> {
         }
     }
 
-    /// log a_k(x) of every active unit into `out[..count]`; returns their maximum.
+    /// log a_k(x) of every active unit into `out[..count]`; returns their maximum. With `mu`,
+    /// every unit's inverse widths are taken to be `mu` and the per-unit widths are not read.
     ///
     /// Blocks of [`LOG_BLOCK`] units, input by input: each unit's sum adds its inputs in order
     /// (the bits of [`log_activation`]), the units of a block are independent lanes. The
     /// maximum is taken per lane and combined at the end: every l is −0 or below (or NaN,
     /// which `max` skips), so it does not depend on the order.
     #[inline(always)]
-    fn log_activations(&self, x: &[f32], out: &mut [f32]) -> f32 {
+    fn log_activations(&self, x: &[f32], mu: Option<&[f32]>, out: &mut [f32]) -> f32 {
         if self.shape.periodic == 0 {
             match self.shape.dim {
-                6 => return self.log_activations_fixed::<6>(x, out),
-                2 => return self.log_activations_fixed::<2>(x, out),
+                6 => return self.log_activations_fixed::<6>(x, mu, out),
+                2 => return self.log_activations_fixed::<2>(x, mu, out),
                 _ => {}
             }
         }
         let (d, cap, per) = (self.shape.dim, self.shape.capacity, self.shape.periodic);
         let k = out.len();
+        let width = |i: usize, u: usize| match mu {
+            Some(m) => m[i],
+            None => self.mu[i * cap + u],
+        };
         let mut lanes_max = [f32::NEG_INFINITY; LOG_BLOCK];
         let full = k / LOG_BLOCK * LOG_BLOCK;
         for u0 in (0..full).step_by(LOG_BLOCK) {
@@ -405,11 +424,8 @@ impl<'a> GsbfView<'a> {
                 let c: &[f32; LOG_BLOCK] = self.centres[i * cap + u0..][..LOG_BLOCK]
                     .try_into()
                     .expect("a block");
-                let m: &[f32; LOG_BLOCK] = self.mu[i * cap + u0..][..LOG_BLOCK]
-                    .try_into()
-                    .expect("a block");
                 for j in 0..LOG_BLOCK {
-                    let z = m[j] * angle_diff(x[i], c[j], i, per);
+                    let z = width(i, u0 + j) * angle_diff(x[i], c[j], i, per);
                     s[j] += z * z;
                 }
             }
@@ -427,7 +443,7 @@ impl<'a> GsbfView<'a> {
         for (u, l) in out.iter_mut().enumerate().skip(full) {
             let mut s = 0.0f32;
             for i in 0..d {
-                let z = self.mu[i * cap + u] * angle_diff(x[i], self.centres[i * cap + u], i, per);
+                let z = width(i, u) * angle_diff(x[i], self.centres[i * cap + u], i, per);
                 s += z * z;
             }
             *l = -0.5 * s;
@@ -439,11 +455,17 @@ impl<'a> GsbfView<'a> {
     /// [`GsbfView::log_activations`] for `D` inputs, none periodic: the runs of each input
     /// borrowed once, so the block loop has no bounds checks and no branches.
     #[inline(always)]
-    fn log_activations_fixed<const D: usize>(&self, x: &[f32], out: &mut [f32]) -> f32 {
+    fn log_activations_fixed<const D: usize>(
+        &self,
+        x: &[f32],
+        mu: Option<&[f32]>,
+        out: &mut [f32],
+    ) -> f32 {
         let (cap, k) = (self.shape.capacity, out.len());
         let x: [f32; D] = x[..D].try_into().expect("input of the network's dimension");
         let c: [&[f32]; D] = std::array::from_fn(|i| &self.centres[i * cap..i * cap + k]);
         let m: [&[f32]; D] = std::array::from_fn(|i| &self.mu[i * cap..i * cap + k]);
+        let mu: Option<[f32; D]> = mu.map(|m| m[..D].try_into().expect("D widths"));
         let mut lanes_max = [f32::NEG_INFINITY; LOG_BLOCK];
         let full = k / LOG_BLOCK * LOG_BLOCK;
         let (head, tail) = out.split_at_mut(full);
@@ -452,10 +474,21 @@ impl<'a> GsbfView<'a> {
             let mut s = [0.0f32; LOG_BLOCK];
             for i in 0..D {
                 let ci: &[f32; LOG_BLOCK] = c[i][u0..u0 + LOG_BLOCK].try_into().expect("a block");
-                let mi: &[f32; LOG_BLOCK] = m[i][u0..u0 + LOG_BLOCK].try_into().expect("a block");
-                for j in 0..LOG_BLOCK {
-                    let z = mi[j] * (x[i] - ci[j]);
-                    s[j] += z * z;
+                match mu {
+                    Some(mu) => {
+                        for j in 0..LOG_BLOCK {
+                            let z = mu[i] * (x[i] - ci[j]);
+                            s[j] += z * z;
+                        }
+                    }
+                    None => {
+                        let mi: &[f32; LOG_BLOCK] =
+                            m[i][u0..u0 + LOG_BLOCK].try_into().expect("a block");
+                        for j in 0..LOG_BLOCK {
+                            let z = mi[j] * (x[i] - ci[j]);
+                            s[j] += z * z;
+                        }
+                    }
                 }
             }
             for j in 0..LOG_BLOCK {
@@ -471,7 +504,8 @@ impl<'a> GsbfView<'a> {
             let u = full + t;
             let mut s = 0.0f32;
             for i in 0..D {
-                let z = m[i][u] * (x[i] - c[i][u]);
+                let w = mu.map_or(m[i][u], |mu| mu[i]);
+                let z = w * (x[i] - c[i][u]);
                 s += z * z;
             }
             *l = -0.5 * s;
@@ -589,8 +623,13 @@ impl<'a> GsbfView<'a> {
 }
 
 simd_dispatch! {
-    fn evaluate_simd(v: &GsbfView<'_>, x: &[f32], basis: &mut [f32], y: &mut [f32]) -> f32 =
-        GsbfView::evaluate_impl
+    fn evaluate_simd(
+        v: &GsbfView<'_>,
+        x: &[f32],
+        mu: Option<&[f32]>,
+        basis: &mut [f32],
+        y: &mut [f32]
+    ) -> f32 = GsbfView::evaluate_impl
 }
 
 simd_dispatch! {

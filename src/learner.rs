@@ -39,8 +39,13 @@ pub(crate) const MAX_DIM: usize = 8;
 /// Scratch words after the bases: the stamp of the critic basis `b(x_{k+1})` left by the last
 /// step, `[total_steps + 1, pair, unit count, max_k a_k(x_{k+1}), x_{k+1} (MAX_DIM)]`, the
 /// integers as f32 bits. The GPU kernel keeps and checks them the same way (an adapter that
-/// flushed the integers' bits, subnormal as f32, would only lose the reuse).
-pub(crate) const CACHE_WORDS: usize = 4 + MAX_DIM;
+/// flushed the integers' bits, subnormal as f32, would only lose the reuse). Then, per network,
+/// the CPU's record of its widths ([`widths_are_mu`]; the GPU leaves these words alone).
+pub(crate) const CACHE_WORDS: usize = 4 + MAX_DIM + MAX_NETS;
+/// Where the per-network width records start among the cache words.
+const WIDTHS_WORD: usize = 4 + MAX_DIM;
+/// Flag of a width record: a unit with other widths was found (below it, the count then).
+const WIDTHS_OTHER: u32 = 1 << 31;
 
 /// Largest action dimension.
 pub(crate) const MAX_ACT: usize = 4;
@@ -575,6 +580,14 @@ impl Params {
         }
     }
 
+    /// Whether the evaluations may take every unit's inverse widths to be [`Params::mu`], once
+    /// [`widths_are_mu`] has checked the units: no grid basis (μ = 1/width per input) and no
+    /// shape learning (η_c, η_M = 0), the cases where training writes other widths.
+    #[inline]
+    pub(crate) fn widths_uniform(&self) -> bool {
+        !self.grid.get() && self.eta_c == 0.0 && self.eta_m == 0.0
+    }
+
     /// Whether the greedy evaluation is due when `trials` trials have ended (the run goes on).
     pub(crate) fn eval_due(&self, trials: u32) -> bool {
         self.eval_every > 0 && trials > 0 && trials % self.eval_every == 0
@@ -941,6 +954,58 @@ pub(crate) fn eval(
     }
 }
 
+/// Whether every unit of a learner's network `view` has the inverse widths `p.mu`, so that its
+/// evaluation need not read them ([`crate::gsbf::GsbfView::evaluate_uniform`], the same
+/// bits). `record` is the network's word among the scratch's cache words: the number of
+/// leading units already checked (0 in a fresh learner), or [`WIDTHS_OTHER`] with the count
+/// at which a unit with other widths was found. Only the units added since the last call are
+/// read; a count below the record's (the slot holds a new learner) starts the check again.
+/// Training writes no widths but those of new units, unless [`Params::widths_uniform`] is
+/// false; a unit written into the network directly is checked when the count grows past it.
+#[inline]
+fn widths_are_mu(p: &Params, view: &crate::gsbf::GsbfView, record: &mut f32) -> bool {
+    if !p.widths_uniform() {
+        return false;
+    }
+    let r = record.to_bits();
+    let (other, n) = (r & WIDTHS_OTHER != 0, (r & !WIDTHS_OTHER) as usize);
+    if view.count < n {
+        *record = f32::from_bits(0);
+        return widths_are_mu(p, view, record);
+    }
+    if other {
+        return false;
+    }
+    let d = view.shape.dim;
+    for u in n..view.count {
+        if (0..d).any(|i| view.inv_width(u, i).to_bits() != p.mu[i].to_bits()) {
+            *record = f32::from_bits(WIDTHS_OTHER | view.count as u32);
+            return false;
+        }
+    }
+    *record = f32::from_bits(view.count as u32);
+    true
+}
+
+/// [`eval`] for a learner's network `net`, skipping the per-unit widths when
+/// [`widths_are_mu`] says they are all `p.mu` (`cache`: the scratch's cache words).
+#[inline]
+fn eval_net(
+    p: &Params,
+    view: &crate::gsbf::GsbfView,
+    net: usize,
+    cache: &mut [f32],
+    x: &[f32],
+    basis: &mut [f32],
+    y: &mut [f32],
+) -> f32 {
+    if !p.separable.get() && widths_are_mu(p, view, &mut cache[WIDTHS_WORD + net]) {
+        view.evaluate_uniform(x, &p.mu, basis, y)
+    } else {
+        eval(p, view, x, basis, y)
+    }
+}
+
 /// Start a critic's trace at e = Δt b(x): all other entries 0.
 fn start_trace(lay: &Layout, p: &Params, l: &mut LearnerMut, pair: usize, x: &[f32]) {
     let (c0, t0, _) = lay.pair_offsets(pair);
@@ -1181,9 +1246,9 @@ fn values_at_x(lay: &Layout, p: &Params, l: &mut LearnerMut, sv: &mut StepVars) 
             }
             max_c
         }
-        None => eval(p, &critic, x, basis_c, &mut v),
+        None => eval_net(p, &critic, 2 * pair, cache, x, basis_c, &mut v),
     };
-    sv.max_a = eval(p, &actor, x, basis_a, &mut sv.a[..na]);
+    sv.max_a = eval_net(p, &actor, 2 * pair + 1, cache, x, basis_a, &mut sv.a[..na]);
     sv.v = v[0];
     sv.share = exploration_share(sv.v, p.v0, p.v1);
     sv.sigma = p.sigma0 * sv.share;
@@ -1237,7 +1302,8 @@ fn bootstrap<T: Task + ?Sized>(
 ) {
     let kc = lay.critic.capacity;
     let x_next = &sv.x_next[..lay.dim];
-    let basis_next = &mut l.scratch[kc..2 * kc];
+    let (basis_next, rest) = l.scratch[kc..].split_at_mut(kc);
+    let cache = &mut rest[lay.actor.capacity..];
     let subtask = sv.subtask;
     sv.v_next = match sv.tr.end {
         StepEnd::Failed => p.v_fail,
@@ -1252,7 +1318,7 @@ fn bootstrap<T: Task + ?Sized>(
                 let (cn, _, _) = lay.pair_offsets(next);
                 let critic = lay.critic.view(&l.nets[cn..], count);
                 let mut vn = [0.0f32];
-                eval(p, &critic, x_next, basis_next, &mut vn);
+                eval_net(p, &critic, 2 * next, cache, x_next, basis_next, &mut vn);
                 vn[0]
             }
         }
@@ -1261,7 +1327,10 @@ fn bootstrap<T: Task + ?Sized>(
             let (c0, _, _) = lay.pair_offsets(sv.pair);
             let critic = lay.critic.view(&l.nets[c0..], l.ctr.units[2 * sv.pair]);
             let mut vn = [0.0f32];
-            sv.max_next = Some(eval(p, &critic, x_next, basis_next, &mut vn));
+            let net = 2 * sv.pair;
+            sv.max_next = Some(eval_net(
+                p, &critic, net, cache, x_next, basis_next, &mut vn,
+            ));
             vn[0]
         }
     };

@@ -277,6 +277,61 @@ fn full_network_evaluation_equals_the_unit_by_unit_reference_bit_for_bit() {
 }
 
 #[test]
+fn evaluation_with_uniform_widths_equals_the_general_one_bit_for_bit() {
+    let mut rng = StdRng::seed_from_u64(17);
+    // 6 and 2 inputs (the fixed-dimension passes), 3 inputs and a periodic input (the general
+    // pass); unit counts with and without a partial block.
+    for (dim, periodic, k, n_out) in [
+        (6usize, 0u32, 1000usize, 1usize),
+        (6, 0, 999, 2),
+        (6, 0, 13, 2),
+        (2, 0, 1000, 2),
+        (3, 0, 333, 1),
+        (2, 0b01, 517, 1),
+    ] {
+        let mu: Vec<f32> = (0..dim).map(|_| rng.random_range(0.5..8.0)).collect();
+        let mut g = Gsbf::new(dim, n_out, 1000);
+        g.shape.periodic = periodic;
+        for _ in 0..k {
+            let c: Vec<f32> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let w: Vec<f32> = (0..n_out).map(|_| rng.random_range(-2.0..2.0)).collect();
+            assert!(g.view_mut().add_unit(&c, &mu, &w));
+        }
+        let (mut b1, mut b2) = (vec![0.0; 1000], vec![0.0; 1000]);
+        let (mut y1, mut y2) = ([0.0; 2], [0.0; 2]);
+        for t in 0..40 {
+            let mut x: Vec<f32> = (0..dim).map(|_| rng.random_range(-1.2..1.2)).collect();
+            if t == 0 {
+                x[0] = 40.0; // far from every unit: every raw activation underflows
+            }
+            let a1 = g.view().evaluate(&x, &mut b1, &mut y1);
+            let a2 = g.view().evaluate_uniform(&x, &mu, &mut b2, &mut y2);
+            assert!(same(a1, a2), "dim {dim} K {k}: max {a1} vs {a2}");
+            for u in 0..k {
+                assert!(same(b1[u], b2[u]), "dim {dim} K {k} unit {u}");
+            }
+            for j in 0..n_out {
+                assert!(same(y1[j], y2[j]), "dim {dim} K {k} output {j}");
+            }
+        }
+        // A unit with other widths is seen by the general evaluation only: the fast path is
+        // for networks whose widths are all `mu`, which the caller guarantees.
+        let other: Vec<f32> = mu.iter().map(|m| m * 3.0).collect();
+        let c = vec![0.0; dim];
+        let w = vec![1.0; n_out];
+        if g.view_mut().add_unit(&c, &other, &w) {
+            let x = vec![0.1; dim];
+            g.view().evaluate(&x, &mut b1, &mut y1);
+            g.view().evaluate_uniform(&x, &mu, &mut b2, &mut y2);
+            assert!(
+                !same(b1[k], b2[k]),
+                "dim {dim}: the widths were read after all"
+            );
+        }
+    }
+}
+
+#[test]
 fn the_output_sum_adds_every_unit_so_a_cut_unit_with_a_non_finite_weight_makes_nan() {
     let mut rng = StdRng::seed_from_u64(5);
     let mut g = network(&mut rng, 64, 1);
@@ -383,5 +438,109 @@ fn prefilled_networks_are_deterministic_and_the_same_for_any_thread_count() {
     assert_eq!(
         e_max,
         Experiment::for_task(TaskKind::Hierarchical).learner.e_max
+    );
+}
+
+/// Whether every active unit of every network in `nets` (one learner's, `units` per network)
+/// has the inverse widths `mu`.
+fn widths_all(lay: &standup::learner::Layout, nets: &[f32], units: &[u32], mu: &[f32]) -> bool {
+    (0..lay.n_pairs).all(|p| {
+        let (c0, _, a0) = lay.pair_offsets(p);
+        [
+            (lay.critic, c0, units[2 * p]),
+            (lay.actor, a0, units[2 * p + 1]),
+        ]
+        .into_iter()
+        .all(|(shape, off, k)| {
+            let v = shape.view(&nets[off..], k);
+            (0..v.count).all(|u| (0..lay.dim).all(|i| v.inv_width(u, i) == mu[i]))
+        })
+    })
+}
+
+#[test]
+fn training_gives_every_unit_the_learners_widths_so_the_evaluations_may_skip_them() {
+    // The premise of `Params::widths_uniform`: with no grid and no shape learning, every unit
+    // training allocates (the first of each network, the allocation rule's, a prefill's
+    // copies of a full pair) has the learner's μ.
+    let e = Experiment::for_task(TaskKind::Hierarchical);
+    let task = standup::task::hierarchical::Hierarchical::new(
+        e.hierarchical.clone(),
+        e.plain.clone(),
+        e.robot.clone(),
+        e.learner.dt as f64,
+    )
+    .unwrap();
+    let mut pop = Population::new(task, &specs(0..2, &e.learner)).unwrap();
+    let mut backend = CpuBackend::new(2).unwrap();
+    standup::bench::prefill(&mut backend, &mut pop, &mut None, 200);
+    backend.run(&mut pop, 3000);
+    let lay = pop.layout;
+    let per = pop.nets.len() / 2;
+    for i in 0..2 {
+        let p = pop.params[i];
+        assert!(pop.counters[i].units[..6].iter().all(|&k| k >= 200));
+        assert!(widths_all(
+            &lay,
+            &pop.nets[i * per..(i + 1) * per],
+            &pop.counters[i].units,
+            &p.mu
+        ));
+    }
+    let (nets, units) = full_run(0..2, 2, 1500);
+    let e = Experiment::for_task(TaskKind::Plain);
+    let task = Plain::new(e.plain.clone(), e.robot.clone(), e.learner.dt as f64).unwrap();
+    let pop = Population::new(task, &specs(0..2, &e.learner)).unwrap();
+    let per = nets.len() / 2;
+    for (i, u) in units.iter().enumerate() {
+        assert_eq!(u, &[1000, 1000]);
+        assert!(widths_all(
+            &pop.layout,
+            &nets[i * per..(i + 1) * per],
+            u,
+            &pop.params[i].mu
+        ));
+    }
+}
+
+#[test]
+fn a_unit_written_with_other_widths_turns_the_width_shortcut_off() {
+    // The evaluations skip the per-unit widths only while every unit has the learner's μ; a
+    // unit written into a network directly, with other widths, is seen at the next step.
+    let e = Experiment::for_task(TaskKind::Plain);
+    let task = Plain::new(e.plain.clone(), e.robot.clone(), e.learner.dt as f64).unwrap();
+    let mut pop = Population::new(task.clone(), &specs(0..1, &e.learner)).unwrap();
+    let lay = pop.layout;
+    let p = pop.params[0];
+    for _ in 0..50 {
+        standup::learner::step(&task, &lay, &p, &mut pop.learner_mut(0)).expect("running");
+    }
+    let x: Vec<f32> = pop.state[lay.plant_len..lay.plant_len + lay.dim].to_vec();
+    let (c0, _, _) = lay.pair_offsets(0);
+    {
+        let l = pop.learner_mut(0);
+        let mut g = lay.critic.view_mut(&mut l.nets[c0..], &mut l.ctr.units[0]);
+        let wide: Vec<f32> = p.mu[..lay.dim].iter().map(|m| m / 3.0).collect();
+        let mut c = x.clone();
+        c[0] += 0.5;
+        assert!(g.add_unit(&c, &wide, &[5.0]));
+    }
+    let (expect, shortcut) = {
+        let view = lay.critic.view(&pop.nets[c0..], pop.counters[0].units[0]);
+        let mut basis = vec![0.0; lay.critic.capacity];
+        let mut y = [0.0f32];
+        view.evaluate_uniform(&x, &p.mu, &mut basis, &mut y);
+        (view.output(&x)[0], y[0])
+    };
+    // With the learner's own widths the inserted unit's value would differ.
+    assert!(
+        !same(shortcut, expect),
+        "the inserted unit's widths make no difference"
+    );
+    let info = standup::learner::step(&task, &lay, &p, &mut pop.learner_mut(0)).expect("running");
+    assert!(
+        same(info.v, expect),
+        "V(x) {} but the critic gives {expect}",
+        info.v
     );
 }
