@@ -67,8 +67,9 @@ fn bench_step(c: &mut Criterion) {
         let hyper = Hyper {
             k_max_critic: k,
             k_max_actor: k,
-            // Units spread over the visited region so that every unit is evaluated.
-            mu: vec![8.0; 6],
+            // The widths every unit gets below, so that the evaluations skip them as in
+            // training (`learner::widths_are_mu`).
+            mu: vec![2.3, 0.18, 2.3, 0.18, 8.0, 0.5],
             ..Hyper::default()
         };
         let spec = LearnerSpec {
@@ -198,6 +199,13 @@ fn bench_kernels(c: &mut Criterion) {
     let mut y = [0.0f32; 2];
     g.bench_function("evaluate", |b| {
         b.iter(|| net.view().evaluate(black_box(&x), &mut basis, &mut y))
+    });
+    let mu = [2.3, 0.18, 2.3, 0.18, 8.0, 0.5];
+    g.bench_function("evaluate_uniform", |b| {
+        b.iter(|| {
+            net.view()
+                .evaluate_uniform(black_box(&x), &mu, &mut basis, &mut y)
+        })
     });
     net.view().evaluate(&x, &mut basis, &mut y);
     g.bench_function("output_from_basis", |b| {
