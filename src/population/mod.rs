@@ -357,10 +357,11 @@ pub fn run_group<T: Task + ?Sized>(
         end: StepEnd::Running,
         success: false,
     };
+    let mut pending: [Option<Pending>; LANES] = [None; LANES];
+    let mut trial = [0u32; LANES];
     for _ in 0..steps {
-        let mut pending: [Option<Pending>; LANES] = [None; LANES];
-        let mut trial = [0u32; LANES];
         for i in 0..n {
+            pending[i] = None;
             if live[i] {
                 trial[i] = ls[i].ctr.trial;
                 pending[i] = learner::step_begin(task, lay, &params[i], &mut ls[i]);
@@ -396,11 +397,11 @@ pub fn run_group<T: Task + ?Sized>(
         }
         let mut m = 0;
         for i in 0..n {
-            let Some(mut pend) = pending[i] else {
+            let Some(pend) = pending[i].as_mut() else {
                 continue;
             };
             let (p, l) = (&params[i], &mut ls[i]);
-            let info = learner::step_end(task, lay, p, l, &mut pend, tr[m]);
+            let info = learner::step_end(task, lay, p, l, pend, tr[m]);
             m += 1;
             live[i] = record_step(task, lay, p, l, &mut events[i], trial[i], &info);
         }

@@ -407,17 +407,23 @@ fn full_networks_give_the_same_results_for_any_thread_count_and_alone() {
         .all(|(a, b)| same(*a, *b)));
 }
 
+/// The hierarchical task of its default experiment.
+fn hierarchical() -> (Experiment, standup::task::hierarchical::Hierarchical) {
+    let e = Experiment::for_task(TaskKind::Hierarchical);
+    let task = standup::task::hierarchical::Hierarchical::new(
+        e.hierarchical.clone(),
+        e.plain.clone(),
+        e.robot.clone(),
+        e.learner.dt as f64,
+    )
+    .unwrap();
+    (e, task)
+}
+
 #[test]
 fn prefilled_networks_are_deterministic_and_the_same_for_any_thread_count() {
     let fill = |threads: usize| {
-        let e = Experiment::for_task(TaskKind::Hierarchical);
-        let task = standup::task::hierarchical::Hierarchical::new(
-            e.hierarchical.clone(),
-            e.plain.clone(),
-            e.robot.clone(),
-            e.learner.dt as f64,
-        )
-        .unwrap();
+        let (e, task) = hierarchical();
         let mut pop = Population::new(task, &specs(0..3, &e.learner)).unwrap();
         let mut backend = CpuBackend::new(threads).unwrap();
         standup::bench::prefill(&mut backend, &mut pop, &mut None, 300);
@@ -463,14 +469,7 @@ fn training_gives_every_unit_the_learners_widths_so_the_evaluations_may_skip_the
     // The premise of `Params::widths_uniform`: with no grid and no shape learning, every unit
     // training allocates (the first of each network, the allocation rule's, a prefill's
     // copies of a full pair) has the learner's μ.
-    let e = Experiment::for_task(TaskKind::Hierarchical);
-    let task = standup::task::hierarchical::Hierarchical::new(
-        e.hierarchical.clone(),
-        e.plain.clone(),
-        e.robot.clone(),
-        e.learner.dt as f64,
-    )
-    .unwrap();
+    let (e, task) = hierarchical();
     let mut pop = Population::new(task, &specs(0..2, &e.learner)).unwrap();
     let mut backend = CpuBackend::new(2).unwrap();
     standup::bench::prefill(&mut backend, &mut pop, &mut None, 200);
