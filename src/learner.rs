@@ -968,11 +968,13 @@ fn widths_are_mu(p: &Params, view: &crate::gsbf::GsbfView, record: &mut f32) -> 
         return false;
     }
     let r = record.to_bits();
-    let (other, n) = (r & WIDTHS_OTHER != 0, (r & !WIDTHS_OTHER) as usize);
-    if view.count < n {
-        *record = f32::from_bits(0);
-        return widths_are_mu(p, view, record);
-    }
+    let n = (r & !WIDTHS_OTHER) as usize;
+    // A count below the record's: a new learner in the slot, checked from its first unit.
+    let (other, n) = if view.count < n {
+        (false, 0)
+    } else {
+        (r & WIDTHS_OTHER != 0, n)
+    };
     if other {
         return false;
     }
