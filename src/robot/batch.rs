@@ -1,6 +1,7 @@
 //! The f32 batched form of the plant: the equations of `reference.rs`, written over plain
-//! `Pod` structs so that population buffers hold them directly and `shaders/robot.wgsl` can
-//! mirror this file line by line (same names, same order of operations).
+//! `Pod` structs so that population buffers hold them directly. `shaders/robot.wgsl` computes
+//! the same equations with the same names and order of operations; where this file selects
+//! between values both computed (its lane form, below), the shader branches.
 //!
 //! Differences from the reference, all for speed and none in the equations: cos(φj − φk) and
 //! sin(φj − φk) come from the angle-sum identities on the three sin/cos pairs; the 5×5 system
