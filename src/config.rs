@@ -153,9 +153,24 @@ impl TaskKind {
             };
             p[*s] = v;
         }
+        for (key, off) in EXTENSION_KEYS {
+            let (sec, name) = key.split_once('.').expect("a dotted key");
+            let off: serde_json::Value = serde_json::from_str(off).expect("a JSON literal");
+            if let Some(obj) = p.get_mut(sec).and_then(|v| v.as_object_mut()) {
+                if obj.get(name) == Some(&off) {
+                    obj.remove(name);
+                }
+            }
+        }
         Ok(p)
     }
 }
+
+/// Keys added to the model after runs were first recorded, each with its off value (a JSON
+/// literal): at that value a key is left out of a record's `params`, so that a configuration
+/// that does not use it keeps the config hash, run ids and records it had before the key
+/// existed (records are read with every missing key at its default, which is its off value).
+pub(crate) const EXTENSION_KEYS: &[(&str, &str)] = &[];
 
 impl std::fmt::Display for TaskKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {

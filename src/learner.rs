@@ -896,6 +896,26 @@ pub struct StepInfo {
     pub trial_end: Option<(TrialEnd, bool)>,
     /// Set when the step completed a sub-task (the index of the sub-task now active).
     pub subtask_reached: Option<u32>,
+    /// The step's inner values, for a per-step trace ([`crate::trace`]).
+    pub detail: StepDetail,
+}
+
+/// The inner values of one control step that a trace records ([`crate::trace`]): what the
+/// learner saw, what it commanded and how far its actor moved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepDetail {
+    /// The actor–critic pair that acted.
+    pub pair: u32,
+    /// x_k, the network input (the first `dim` entries).
+    pub x: [f32; MAX_DIM],
+    /// A(x_k), the actor's output before noise.
+    pub a: [f32; MAX_ACT],
+    /// n_k, the noise process.
+    pub noise: [f32; MAX_ACT],
+    /// σ/σ0 at x_k.
+    pub share: f32,
+    /// The δ of the actor's update (after its clip and its σ/σ0 scale, [`actor_delta`]).
+    pub delta_actor: f32,
 }
 
 /// Zero a learner's slices and set its seed: no units, no trial started.
@@ -1211,6 +1231,19 @@ pub fn step_end<T: Task + ?Sized>(
         sigma: sv.sigma,
         trial_end,
         subtask_reached,
+        detail: StepDetail {
+            pair: sv.pair as u32,
+            x: sv.x,
+            a: sv.a,
+            noise: sv.noise,
+            share: sv.share,
+            delta_actor: actor_delta(
+                sv.delta,
+                sv.share,
+                p.actor_delta_max,
+                p.actor_sigma_scaled.get(),
+            ),
+        },
     };
     if !finite {
         return info(sv, None, None);

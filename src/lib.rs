@@ -52,6 +52,7 @@ pub mod rng;
 pub mod robot;
 pub mod sweep;
 pub mod task;
+pub mod trace;
 pub mod train;
 
 pub use config::{Experiment, TaskKind};

@@ -44,6 +44,9 @@ pub struct RunOptions {
     /// each refilled with the next run when its learner finishes (continuous batching;
     /// [`run_population`]). None: every run at once. Records do not depend on it.
     pub slots: Option<usize>,
+    /// Per-step traces of chosen runs and trials into `out/trace.csv` ([`crate::trace`]);
+    /// the traced population runs on the CPU backend. Records do not depend on it.
+    pub trace: Option<crate::trace::TraceSpec>,
 }
 
 /// How many running learners a GPU population hands to the CPU backend: `requested`, or by
@@ -131,6 +134,9 @@ pub fn gpu_for(
 /// What keeps a population off the GPU backend whatever the adapter, if anything: fixed-grid
 /// networks (`learner.basis = "grid"`), which it does not run.
 pub(crate) fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
+    if pop.tracers.iter().any(|t| t.on()) {
+        return Some("a per-step trace (--trace) is recorded by the CPU backend only".into());
+    }
     let i = pop.queued_params().position(|p| p.grid.get())?;
     Some(format!(
         "the networks are fixed grids (learner.basis = \"grid\", learner {i} of {}), which \
@@ -303,6 +309,9 @@ pub fn run_population<T: Trainable>(
     }
     let slots = opts.slots.unwrap_or(specs.len());
     let mut pop = Population::with_slots(task, &specs, slots)?;
+    for i in 0..pop.len() {
+        pop.tracers[i] = crate::trace::TraceSpec::tracer(opts.trace.as_ref(), specs[i].seed);
+    }
     // A learned upper level plans every learner's first trial before the backend takes the
     // state, and each next trial as the last one's end comes in.
     let mut upper = pop.task.upper().map(|(p, last)| {
@@ -323,6 +332,15 @@ pub fn run_population<T: Trainable>(
     let mut trial_log = match (&opts.out, opts.log_trials) {
         (Some(dir), true) => Some(TrialLog::open(
             &dir.join("trials.jsonl"),
+            pop.layout.n_pairs,
+        )?),
+        _ => None,
+    };
+    let mut trace_log = match (&opts.out, &opts.trace) {
+        (Some(dir), Some(_)) => Some(crate::trace::TraceWriter::open(
+            &dir.join("trace.csv"),
+            pop.layout.dim,
+            pop.layout.n_act,
             pop.layout.n_pairs,
         )?),
         _ => None,
@@ -373,6 +391,17 @@ pub fn run_population<T: Trainable>(
             "{learned} learned, {successes} with a successful trial, {:.0} sim-s/s",
             sim / start.elapsed().as_secs_f64().max(1e-9)
         ));
+        if let Some(w) = trace_log.as_mut() {
+            for i in 0..pop.len() {
+                if !pop.tracers[i].rows.is_empty() {
+                    let run = &runs[pop.run_of[i]];
+                    let seed = pop.counters[i].seed;
+                    w.write(&run.run_id, seed, &pop.params[i], &pop.tracers[i].rows)?;
+                    pop.tracers[i].rows.clear();
+                }
+            }
+            w.flush()?;
+        }
         let events = pop.take_events();
         note_progress(&events, &mut best);
         if let Some(s) = upper.as_mut() {
@@ -444,6 +473,8 @@ pub fn run_population<T: Trainable>(
             // The slot takes the next queued run, started as a fresh population starts it.
             let sim = pop.counters[i].total_steps as f64 * dts[i];
             if pop.refill(i).is_some() {
+                let seed = pop.counters[i].seed;
+                pop.tracers[i] = crate::trace::TraceSpec::tracer(opts.trace.as_ref(), seed);
                 sim_done += sim;
                 recorded[i] = false;
                 best[i] = None;

@@ -324,6 +324,8 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             quiet: a.quiet,
             log_trials: true,
             save_policies: true,
+            trace: None,
+            trace_trials: None,
         })?;
         let wall = start.elapsed().as_secs_f64();
         let records: Vec<RunRecord> = results::read_records(&dir.join("runs.jsonl"))?

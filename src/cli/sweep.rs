@@ -159,6 +159,7 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
         skip: HashSet::new(),
         backend: choice,
         allow_software_adapter: a.allow_software_adapter,
+        trace: None,
     };
     let mut new_runs = 0usize;
     let mut successes = 0usize;

@@ -68,6 +68,16 @@ pub struct TrainArgs {
     /// evaluation trial (recorded as `final_eval` in runs.jsonl), for `standup replay`.
     #[arg(long)]
     pub save_policies: bool,
+    /// Record every control step of the runs with these seeds (the seeds syntax) in
+    /// DIR/trace.csv: V, δ, σ, the actor's output, noise and step, the command before and
+    /// after the squash, the sub-task, units and refused allocations per network. Runs on
+    /// the CPU backend; the records are those of an untraced run.
+    #[arg(long, value_name = "SEEDS")]
+    pub trace: Option<String>,
+    /// With --trace: only these trials (0-based, as in trials.jsonl; the seeds syntax, e.g.
+    /// 0..5 or 0,99,999; default: every trial).
+    #[arg(long, value_name = "TRIALS", requires = "trace")]
+    pub trace_trials: Option<String>,
 }
 
 /// Run `standup train`; returns the config hash of its runs (the same for every seed).
@@ -89,6 +99,19 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         (None, Some(n)) => (0..n).collect(),
         (None, None) => (0..16).collect(),
     };
+    let trace = match &a.trace {
+        Some(s) => Some(crate::trace::TraceSpec::parse(
+            s,
+            a.trace_trials.as_deref(),
+        )?),
+        None => None,
+    };
+    if trace.is_some() && backend == BackendChoice::Gpu {
+        return Err(crate::Error::bad(
+            "--trace: a per-step trace is recorded by the CPU backend only; use --backend cpu \
+             or auto",
+        ));
+    }
     let mut e = Experiment::load(a.task, a.config.as_deref(), &a.sets)?;
     if let Some(t) = a.trials {
         if t == 0 {
@@ -143,6 +166,7 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         skip,
         backend,
         allow_software_adapter: a.allow_software_adapter,
+        trace,
     };
     let recs = task.train(&e, &seeds, &opts)?;
     let hash = results::config_hash(&params);

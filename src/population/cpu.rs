@@ -91,37 +91,44 @@ impl<T: Task> Backend<T> for CpuBackend {
         let state = pop.state.par_chunks_mut(block * lst);
         let counters = pop.counters.par_chunks_mut(block);
         let events = pop.events.par_chunks_mut(block);
+        let tracers = pop.tracers.par_chunks_mut(block);
         let params = params.par_chunks(block);
         self.pool.install(|| {
             nets.zip(scratch)
                 .zip(state)
                 .zip(counters)
                 .zip(events)
+                .zip(tracers)
                 .zip(params)
-                .for_each(|(((((nets, scratch), state), counters), events), params)| {
-                    let groups = nets
-                        .chunks_mut(LANES * ln)
-                        .zip(scratch.chunks_mut(LANES * ls))
-                        .zip(state.chunks_mut(LANES * lst))
-                        .zip(counters.chunks_mut(LANES))
-                        .zip(events.chunks_mut(LANES))
-                        .zip(params.chunks(LANES));
-                    for (((((nets, scratch), state), counters), events), params) in groups {
-                        let mut group: ArrayVec<LearnerMut, LANES> = nets
-                            .chunks_mut(ln)
-                            .zip(scratch.chunks_mut(ls))
-                            .zip(state.chunks_mut(lst))
-                            .zip(counters.iter_mut())
-                            .map(|(((nets, scratch), state), ctr)| LearnerMut {
-                                nets,
-                                scratch,
-                                state,
-                                ctr,
-                            })
-                            .collect();
-                        run_group(task, &lay, params, &mut group, events, steps);
-                    }
-                });
+                .for_each(
+                    |((((((nets, scratch), state), counters), events), tracers), params)| {
+                        let groups = nets
+                            .chunks_mut(LANES * ln)
+                            .zip(scratch.chunks_mut(LANES * ls))
+                            .zip(state.chunks_mut(LANES * lst))
+                            .zip(counters.chunks_mut(LANES))
+                            .zip(events.chunks_mut(LANES))
+                            .zip(tracers.chunks_mut(LANES))
+                            .zip(params.chunks(LANES));
+                        for ((((((nets, scratch), state), counters), events), tracers), params) in
+                            groups
+                        {
+                            let mut group: ArrayVec<LearnerMut, LANES> = nets
+                                .chunks_mut(ln)
+                                .zip(scratch.chunks_mut(ls))
+                                .zip(state.chunks_mut(lst))
+                                .zip(counters.iter_mut())
+                                .map(|(((nets, scratch), state), ctr)| LearnerMut {
+                                    nets,
+                                    scratch,
+                                    state,
+                                    ctr,
+                                })
+                                .collect();
+                            run_group(task, &lay, params, &mut group, events, tracers, steps);
+                        }
+                    },
+                );
         });
     }
 }

@@ -105,6 +105,9 @@ pub struct Population<T: Task> {
     pub counters: Vec<Counters>,
     /// Events since the last [`Population::take_events`], per learner.
     pub events: Vec<Vec<Event>>,
+    /// Per-step traces, per learner (off unless the driver turns a slot's on; the CPU
+    /// backend records them, [`crate::trace`]).
+    pub tracers: Vec<crate::trace::Tracer>,
     /// The run of the queue each slot holds (its index there; [`Population::with_slots`]).
     pub run_of: Vec<usize>,
     /// Every run the slots hold in turn, resolved, in queue order.
@@ -172,6 +175,7 @@ impl<T: Task> Population<T> {
             state: vec![0.0; n * layout.state_len()],
             counters: vec![Counters::default(); n],
             events: (0..n).map(|_| Vec::with_capacity(16)).collect(),
+            tracers: vec![crate::trace::Tracer::default(); n],
             run_of: (0..n).collect(),
             queue: resolved,
             next: n,
@@ -208,6 +212,7 @@ impl<T: Task> Population<T> {
         self.params[i] = q.params;
         self.run_of[i] = k;
         self.events[i].clear();
+        self.tracers[i] = crate::trace::Tracer::default();
         let seed = q.seed;
         learner::init(&mut self.learner_mut(i), seed);
         Some(k)
@@ -331,6 +336,7 @@ pub fn run_learner<T: Task + ?Sized>(
         std::slice::from_ref(p),
         std::slice::from_mut(l),
         std::slice::from_mut(events),
+        &mut [],
         steps,
     );
 }
@@ -346,6 +352,7 @@ pub fn run_group<T: Task + ?Sized>(
     params: &[Params],
     ls: &mut [LearnerMut],
     events: &mut [Vec<Event>],
+    tracers: &mut [crate::trace::Tracer],
     steps: u32,
 ) {
     let n = ls.len();
@@ -403,6 +410,10 @@ pub fn run_group<T: Task + ?Sized>(
             let (p, l) = (&params[i], &mut ls[i]);
             let info = learner::step_end(task, lay, p, l, pend, tr[m]);
             m += 1;
+            if let Some(t) = tracers.get_mut(i).filter(|t| t.wants(trial[i])) {
+                let step = l.ctr.step.saturating_sub(1);
+                t.record(trial[i], step, pend.subtask() as u32, &info, &*l.ctr);
+            }
             live[i] = record_step(task, lay, p, l, &mut events[i], trial[i], &info);
         }
     }
