@@ -309,6 +309,33 @@ pub fn prefill<T: Task>(
 }
 
 /// The task of a learning mode.
+/// Refuse a measurement of `learners` learners in `mode` that cannot fit in this machine's
+/// free memory, before anything is allocated, as `train` refuses such a population.
+pub fn check_memory(mode: &str, learners: usize) -> crate::Result<()> {
+    let what = format!("--mode {mode} --learners {learners}");
+    let per_learner = if mode == "physics" {
+        let dt = crate::config::Experiment::for_task(crate::config::TaskKind::Plain)
+            .learner
+            .dt as f64;
+        let task = plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?;
+        4 * task.state_len() as u64
+    } else {
+        let (specs, dt) = learning_specs(mode, 1);
+        let hyper = std::slice::from_ref(&specs[0].hyper);
+        let spec = std::mem::size_of::<crate::population::LearnerSpec>() as u64;
+        let m = match mode {
+            "plain" => {
+                let t =
+                    plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?;
+                crate::sweep::Memory::of(&t, hyper)?
+            }
+            m => crate::sweep::Memory::of(&hier_task(m, dt)?, hyper)?,
+        };
+        m.host + spec
+    };
+    crate::sweep::check_population_memory(&what, learners as u64, per_learner)
+}
+
 fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
     let e = crate::config::Experiment::for_task(
         crate::config::TaskKind::parse(mode).expect("a learning mode is a task"),

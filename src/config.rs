@@ -189,7 +189,9 @@ pub const MAX_RUNS: u64 = 10_000_000;
 
 /// Parse seeds, the one syntax of every command and sweep file: a half-open range `A..B`, a
 /// count `N` (seeds `0..N`), or a comma-separated list of distinct seeds `1,5,9`.
-pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
+pub fn parse_seeds(given: &str) -> crate::Result<Vec<u32>> {
+    // A long list is named by its start in messages.
+    let s = shorten(given, 80);
     let bad = || {
         crate::Error::bad(format!(
             "--seeds {s}: expected a half-open range A..B with A < B (e.g. 0..16), a count N ≥ 1 \
@@ -198,7 +200,7 @@ pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
     };
     let too_many =
         |n: u64| crate::Error::bad(format!("--seeds {s}: {n} seeds; at most {}", MAX_RUNS));
-    let t = s.trim();
+    let t = given.trim();
     if let Some((a, b)) = t.split_once("..") {
         let a: u32 = a.trim().parse().map_err(|_| bad())?;
         let b: u32 = b.trim().parse().map_err(|_| bad())?;
@@ -211,18 +213,20 @@ pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
         return Ok((a..b).collect());
     }
     if t.contains(',') {
-        let mut out: Vec<u32> = Vec::new();
+        let n = t.split(',').count() as u64;
+        if n > MAX_RUNS {
+            return Err(too_many(n));
+        }
+        let mut out: Vec<u32> = Vec::with_capacity(n as usize);
+        let mut seen: std::collections::HashSet<u32> = std::collections::HashSet::new();
         for p in t.split(',') {
             let v: u32 = p.trim().parse().map_err(|_| bad())?;
-            if out.contains(&v) {
+            if !seen.insert(v) {
                 return Err(crate::Error::bad(format!(
                     "--seeds {s}: seed {v} appears twice"
                 )));
             }
             out.push(v);
-        }
-        if out.len() as u64 > MAX_RUNS {
-            return Err(too_many(out.len() as u64));
         }
         return Ok(out);
     }
@@ -235,6 +239,21 @@ pub fn parse_seeds(s: &str) -> crate::Result<Vec<u32>> {
     }
     Ok((0..n as u32).collect())
 }
+
+/// `s` as given when at most `max` characters long, else its first `max` characters and the
+/// count of the rest: a value quoted in a message stays one line.
+pub(crate) fn shorten(s: &str, max: usize) -> String {
+    let n = s.chars().count();
+    if n <= max {
+        return s.to_string();
+    }
+    let head: String = s.chars().take(max).collect();
+    format!("{head}… ({} more characters)", n - max)
+}
+
+/// The smallest control step `learner.dt` (s): a trial is `trial_seconds / dt` steps, and a
+/// step much below the robot's physics sub-step bound only makes a trial that never ends.
+pub const MIN_DT: f32 = 1e-4;
 
 /// The whole configuration of one population (seeds aside).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -386,6 +405,13 @@ impl Experiment {
         let e: Experiment = table
             .try_into()
             .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
+        if e.learner.dt.is_nan() || e.learner.dt < MIN_DT {
+            return Err(crate::Error::bad(format!(
+                "learner.dt = {:e}: must be at least {MIN_DT} s (a trial is trial_seconds / dt \
+                 control steps)",
+                e.learner.dt
+            )));
+        }
         e.pendulum.validate()?;
         e.robot.validate()?;
         if e.task.is_robot() {

@@ -29,6 +29,17 @@
 // Index loops over small fixed arrays are kept: the Rust kernels mirror the WGSL line by line.
 #![allow(clippy::needless_range_loop)]
 
+/// Notes and progress on stderr: `eprintln!` that drops a failed write instead of panicking.
+/// A closed or full stderr (`2>&1 | head -c1`, `2>/dev/full`) must never cost a run, and a
+/// note is all such a write carries. Defined before the modules, this macro shadows the
+/// standard one in every module of the library.
+macro_rules! eprintln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 pub mod atomic_write;
 #[doc(hidden)]
 pub mod bench;

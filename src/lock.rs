@@ -37,13 +37,31 @@ impl DirLock {
     /// process that holds it.
     pub fn acquire(dir: &Path) -> crate::Result<DirLock> {
         let path = dir.join(LOCK_FILE);
+        let not_plain = || {
+            crate::Error::bad(format!(
+                "{}: not a plain file (a symbolic link, a directory or a device); the lock of \
+                 {} must be one, so that taking it writes nothing elsewhere: remove it",
+                path.display(),
+                dir.display()
+            ))
+        };
+        use std::os::unix::fs::OpenOptionsExt;
+        // Never through a symbolic link: the lock is written to, and a link would aim that
+        // write at a file that is not ours (nor waiting on a FIFO put in its place).
         let mut file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
             .open(&path)
-            .map_err(|e| crate::Error::io(&path, e))?;
+            .map_err(|e| match e.raw_os_error() {
+                Some(libc::ELOOP) | Some(libc::EISDIR) => not_plain(),
+                _ => crate::Error::io(&path, e),
+            })?;
+        if !file.metadata().is_ok_and(|m| m.is_file()) {
+            return Err(not_plain());
+        }
         // SAFETY: flock on a file descriptor this function owns.
         let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
         if rc != 0 {
@@ -84,6 +102,9 @@ impl DirLock {
             .and_then(|_| file.write_all(stamp.as_bytes()))
             .and_then(|_| file.flush())
             .map_err(|e| crate::Error::io(&path, e))?;
+        // Temporaries of writers killed mid-write in this directory (a merge, a policy).
+        crate::atomic_write::remove_stale_temporaries(dir);
+        crate::atomic_write::remove_stale_temporaries(&dir.join("policies"));
         Ok(DirLock { _file: file, path })
     }
 

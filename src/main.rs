@@ -60,12 +60,11 @@ fn ensure_runtime_dir() -> Option<RuntimeDir> {
     let tmp = std::env::temp_dir();
     remove_stale_runtime_dirs(&tmp);
     let dir = tmp.join(format!("{RUNTIME_PREFIX}{}", std::process::id()));
-    if std::fs::create_dir_all(&dir).is_err() {
+    // One level, private from the start: a temporary directory that does not exist is not
+    // made (nor its parents), and then Mesa goes without.
+    use std::os::unix::fs::DirBuilderExt;
+    if std::fs::DirBuilder::new().mode(0o700).create(&dir).is_err() {
         return None;
-    }
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
     }
     std::env::set_var("XDG_RUNTIME_DIR", &dir);
     Some(RuntimeDir(dir))
@@ -86,7 +85,9 @@ fn main() {
         // The reader closed the pipe: what it wanted it has; nothing to report.
         Err(e) if e.is_broken_pipe() => 0,
         Err(e) => {
-            eprintln!("standup: {e}");
+            // A closed or full stderr loses the message, not the exit code.
+            use std::io::Write as _;
+            let _ = writeln!(std::io::stderr(), "standup: {e}");
             e.exit_code()
         }
     };

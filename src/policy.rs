@@ -43,8 +43,11 @@ pub struct NetworkInfo {
 }
 
 impl NetworkInfo {
-    fn floats(&self) -> usize {
-        self.units as usize * (2 * self.dim as usize + self.n_out as usize)
+    /// The f32 values the network stores, `units · (2 · dim + n_out)`; None when that does not
+    /// fit in a u64 (a damaged or crafted header).
+    fn floats(&self) -> Option<u64> {
+        let per_unit = (2 * self.dim as u64).checked_add(self.n_out as u64)?;
+        (self.units as u64).checked_mul(per_unit)
     }
 }
 
@@ -96,6 +99,9 @@ pub struct NetworkData {
 /// `units × n` values in unit-major order from `n × units` input-major ones, or back (the
 /// same function with the two counts swapped).
 fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    if v.is_empty() {
+        return Vec::new();
+    }
     (0..cols)
         .flat_map(|c| (0..rows).map(move |r| v[r * cols + c]))
         .collect()
@@ -196,20 +202,39 @@ impl Policy {
             })?;
         let header: PolicyHeader = serde_json::from_slice(&bytes[PREFIX..hend])
             .map_err(|e| bad(format!("unreadable header: {e}")))?;
-        let floats: usize = header.networks.iter().map(NetworkInfo::floats).sum();
-        let expected = hend + 4 * floats + 8;
-        if bytes.len() < expected {
+        // Checked: a header's sizes are read from the file, and sizes that wrapped could pass
+        // the length and checksum checks below with networks the file does not hold.
+        let announced = header
+            .networks
+            .iter()
+            .try_fold(0u64, |sum, n| sum.checked_add(n.floats()?))
+            .and_then(|floats| floats.checked_mul(4))
+            .and_then(|b| b.checked_add(hend as u64 + 8));
+        let Some(expected) = announced else {
+            let sizes: Vec<String> = header
+                .networks
+                .iter()
+                .map(|n| format!("{} {} × (2 · {} + {})", n.name, n.units, n.dim, n.n_out))
+                .collect();
+            return Err(bad(format!(
+                "damaged: its header announces networks of units × (2 · dim + outputs) floats \
+                 beyond any file size ({})",
+                sizes.join(", ")
+            )));
+        };
+        if (bytes.len() as u64) < expected {
             return Err(bad(format!(
                 "truncated ({} bytes; its header announces {expected})",
                 bytes.len()
             )));
         }
-        if bytes.len() > expected {
+        if bytes.len() as u64 > expected {
             return Err(bad(format!(
                 "damaged: {} bytes where its header announces {expected}",
                 bytes.len()
             )));
         }
+        let expected = bytes.len();
         let stored = u64::from_le_bytes(bytes[expected - 8..].try_into().expect("8 bytes"));
         if fnv1a64(&bytes[..expected - 8]) != stored {
             return Err(bad("damaged (checksum mismatch)".into()));
@@ -241,7 +266,7 @@ impl Policy {
     /// Write to `path` (a temporary file renamed into place; the folder is created).
     pub(crate) fn write(&self, path: &Path) -> crate::Result<()> {
         if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)?;
+            std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
         }
         crate::atomic_write::write_atomic(path, self.to_bytes()?)
     }

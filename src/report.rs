@@ -110,7 +110,11 @@ fn ordered_map<S: serde::Serializer>(kv: &[(String, String)], s: S) -> Result<S:
 /// The value of a grouping key in a record: a record field (`task`, `config_hash`, `seed`,
 /// `backend`, ...) or a dotted path into `params` (`learner.eta_a`, `robot.trunk_length`).
 pub fn key_value(r: &RunRecord, key: &str) -> Option<String> {
-    let fields = serde_json::to_value(r).ok()?;
+    key_value_in(r, &serde_json::to_value(r).ok()?, key)
+}
+
+/// [`key_value`] with the record's fields as JSON (`fields`), made once per record.
+fn key_value_in(r: &RunRecord, fields: &serde_json::Value, key: &str) -> Option<String> {
     let from = |v: &serde_json::Value| match v {
         serde_json::Value::String(s) => s.clone(),
         other => other.to_string(),
@@ -127,9 +131,16 @@ pub fn key_value(r: &RunRecord, key: &str) -> Option<String> {
     Some(from(v))
 }
 
-/// Group records by `keys` (default: task and config hash) and summarise each group.
-/// Unknown keys are an error naming the key.
-pub fn summarise(records: &[RunRecord], keys: &[String]) -> crate::Result<Vec<Group>> {
+/// The key names and values of one group, in `--group-by` order.
+pub type GroupKey = Vec<(String, String)>;
+
+/// Records grouped by `keys` (default: task and config hash), groups in key order, each
+/// group's records in file order; every record's key computed once. Unknown keys are an error
+/// naming the key.
+pub fn group<'a>(
+    records: &'a [RunRecord],
+    keys: &[String],
+) -> crate::Result<Vec<(GroupKey, Vec<&'a RunRecord>)>> {
     let keys: Vec<String> = if keys.is_empty() {
         vec!["task".into(), "config_hash".into()]
     } else {
@@ -137,9 +148,10 @@ pub fn summarise(records: &[RunRecord], keys: &[String]) -> crate::Result<Vec<Gr
     };
     let mut groups: BTreeMap<Vec<String>, Vec<&RunRecord>> = BTreeMap::new();
     for r in records {
+        let fields = serde_json::to_value(r).map_err(|e| anyhow::anyhow!(e))?;
         let mut k = Vec::with_capacity(keys.len());
         for key in &keys {
-            let v = key_value(r, key).ok_or_else(|| {
+            let v = key_value_in(r, &fields, key).ok_or_else(|| {
                 crate::Error::bad(format!(
                     "--group-by {key}: no such field in run {} (use a record field such as \
                      task or seed, or a parameter path such as learner.eta_a)",
@@ -152,11 +164,40 @@ pub fn summarise(records: &[RunRecord], keys: &[String]) -> crate::Result<Vec<Gr
     }
     Ok(groups
         .into_iter()
-        .map(|(k, rs)| summarise_group(keys.iter().cloned().zip(k).collect(), &rs))
+        .map(|(k, rs)| (keys.iter().cloned().zip(k).collect(), rs))
         .collect())
 }
 
-fn summarise_group(key: Vec<(String, String)>, rs: &[&RunRecord]) -> Group {
+/// Group records by `keys` (default: task and config hash) and summarise each group.
+/// Unknown keys are an error naming the key.
+pub fn summarise(records: &[RunRecord], keys: &[String]) -> crate::Result<Vec<Group>> {
+    Ok(group(records, keys)?
+        .into_iter()
+        .map(|(k, rs)| summarise_group(k, &rs))
+        .collect())
+}
+
+/// The wall time that recorded `records` (in the order of their file): a file holds the
+/// runs in the order they finished and each `wall_seconds` counts from its population's
+/// start, so every stretch of non-decreasing `wall_seconds` is one population (one command,
+/// or one of a sweep's populations) and the time is the sum of each stretch's last value.
+/// Runs killed before they finished, and the time between commands, are not in it.
+pub fn recorded_wall_seconds<'a>(records: impl IntoIterator<Item = &'a RunRecord>) -> f64 {
+    let mut total = 0.0;
+    let mut last: Option<f64> = None;
+    for r in records {
+        let w = r.wall_seconds;
+        match last {
+            Some(l) if w < l => total += l,
+            _ => {}
+        }
+        last = Some(w);
+    }
+    total + last.unwrap_or(0.0)
+}
+
+/// The summary of one group's runs.
+pub fn summarise_group(key: GroupKey, rs: &[&RunRecord]) -> Group {
     let n = rs.len();
     let k = rs.iter().filter(|r| r.success).count();
     let (lo, hi) = wilson(k, n);

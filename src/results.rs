@@ -3,7 +3,7 @@
 
 use crate::learner::{status, Counters};
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Write;
 use std::path::Path;
 
@@ -185,11 +185,12 @@ pub fn read_ids(path: &Path) -> crate::Result<HashSet<String>> {
 }
 
 /// The one rule for the last line of a JSON-lines file that has no final newline (a writer
-/// stopped after the line, before its newline, or in the middle of it): it is a line when it
-/// parses as a whole entry (`complete`), and is completed with a newline before anything is
-/// appended; otherwise it is torn, is not counted, and is cut before appending. Reader
-/// ([`read_records`]) and appender ([`Appender::open`]) both follow it, so a run counted as
-/// done on `--resume` is never cut, and a cut run is rerun.
+/// stopped after the line, before its newline, or in the middle of it, perhaps inside a
+/// multi-byte character): it is a line when it parses as a whole entry (`complete`), and is
+/// completed with a newline before anything is appended; otherwise it is torn, is not
+/// counted, and is cut before appending. Reader ([`read_lines`]) and appender
+/// ([`Appender::open`]) both follow it, so a run counted as done on `--resume` is never cut,
+/// and a cut run is rerun.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Tail {
     /// Empty, or ends with a newline.
@@ -228,40 +229,154 @@ fn note_torn(path: &Path, what: &str) {
     );
 }
 
-/// All records of a `runs.jsonl` (empty when the file does not exist). A last line without
-/// its newline counts when it is a whole record; a torn one (`Tail`) is left out with a
-/// note on stderr; any other bad line is an error.
-pub fn read_records(path: &Path) -> crate::Result<Vec<RunRecord>> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
+/// One record line of a `runs.jsonl`: the record, and the line exactly as it was written
+/// (without its newline), so that copies (`standup merge`) keep every byte, the fields this
+/// version does not know included.
+#[derive(Debug, Clone)]
+pub struct RecordLine {
+    /// The parsed record.
+    pub record: RunRecord,
+    /// The line's text, byte for byte.
+    pub text: String,
+    /// 1-based line number in its file.
+    pub number: usize,
+}
+
+impl RecordLine {
+    /// The whole line as JSON (every field, known or not; numbers parsed exactly), without the
+    /// fields that say where and how fast the run ran (`wall_seconds`, `adapter`): what two
+    /// copies of one run must agree on.
+    fn comparable(&self) -> serde_json::Value {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&self.text).expect("a record line is JSON");
+        if let Some(o) = v.as_object_mut() {
+            o.remove("wall_seconds");
+            o.remove("adapter");
+        }
+        v
+    }
+
+    /// Whether `other` is a copy of the same run: the same line, or the same content but for
+    /// where and how fast it ran. Otherwise the first field in which they differ.
+    pub fn same_run_as(&self, other: &RecordLine) -> Result<(), String> {
+        if self.text == other.text {
+            return Ok(());
+        }
+        let (a, b) = (self.comparable(), other.comparable());
+        if a == b {
+            return Ok(());
+        }
+        Err(first_difference(&a, &b))
+    }
+}
+
+/// The first field in which two records differ, with both values.
+fn first_difference(a: &serde_json::Value, b: &serde_json::Value) -> String {
+    let (Some(x), Some(y)) = (a.as_object(), b.as_object()) else {
+        return "record".into();
+    };
+    let null = serde_json::Value::Null;
+    x.iter()
+        .find(|(k, v)| y.get(*k) != Some(*v))
+        .map(|(k, v)| format!("{k}: {v} vs {}", y.get(k).unwrap_or(&null)))
+        .or_else(|| {
+            y.iter()
+                .find(|(k, _)| !x.contains_key(*k))
+                .map(|(k, v)| format!("{k}: absent vs {v}"))
+        })
+        .unwrap_or_else(|| "field set".into())
+}
+
+/// Every record line of a `runs.jsonl`, in file order (empty when the file does not exist).
+/// A last line without its newline counts when it is a whole record; a torn one ([`Tail`],
+/// cut anywhere, inside a character too) is left out with a note on stderr; any other bad
+/// line is an error naming the file and the line. Duplicates are kept: see [`read_records`].
+pub fn read_lines(path: &Path) -> crate::Result<Vec<RecordLine>> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(crate::Error::io(path, e)),
     };
-    let tail = tail_of(text.as_bytes(), is_record);
-    let body = match tail {
+    let body = match tail_of(&bytes, is_record) {
         Tail::Torn(start) => {
             note_torn(path, "it is left out");
-            &text[..start]
+            &bytes[..start]
         }
-        _ => &text[..],
+        _ => &bytes[..],
     };
     let mut out = Vec::new();
-    for (i, line) in body.lines().enumerate() {
-        if line.trim().is_empty() {
+    for (i, line) in body.split(|&b| b == b'\n').enumerate() {
+        if line.iter().all(u8::is_ascii_whitespace) {
             continue;
         }
-        match serde_json::from_str::<RunRecord>(line) {
-            Ok(r) => out.push(r),
-            Err(e) => {
-                return Err(crate::Error::bad(format!(
-                    "{}: line {}: {e}",
-                    path.display(),
-                    i + 1
-                )))
+        let at = || format!("{}: line {}", path.display(), i + 1);
+        let text = std::str::from_utf8(line)
+            .map_err(|e| crate::Error::bad(format!("{}: not UTF-8 text ({e})", at())))?;
+        let record = serde_json::from_str::<RunRecord>(text)
+            .map_err(|e| crate::Error::bad(format!("{}: {e}", at())))?;
+        out.push(RecordLine {
+            record,
+            text: text.to_string(),
+            number: i + 1,
+        });
+    }
+    Ok(out)
+}
+
+/// The record lines of a `runs.jsonl` with each run once: a run recorded twice (a file
+/// appended to itself, a copy merged in by hand) counts once, its first line kept, with a
+/// note on stderr; two lines of one run id that differ (beyond `wall_seconds` and `adapter`)
+/// are an error naming both lines, since no count could be right.
+pub fn read_unique_lines(path: &Path) -> crate::Result<Vec<RecordLine>> {
+    let lines = read_lines(path)?;
+    let mut first: HashMap<&str, usize> = HashMap::with_capacity(lines.len());
+    let mut keep = vec![true; lines.len()];
+    let mut repeated: Option<(usize, usize)> = None;
+    let mut dropped = 0usize;
+    for (k, l) in lines.iter().enumerate() {
+        match first.entry(l.record.run_id.as_str()) {
+            std::collections::hash_map::Entry::Vacant(v) => {
+                v.insert(k);
+            }
+            std::collections::hash_map::Entry::Occupied(o) => {
+                let f = &lines[*o.get()];
+                f.same_run_as(l).map_err(|diff| {
+                    crate::Error::bad(format!(
+                        "{}: run {} is recorded twice with different results (lines {} and \
+                         {}; {diff}); remove the wrong line",
+                        path.display(),
+                        l.record.run_id,
+                        f.number,
+                        l.number
+                    ))
+                })?;
+                keep[k] = false;
+                dropped += 1;
+                repeated.get_or_insert((f.number, l.number));
             }
         }
     }
-    Ok(out)
+    if let Some((a, b)) = repeated {
+        eprintln!(
+            "standup: {}: {dropped} line(s) repeat a run recorded before (e.g. line {b} repeats \
+             line {a}); each run counts once",
+            path.display()
+        );
+    }
+    Ok(lines
+        .into_iter()
+        .zip(keep)
+        .filter_map(|(l, k)| k.then_some(l))
+        .collect())
+}
+
+/// All records of a `runs.jsonl`, each run once ([`read_unique_lines`]; empty when the file
+/// does not exist).
+pub fn read_records(path: &Path) -> crate::Result<Vec<RunRecord>> {
+    Ok(read_unique_lines(path)?
+        .into_iter()
+        .map(|l| l.record)
+        .collect())
 }
 
 /// Bring the end of a JSON-lines file into [`Tail`]'s rule before appending to it: complete
@@ -348,20 +463,19 @@ pub fn reconcile_trial_log(path: &Path, done: &HashSet<String>) -> crate::Result
         }
         _ => &bytes[..],
     };
-    let text = String::from_utf8_lossy(body);
-    let mut kept = String::with_capacity(text.len() + 1);
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
+    let mut kept: Vec<u8> = Vec::with_capacity(body.len() + 1);
+    for (i, line) in body.split(|&b| b == b'\n').enumerate() {
+        if line.iter().all(u8::is_ascii_whitespace) {
             continue;
         }
-        let v: serde_json::Value = serde_json::from_str(line)
+        let v: serde_json::Value = serde_json::from_slice(line)
             .map_err(|e| crate::Error::bad(format!("{}: line {}: {e}", path.display(), i + 1)))?;
         if v["run_id"].as_str().is_some_and(|id| done.contains(id)) {
-            kept.push_str(line);
-            kept.push('\n');
+            kept.extend_from_slice(line);
+            kept.push(b'\n');
         }
     }
-    if kept.as_bytes() != bytes.as_slice() {
+    if kept != bytes {
         crate::atomic_write::write_atomic(path, &kept)?;
     }
     Ok(())

@@ -41,7 +41,7 @@ use crate::train::RunSpec;
 use rand::{Rng, SeedableRng};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -826,7 +826,10 @@ fn section(
     let mut out = Vec::new();
     match given {
         None => {}
-        Some(Given { value: Some(t), .. }) => leaves(defaults, t, "", path, name, &mut out)?,
+        Some(Given { value: Some(t), .. }) => {
+            leaves(defaults, t, "", path, name, &mut out)?;
+            refuse_repeated_keys(path, name, t, &out)?;
+        }
         Some(g) => {
             return Err(bad_file(
                 path,
@@ -835,6 +838,57 @@ fn section(
         }
     }
     Ok(out)
+}
+
+/// Refuse a key that the table `name` gives twice, once as a section's key and once as a
+/// dotted key (`[sweep.learner] eta_v` and `[sweep] "learner.eta_v"`): one of them would win
+/// silently. The message names both spellings.
+fn refuse_repeated_keys(
+    path: &Path,
+    name: &str,
+    table: &toml::Table,
+    leaves: &[(String, toml::Value)],
+) -> crate::Result<()> {
+    let mut seen: HashSet<&str> = HashSet::with_capacity(leaves.len());
+    for (key, _) in leaves {
+        if seen.insert(key.as_str()) {
+            continue;
+        }
+        let mut spellings = Vec::new();
+        spellings_of(table, key, &format!("[{name}]"), &mut spellings);
+        return Err(bad_file(
+            path,
+            format!(
+                "{name} key `{key}` is given twice ({}); give it once",
+                spellings.join(" and ")
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// How the dotted `key` is written in `table` (a section `header` such as `[sweep]`): each
+/// spelling as `[SECTION] key`, quoted where the written key holds a dot.
+fn spellings_of(table: &toml::Table, key: &str, header: &str, out: &mut Vec<String>) {
+    let quote = |k: &str| {
+        if k.contains('.') {
+            format!("\"{k}\"")
+        } else {
+            k.to_string()
+        }
+    };
+    for (k, v) in table {
+        if k == key {
+            out.push(format!("{header} {}", quote(k)));
+        } else if let (Some(rest), toml::Value::Table(t)) = (
+            key.strip_prefix(k.as_str())
+                .and_then(|r| r.strip_prefix('.')),
+            v,
+        ) {
+            let inner = format!("{}.{}]", header.trim_end_matches(']'), quote(k));
+            spellings_of(t, rest, &inner, out);
+        }
+    }
 }
 
 /// The axes of the `sweep` table, in key order, each with its values.

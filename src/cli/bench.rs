@@ -81,6 +81,11 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
     if let Some(&n) = a.learners.iter().find(|&&n| n == 0) {
         return Err(crate::Error::bad(format!("--learners {n}: must be >= 1")));
     }
+    for m in &modes {
+        for &n in &a.learners {
+            bench::check_memory(m, n)?;
+        }
+    }
     if a.steps_per_call == Some(0) {
         return Err(crate::Error::bad("--steps-per-call 0: must be >= 1"));
     }

@@ -1,16 +1,18 @@
 //! `standup merge DIR... --out DIR`: the union of the `runs.jsonl` of shards (or of any runs
 //! directories), deduplicated by run id, into `OUT/runs.jsonl` and `OUT/table.md`.
 //!
-//! The same run id twice with the same content is one run; with different content (the
-//! wall time and the adapter, which say where and how fast it ran, aside) it is an error
-//! naming both files, and nothing is written. `OUT/runs.jsonl`, when it exists, is one of the
+//! Each record is copied byte for byte, as its run wrote it (the fields this version does
+//! not know included): merging changes no number. The same run id twice with the same
+//! content is one run (the first copy is kept); with different content (the wall time and
+//! the adapter, which say where and how fast it ran, aside; every other field compared,
+//! unknown ones too) it is an error naming both files, and nothing is written. `OUT/runs.jsonl`, when it exists, is one of the
 //! inputs, so merging again is a no-op. Records are written sorted by (task, config hash,
 //! seed): the output does not depend on the order of the inputs. The output directory is
 //! locked for the merge ([`crate::lock`]), so a running job there makes it refuse, and both
 //! files are written whole (temporary file and rename).
 
 use crate::report;
-use crate::results::{self, RunRecord};
+use crate::results;
 use clap::Args;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -29,61 +31,40 @@ pub struct MergeArgs {
     pub quiet: bool,
 }
 
-/// A record as compared between copies: without the fields that say where it ran.
-fn comparable(r: &RunRecord) -> serde_json::Value {
-    let mut v = serde_json::to_value(r).expect("records serialise");
-    if let Some(o) = v.as_object_mut() {
-        o.remove("wall_seconds");
-        o.remove("adapter");
-    }
-    v
-}
-
-/// The first field in which two records differ.
-fn first_difference(a: &serde_json::Value, b: &serde_json::Value) -> String {
-    match (a.as_object(), b.as_object()) {
-        (Some(x), Some(y)) => x
-            .iter()
-            .find(|(k, v)| y.get(*k) != Some(*v))
-            .map(|(k, v)| {
-                format!(
-                    "{k}: {v} vs {}",
-                    y.get(k).unwrap_or(&serde_json::Value::Null)
-                )
-            })
-            .unwrap_or_else(|| "field set".into()),
-        _ => "record".into(),
-    }
-}
-
-/// Merge the records of `inputs` (files), first copy of each run kept. Errors name both files
-/// of a conflicting run.
-pub fn merge_records(inputs: &[PathBuf]) -> crate::Result<(Vec<RunRecord>, usize)> {
-    let mut seen: HashMap<String, (usize, serde_json::Value)> = HashMap::new();
-    let mut out: Vec<RunRecord> = Vec::new();
+/// Merge the record lines of `inputs` (files), first copy of each run kept, sorted by (task,
+/// config hash, seed, run id); and the number of copies dropped. Each line is kept byte for
+/// byte ([`results::RecordLine`]). Errors name both files (and lines) of a conflicting run.
+pub fn merge_records(inputs: &[PathBuf]) -> crate::Result<(Vec<results::RecordLine>, usize)> {
+    let mut seen: HashMap<String, (usize, usize)> = HashMap::new();
+    let mut out: Vec<results::RecordLine> = Vec::new();
     let mut duplicates = 0;
     for (f, path) in inputs.iter().enumerate() {
-        for r in results::read_records(path)? {
-            let c = comparable(&r);
-            match seen.get(&r.run_id) {
-                Some((_, prev)) if *prev == c => duplicates += 1,
-                Some((g, prev)) => {
-                    return Err(crate::Error::bad(format!(
-                        "run {} differs between {} and {} ({}); not merged",
-                        r.run_id,
-                        inputs[*g].display(),
-                        path.display(),
-                        first_difference(prev, &c)
-                    )))
+        for l in results::read_lines(path)? {
+            match seen.get(&l.record.run_id) {
+                Some(&(g, k)) => {
+                    let prev = &out[k];
+                    prev.same_run_as(&l).map_err(|diff| {
+                        crate::Error::bad(format!(
+                            "run {} differs between {} (line {}) and {} (line {}) ({diff}); \
+                             not merged",
+                            l.record.run_id,
+                            inputs[g].display(),
+                            prev.number,
+                            path.display(),
+                            l.number
+                        ))
+                    })?;
+                    duplicates += 1;
                 }
                 None => {
-                    seen.insert(r.run_id.clone(), (f, c));
-                    out.push(r);
+                    seen.insert(l.record.run_id.clone(), (f, out.len()));
+                    out.push(l);
                 }
             }
         }
     }
     out.sort_by(|a, b| {
+        let (a, b) = (&a.record, &b.record);
         (&a.task, &a.config_hash, a.seed, &a.run_id).cmp(&(
             &b.task,
             &b.config_hash,
@@ -156,9 +137,9 @@ pub fn run(a: &MergeArgs) -> crate::Result<()> {
         }
     };
     let out_runs = a.out.join("runs.jsonl");
-    let mut text = String::new();
-    for r in &records {
-        text.push_str(&serde_json::to_string(r).map_err(|e| anyhow::anyhow!(e))?);
+    let mut text = String::with_capacity(records.iter().map(|l| l.text.len() + 1).sum());
+    for l in &records {
+        text.push_str(&l.text);
         text.push('\n');
     }
     crate::atomic_write::write_atomic(&out_runs, &text)?;

@@ -21,7 +21,6 @@ use crate::train::BackendChoice;
 use clap::Args;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// Flags of `standup reproduce`.
 #[derive(Debug, Clone, Args)]
@@ -299,18 +298,12 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
                 dir.display()
             );
         }
-        let start = Instant::now();
         let resume = dir.join("runs.jsonl").exists();
-        let hash = train::run(&TrainArgs {
+        let hash = train::run_beside_other_configurations(&TrainArgs {
             task: e.task,
             out: dir.clone(),
-            seeds: Some(
-                e.seeds
-                    .iter()
-                    .map(u32::to_string)
-                    .collect::<Vec<_>>()
-                    .join(","),
-            ),
+            // As given (a range stays a range), or the experiment's own count.
+            seeds: Some(a.seeds.clone().unwrap_or_else(|| format!("0..{}", e.runs))),
             learners: None,
             trials: Some(e.trials),
             backend: a.backend,
@@ -327,7 +320,6 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             trace: None,
             trace_trials: None,
         })?;
-        let wall = start.elapsed().as_secs_f64();
         let records: Vec<RunRecord> = results::read_records(&dir.join("runs.jsonl"))?
             .into_iter()
             // Only this configuration's runs: a directory kept from earlier defaults also holds
@@ -355,7 +347,8 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
         }
         outcomes.push(Outcome {
             group,
-            wall_seconds: wall,
+            // The time of the commands that recorded these runs, this one and earlier ones.
+            wall_seconds: report::recorded_wall_seconds(&records),
             pictures,
             notes,
         });

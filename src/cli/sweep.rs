@@ -24,7 +24,8 @@ pub struct SweepArgs {
     /// SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT set the shard when present.
     #[arg(long)]
     pub shard: Option<String>,
-    /// Skip learner-runs already in DIR/runs.jsonl.
+    /// Skip learner-runs already in DIR/runs.jsonl; refused when it holds runs of a
+    /// configuration the sweep does not have (another file, --trials).
     #[arg(long)]
     pub resume: bool,
     /// Print the expansion, the populations and the memory per learner; run nothing.
@@ -140,14 +141,31 @@ pub fn run(a: &SweepArgs) -> crate::Result<()> {
             runs_path.display()
         )));
     }
-    // runs.jsonl exists from here on, empty for a shard with no runs (so that merging every
-    // shard's directory works however many shards there are), its end repaired.
-    drop(results::Appender::open(&runs_path)?);
     let skip: HashSet<String> = if a.resume {
-        results::read_ids(&runs_path)?
+        let records = results::read_records(&runs_path)?;
+        let mine: HashSet<String> = plan.configs.iter().map(|c| c.hash.clone()).collect();
+        crate::cli::train::refuse_other_configurations(
+            &runs_path,
+            &records,
+            &mine,
+            &format!(
+                "the {} configurations of {}",
+                mine.len(),
+                plan.path.display()
+            ),
+        )?;
+        records.into_iter().map(|r| r.run_id).collect()
     } else {
         HashSet::new()
     };
+    crate::cli::train::check_output_path(
+        &dir.join("table.md"),
+        false,
+        "the table is written there",
+    )?;
+    // runs.jsonl exists from here on, empty for a shard with no runs (so that merging every
+    // shard's directory works however many shards there are), its end repaired.
+    drop(results::Appender::open(&runs_path)?);
     let opts = RunOptions {
         out: Some(dir.to_path_buf()),
         threads: a.threads,

@@ -57,30 +57,27 @@ pub fn run(a: &TableArgs) -> crate::Result<()> {
 }
 
 /// The success-by-trial curve of every group as CSV, one row per (group, trial) where the
-/// fraction rises, plus a closing row at the group's budget.
+/// fraction rises, plus a closing row at the group's budget. Each record is grouped once, so
+/// the time is linear in the records.
 pub fn curve_csv(records: &[results::RunRecord], keys: &[String]) -> crate::Result<String> {
-    let groups = report::summarise(records, keys)?;
+    let groups = report::group(records, keys)?;
     let names: Vec<String> = groups
         .first()
-        .map(|g| g.key.iter().map(|(k, _)| k.clone()).collect())
+        .map(|(k, _)| k.iter().map(|(k, _)| k.clone()).collect())
         .unwrap_or_default();
     let mut out = names.join(",");
     out.push_str(if names.is_empty() { "" } else { "," });
     out.push_str("trial,fraction_succeeded\n");
-    for g in &groups {
-        let members = records.iter().filter(|r| {
-            g.key
-                .iter()
-                .all(|(k, v)| report::key_value(r, k).as_deref() == Some(v.as_str()))
-        });
-        let prefix: String = g.key.iter().map(|(_, v)| format!("{v},")).collect();
+    for (key, members) in groups {
+        let budget = report::summarise_group(key.clone(), &members).budget;
+        let prefix: String = key.iter().map(|(_, v)| format!("{v},")).collect();
         let mut last = 0.0;
         out.push_str(&format!("{prefix}0,0\n"));
-        for (t, f) in report::success_curve(members) {
+        for (t, f) in report::success_curve(members.iter().copied()) {
             out.push_str(&format!("{prefix}{t},{f:.6}\n"));
             last = f;
         }
-        out.push_str(&format!("{prefix}{},{last:.6}\n", g.budget));
+        out.push_str(&format!("{prefix}{budget},{last:.6}\n"));
     }
     Ok(out)
 }

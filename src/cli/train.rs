@@ -55,7 +55,8 @@ pub struct TrainArgs {
     /// robot.hip_max=200deg (radians and SI, or degrees with deg; repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
-    /// Skip learner-runs already in DIR/runs.jsonl.
+    /// Skip learner-runs already in DIR/runs.jsonl; refused when it holds runs of another
+    /// configuration (another task, --trials, --set or --config).
     #[arg(long)]
     pub resume: bool,
     /// No progress output.
@@ -81,7 +82,73 @@ pub struct TrainArgs {
 }
 
 /// Run `standup train`; returns the config hash of its runs (the same for every seed).
+/// `--resume` continues the same configuration only ([`refuse_other_configurations`]).
 pub fn run(a: &TrainArgs) -> crate::Result<String> {
+    run_with(a, false)
+}
+
+/// [`run`] for `standup reproduce`, whose experiment folders keep the runs of earlier
+/// defaults beside the current ones (it reads only the current configuration's runs back):
+/// `--resume` there adds this configuration's missing runs whatever else the file holds.
+pub fn run_beside_other_configurations(a: &TrainArgs) -> crate::Result<String> {
+    run_with(a, true)
+}
+
+/// Refuse `--resume` into a `runs.jsonl` that holds runs of another configuration (another
+/// task, `--trials`, `--set` or `--config`): it would run every seed again and leave two
+/// experiments in one file. `mine` is the set of config hashes this command runs (a config
+/// hash covers the task); `what` names them in the message.
+pub(crate) fn refuse_other_configurations(
+    runs: &std::path::Path,
+    records: &[results::RunRecord],
+    mine: &std::collections::HashSet<String>,
+    what: &str,
+) -> crate::Result<()> {
+    let mut other: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
+    for r in records {
+        if !mine.contains(&r.config_hash) {
+            *other
+                .entry((r.task.as_str(), r.config_hash.as_str()))
+                .or_default() += 1;
+        }
+    }
+    if other.is_empty() {
+        return Ok(());
+    }
+    let list: Vec<String> = other
+        .iter()
+        .map(|((t, h), n)| format!("{t} config {h} ({n} runs)"))
+        .collect();
+    Err(crate::Error::bad(format!(
+        "--resume: {} holds runs of another configuration than {what}: {}. --resume only adds \
+         the missing runs of the same configuration: give it the options of the recorded runs \
+         (standup table {} lists their config hashes), or choose another --out for the new \
+         configuration",
+        runs.display(),
+        list.join(", "),
+        runs.parent()
+            .map_or(".".into(), |d| d.display().to_string())
+    )))
+}
+
+/// Refuse an output path that a command would fail to write only after its training:
+/// `path` must be a file or missing (`dir` false), or a directory or missing (`dir` true).
+pub(crate) fn check_output_path(path: &std::path::Path, dir: bool, why: &str) -> crate::Result<()> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_dir() != dir => Err(crate::Error::bad(format!(
+            "{}: {} ({why}); move it away, or choose another --out",
+            path.display(),
+            if dir {
+                "not a directory"
+            } else {
+                "a directory"
+            }
+        ))),
+        _ => Ok(()),
+    }
+}
+
+fn run_with(a: &TrainArgs, beside_others: bool) -> crate::Result<String> {
     let backend = a.backend;
     crate::population::cpu::check_threads(a.threads)?;
     if a.slots == Some(0) {
@@ -148,11 +215,29 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
             runs.display()
         )));
     }
+    let hash = results::config_hash(&params);
     let skip = if a.resume {
-        results::read_ids(&runs)?
+        let records = results::read_records(&runs)?;
+        if !beside_others {
+            let mine = std::iter::once(hash.clone()).collect();
+            refuse_other_configurations(
+                &runs,
+                &records,
+                &mine,
+                &format!("this command's ({} config {hash})", a.task),
+            )?;
+        }
+        records.into_iter().map(|r| r.run_id).collect()
     } else {
         Default::default()
     };
+    // Paths written after training, checked before it.
+    check_output_path(&dir.join("table.md"), false, "the table is written there")?;
+    if a.save_policies {
+        let policies = dir.join("policies");
+        check_output_path(&policies, true, "--save-policies writes the policies there")?;
+        std::fs::create_dir_all(&policies).map_err(|e| crate::Error::io(&policies, e))?;
+    }
     // The trial log holds only runs of runs.jsonl before anything is appended to it.
     results::reconcile_trial_log(&dir.join("trials.jsonl"), &skip)?;
     let opts = RunOptions {
@@ -169,7 +254,6 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         trace,
     };
     let recs = task.train(&e, &seeds, &opts)?;
-    let hash = results::config_hash(&params);
     if !a.quiet {
         let k = recs.iter().filter(|r| r.success).count();
         eprintln!(

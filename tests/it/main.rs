@@ -20,6 +20,7 @@ mod gpu_train;
 mod gpu_units;
 mod gsbf;
 mod hierarchical;
+mod hostile;
 mod kernels;
 mod learner;
 mod limits;

@@ -112,6 +112,9 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
             .collect()
     };
     assert_eq!(strip_wall(&again), strip_wall(&stdout));
+    // The time is that of the recorded runs, not of the command that printed it: a rerun
+    // that trains nothing shows the same.
+    assert_eq!(again, stdout);
     // Runs of another configuration in the same directory (kept from earlier defaults) are
     // not counted: a successful run of a different config hash leaves the table as it was.
     let runs = out.join("plain/runs.jsonl");
@@ -129,6 +132,30 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
     std::fs::write(&runs, format!("{lines}{other}\n")).unwrap();
     let mixed = quick(&out, &[]);
     assert_eq!(strip_wall(&mixed), strip_wall(&stdout));
+    // Each stretch of rising wall_seconds in runs.jsonl is one command's population: records
+    // of 100 → 200 s and then 50 → 80 s took 280 s in all.
+    let walls = [100.0, 200.0, 50.0, 80.0];
+    let mut k = 0;
+    let edited: String = std::fs::read_to_string(&runs)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            if v["config_hash"].as_str() == Some(hash.as_str()) {
+                v["wall_seconds"] = walls[k].into();
+                k += 1;
+            }
+            format!("{v}\n")
+        })
+        .collect();
+    assert_eq!(k, 4);
+    std::fs::write(&runs, edited).unwrap();
+    let timed = quick(&out, &[]);
+    let row = timed
+        .lines()
+        .find(|l| l.starts_with("| Exp. 1: plain | standup |"))
+        .unwrap();
+    assert!(row.ends_with("| 280 s wall |"), "{row}");
 }
 
 #[test]
