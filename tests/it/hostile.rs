@@ -349,7 +349,7 @@ fn resume_refuses_another_configuration() {
         "--task",
         "pendulum",
         "--seeds",
-        "0",
+        "1",
         "--trials",
         "4",
         "--backend",
@@ -572,7 +572,7 @@ fn saved_policy(t: &Path) -> (PathBuf, String) {
         "--task",
         "pendulum",
         "--seeds",
-        "0",
+        "1",
         "--trials",
         "1",
         "--backend",
@@ -659,7 +659,7 @@ fn bench_refuses_a_population_larger_than_memory() {
 fn a_control_step_below_its_bound_is_refused() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("o");
-    let c = command(&train_args(&out, "0", &["--set", "learner.dt=1e-38"]));
+    let c = command(&train_args(&out, "1", &["--set", "learner.dt=1e-38"]));
     let (o, _) = within(c, Duration::from_secs(60));
     refused(&o, &["learner.dt", "at least"]);
     assert!(!out.join("runs.jsonl").exists());
@@ -747,7 +747,7 @@ fn a_lock_that_is_a_link_is_refused_and_its_target_kept() {
     std::fs::create_dir_all(&out).unwrap();
     std::os::unix::fs::symlink(&victim, out.join(".lock")).unwrap();
     refused(
-        &train(&out, "0", &[]),
+        &train(&out, "1", &[]),
         &[s(&out.join(".lock")), "not a plain file"],
     );
     let shard = t.path().join("shard");
