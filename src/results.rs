@@ -245,15 +245,16 @@ pub struct RecordLine {
 impl RecordLine {
     /// The whole line as JSON (every field, known or not; numbers parsed exactly), without the
     /// fields that say where and how fast the run ran (`wall_seconds`, `adapter`): what two
-    /// copies of one run must agree on.
-    fn comparable(&self) -> serde_json::Value {
-        let mut v: serde_json::Value =
-            serde_json::from_str(&self.text).expect("a record line is JSON");
+    /// copies of one run must agree on. An error for a line that is a record but not a JSON
+    /// value serde_json can hold (a number beyond f64 in a field this version skips).
+    fn comparable(&self) -> Result<serde_json::Value, String> {
+        let mut v: serde_json::Value = serde_json::from_str(&self.text)
+            .map_err(|e| format!("line {} cannot be compared: {e}", self.number))?;
         if let Some(o) = v.as_object_mut() {
             o.remove("wall_seconds");
             o.remove("adapter");
         }
-        v
+        Ok(v)
     }
 
     /// Whether `other` is a copy of the same run: the same line, or the same content but for
@@ -262,7 +263,7 @@ impl RecordLine {
         if self.text == other.text {
             return Ok(());
         }
-        let (a, b) = (self.comparable(), other.comparable());
+        let (a, b) = (self.comparable()?, other.comparable()?);
         if a == b {
             return Ok(());
         }
