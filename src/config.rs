@@ -251,9 +251,25 @@ pub(crate) fn shorten(s: &str, max: usize) -> String {
     format!("{head}… ({} more characters)", n - max)
 }
 
+/// A number for a message: as written when of ordinary size, else in exponent form (`1e-38`,
+/// not 38 zeros).
+fn number<T: Copy + Into<f64> + std::fmt::Display + std::fmt::LowerExp>(x: T) -> String {
+    let v: f64 = x.into();
+    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
 /// The smallest control step `learner.dt` (s): a trial is `trial_seconds / dt` steps, and a
 /// step much below the robot's physics sub-step bound only makes a trial that never ends.
 pub const MIN_DT: f32 = 1e-4;
+
+/// Most control steps in one trial (`trial_seconds / learner.dt`): a trial's clock adds dt to
+/// an f32 time, which stops advancing once dt is below half its spacing (2²⁰ steps keep dt
+/// above 8 of it), so a longer trial would never end.
+pub const MAX_TRIAL_STEPS: u64 = 1 << 20;
 
 /// The whole configuration of one population (seeds aside).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -407,9 +423,24 @@ impl Experiment {
             .map_err(|e| crate::Error::bad(format!("config: {e}")))?;
         if e.learner.dt.is_nan() || e.learner.dt < MIN_DT {
             return Err(crate::Error::bad(format!(
-                "learner.dt = {:e}: must be at least {MIN_DT} s (a trial is trial_seconds / dt \
+                "learner.dt = {}: must be at least {MIN_DT} s (a trial is trial_seconds / dt \
                  control steps)",
-                e.learner.dt
+                number(e.learner.dt)
+            )));
+        }
+        let (key, trial_seconds) = if e.task == TaskKind::Pendulum {
+            ("pendulum.trial_seconds", e.pendulum.trial_seconds)
+        } else {
+            ("plain.trial_seconds", e.plain.trial_seconds)
+        };
+        let steps = trial_seconds / e.learner.dt;
+        if steps.is_nan() || steps as f64 > MAX_TRIAL_STEPS as f64 {
+            return Err(crate::Error::bad(format!(
+                "{key} = {} with learner.dt = {}: {} control steps per trial; at most \
+                 {MAX_TRIAL_STEPS} (a trial's clock counts in steps of dt)",
+                number(trial_seconds),
+                number(e.learner.dt),
+                number(steps.round())
             )));
         }
         e.pendulum.validate()?;

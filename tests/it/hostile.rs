@@ -661,7 +661,41 @@ fn a_control_step_below_its_bound_is_refused() {
     let out = t.path().join("o");
     let c = command(&train_args(&out, "1", &["--set", "learner.dt=1e-38"]));
     let (o, _) = within(c, Duration::from_secs(60));
-    refused(&o, &["learner.dt", "at least"]);
+    refused(&o, &["learner.dt = 1e-38", "at least"]);
+    // A trial too long for its clock (dt stops adding to an f32 time) is refused too.
+    let c = command(&train_args(
+        &out,
+        "1",
+        &[
+            "--set",
+            "learner.dt=1e-4",
+            "--set",
+            "pendulum.trial_seconds=1e6",
+        ],
+    ));
+    let (o, _) = within(c, Duration::from_secs(60));
+    refused(
+        &o,
+        &["pendulum.trial_seconds = 1e6", "control steps per trial"],
+    );
+    let c = command(&[
+        "train",
+        "--task",
+        "plain",
+        "--seeds",
+        "1",
+        "--trials",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--set",
+        "plain.trial_seconds=1e30",
+        "--out",
+        s(&out),
+    ]);
+    let (o, _) = within(c, Duration::from_secs(60));
+    refused(&o, &["plain.trial_seconds = 1e30"]);
     assert!(!out.join("runs.jsonl").exists());
     let sweep = t.path().join("s.toml");
     std::fs::write(
