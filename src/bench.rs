@@ -308,7 +308,6 @@ pub fn prefill<T: Task>(
     }
 }
 
-/// The task of a learning mode.
 /// Refuse a measurement of `learners` learners in `mode` that cannot fit in this machine's
 /// free memory, before anything is allocated, as `train` refuses such a population.
 pub fn check_memory(mode: &str, learners: usize) -> crate::Result<()> {
@@ -336,6 +335,7 @@ pub fn check_memory(mode: &str, learners: usize) -> crate::Result<()> {
     crate::sweep::check_population_memory(&what, learners as u64, per_learner)
 }
 
+/// The task of a learning mode.
 fn hier_task(mode: &str, dt: f64) -> crate::Result<hierarchical::Hierarchical> {
     let e = crate::config::Experiment::for_task(
         crate::config::TaskKind::parse(mode).expect("a learning mode is a task"),
