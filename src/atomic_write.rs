@@ -60,9 +60,17 @@ pub fn write_atomic(path: &Path, bytes: impl AsRef<[u8]>) -> crate::Result<()> {
     }
 }
 
-/// Write into an existing file that is not a regular one (a FIFO, a device), as it is.
+/// Write into an existing file that is not a regular one (a FIFO, a device), as it is. A
+/// reader that closed its end (`--csv /dev/stdout | head`) ends the command quietly, as a
+/// closed standard output does ([`crate::Error::is_broken_pipe`]).
 fn write_through(path: &Path, bytes: &[u8]) -> crate::Result<()> {
-    let err = |e: std::io::Error| crate::Error::io(path, e);
+    let err = |e: std::io::Error| {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            crate::Error::Other(anyhow::Error::from(e).context(path.display().to_string()))
+        } else {
+            crate::Error::io(path, e)
+        }
+    };
     let mut f = std::fs::OpenOptions::new()
         .write(true)
         .open(path)

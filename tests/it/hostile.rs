@@ -735,6 +735,22 @@ fn outputs_write_through_fifos_and_links() {
     assert!(csv.starts_with("t,theta,omega,u,subtask\n"), "{csv}");
     let kind = std::fs::symlink_metadata(&fifo).unwrap().file_type();
     assert!(kind.is_fifo(), "the FIFO is still one");
+    // A reader that stops early (`head -c 16`) ends the command quietly, as a closed stdout
+    // does: the CSV (about 70 kB) is more than the pipe holds, so the write meets the
+    // closed end whenever the reader leaves.
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            let mut head = [0u8; 16];
+            std::io::Read::read_exact(&mut std::fs::File::open(fifo).unwrap(), &mut head).unwrap();
+            head
+        })
+    };
+    let o = standup(&["replay", s(&dir), "--run", &id, "--csv", s(&fifo)]);
+    ok(&o);
+    assert_eq!(&reader.join().unwrap(), b"t,theta,omega,u,");
+    assert!(!stderr(&o).contains("Broken pipe"), "{}", stderr(&o));
+    assert!(csv.len() > 65_536, "{} bytes", csv.len());
     // A link to a file: the file is written, the link stays.
     let target = t.path().join("target.svg");
     std::fs::write(&target, "old").unwrap();
