@@ -320,12 +320,13 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
             trace: None,
             trace_trials: None,
         })?;
+        let seeds: std::collections::HashSet<u32> = e.seeds.iter().copied().collect();
         let records: Vec<RunRecord> = results::read_records(&dir.join("runs.jsonl"))?
             .into_iter()
             // Only this configuration's runs: a directory kept from earlier defaults also holds
             // runs of other configurations.
             .filter(|r| {
-                r.config_hash == hash && e.seeds.contains(&r.seed) && budget(r) == Some(e.trials)
+                r.config_hash == hash && seeds.contains(&r.seed) && budget(r) == Some(e.trials)
             })
             .collect();
         let group = report::summarise(&records, &[])?.into_iter().next();
