@@ -6,10 +6,10 @@
 //! pendulum task with a few trials on the CPU.
 
 use proptest::prelude::*;
-use std::collections::{BTreeSet, HashSet};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn command(args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_standup"));
@@ -24,44 +24,39 @@ fn standup(args: &[&str]) -> Output {
     command(args).output().expect("run standup")
 }
 
-/// Run `c` to its end, or kill it after `limit` (a command that hangs fails the test rather
-/// than the suite); its output and how long it took.
-fn within(mut c: Command, limit: Duration) -> (Output, Duration) {
-    let t0 = Instant::now();
-    let mut child = c
+/// A command (or call) still running after this long is taken as hung, and its test fails
+/// instead of the suite hanging. It is no measure of speed: every command here ends within
+/// seconds, and the defects that [`within`] guards against cost hours or never end.
+const HANG: Duration = Duration::from_secs(120);
+
+/// Run `c` to its end, or kill it once it has run [`HANG`] (a command that hangs fails the
+/// test rather than the suite); its output.
+fn within(mut c: Command) -> Output {
+    let child = c
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("run standup");
-    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
-    let o = std::thread::spawn(move || {
-        let mut v = Vec::new();
-        std::io::Read::read_to_end(&mut out, &mut v).unwrap();
-        v
-    });
-    let e = std::thread::spawn(move || {
-        let mut v = Vec::new();
-        std::io::Read::read_to_end(&mut err, &mut v).unwrap();
-        v
-    });
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
+    let pid = child.id() as libc::pid_t;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || tx.send(child.wait_with_output().expect("wait for standup")));
+    match rx.recv_timeout(HANG) {
+        Ok(o) => o,
+        Err(_) => {
+            // SAFETY: kill(2) on the child this function started, not yet reaped (its
+            // waiting thread has not returned).
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+            panic!("still running after {HANG:?}: hung");
         }
-        if t0.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("still running after {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let took = t0.elapsed();
-    let output = Output {
-        status,
-        stdout: o.join().unwrap(),
-        stderr: e.join().unwrap(),
-    };
-    (output, took)
+    }
+}
+
+/// `f` on a thread, its result, failing the test once it has run [`HANG`].
+fn call_within<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || tx.send(f()));
+    rx.recv_timeout(HANG)
+        .unwrap_or_else(|_| panic!("still running after {HANG:?}: hung"))
 }
 
 fn stderr(o: &Output) -> String {
@@ -135,7 +130,7 @@ fn table_runs(dir: &Path) -> Vec<u64> {
         .collect()
 }
 
-// Case 1: merge copies the records; every number stays what the run wrote.
+// Merge copies the records; every number stays what the run wrote.
 #[test]
 fn merge_copies_every_record_byte_for_byte() {
     let t = tempfile::tempdir().unwrap();
@@ -177,21 +172,30 @@ fn record_line(hash: &str, seed: u32, floats: &[String], wall: &str, extra: &str
     )
 }
 
-/// A float as a run's writer may print it: shortest round trip, 17 significant digits, or an
-/// f32 widened to f64 (`15.707963943481445`).
+/// A float as a run's writer may print it: shortest round trip, 17 significant digits (in
+/// exponent form, or positional as `%.17g` prints ordinary magnitudes), or an f32 widened to
+/// f64 (`15.707963943481445`).
 fn float_text() -> impl Strategy<Value = String> {
     (
         prop_oneof![
             any::<f64>().prop_filter("finite", |x| x.is_finite()),
             -1e3f64..1e3
         ],
-        0..3u8,
+        0..4u8,
     )
-        .prop_map(|(x, form)| match form {
-            0 => format!("{x:?}"),
-            1 => format!("{x:.16e}"),
-            _ if (x as f32).is_finite() => format!("{:?}", x as f32 as f64),
-            _ => format!("{x:?}"),
+        .prop_map(|(x, form)| {
+            let e = if x == 0.0 {
+                0
+            } else {
+                x.abs().log10().floor() as i32
+            };
+            match form {
+                0 => format!("{x:?}"),
+                1 => format!("{x:.16e}"),
+                2 if (-5..=15).contains(&e) => format!("{:.*}", (16 - e) as usize, x),
+                3 if (x as f32).is_finite() => format!("{:?}", x as f32 as f64),
+                _ => format!("{x:.16e}"),
+            }
         })
 }
 
@@ -219,12 +223,18 @@ fn unknown_fields() -> impl Strategy<Value = String> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
 
-    // Cases 1 and 2: whatever the records hold (floats of 17 digits, unknown fields), the
-    // merge of two shards holds each run's line exactly once, byte for byte.
+    // Whatever the records hold (floats of 17 digits, unknown fields), the merge of two
+    // shards holds each run's line exactly once, byte for byte: a run in one shard, in both
+    // as the same line, or in both with another wall time (the first shard's line kept).
     #[test]
     fn merged_records_are_the_shards_lines(
         records in proptest::collection::vec(
-            (proptest::collection::vec(float_text(), 1..4), float_text(), unknown_fields(), 0..3u8),
+            (
+                proptest::collection::vec(float_text(), 1..4),
+                (float_text(), float_text()),
+                unknown_fields(),
+                0..4u8,
+            ),
             1..8,
         )
     ) {
@@ -233,16 +243,24 @@ proptest! {
         std::fs::create_dir_all(&a).unwrap();
         std::fs::create_dir_all(&b).unwrap();
         let (mut in_a, mut in_b, mut all) = (String::new(), String::new(), BTreeSet::new());
-        for (seed, (floats, wall, extra, shard)) in records.iter().enumerate() {
+        for (seed, (floats, (wall, other_wall), extra, shard)) in records.iter().enumerate() {
             let line = record_line("00112233aabbccdd", seed as u32, floats, wall, extra);
-            // Shard 0, shard 1, or both (the same line twice is one run).
+            // Shard a, shard b, both, or both with b's copy timed otherwise.
             if *shard != 1 {
                 in_a.push_str(&line);
                 in_a.push('\n');
             }
-            if *shard != 0 {
-                in_b.push_str(&line);
-                in_b.push('\n');
+            match shard {
+                0 => {}
+                3 => {
+                    let copy = record_line("00112233aabbccdd", seed as u32, floats, other_wall, extra);
+                    in_b.push_str(&copy);
+                    in_b.push('\n');
+                }
+                _ => {
+                    in_b.push_str(&line);
+                    in_b.push('\n');
+                }
             }
             all.insert(line);
         }
@@ -257,7 +275,7 @@ proptest! {
     }
 }
 
-// Case 2: fields this version does not know are kept, and compared.
+// Fields this version does not know are kept, and compared.
 #[test]
 fn merge_keeps_unknown_fields_and_refuses_copies_that_differ_in_one() {
     let t = tempfile::tempdir().unwrap();
@@ -294,7 +312,7 @@ fn merge_keeps_unknown_fields_and_refuses_copies_that_differ_in_one() {
     assert_eq!(std::fs::read(m.join("runs.jsonl")).unwrap(), before);
 }
 
-// Case 3: a run recorded twice counts once, everywhere.
+// A run recorded twice counts once, everywhere.
 #[test]
 fn a_run_recorded_twice_counts_once() {
     let t = tempfile::tempdir().unwrap();
@@ -332,7 +350,7 @@ fn a_run_recorded_twice_counts_once() {
     );
 }
 
-// Case 4: --resume continues one configuration, and refuses another.
+// --resume continues one configuration, and refuses another.
 #[test]
 fn resume_refuses_another_configuration() {
     let t = tempfile::tempdir().unwrap();
@@ -435,7 +453,7 @@ fn resume_refuses_another_configuration() {
     ok(&sweep_args(&["--resume"]));
 }
 
-// Case 5: a last line cut inside a character is a torn last line.
+// A last line cut inside a character is a torn last line.
 #[test]
 fn a_last_line_torn_inside_a_character_is_a_torn_line() {
     let t = tempfile::tempdir().unwrap();
@@ -471,7 +489,7 @@ fn a_last_line_torn_inside_a_character_is_a_torn_line() {
     refused(&standup(&["table", s(&a)]), &[s(&runs), "line 2"]);
 }
 
-// Case 7: progress output never costs a run.
+// Progress output never costs a run.
 #[test]
 fn a_closed_or_full_stderr_costs_no_run() {
     let t = tempfile::tempdir().unwrap();
@@ -588,7 +606,7 @@ fn saved_policy(t: &Path) -> (PathBuf, String) {
     (dir, id)
 }
 
-// Case 8: sizes in a policy header that would wrap are refused, not trusted.
+// Sizes in a policy header that would wrap are refused, not trusted.
 #[test]
 fn a_policy_whose_sizes_wrap_is_refused() {
     let t = tempfile::tempdir().unwrap();
@@ -622,7 +640,7 @@ fn a_policy_whose_sizes_wrap_is_refused() {
     assert_eq!(err.exit_code(), 2, "{err}");
 }
 
-// Case 9: bench refuses a population that cannot fit, as train does.
+// Bench refuses a population that cannot fit, as train does.
 #[test]
 fn bench_refuses_a_population_larger_than_memory() {
     // Ten million plain learners take over a terabyte.
@@ -654,13 +672,13 @@ fn bench_refuses_a_population_larger_than_memory() {
     }
 }
 
-// Case 10: every control step has a lower bound.
+// Every control step has a lower bound.
 #[test]
 fn a_control_step_below_its_bound_is_refused() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("o");
     let c = command(&train_args(&out, "1", &["--set", "learner.dt=1e-38"]));
-    let (o, _) = within(c, Duration::from_secs(60));
+    let o = within(c);
     refused(&o, &["learner.dt = 1e-38", "at least"]);
     // A trial too long for its clock (dt stops adding to an f32 time) is refused too.
     let c = command(&train_args(
@@ -673,7 +691,7 @@ fn a_control_step_below_its_bound_is_refused() {
             "pendulum.trial_seconds=1e6",
         ],
     ));
-    let (o, _) = within(c, Duration::from_secs(60));
+    let o = within(c);
     refused(
         &o,
         &["pendulum.trial_seconds = 1e6", "control steps per trial"],
@@ -694,7 +712,7 @@ fn a_control_step_below_its_bound_is_refused() {
         "--out",
         s(&out),
     ]);
-    let (o, _) = within(c, Duration::from_secs(60));
+    let o = within(c);
     refused(&o, &["plain.trial_seconds = 1e30"]);
     assert!(!out.join("runs.jsonl").exists());
     let sweep = t.path().join("s.toml");
@@ -709,7 +727,7 @@ fn a_control_step_below_its_bound_is_refused() {
     );
 }
 
-// Case 11: a FIFO or a link is written through, never replaced.
+// A FIFO or a link is written through, never replaced.
 #[test]
 fn outputs_write_through_fifos_and_links() {
     use std::os::unix::fs::FileTypeExt;
@@ -787,7 +805,7 @@ fn outputs_write_through_fifos_and_links() {
     assert!(!t.path().join("nowhere").exists());
 }
 
-// Case 12: a lock that is a link is refused; its target is not written.
+// A lock that is a link is refused; its target is not written.
 #[test]
 fn a_lock_that_is_a_link_is_refused_and_its_target_kept() {
     let t = tempfile::tempdir().unwrap();
@@ -811,7 +829,7 @@ fn a_lock_that_is_a_link_is_refused_and_its_target_kept() {
     assert!(!out.join("runs.jsonl").exists());
 }
 
-// Case 13: no temporary directory is made where there is none.
+// No temporary directory is made where there is none.
 #[test]
 fn a_missing_temporary_directory_is_not_made() {
     let t = tempfile::tempdir().unwrap();
@@ -832,7 +850,7 @@ fn aged_file(path: &Path, age: Duration) {
     f.set_modified(std::time::SystemTime::now() - age).unwrap();
 }
 
-// Case 14: temporaries of writers killed mid-write are removed by the next writer.
+// Temporaries of writers killed mid-write are removed by the next writer.
 #[test]
 fn temporaries_of_killed_writers_are_removed() {
     let t = tempfile::tempdir().unwrap();
@@ -883,7 +901,7 @@ fn temporaries_of_killed_writers_are_removed() {
     );
 }
 
-// Case 15: output paths are checked before training.
+// Output paths are checked before training.
 #[test]
 fn save_policies_into_a_file_is_refused_before_training() {
     let t = tempfile::tempdir().unwrap();
@@ -899,13 +917,16 @@ fn save_policies_into_a_file_is_refused_before_training() {
     );
 }
 
-// Case 16: a huge seed range is refused at once, with a short message.
+// A huge seed range stays a range, and a long list is checked in linear time.
 #[test]
 fn huge_seed_lists_are_refused_at_once() {
     let t = tempfile::tempdir().unwrap();
-    let out = t.path().join("r");
-    let (o, took) = within(
-        command(&[
+    // Ten million plain learners take over a terabyte: refused where that does not fit,
+    // naming the range as given (made a list of ten million seeds, its pairwise check took
+    // hours, and the message quoted them all).
+    if standup::sweep::available_memory().is_some_and(|m| m < 10_000_000 * 100_000) {
+        let out = t.path().join("r");
+        let o = within(command(&[
             "reproduce",
             "--seeds",
             "0..10000000",
@@ -914,44 +935,58 @@ fn huge_seed_lists_are_refused_at_once() {
             "--quiet",
             "--out",
             s(&out),
-        ]),
-        Duration::from_secs(120),
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("--seeds 0..10000000"), "{}", stderr(&o));
-    assert!(took < Duration::from_secs(20), "{took:?}");
-    // A list of 300,000 seeds with one repeated: found in linear time, named briefly.
-    let mut list: Vec<String> = (0..300_000u32).map(|v| v.to_string()).collect();
-    list.push("7".into());
-    let list = list.join(",");
-    let t0 = Instant::now();
-    let err = standup::config::parse_seeds(&list).unwrap_err().to_string();
-    assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
-    assert!(err.contains("seed 7 appears twice"), "{err}");
+        ]));
+        refused(&o, &["--seeds 0..10000000", "10000000 learners"]);
+        assert!(stderr(&o).len() < 400, "{} bytes", stderr(&o).len());
+        assert!(!out.join("plain").join("runs.jsonl").exists());
+    }
+    // Five million seeds with one repeated at the end: a pairwise check takes hours, a
+    // linear one a moment. The message names the seed and quotes the list's start only.
+    let mut list: String = (0..5_000_000u32)
+        .map(|v| v.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    list.push_str(",4999999");
+    let err = call_within(move || standup::config::parse_seeds(&list).map_err(|e| e.to_string()))
+        .unwrap_err();
+    assert!(err.contains("seed 4999999 appears twice"), "{err}");
+    assert!(err.starts_with("--seeds 0,1,2,3,"), "{err}");
     assert!(err.len() < 400, "{} bytes", err.len());
+    // The same list without the repeat is five million seeds, in order.
+    let list: String = (0..5_000_000u32)
+        .map(|v| v.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    let seeds = call_within(move || standup::config::parse_seeds(&list).unwrap());
+    assert_eq!(seeds.len(), 5_000_000);
+    assert!(seeds.iter().enumerate().all(|(i, &v)| v == i as u32));
 }
 
-// Case 17: the curve of many groups takes time linear in the records.
+// The curve of many groups takes time linear in the records.
 #[test]
 fn table_curve_is_linear_in_the_records() {
     let t = tempfile::tempdir().unwrap();
     let dir = t.path().join("d");
     std::fs::create_dir_all(&dir).unwrap();
-    let params: Vec<String> = (0..200).map(|i| format!("{}", 0.1 + i as f64)).collect();
+    // 20,000 runs in 10,000 configurations, 2 runs each: grouping each record once takes a
+    // second; serialising every record once per group took hours.
+    let params: Vec<String> = (0..100).map(|i| format!("{}", 0.1 + i as f64)).collect();
+    let groups = 10_000u32;
     let mut text = String::new();
-    for c in 0..1000u32 {
+    for c in 0..groups {
         let hash = format!("{c:016x}");
-        for seed in 0..10u32 {
-            let extra = if seed % 3 == 0 {
-                format!(",\"x_t\":{seed}")
+        for seed in 0..2u32 {
+            let extra = if c % 3 == 0 {
+                format!(",\"x_t\":{c}")
             } else {
                 String::new()
             };
             let mut line = record_line(&hash, seed, &params, "1.0", &extra);
-            if seed % 2 == 0 {
+            // Seed 0 succeeds at trial 1 + c % 4; seed 1 never does (a budget of 5 trials).
+            if seed == 0 {
                 line = line.replace(
                     "\"success\":false,\"trials_to_success\":null",
-                    &format!("\"success\":true,\"trials_to_success\":{}", 1 + seed),
+                    &format!("\"success\":true,\"trials_to_success\":{}", 1 + c % 4),
                 );
             }
             text.push_str(&line);
@@ -959,28 +994,33 @@ fn table_curve_is_linear_in_the_records() {
         }
     }
     std::fs::write(dir.join("runs.jsonl"), text).unwrap();
-    let (o, took) = within(
-        command(&["table", s(&dir), "--curve"]),
-        Duration::from_secs(300),
-    );
+    let o = within(command(&["table", s(&dir), "--curve"]));
     ok(&o);
-    assert!(took < Duration::from_secs(30), "{took:?}");
     let out = String::from_utf8(o.stdout).unwrap();
-    let groups: HashSet<&str> = out
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).unwrap())
-        .collect();
-    assert_eq!(groups.len(), 1000);
-    // Group 0: half of the 10 runs succeed, by trials 1, 3, 5, 7, 9.
-    assert!(
-        out.contains("pendulum,0000000000000000,9,0.500000\n"),
-        "{}",
-        &out[..500]
+    let mut rows = out.lines();
+    assert_eq!(
+        rows.next(),
+        Some("task,config_hash,trial,fraction_succeeded")
     );
+    // Each group: its start, the rise to one half, and the close at the budget.
+    let rows: Vec<&str> = rows.collect();
+    assert_eq!(rows.len(), 3 * groups as usize);
+    for c in [0u32, 3, 4_998, groups - 1] {
+        let g = format!("pendulum,{c:016x}");
+        let mine: Vec<&str> = rows.iter().copied().filter(|r| r.starts_with(&g)).collect();
+        assert_eq!(
+            mine,
+            vec![
+                format!("{g},0,0"),
+                format!("{g},{},0.500000", 1 + c % 4),
+                format!("{g},5,0.500000"),
+            ],
+            "group {c}"
+        );
+    }
 }
 
-// Case 18: a key given as two axes is refused, naming both.
+// A key given as two axes is refused, naming both.
 #[test]
 fn a_sweep_key_given_twice_is_refused_naming_both() {
     let t = tempfile::tempdir().unwrap();
