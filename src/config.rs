@@ -170,7 +170,7 @@ impl TaskKind {
 /// literal): at that value a key is left out of a record's `params`, so that a configuration
 /// that does not use it keeps the config hash, run ids and records it had before the key
 /// existed (records are read with every missing key at its default, which is its off value).
-pub(crate) const EXTENSION_KEYS: &[(&str, &str)] = &[];
+pub(crate) const EXTENSION_KEYS: &[(&str, &str)] = &[("robot.train_perturb", "0.0")];
 
 impl std::fmt::Display for TaskKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -412,6 +412,7 @@ pub(crate) const ANGLE_KEYS: &[&str] = &[
     "robot.initial_hip",
     "robot.initial_knee",
     "robot.initial_pitch",
+    "robot.train_perturb",
     "plain.hip_mid",
     "plain.hip_up",
     "plain.hip_down",
@@ -1178,6 +1179,10 @@ const KEY_NOTES: &[(&str, &str)] = &[
     ("robot.initial_hip", "seated start, hip angle"),
     ("robot.initial_knee", "seated start, knee angle"),
     ("robot.initial_pitch", "seated start, shank pitch"),
+    (
+        "robot.train_perturb",
+        "largest shift of each start angle of a training trial (0: every trial from x(0))",
+    ),
     (
         "robot.integrator",
         "integrator of the sub-step: \"rk4\" or \"semi_implicit_euler\"",

@@ -997,7 +997,8 @@ impl Chart {
 /// share of evaluation starts that stood). From `trials.jsonl` too (`train --log-trials`),
 /// where it exists: `return` (the return ∫ r dt per trial, median and interquartile band
 /// over runs), `success_rate` (the share of runs whose trial t succeeded, in windows of
-/// trials: the per-trial learning curve), `head` and `hold` (robot tasks), and `units`.
+/// trials: the per-trial learning curve), `head` and `hold` (robot tasks), and `units`. From
+/// `trace.csv` (`train --trace`): the per-step charts of [`crate::trace::charts`].
 pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     let records = crate::results::read_records(&run_dir.join("runs.jsonl"))?;
     if records.is_empty() {
@@ -1010,6 +1011,10 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     let log = run_dir.join("trials.jsonl");
     if log.exists() {
         charts.extend(trial_charts(&records, &log)?);
+    }
+    let trace = run_dir.join("trace.csv");
+    if trace.exists() {
+        charts.extend(crate::trace::charts(&trace)?);
     }
     Ok(charts)
 }

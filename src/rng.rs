@@ -23,6 +23,9 @@ pub mod stream {
     /// The shifts of a greedy evaluation's perturbed start (trial = the start's index,
     /// stream + the angle's index).
     pub(crate) const EVAL_START: u32 = 0x400;
+    /// The shifts of a training trial's start (`robot.train_perturb`; trial = the trial,
+    /// stream + the angle's index).
+    pub(crate) const TRAIN_START: u32 = 0x500;
 }
 
 /// `lowbias32` integer hash (Wellons' hash-prospector): a bijection on u32 with low bias.

@@ -134,6 +134,9 @@ pub fn gpu_for(
 /// What keeps a population off the GPU backend whatever the adapter, if anything: fixed-grid
 /// networks (`learner.basis = "grid"`), which it does not run.
 pub(crate) fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
+    if let Some(why) = pop.task.gpu_obstacle() {
+        return Some(why);
+    }
     if pop.tracers.iter().any(|t| t.on()) {
         return Some("a per-step trace (--trace) is recorded by the CPU backend only".into());
     }

@@ -345,9 +345,17 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
                 .first()
                 .and_then(|r| r.params["schedule"]["learned_fraction"].as_f64())
                 .unwrap_or(crate::learner::Schedule::default().learned_fraction as f64);
+            let strip = match nearest(&records) {
+                Some(r) => format!(
+                    "the film strip shows the greedy policy that came nearest ({}, labelled \
+                     \"did not stand up\" where it fell)",
+                    r.run_id
+                ),
+                None => "no run has a saved policy to draw".into(),
+            };
             notes.push(format!(
                 "{}: no run learned (no greedy policy stood from x(0) and from {:.0} % of the \
-                 starts), so no film strip is drawn; the learning curves are in {}.",
+                 starts); {strip}; the pictures and learning curves are in {}.",
                 e.label,
                 100.0 * fraction,
                 dir.join("pictures").display()
@@ -374,7 +382,8 @@ fn budget(r: &RunRecord) -> Option<u32> {
 }
 
 /// The best learned run (fewest trials to learned) and the median learned run, replayed and
-/// drawn, with the learning curves of the experiment. No film strip when no run learned.
+/// drawn, with the learning curves of the experiment. When no run learned, the run whose
+/// greedy policy came nearest ([`nearest`]) is drawn, so that a user sees what the robot does.
 fn pictures(dir: &Path, records: &[RunRecord]) -> crate::Result<Vec<PathBuf>> {
     let mut ok: Vec<&RunRecord> = records.iter().filter(|r| r.learned == Some(true)).collect();
     ok.sort_by_key(|r| (r.trials_to_learned, r.seed));
@@ -385,6 +394,8 @@ fn pictures(dir: &Path, records: &[RunRecord]) -> crate::Result<Vec<PathBuf>> {
         if median.run_id != best.run_id {
             chosen.push(median);
         }
+    } else {
+        chosen.extend(nearest(records));
     }
     let pics = dir.join("pictures");
     let mut paths = Vec::new();
@@ -395,6 +406,32 @@ fn pictures(dir: &Path, records: &[RunRecord]) -> crate::Result<Vec<PathBuf>> {
         paths.extend(crate::plot::write_learning_curves(dir, &pics)?);
     }
     Ok(paths)
+}
+
+/// Of runs none of which learned, the one whose final greedy policy came nearest: it stood
+/// from x(0), then the largest share of evaluation starts that stood, then the longest
+/// noise-free trial, then the highest head; only runs with a saved policy (`final_eval`).
+fn nearest(records: &[RunRecord]) -> Option<&RunRecord> {
+    let key = |r: &RunRecord| {
+        let e = r.final_eval.as_ref().map_or(0.0, |e| e.seconds);
+        (
+            r.stands_from_x0 == Some(true),
+            r.stand_fraction.unwrap_or(0.0),
+            e,
+            r.best_head.unwrap_or(0.0),
+        )
+    };
+    records
+        .iter()
+        .filter(|r| r.final_eval.is_some())
+        .max_by(|a, b| {
+            let (ka, kb) = (key(a), key(b));
+            ka.0.cmp(&kb.0)
+                .then(ka.1.total_cmp(&kb.1))
+                .then(ka.2.total_cmp(&kb.2))
+                .then(ka.3.total_cmp(&kb.3))
+                .then(b.seed.cmp(&a.seed))
+        })
 }
 
 /// The Table 3 comparison, Markdown.

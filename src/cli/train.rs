@@ -106,6 +106,22 @@ pub fn run(a: &TrainArgs) -> crate::Result<String> {
         )?),
         None => None,
     };
+    if let Some(t) = &trace {
+        let missing: Vec<String> = t
+            .seeds
+            .iter()
+            .filter(|s| !seeds.contains(s))
+            .map(u32::to_string)
+            .collect();
+        if !missing.is_empty() {
+            return Err(crate::Error::bad(format!(
+                "--trace {}: seed {} is not among the runs' seeds (--seeds takes a count N as \
+                 0..N; --trace names seeds themselves)",
+                a.trace.as_deref().unwrap_or(""),
+                missing.join(", ")
+            )));
+        }
+    }
     if trace.is_some() && backend == BackendChoice::Gpu {
         return Err(crate::Error::bad(
             "--trace: a per-step trace is recorded by the CPU backend only; use --backend cpu \

@@ -131,12 +131,15 @@ pub fn initial_state(p: &RobotParams, pl: &Plant) -> RobotState {
 }
 
 /// Run the settle phase in place: the servo's set-points are the joint angles the state starts
-/// with, held for `seconds`; then the trial bookkeeping is cleared.
-pub fn settle(pl: &Plant, st: &mut RobotState, seconds: f64) {
+/// with, held for `seconds`; then the trial bookkeeping is cleared. Returns the failure mask
+/// the settle raised (docs/model.md §3.6; 0 when the robot did not fall).
+pub fn settle(pl: &Plant, st: &mut RobotState, seconds: f64) -> u32 {
     let o = batch::observe(pl, st);
     let n = (seconds / pl.dt_sim as f64).round() as u32;
     batch::advance(pl, st, [o.theta1, o.theta2], n);
+    let failure = st.failure;
     st.clear_trial_flags();
+    failure
 }
 
 /// Servo set-points that hold the initial state x(0): the Table 2 joint angles (θ1, θ2).

@@ -173,6 +173,10 @@ pub struct RobotParams {
     /// joint and pitch rates fall below 1e-3 rad/s only after 2.5 s. Default 3 s. The settle
     /// runs once per plant, not per trial, so its length costs nothing.
     pub settle_time: f64,
+    /// Largest shift (rad) of each start angle (hip, knee, pitch) of a training trial's start,
+    /// drawn from (seed, trial) and settled as the evaluation's perturbed starts are; 0 (the
+    /// default) = every trial from x(0), the paper's schedule.
+    pub train_perturb: f64,
 
     /// Hip lift-off height (m): hip contact is a failure only after the hip rose above it.
     pub hip_lift_height: f64,
@@ -215,6 +219,7 @@ impl Default for RobotParams {
             initial_knee: -120.0 * deg,
             initial_pitch: -30.0 * deg,
             settle_time: 3.0,
+            train_perturb: 0.0,
             hip_lift_height: 0.10,
             fail_on_knee: false,
         }
@@ -308,6 +313,12 @@ impl RobotParams {
                 "robot.settle_time = {}, robot.dt_sim = {}: {settle_steps:.0} settle sub-steps; \
                  at most {MAX_SETTLE_STEPS} (shorten the settle or raise robot.dt_sim)",
                 self.settle_time, self.dt_sim
+            )));
+        }
+        if !(self.train_perturb.is_finite() && (0.0..=0.5).contains(&self.train_perturb)) {
+            return Err(crate::Error::bad(format!(
+                "robot.train_perturb = {}: must be in [0, 0.5] rad",
+                self.train_perturb
             )));
         }
         for (lo_name, lo, hi_name, hi) in [

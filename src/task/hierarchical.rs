@@ -422,6 +422,9 @@ impl Task for Hierarchical {
         self.base.eval_start(seed, k, perturb, s);
         self.reset_goals(s);
     }
+    fn gpu_obstacle(&self) -> Option<String> {
+        self.base.gpu_obstacle()
+    }
     fn progress(&self, s: &[f32]) -> Option<Progress> {
         self.base.progress(s)
     }

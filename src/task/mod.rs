@@ -104,11 +104,17 @@ pub trait Task: Sync + Send {
     fn reset(&self, seed: u32, trial: u32, state: &mut [f32]);
     /// Start `k` of a greedy evaluation ([`crate::evaluate`]): k = 0 is the first trial's
     /// start, x(0); k ≥ 1 is x(0) with each angle of the start pose shifted by up to
-    /// ±`perturb` rad, drawn from (seed, k) (`crate::rng::stream::EVAL_START`). A task
-    /// without such a pose gives x(0) for every k.
+    /// ±`perturb` rad, drawn from (seed, k) (`crate::rng::stream::EVAL_START`) and redrawn
+    /// until it settles at rest without a fall. A task without such a pose gives x(0) for
+    /// every k.
     fn eval_start(&self, seed: u32, k: u32, perturb: f32, state: &mut [f32]) {
         let _ = (k, perturb);
         self.reset(seed, 0, state);
+    }
+    /// What in this task's configuration the GPU backend does not run, if anything (the
+    /// driver then refuses `--backend gpu` and keeps `auto` on the CPU).
+    fn gpu_obstacle(&self) -> Option<String> {
+        None
     }
     /// The network input for the active sub-task.
     fn observe(&self, state: &[f32], subtask: usize, obs: &mut [f32]);

@@ -210,9 +210,10 @@ impl Plain {
         ]
     }
 
-    /// The seated start pose of x(0) with its angles (hip, knee, pitch) shifted by `shift`
-    /// (rad), placed on the floor and settled as x(0) is ([`robot::settle`]).
-    pub(crate) fn shifted_start(&self, shift: [f32; 3]) -> RobotState {
+    /// The start pose of x(0) with its angles (hip, knee, pitch) shifted by `shift` (rad),
+    /// placed on the floor and settled as x(0) is ([`robot::settle`]); `None` when the robot
+    /// falls during the settle or is not at rest at its end ([`at_rest`]).
+    pub(crate) fn shifted_start(&self, shift: [f32; 3]) -> Option<RobotState> {
         let r = &self.robot;
         let mut st = robot::place(
             &self.plant,
@@ -221,8 +222,24 @@ impl Plain {
             r.initial_pitch as f32 + shift[2],
             0.0,
         );
-        robot::settle(&self.plant, &mut st, r.settle_time);
-        st
+        let failure = robot::settle(&self.plant, &mut st, r.settle_time);
+        (failure == 0 && at_rest(&st)).then_some(st)
+    }
+
+    /// Perturbed start `k` of the run with `seed`, with shifts of up to ±`perturb` rad drawn
+    /// from `stream` ([`start_shift`]): the first of [`START_DRAWS`] draws whose settle ends
+    /// at rest without a fall, so that every start is one the policy can still act from (a
+    /// shift that bends an upright knee buckles during the settle); x(0) if none does.
+    pub(crate) fn perturbed_start(
+        &self,
+        seed: u32,
+        k: u32,
+        perturb: f32,
+        stream: u32,
+    ) -> RobotState {
+        (0..START_DRAWS)
+            .find_map(|draw| self.shifted_start(start_shift(seed, k, draw, perturb, stream)))
+            .unwrap_or(self.start)
     }
 
     /// The robot's observables in a plant state slice.
@@ -257,9 +274,17 @@ impl Task for Plain {
     fn trial_seconds(&self) -> f32 {
         self.params.trial_seconds
     }
-    fn reset(&self, _seed: u32, _trial: u32, s: &mut [f32]) {
+    /// x(0), or with `robot.train_perturb` > 0 a start shifted from (seed, trial) as the
+    /// evaluation's are, from a stream of its own ([`Plain::perturbed_start`]).
+    fn reset(&self, seed: u32, trial: u32, s: &mut [f32]) {
+        let perturb = self.robot.train_perturb as f32;
+        let robot = if perturb > 0.0 {
+            self.perturbed_start(seed, trial, perturb, crate::rng::stream::TRAIN_START)
+        } else {
+            self.start
+        };
         *self.state_mut(s) = PlainState {
-            robot: self.start,
+            robot,
             ..Default::default()
         };
     }
@@ -267,12 +292,19 @@ impl Task for Plain {
         let robot = if k == 0 {
             self.start
         } else {
-            self.shifted_start(eval_shift(seed, k, perturb))
+            self.perturbed_start(seed, k, perturb, crate::rng::stream::EVAL_START)
         };
         *self.state_mut(s) = PlainState {
             robot,
             ..Default::default()
         };
+    }
+    fn gpu_obstacle(&self) -> Option<String> {
+        (self.robot.train_perturb > 0.0).then(|| {
+            "perturbed training starts (robot.train_perturb > 0) are drawn and settled by the \
+             CPU backend only"
+                .into()
+        })
     }
     fn progress(&self, s: &[f32]) -> Option<Progress> {
         let st = self.state(s);
@@ -386,11 +418,25 @@ impl Plain {
     }
 }
 
-/// The shifts (hip, knee, pitch) of perturbed evaluation start `k` of the run with `seed`:
-/// uniform in ±`perturb` rad each.
-pub(crate) fn eval_shift(seed: u32, k: u32, perturb: f32) -> [f32; 3] {
+/// Draws of one perturbed start before it falls back to x(0) ([`Plain::perturbed_start`]).
+pub(crate) const START_DRAWS: u32 = 16;
+
+/// A settled robot is at rest when no coordinate moves faster than this (rad/s or m/s): the
+/// seated x(0) settles to below 1e-3 (`robot.settle_time`), a sagging bent-knee stance moves
+/// at 0.1–1 rad/s when its settle ends.
+pub(crate) const REST_RATE: f32 = 0.05;
+
+/// Whether no coordinate of `st` moves faster than [`REST_RATE`].
+pub(crate) fn at_rest(st: &RobotState) -> bool {
+    st.qd.iter().all(|v| v.abs() < REST_RATE)
+}
+
+/// The shifts (hip, knee, pitch) of draw `draw` of perturbed start `k` of the run with `seed`:
+/// uniform in ±`perturb` rad each, from `stream` + the angle's index (draw 0 is the
+/// evaluation's start as it was before starts were redrawn).
+pub(crate) fn start_shift(seed: u32, k: u32, draw: u32, perturb: f32, stream: u32) -> [f32; 3] {
     std::array::from_fn(|j| {
-        let u = crate::rng::uniform(seed, k, 0, crate::rng::stream::EVAL_START + j as u32);
+        let u = crate::rng::uniform(seed, k, draw, stream + j as u32);
         perturb * (2.0 * u - 1.0)
     })
 }
@@ -401,6 +447,119 @@ mod tests {
 
     fn plain() -> Plain {
         Plain::new(PlainParams::default(), RobotParams::default(), 0.01).unwrap()
+    }
+
+    /// The plain task started at rest in a pose (hip, knee, pitch in degrees).
+    fn posed(hip: f64, knee: f64, pitch: f64, train_perturb_deg: f64) -> Plain {
+        let robot = RobotParams {
+            initial_hip: hip.to_radians(),
+            initial_knee: knee.to_radians(),
+            initial_pitch: pitch.to_radians(),
+            train_perturb: train_perturb_deg.to_radians(),
+            ..RobotParams::default()
+        };
+        Plain::new(PlainParams::default(), robot, 0.01).unwrap()
+    }
+
+    /// Every start a policy takes over from, for `seeds` × `n` starts: the evaluation's
+    /// perturbed starts (3°) and the training starts.
+    fn starts(t: &Plain, seeds: std::ops::Range<u32>, n: u32) -> Vec<(u32, u32, RobotState)> {
+        let mut out = Vec::new();
+        let mut s = vec![0.0f32; t.state_len()];
+        for seed in seeds {
+            for k in 1..=n {
+                t.eval_start(seed, k, 3f32.to_radians(), &mut s);
+                out.push((seed, k, t.state(&s).robot));
+                t.reset(seed, k, &mut s);
+                out.push((seed, k, t.state(&s).robot));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn every_perturbed_start_is_at_rest_and_standing_where_x0_stands() {
+        // Seated (the paper's x(0)), upright (the balance stage) and the crouch of the last
+        // sub-goal; training starts shifted by up to 6°.
+        for (hip, knee, pitch) in [
+            (150.0, -120.0, -30.0),
+            (0.0, 0.0, 0.0),
+            (211.0, -155.0, 5.0),
+        ] {
+            let t = posed(hip, knee, pitch, 6.0);
+            let head0 = batch::observe(&t.plant, &t.start).head_height;
+            for (seed, k, st) in starts(&t, 0..24, 10) {
+                let o = batch::observe(&t.plant, &st);
+                let rates = [o.dtheta1, o.dtheta2, o.dpitch, st.qd[0], st.qd[1]];
+                assert!(
+                    rates.iter().all(|r| r.abs() < REST_RATE),
+                    "pose ({hip}, {knee}, {pitch}), seed {seed}, start {k}: rates {rates:?}"
+                );
+                // Not fallen: the head within 10 cm of x(0)'s, and holding the pose another
+                // half second raises no failure.
+                assert!(
+                    (o.head_height - head0).abs() < 0.1,
+                    "pose ({hip}, {knee}, {pitch}), seed {seed}, start {k}: head {} vs {head0}",
+                    o.head_height
+                );
+                let mut held = st;
+                assert_eq!(robot::settle(&t.plant, &mut held, 0.5), 0);
+            }
+        }
+    }
+
+    #[test]
+    fn an_upright_start_with_a_bent_knee_is_redrawn_and_a_seated_one_never_is() {
+        // Upright, a knee shifted into flexion buckles during the settle (the head reaches
+        // the floor at about 2.7 s for 3°): that draw is refused.
+        let up = posed(0.0, 0.0, 0.0, 0.0);
+        assert!(up.shifted_start([0.0, -3f32.to_radians(), 0.0]).is_none());
+        assert!(up.shifted_start([0.0, 3f32.to_radians(), 0.0]).is_some());
+        let redrawn = (0..32)
+            .flat_map(|seed| (1..=10).map(move |k| (seed, k)))
+            .filter(|&(seed, k)| {
+                let shift = start_shift(seed, k, 0, 3f32.to_radians(), EVAL);
+                up.shifted_start(shift).is_none()
+            })
+            .count();
+        // About half the draws bend the knee; most of those buckle.
+        assert!((80..=200).contains(&redrawn), "{redrawn} of 320 redrawn");
+        // Seated, the first draw always settles: the evaluation's starts (and so its records)
+        // are the ones drawn before starts were redrawn.
+        let seated = plain();
+        for seed in 0..64 {
+            for k in 1..=10 {
+                let shift = start_shift(seed, k, 0, 3f32.to_radians(), EVAL);
+                assert!(
+                    seated.shifted_start(shift).is_some(),
+                    "seed {seed}, start {k}"
+                );
+            }
+        }
+    }
+
+    const EVAL: u32 = crate::rng::stream::EVAL_START;
+
+    #[test]
+    fn training_starts_are_reproducible_and_not_the_evaluations() {
+        let t = posed(150.0, -120.0, -30.0, 3.0);
+        let a = starts(&t, 0..8, 10);
+        let b = starts(&t, 0..8, 10);
+        assert_eq!(a, b, "the same seed gives the same starts");
+        let mut distinct = std::collections::HashSet::new();
+        for pair in a.chunks(2) {
+            let (eval, train) = (pair[0].2, pair[1].2);
+            assert_ne!(eval.q, train.q, "seed {}, start {}", pair[0].0, pair[0].1);
+            distinct.insert(train.q.map(f32::to_bits));
+        }
+        assert_eq!(distinct.len(), 80, "every training trial has its own start");
+        // Off (0), every trial starts from x(0) itself.
+        let off = plain();
+        let mut s = vec![0.0f32; off.state_len()];
+        for trial in 0..5 {
+            off.reset(3, trial, &mut s);
+            assert_eq!(off.state(&s).robot, off.start);
+        }
     }
 
     #[test]

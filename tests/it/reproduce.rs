@@ -87,10 +87,18 @@ fn quick_reproduce_prints_the_comparison_and_writes_everything() {
                 "{task}: no *{want} in {pics:?}"
             );
         }
-        // Film strips are drawn of learned runs only, and the report says when there are none.
+        // A film strip is always drawn: of the best and median learned runs, or when none
+        // learned of the nearest, which the report names and its strip labels.
         let learned = lines.lines().any(|l| l.contains("\"learned\":true"));
-        let strips = pics.iter().any(|p| p.ends_with("-strip.svg"));
-        assert_eq!(learned, strips, "{task}: {pics:?}");
+        let strips: Vec<&String> = pics.iter().filter(|p| p.ends_with("-strip.svg")).collect();
+        assert!(!strips.is_empty(), "{task}: no film strip in {pics:?}");
+        if !learned {
+            assert_eq!(strips.len(), 1, "{task}: {strips:?}");
+            let run = strips[0].trim_end_matches("-strip.svg");
+            assert!(stdout.contains(&format!("nearest ({run}")), "{stdout}");
+            let svg = std::fs::read_to_string(d.join("pictures").join(strips[0])).unwrap();
+            assert!(svg.contains("did not stand up"), "{task}: strip label");
+        }
         let label = if task == "plain" {
             "Exp. 1: plain"
         } else {
