@@ -998,7 +998,7 @@ impl Chart {
 /// where it exists: `return` (the return ∫ r dt per trial, median and interquartile band
 /// over runs), `success_rate` (the share of runs whose trial t succeeded, in windows of
 /// trials: the per-trial learning curve), `head` and `hold` (robot tasks), and `units`. From
-/// `trace.csv` (`train --trace`): the per-step charts of [`crate::trace::charts`].
+/// `trace.csv` (`train --trace`): the per-step charts of [`trace_charts`].
 pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     let records = crate::results::read_records(&run_dir.join("runs.jsonl"))?;
     if records.is_empty() {
@@ -1014,7 +1014,7 @@ pub fn learning_charts(run_dir: &Path) -> crate::Result<Vec<(String, Chart)>> {
     }
     let trace = run_dir.join("trace.csv");
     if trace.exists() {
-        charts.extend(crate::trace::charts(&trace)?);
+        charts.extend(trace_charts(&trace)?);
     }
     Ok(charts)
 }
@@ -1112,6 +1112,130 @@ fn trial_charts(records: &[RunRecord], log: &Path) -> crate::Result<Vec<(String,
         },
     ));
     Ok(charts)
+}
+
+/// Most trials one trace chart draws (evenly spread over those traced).
+const CHART_TRIALS: usize = 6;
+
+/// The charts of `trace.csv` (`train --trace`, [`learning_charts`]): for each traced run (file
+/// stem `trace-SEED-WHAT`), V, δ, σ, the actor's output before noise and its step against
+/// time in the trial, one curve per traced trial; and the units of each network against the
+/// trial.
+fn trace_charts(path: &Path) -> crate::Result<Vec<(String, Chart)>> {
+    let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(seed_c), Some(trial_c), Some(t_c)) = (col("seed"), col("trial"), col("t")) else {
+        return Err(crate::Error::bad(format!(
+            "{}: not a trace (no seed, trial and t columns)",
+            path.display()
+        )));
+    };
+    // (seed, trial) → rows of numbers (a torn last line is skipped).
+    let mut runs: std::collections::BTreeMap<u32, std::collections::BTreeMap<u32, Vec<Vec<f64>>>> =
+        Default::default();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != header.len() {
+            continue;
+        }
+        let (Ok(seed), Ok(trial)) = (f[seed_c].parse::<u32>(), f[trial_c].parse::<u32>()) else {
+            continue;
+        };
+        let row = f
+            .iter()
+            .map(|v| v.parse::<f64>().unwrap_or(f64::NAN))
+            .collect();
+        runs.entry(seed)
+            .or_default()
+            .entry(trial)
+            .or_default()
+            .push(row);
+    }
+    let actions: Vec<usize> = (1..).map_while(|j| col(&format!("a{j}"))).collect();
+    let unit_cols: Vec<(String, usize)> = header
+        .iter()
+        .enumerate()
+        .filter_map(|(i, h)| h.strip_prefix("units_").map(|n| (n.to_string(), i)))
+        .collect();
+    let mut out = Vec::new();
+    for (seed, trials) in &runs {
+        let keys: Vec<u32> = trials.keys().copied().collect();
+        let shown: Vec<u32> = if keys.len() <= CHART_TRIALS {
+            keys.clone()
+        } else {
+            (0..CHART_TRIALS)
+                .map(|i| keys[i * (keys.len() - 1) / (CHART_TRIALS - 1)])
+                .collect()
+        };
+        let per_trial = |c: usize| -> Vec<Series> {
+            shown
+                .iter()
+                .enumerate()
+                .map(|(i, t)| Series {
+                    name: format!("trial {t}"),
+                    colour: CURVE_COLOURS[i % CURVE_COLOURS.len()],
+                    points: trials[t].iter().map(|r| (r[t_c], r[c])).collect(),
+                    band: vec![],
+                })
+                .collect()
+        };
+        let mut add = |what: &str, title: &str, y: &str, series: Vec<Series>| {
+            out.push((
+                format!("trace-{seed}-{what}"),
+                Chart {
+                    title: format!("seed {seed}: {title}"),
+                    x_label: "t in the trial (s)".into(),
+                    y_label: y.into(),
+                    series,
+                },
+            ));
+        };
+        for (what, name, title, y) in [
+            ("value", "v", "the critic's value V(x)", "V"),
+            ("delta", "delta", "the TD error δ", "δ"),
+            ("sigma", "sigma", "the exploration amplitude σ", "σ"),
+            (
+                "actor-step",
+                "actor_step",
+                "the actor's step η_A Δt |δ_A| ‖n‖",
+                "step",
+            ),
+        ] {
+            if let Some(c) = col(name) {
+                add(what, title, y, per_trial(c));
+            }
+        }
+        for (j, &c) in actions.iter().enumerate() {
+            let title = format!("actor output {} before noise and squash", j + 1);
+            add(&format!("a{}", j + 1), &title, "A", per_trial(c));
+        }
+        // Units per network at the end of each traced trial.
+        let series = unit_cols
+            .iter()
+            .enumerate()
+            .map(|(i, (name, c))| Series {
+                name: name.clone(),
+                colour: CURVE_COLOURS[i % CURVE_COLOURS.len()],
+                points: trials
+                    .iter()
+                    .filter_map(|(t, rows)| rows.last().map(|r| (*t as f64, r[*c])))
+                    .collect(),
+                band: vec![],
+            })
+            .collect();
+        out.push((
+            format!("trace-{seed}-units"),
+            Chart {
+                title: format!("seed {seed}: units per network at each traced trial's end"),
+                x_label: "trial".into(),
+                y_label: "units".into(),
+                series,
+            },
+        ));
+    }
+    Ok(out)
 }
 
 /// Trials per window of the per-trial success rate.
