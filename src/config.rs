@@ -308,37 +308,7 @@ impl Experiment {
     /// Pendulum: Doya's 15 × 15 grid on (θ, ω) (`basis = "grid"`, θ periodic over [−π, π),
     /// ω over [−3π, 3π] rad/s) with τ = 1, κ = 0.1, η_A = 5 (docs/model.md §10) and three changes:
     /// η_V = 5 (Doya: 1), σ0 = 1 (Doya: 0.5), τ_n = 0.3 s (Doya: 1). V0/V1 = −τ/+τ (r ∈ [−1, 1]),
-    /// no δ clip, V_init = 0. Measured with `standup train --task pendulum --seeds A..B`
-    /// (hanging start, 300 trials, a learner stops at its first success; units 225 + 225):
-    ///
-    /// | grid ω range, settings | seeds | successes | trials to success: median \[IQR\] |
-    /// |---|---|---|---|
-    /// | ±2π, Doya's values (η_V 1, σ0 0.5, τ_n 1) | 0..16 | 6/16 | 174 [130, 193] |
-    /// | ±5π/4, Doya's values | 0..16 | 4/16 | 178 [119, 231] |
-    /// | ±3π, Doya's values | 0..16 | 9/16 | 196 [159, 258] |
-    /// | ±4π, Doya's values | 0..16 | 8/16 | 178 [72, 196] |
-    /// | ±3π, σ0 = 1 | 0..16 | 14/16 | 196 [152, 223] |
-    /// | ±3π, τ_n = 0.3 | 0..16 | 14/16 | 135 [120, 162] |
-    /// | ±3π, η_V = 5 | 0..16 | 13/16 | 90 [58, 135] |
-    /// | ±3π, η_A = 10 / 20 | 0..16 | 6/16 / 4/16 | 245 / 116 |
-    /// | ±3π, V_init = −1 | 0..16 | 3/16 | 159 [146, 216] |
-    /// | ±3π, η_V = 5, η_A = 20, σ0 = 1, τ_n = 0.3, δ_max = 5, V_init = −1 (the earlier adaptive-net defaults) | 0..16 | 7/16 | 109 [45, 113] |
-    /// | ±3π, η_V = 5, σ0 = 1 | 0..16 | 16/16 | 102 [76, 117] |
-    /// | ±3π, η_V = 5, τ_n = 0.3 | 0..16 | 16/16 | 58 [44, 94] |
-    /// | ±3π, η_V = 5, τ_n = 0.3 | 16..32 | 15/16 | 37 [25, 60] |
-    /// | ±3π, η_V = 5, σ0 = 1, τ_n = 0.3 | 0..16 | 16/16 | 51 [38, 65] |
-    /// | **the defaults** (the same, ω bound 3π in f32 rather than 9.42477) | 0..16 | **16/16** | 46 [38, 64], max 158 |
-    /// | **the defaults** | 16..32 | **16/16** | 39 [33, 76], max 204 |
-    ///
-    /// (The two rows with the same settings differ because a swing-up is sensitive to the last
-    /// bits of the grid's centres; each row is one exact, reproducible run.)
-    ///
-    /// 16/16 has a Wilson 95% interval of 0.81–1.00 (32/32: 0.89–1.00). The adaptive networks
-    /// (`basis = "adaptive"`, μ = (3, 1) for (θ, ω), the task default) reached 5/16 at best with
-    /// η_V = 5, η_A = 20, δ_max = 5, V_init = −1, σ0 = 1, τ_n = 0.3 (about 40 settings tried),
-    /// and 4/16 (median 172, about 140 units per net) with the grid's learning settings above.
-    /// Wider ω ranges than ±2π help because a swing-up from hanging passes |ω| ≈ 6.3 rad/s at
-    /// the bottom (energy 2mgl), where a ±2π grid has its last units.
+    /// no δ clip, V_init = 0. The measurements behind them: docs/experiments.md, "Pendulum defaults".
     pub fn for_task(task: TaskKind) -> Experiment {
         let mut e = Experiment {
             task,
@@ -674,121 +644,14 @@ pub(crate) fn check_substeps(dt: f32, dt_sim: f64) -> crate::Result<()> {
 /// The learner defaults of the robot tasks (`plain`, `grid`, `hierarchical`): the first choice (docs/model.md §9) with
 /// the changes below, found by sweeping the learner on the plain task. The sub-goal tasks
 /// change three more values and add one option ([`hierarchical_learner`]).
-///
 /// The last changes, which made the plain task learn: σ0 1.5 (was 4), the actor's own δ clip
 /// at ±2 ([`Hyper::actor_delta_max`]) and its step scaled by σ/σ0
 /// ([`Hyper::actor_sigma_scaled`]), with the set-point map's ends past the joint stops
-/// (`PlainParams::hip_mid`). `standup train --task plain --seeds 0..32 --trials 2000` with
-/// `--set` for each row (one population per row; "held" = the head at 0.9 l for 1 s in some
-/// trial):
-///
-/// | hip top, knee bottom | σ0 | actor δ clip | σ/σ0 scaling | successes | held | median longest hold (s) |
-/// |---|---|---|---|---|---|---|
-/// | 205°, −155° | 4 | — | off | 0 | 1 | 0.30 |
-/// | 260°, −190° | 4 | — | off | 1 | 10 | 0.62 |
-/// | 260°, −190° | 2 | — | off | 3 | 8 | 0.48 |
-/// | 260°, −190° | 2 | — | on | 5 | 12 | 0.40 |
-/// | 260°, −190° | 2 | ±5 | off | 6 | 18 | 1.24 |
-/// | 260°, −190° | 2 | ±5 | on | 9 | 15 | 0.89 |
-/// | 260°, −190° | 3 | ±5 | on | 2 | 13 | 0.61 |
-/// | 293°, −220° | 4 | — | off | 3 | 10 | 0.80 |
-/// | 293°, −220° | 2 | ±5 | on | 10 | 20 | 1.80 |
-/// | 293°, −220° | 1 / 1.25 / 1.5 | ±5 | on | 8 / 10 / 14 | 15 / 22 / 23 | 0.83 / 1.53 / 2.53 |
-/// | 293°, −220° | 1.5 | ±1 | on | 10 | 22 | 2.09 |
-/// | **293°, −220° (the defaults)** | **1.5** | **±2** | **on** | **14** | **24** | **4.68** |
-/// | 293°, −220° | 1.75 | ±2 | on | 11 | 23 | 1.73 |
-/// | 205°, −155° / 260°, −190° / 322°, −246° | 1.5 | ±2 | on | 0 / 9 / 11 | 4 / 20 / 23 | 0.21 / 1.78 / 2.14 |
-///
-/// What mattered most: the map's ends past the stops (with the old ends no setting succeeds),
-/// then the actor's δ clip, which keeps a falling step's δ (tens, against 1 elsewhere) from
-/// throwing the actor's outputs into saturation, then a lower σ0 now that the commands reach
-/// the stops without it. The σ/σ0 scaling stops the actor from moving where no noise was
-/// added (near standing, where V is high and σ small). With K_max 3000 and the old map and
-/// learner (σ0 4), 2 successes (held 6). Rows with the 260° map and σ/σ0 scaling or the clip
-/// at ±5 ran as a switch in the learner before the two options existed.
-///
-/// Everything below was measured before those last changes: "these defaults" there means σ0 4,
-/// neither actor option, and the map ending at 205° and −155°. The earlier sweep (a harness
-/// over the library's population, N seeds × T trials per setting; "rose" = the head passed
-/// 1.0 m in some trial; seated, the head is at 0.47 m and standing needs 1.35 m):
-///
-/// | settings (each row adds to the one above unless it says otherwise) | N × T | mean best head (m) | rose | successes |
-/// |---|---|---|---|---|
-/// | the first choice (τ 1, κ 0.1, η_V 1, η_A 5, σ0 0.5, τ_n 0.1, V_init 0, V_fail −τ) | 16 × 1000 | 0.57 | 0/16 | 0 |
-/// | the first choice, set-point map centred on the feet-in crouch instead of the seated pose | 16 × 1000 | 0.65 | 0/16 | 0 |
-/// | σ0 1, τ_n 1 s | 4 × 600 | 0.66 | 0/4 | 0 |
-/// | V_init −1 | 4 × 600 | 0.74 | 0/4 | 0 |
-/// | V_init −1, σ0 2, τ_n 2, η_A 20, τ 2 | 4 × 1000 | 1.12 | 2/4 | 0 |
-/// | κ 0.3 | 4 × 1500 | 1.37 | 3/4 | 0 |
-/// | σ0 4, τ_n 1 | 4 × 1500 | 1.62 | 4/4 | 0 |
-/// | V_fail −1.8 (= −0.9 τ, the value of sitting for ever) | 4 × 1500 | 1.52 | 4/4 | 0 |
-/// | τ_n 0.5 | 6 × 1000 | 1.48 | 6/6 | 0 |
-///
-/// Other rows, each a change to the row above it: η_A 50 (worse: 0.64–0.88), η_V 2–3 (no
-/// better), τ 3–4 (worse), κ 0.5 (worse), σ0 6 (no better), e_max 0.3 or 1 (no better, worse),
-/// a_min 0.4 (no better), K_max 1500 (no better); V_fail −1.2 (0.65: learners fall at once on
-/// purpose), −1.4 … −1.9 (alike). What mattered most: a pessimistic start (V_init −1, which
-/// opens the value-scheduled exploration at once), slow large exploration (σ0 4, τ_n 0.5–1 s)
-/// and a failure value no worse than sitting for ever, so that trying to rise is not punished
-/// more than sitting. With the first choice the learners learn to sit (trials last 9–10 s); with these
-/// they keep trying (trials of 1–2 s) and rise to standing height, but none has yet held it to
-/// the end of a trial (longest hold at or above 0.9 l: 1.3 s). K_max 1000: the networks of
-/// the plain task reach 500 units within 500 trials. V_fail is absolute: a config that
-/// changes `learner.tau` should set `learner.v_fail` with it (−0.9 τ).
-///
-/// Later checks of the hold, plain, 16 seeds × 2000 trials each, four settings to one
-/// population; "held" = learners whose head stayed at or above 0.9 l for 1 s in some trial
-/// (these defaults on seeds 0..16: 1/16 held, 0 successes). None gave a success:
-///
-/// | change to these defaults | held |
-/// |---|---|
-/// | σ0 2 / σ0 1 / σ0 2 with τ_n 1 / σ0 1 with η_A 40 | 0 / 1 / 1 / 0 |
-/// | V1 −0.5 / V1 −1.0 / V0 −1.8 with V1 −1.2 (no noise in high-value states) | 1 / 1 / 0 |
-/// | actor weights clipped to ±2 / ±3 / ±5 (a bound on the pre-squash output) | 0 / 0 / 0 |
-/// | e_max 5 / 10 / 20, i.e. 0.05–0.2 on the discrete Δt δ (1000 trials; 8–20 units: they sit) | 0 / 0 / 0 |
-/// | K_max 10000 for both networks (1500 trials; they level off at about 2,490 units) | 2 (one for 8.4 s) |
-///
-/// Also none at 16 seeds × 1000 trials (none held; mean best head 1.24 m at these
-/// defaults): δ_max 5 (0.81 m), δ_max 20 (1.47 m), new units with weight 0 (Morimoto's code,
-/// 0.91 m), both of weight 0 and δ_max 5 (0.56 m: they sit); V_fail −2.5 (1.23 m), −3.5
-/// (1.28 m; one learner held 1.5 s), −2.5 with σ0 6 (1.41 m): a fall that costs more than
-/// sitting for ever does not make the learners sit, nor hold.
-///
-/// Unbounded, the actor's weights reach a median |w| of 6.5–7.9 (largest 42–102) by trial 600
-/// (4 of 16 seeds read from their policy files): its commands are bang-bang, and the learners'
-/// best hip heights above 1.0 m (the leg length) are hops. The lower noise levels learn to sit.
-/// Replayed without noise (`standup replay`, seeds 0..4 after 1000 trials), no final policy
-/// rises: the commands switch between the ends of their ranges, and the robot kicks its legs
-/// on its hip with the shank tilted 70°–115° back, until it falls or the trial ends. The heads
-/// the learners reach come from their exploring trials, not from a policy that has learnt to
-/// rise.
-///
-/// The catch itself is learnable: started upright (`robot.initial_*` = 0) with a random
-/// pitch-rate kick per trial, uniform in ±K deg/s, 16/16 learners succeed within 150 trials
-/// at K = 0, 10, 20 and 40 (at K = 40: trials 17–102). From the seated start the learners
-/// spend too little time near upright, and more trials do not change it: seeds 0..32 ×
-/// 4000 trials gave 2/32 held and 0 successes.
-///
-/// Rises are rare, not only unheld: with these defaults (8 seeds × 2000 trials,
-/// `--log-trials`), 124 of the 8,000 trials 1000–1999 lift the head to 0.9 l (0 to 9.7% of a
-/// learner's trials), 13 of them hold it for 0.5 s, and the rest end in falls; one learner
-/// falls within about 0.35 s in every trial, which with V_fail at the value of sitting costs
-/// it nothing. Changes to the actor's update that did not help (seeds 0..32 × 2000 trials, one
-/// population per row; at these defaults 0 successes, held 1, median best head 1.54 m):
-///
-/// | change | held | median best head (m) |
-/// |---|---|---|
-/// | actor step scaled by σ/σ0 (no update where no noise was added) | 2 | 1.60 |
-/// | the actor's δ clipped to ±5 / ±1 (the critic's not) | 2 / 2 | 1.62 / 1.59 |
-/// | an actor trace, κ_A 0.3 s or 1 s, with or without the ±5 clip and the Δt/κ_A scaling | 0 | 0.52–0.54: they sit |
-/// | σ0 lowered linearly by trial, to 25% or 50% at trial 1000, or to 10% at trial 2000 | 4 / 2 / 0 | 1.46 / 1.46 / 1.53 |
-/// | Δt 0.02 s / 0.005 s | 1 / 0 | 1.61 / 1.48 |
-/// | e_max 0.5 (880 critic units on average) / e_max 2 (82: nearer the paper's 261) | 2 / 0 | 1.51 / 0.54: they sit |
-///
-/// The first two rows ran as switches in the learner before `actor_sigma_scaled` and
-/// `actor_delta_max` existed; they computed the same. An actor trace hands a fall's penalty
-/// back to the swing that began the rise, and the learners stop swinging: without a trace,
-/// the rises survive because the actor's credit for the fall stops short of the swing.
+/// (`PlainParams::hip_mid`). Before them, what mattered most: a pessimistic start (V_init −1),
+/// slow large exploration (τ_n 0.5 s) and a failure value no worse than sitting for ever
+/// (V_fail −1.8 = −0.9 τ). V_fail is absolute: a config that changes `learner.tau` should set
+/// `learner.v_fail` with it (−0.9 τ). The sweeps, and what did not help:
+/// docs/experiments.md, "Robot learner".
 fn robot_learner(l: &mut Hyper) {
     l.tau = 2.0;
     l.kappa = 0.3;
@@ -807,30 +670,7 @@ fn robot_learner(l: &mut Hyper) {
 /// finished sub-task bootstrapping from the next sub-task's critic
 /// ([`Hyper::completion_bootstrap`]).
 ///
-/// `standup train --task hierarchical --seeds 0..64` (300 trials), with the sub-goals
-/// (205°, −150°, −23°), (211°, −155°, 5°), (0, 0, 0), the final reward at σ_s 4 and the head
-/// rule (`HierarchicalParams::subgoals`); each row adds to the one above:
-///
-/// | learner | successes | held | median trials to success |
-/// |---|---|---|---|
-/// | [`robot_learner`] (the plain task's) | 0 (0.7-m trunk: 4) | 30 (0.7 m) | |
-/// | η_A 40 | 20 | 45 | 194 |
-/// | κ 0.6 s | 23 | 50 | 184 |
-/// | completion bootstrap | 24 | 52 | 200 |
-/// | **τ_n 0.7 s (the defaults)** | **27** | **52** | **183** |
-///
-/// Over seeds 0..256 in blocks of 64: with τ_n 0.7, 27 / 27 / 26 / 20 (100 of 256, 0.39, the
-/// paper's 5 of 13); with τ_n 0.5, 24 / 23 / 22 / 16 (85 of 256). Before τ_n (a scratch
-/// switch in place of the option, which rounded the sub-goals differently, see
-/// `HierarchicalParams::subgoals`): with the bootstrap 26 / 25 / 21 on seeds 0..192, without
-/// it 23 / 25 / 14. On seeds 0..128 at the bootstrap row: K_max 2000: 49 (against 47);
-/// final σ_s 3.5 / 4.5: 42 / 45. Other values at the row of η_A 40 (successes of 64): η_A
-/// 30 / 50 / 80: 11 / 15 / 7; κ 0.1 / 0.8 / 1.0: 9 / 19 / 20; σ0 1.25 / 2: 16 / 16; τ_n
-/// 0.25 / 1: 7 / 14; η_V 0.5 / 2: 13 / 15; the actor's δ clip ±1 / ±4: 15 / 15; τ 1 / 4:
-/// 1 / 0. At the bootstrap row (the scratch switch), on seeds 0..64 and 64..128: σ0 2: 30
-/// and 21; σ0 1.25: 17 and 16; the δ clip ±3: 27 and 17; η_A 50: 24 and 25 (the row itself:
-/// 26 and 25). Before η_A 40 (0.6-m trunk): V1 0.5 or 1.0 (noise also where V is high): 8
-/// and 8 against 8; V_fail −2.5 / −3: 4 / 0.
+/// The sweep: docs/experiments.md, "Hierarchical learner".
 ///
 /// η_A 40 lets the final sub-task's actor learn the catch from the few trials that reach it;
 /// the longer trace and the bootstrap hand the final sub-task's falls back to the roll, so

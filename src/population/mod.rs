@@ -3,7 +3,7 @@
 //! Every learner has the same [`Layout`], so its slices sit at a fixed stride in a few big
 //! buffers (`nets`, `scratch`, `state`: f32; `counters`: [`Counters`], plain old data). A
 //! backend advances every running learner a number of control steps per call; the CPU backend
-//! ([`cpu`]) does it with threads, a GPU backend will do the same step in WGSL over the same
+//! ([`cpu`]) does it with threads, the GPU backend ([`gpu`]) the same step in WGSL over the same
 //! buffers. Hyperparameters are per learner ([`Params`]), so one population can hold a sweep.
 //! It may hold fewer learners than runs: its slots then take queued runs in turn, each as the
 //! last one's learner finishes ([`Population::with_slots`], [`Population::refill`]).

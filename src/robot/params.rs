@@ -26,47 +26,8 @@ pub enum Integrator {
 pub struct RobotParams {
     /// Trunk length (m). Lost from Table 1; default 0.5 (c).
     ///
-    /// Kept: plain, 32 seeds × 1000 trials, learners whose head held at or above 0.9 l for 1 s
-    /// in some trial: 0.5 m (default) 0/32, 0.4 m 0/32, 0.7 m 2/32; no success in any. In the
-    /// same test a friction of 1.5 gave 3/32, doubled servo damping 0/32 (and lower rises), a
-    /// sole of 0.3 m (`link_width`) 1/32.
-    ///
-    /// Whether the rise can keep contact with the ground, as the paper's motion does (sit,
-    /// swing the trunk forward, crouch over the foot, rise): `standup feasibility --hip-range
-    /// -30,205 --knee-range -155,30 --keyframes 6 --evals 20000 --max-flight 0.05 --set
-    /// robot.trunk_length=L`, seeds 1–3, no airborne spell over 0.05 s allowed:
-    ///
-    /// | L (m) | searches that stood | best hip height when none stood |
-    /// |---|---|---|
-    /// | 0.5 | 0/3 | 0.41–0.84 m |
-    /// | 0.5, friction 1.5 | 0/3 | 0.48–0.78 m |
-    /// | 0.5, knee stop at −180° | 1/3 | |
-    /// | 0.6 | 0/3 | 1.00–1.05 m |
-    /// | 0.7 | 3/3 (margins 1, 6, 1 of 12) | |
-    /// | 0.8 | 2/3 | |
-    /// | 0.7 or 0.8, hip stop 170° | 0/3 each | 0.25–0.56 m |
-    ///
-    /// At 0.7 m the kept search (seed 2, `tests/fixtures/flightfree_trunk07_controller.json`)
-    /// swings the trunk to the 210° stop with the knee folded, rolls from heel to toe with the
-    /// CoM over the foot by 0.7 s, and rises through a crouch to stand by 1.6 s. Without the
-    /// limit, every rise found at 0.5 m hops: 0.77 and 1.04 s airborne (2 of 3 searches; with
-    /// the knee free to fold to −180°, 3 of 3, 0.48–0.80 s). The same holds from the balanced
-    /// crouch (120°, −120°, 30°) at rest (`--start crouch`): at 0.5 m no search stands under
-    /// the 0.05-s limit (0/3, best hip 0.96–1.00 m; the kept `crouch_controller.json` flies
-    /// 0.44 s), at 0.7 m all three do, after 2,135–2,658 evaluations.
-    ///
-    /// The learners do not gain from it (16 seeds, the robot tasks' learner defaults): plain at
-    /// 0.7 m, 2000 trials: 0 successes, 1 held for 1 s (σ0 2 or 3: 0 successes, 3 held each);
-    /// from the trunk-forward posture at rest (211°, −157°, −16°), 600 trials: 0 successes but
-    /// 11 held (median longest hold 1.6 s; σ0 2: 2 successes, 9 held; over η_A {2, 5, 20} × σ0
-    /// {1, 2, 4}, and with σ0 2 τ 1 or 4, κ 0.1 or 1, η_V 3 or τ_n 0.1: 0–2 successes and 1–13
-    /// held in every setting); from the balanced crouch at rest, 300 trials: 5 successes
-    /// against 13 at 0.5 m (median first success 162 and 133 trials); started upright, 150
-    /// trials: 15 balance (median 57 trials). Hierarchical, 300 trials, with `final_sigma_s =
-    /// 3` and `success = "head"`: 0 successes with the default sequence (only 4 of 4,800 trials
-    /// entered the final sub-task; 3,661 fell in sub-task 2) and with four sequences of
-    /// postures of the kept rise, e.g. (211°, −157°, −16°), (77°, −137°, 53°). The default
-    /// stays 0.5 m, as no success rate rose.
+    /// At 0.7 m a rise that keeps contact with the ground exists (`standup feasibility`), but the
+    /// learners do not gain from it, so the default stays 0.5 m: docs/experiments.md, "Trunk length".
     pub trunk_length: f64,
     /// Thigh length (m), Table 1 (a).
     pub thigh_length: f64,
@@ -107,23 +68,8 @@ pub struct RobotParams {
     /// Soft stop: highest hip angle θ1 (rad) (c). The first choice was 170°; default **210°**
     /// (the trunk may swing past the thigh, as planar links built side by side can), the
     /// first relaxation (docs/model.md §3.7) under which a rise from the seated x(0) was found
-    /// (`standup feasibility`, cross-entropy search over 6 set-point keyframes plus feedback
-    /// on d, ḋ, θp, θ̇p; 10-s trial, head ≥ 0.9 l over the final 1 s, no failure):
-    /// * 170° (hip command range [−30°, 160°]): 4,000–8,000 evaluations per search, open loop
-    ///   and feedback, seeds 1–2: none stood; the best lifted the hip to 0.13 m and fell on
-    ///   the head (d never came nearer than −0.15 m to the foot centre with the hip down);
-    /// * 180° (command ≤ 175°): 10,000 evaluations: none stood (hip to 0.40 m, head fall);
-    /// * 200° (command ≤ 195°): 5 searches of 4,000–10,000 evaluations plus refinements of
-    ///   8,000, 6,000 and 6,000 around the best: the hip reached 1.0–1.2 m, but every best
-    ///   fell (hip or head contact at 4.4–6.4 s) or knelt with the head at 0.92–0.93 m;
-    /// * 210° (command ≤ 205°): a chain of 8,000 + 8,000 + 6,000 evaluations stood (first at
-    ///   evaluation 738 of the third), and 2,500 more, each scored over its nominal replay and
-    ///   its four ±2° set-point shifts, gave the kept controller
-    ///   (`tests/fixtures/standup_controller.json`, replayed by `tests/it/feasibility.rs`): it
-    ///   stands under all four ±2° shifts and from 6–7 of 8 starts perturbed by up to ±2°
-    ///   (two noise seeds). The rise is dynamic: the trunk swings to the stop, the legs
-    ///   extend and the robot hops twice (0.78 s airborne in all) before it settles on its
-    ///   foot, head at 1.41 m.
+    /// (`standup feasibility`; the kept controller is `tests/fixtures/standup_controller.json`).
+    /// The searches at 170°, 180°, 200° and 210°: docs/experiments.md, "Hip stop".
     ///
     /// The actor's hip command range of docs/model.md §4.2 must then reach 205°: m = 87.5°, h = 117.5°.
     pub hip_max: f64,

@@ -46,125 +46,13 @@ pub struct HierarchicalParams {
     /// `tests/fixtures/flightfree_trunk07_controller.json` passes at 0.73 s (0.7-m trunk); then
     /// upright (0, 0, 0), with its own reward width `final_sigma_s` 4 and the head rule.
     ///
-    /// The search that found them: `standup train --task hierarchical --seeds 0..64` (300
-    /// trials) with `--set` per row, the plain task's learner unless noted (each row a change
-    /// to the one above; "held" = the head at 0.9 l for 1 s in some trial):
-    ///
-    /// | sub-goals 1; 2 (deg) | trunk | final σ_s, rule | learner | successes | held |
-    /// |---|---|---|---|---|---|
-    /// | (205, −150, −23); (120, −120, 30) (the earlier defaults) | 0.5 m | 1, tube | plain's | 0 | 1 |
-    /// | the same | 0.5 m | 3, head | plain's | 0 | 1 |
-    /// | the same | 0.7 m | 3, head | plain's | 0 | 0 |
-    /// | (205, −150, −23); (211, −155, 5) | 0.7 m | 3, head | plain's | 1 | 26 |
-    /// | the same | 0.7 m | 4, head | plain's | 4 | 30 |
-    /// | the same | 0.6 m | 4, head | plain's | 8 | 41 |
-    /// | the same | 0.6 m | 4, head | η_A 40 | 20 | 44 |
-    /// | the same | 0.5 m | 4, head | η_A 40 | 20 | 45 |
-    /// | **the defaults** | **0.5 m** | **4, head** | **η_A 40, κ 0.6, τ_n 0.7, bootstrap** | **27** | **52** |
-    /// | the first choice (120, −120, 30); (60, −60, 20) | 0.5 m | 4, head | the defaults' | 0 | 4 |
-    /// | the earlier (205, −150, −23); (120, −120, 30) | 0.5 m | 4, head | the defaults' | 0 | 3 |
-    ///
-    /// The last row is the task's learner (`hierarchical_learner` in
-    /// src/config.rs, which has its own sweep); on seeds 64..128, 128..192 and
-    /// 192..256 it gives 27, 26 and 20, 100 of 256 in all (0.39). With the tube rule in place of the head
-    /// rule the row of η_A 40 at 0.5 m gives the same 20 runs (at σ_s 4 the final tube holds
-    /// every standing posture). Other values at that row (0.5 m, η_A 40): sub-goal 2 at θp
-    /// 2° / 8° / 12°: 1 / 15 / 7; at hip 208° / 214°: 19 / 14; at knee −152° / −158°: 17 / 9;
-    /// (220, −160, 5): 17; (200, −150, 5): 2; (211, −157, 0): 2; (205, −150, 10): 1; σ_s 0.75
-    /// / 1.25: 9 / 1; final σ_s 3 / 5: 12 / 8. With the plain learner (0.7 m): sub-goals
-    /// (211, −155, 5); (70, −130, 50), (100, −145, 45) or (40, −100, 45) (the roll as sub-task
-    /// 1, then the rise's postures): 0, 0, 1 success (held 8–14); sub-goal 1 at the trunk
-    /// thrown forward on the floor, (211, −157, −25): 1 (held 30). A set-point map of the final
-    /// sub-task centred on upright (a scratch switch): 0 and 2 against 8 (0.6 m). Seeds vary
-    /// by about ±4 successes in 64 from one population to the next: a change of the sub-goals
-    /// by 10⁻⁴ rad (rounding) moved 26 successes to 24 (before τ_n 0.7).
-    ///
-    /// Everything below was measured with the earlier learner and set-point map (σ0 4, no
-    /// actor options, the hip's range ending at 205°) and the earlier sub-goal 2 default
-    /// (120°, −120°, 30°).
-    ///
-    /// Measured with the robot tasks' learner defaults, seeds 0..8 per candidate (a harness
-    /// giving each learner of one population its own sequence), 300 trials; "reached k" =
-    /// learners whose trials reached sub-task k + 1 at least once (the rows of 6 seeds ran
-    /// with K_max 500, the others with 1000):
-    ///
-    /// | sub-goals 1; 2 (deg) | σ_s | reached 1 | reached 2 | successes |
-    /// |---|---|---|---|---|
-    /// | (120, −120, 30); (60, −60, 20) (the first choice) | 1.0 | 3/8 | 0/8 | 0 |
-    /// | (205, −150, −23); (120, −120, 30) | 1.0 | 8/8 | 2/8 | 0 |
-    /// | (120, −120, 30); (60, −60, 20) | 1.5 | 5/6 | 2/6 | 0 |
-    /// | (205, −150, −23); (120, −120, 30) | 1.5 | 6/6 | 3/6 | 0 |
-    /// | (138, −147, 47); (59, −64, 32) (postures of the found rise) | 1.0 | 2/6 | 0/6 | 0 |
-    /// | (205, −150, −23); (120, −120, 30) | 2.0 | 6/6 | 5/6 | 0 |
-    /// | (205, −150, −23); (90, −90, 25) | 2.5 | 8/8 | 4/8 | 0 |
-    /// | (205, −150, −23); (60, −60, 20) | 2.5 | 8/8 | 1/8 | 0 |
-    /// | (205, −150, −23); (150, −140, 40) | 2.5 | 8/8 | 3/8 | 0 |
-    /// | (205, −150, −23); (120, −120, 30) | 2.5 | 8/8 | 8/8 | 0 |
-    ///
-    /// Note: with the sole perpendicular to the shank, a posture with θp ≠ 0 rests on one
-    /// corner of the foot (θp = 30°: the toe), so the first choice's "statically balanced" test
-    /// (|d| ≤ 0.05 m) does not make (120°, −120°, 30°) a posture the robot can rest in; a
-    /// flat foot needs θp = 0, and then only near-upright postures balance. In 64 runs × 750
-    /// trials the learners spent most trials in sub-task 2 (its pair filled to 943 units on
-    /// average, the final pair to 46).
-    ///
-    /// σ_s stays 1.0: it also sets the final success tube (r > −0.1 is ‖Θ‖ < 0.325 σ_s, i.e.
-    /// 0.81 rad at σ_s = 2.5, a half-crouch). No sequence has yet given a success: the last
-    /// sub-task, upright balance after the rise, is where every learner fails.
-    ///
-    /// A wider search at σ_s = 1.0, 8 seeds × 300 trials per candidate (one population of
-    /// 168): sub-goal 1 from {(205, −150, −23), (180, −150, 0), (160, −140, 20)} crossed with
-    /// sub-goal 2 from {(120, −120, 30), (90, −100, 30), (60, −60, 20), (40, −40, 10),
-    /// (90, −90, 25), (138, −147, 47), (100, −130, 40)}. No candidate gave a success. The most
-    /// learners reached sub-task 3 with (180, −150, 0); (120, −120, 30): 8/8 (the default
-    /// sequence: 1/8). The defaults stay, as nothing succeeded. Also 0 successes at
-    /// σ_s = 1.0, 1.5 and 2.5 (16 seeds × 300) with V_fail −2.5 or −3.5, which makes a fall
-    /// worse than staying at r = −1 (−τ). Started upright (all three sub-goals upright,
-    /// 16 × 150), the final pair balances in 6/16 runs (a finer μ for θp and θ̇p, 8 and 0.5:
-    /// also 6/16).
+    /// The search that found them: docs/experiments.md, "Hierarchical sub-goals".
     pub subgoals: [[f32; 3]; N_SUBTASKS],
     /// σ_s, the width of the sub-goal reward (rad) (c), for sub-tasks 1 and 2 (the final one
-    /// has `final_sigma_s`). It stays 1.0: at the row of η_A 40 in the table at `subgoals`,
-    /// 0.75 and 1.25 gave 9 and 1 successes against 20. The rest of this comment was measured
-    /// with the earlier learner, map and sub-goal 2.
-    ///
-    /// The final sub-task, measured alone (a harness over the library's population, 16 seeds
-    /// × 300 trials; the robot placed at rest in the crouch (120°, −120°, 30°) with no settle,
-    /// sub-goals 1 and 2 at that crouch so that the final pair acts from the first step):
-    ///
-    /// | final reward | success rule | successes |
-    /// |---|---|---|
-    /// | F, σ_s 1.0 (the default) | tube (this task's) | 0/16 (also with (d, ḋ) in place of (θp, θ̇p), same μ) |
-    /// | F, σ_s 1.0 / 1.5 / 2.0 / 3.0 | head ≥ 0.9 l for the final 1 s (plain's) | 1 / 6 / 8 / 14 |
-    /// | 1/(1 + ‖Θ‖²/σ_s²) − 1, σ_s 1.0 (a heavy-tailed bell) | plain's | 2/16 |
-    /// | (y/l)² − 1 (plain's reward) | plain's | 9/16 |
-    /// | the plain task's learner from the same crouch | plain's | 13/16 |
-    ///
-    /// The program runs the row of 14 with `final_sigma_s` and `success`: `standup train --task
-    /// hierarchical --seeds 0..16 --set robot.initial_hip=2.0944 --set
-    /// robot.initial_knee=-2.0944 --set robot.initial_pitch=0.5236 --set robot.settle_time=0
-    /// --set "hierarchical.subgoals=[[2.0944,-2.0944,0.5236],[2.0944,-2.0944,0.5236],[0,0,0]]"
-    /// --set hierarchical.final_sigma_s=3 --set hierarchical.success=head` gives 14/16 (first
-    /// successes at trials 59–294, median 168; 7.3 s wall), and with `--seeds 0..64` 53/64
-    /// (Wilson 0.72–0.90; median 166 [86, 245]; 14.2 s wall); without the two keys, 0/64,
-    /// though 27 of the 64 held the head at standing height for 1 s. The whole task from the
-    /// seated x(0) with the same two keys and `sigma_s = 2.5`: 0/64 (one run held for 1 s;
-    /// median best head 1.11 m; 73 s wall).
-    ///
-    /// At σ_s = 1 the bell is flat (F ≈ −1) three radians from upright, so the final pair gets
-    /// no direction from the crouch; the tube (‖Θ‖ < 0.325 σ_s) is also stricter than a
-    /// standing head: started upright (16 × 150), F with the tube gave 6/16 and with plain's
-    /// rule 11/16; plain's reward with the tube 1/16 and with plain's rule 16/16.
-    ///
-    /// None of it carries over to the whole task: from the seated x(0), with σ_s 2.5 for
-    /// sub-tasks 1–2 and the final F at σ_s 3.0 with plain's rule, 0/16 succeed (sequences
-    /// (205, −150, −23); (120, −120, 30) and (180, −150, 0); (120, −120, 30), 300 trials). The
-    /// learners pass sub-goal 2's tube while falling: 660 of 4,800 trials entered the final
-    /// sub-task, for 0.31 s on average, and all but 3 of them ended in a fall. Given 1500
-    /// trials (the default sequence), the learners settle instead for sub-task 2's partial
-    /// reward: 23,011 of 24,000 trials time out there, and still none succeeds. Sub-goals 2 with
-    /// the centre of mass over the toe, (171, −150, 30), (157, −100, 30), (120, −60, 20) and
-    /// (79, −80, 30), at σ_s 1.0 and 1.5 are reached less often and gave no success either.
+    /// has `final_sigma_s`). It stays 1.0: in the sub-goal search at η_A 40,
+    /// 0.75 and 1.25 gave 9 and 1 successes against 20 (docs/experiments.md, "Hierarchical
+    /// sub-goals"). The final sub-task measured alone, with the earlier learner, map and sub-goal 2:
+    /// docs/experiments.md, "Sub-goal reward width".
     pub sigma_s: f32,
     /// Completion threshold on the reward (a): r > −0.1.
     pub completion_reward: f32,

@@ -2,8 +2,8 @@
 //!
 //! A task is *parameters* (the `Task` value, shared by a population) acting on a per-learner
 //! *state* (a slice of f32 in the population's state buffer), in the style of gymnax: nothing
-//! hidden, nothing global. Each learner's plant state lives at a fixed stride, so the same
-//! step can later run in a WGSL kernel over the same buffer.
+//! hidden, nothing global. Each learner's plant state lives at a fixed stride, so the GPU
+//! backend runs the same step in a WGSL kernel (`shaders/task.wgsl`) over the same buffer.
 //!
 //! Tasks: [`pendulum`] (docs/model.md §10, the learner's proving ground), [`plain`] (Exp. 1, and
 //! `grid`, docs/model.md §7), [`hierarchical`] (Exp. 2, which uses [`StepEnd::SubtaskDone`] and

@@ -27,32 +27,16 @@ pub struct PlainParams {
     /// Set-point map of the hip: the actor's squashed output s ∈ (−1, 1) becomes
     /// θd1 = hip_mid + s · (hip_up if s > 0 else hip_down) (rad).
     ///
-    /// Departures from the first choice (c), measured: (1) the range. The first choice was 65° ± 95°
-    /// ([−30°, 160°]); the feasibility study (`robot.hip_max`,
-    /// `tests/fixtures/standup_controller.json`) found a rise from the seated start only with
-    /// set-points up to 205°, the trunk thrown forward past the thigh. (2) The centre. With a
-    /// symmetric map over [−30°, 205°] an untrained actor (A = 0) commands 87.5°, 54° behind the
-    /// seated hip: every early trial is a fall backwards within 0.2 s and no learner ever
-    /// leaned forward (8 seeds × 100 trials: peak head height 0.50 m, seated 0.47 m). Here
-    /// s = 0 commands the seated pose of Table 2, so exploration starts from rest. (3) The
-    /// top of the range, about 293° (hip_up 2.5 rad), lies past the hip's 210° soft stop, as
-    /// the knee's top lies past its stop: the actor throws the trunk forward against the stop
-    /// with any s ≥ 0.42 instead of needing s → 1 (with the old top, 205° at s = 1, a command
-    /// of 200° is s = 0.91, an atan-squashed output of about 4.5). The knee's bottom, about
-    /// −220° (knee_down 1.75 rad), lies past its −160° stop for the same reason. Seeds 0..32 ×
-    /// 2000 trials, plain, the learner of `robot_learner` (src/config.rs):
     ///
-    /// | hip top, knee bottom | successes | held 1 s | median longest hold (s) |
-    /// |---|---|---|---|
-    /// | 205°, −155° (the old map) | 0 | 4 | 0.21 |
-    /// | 260°, −190° | 9 | 20 | 1.78 |
-    /// | 293°, −220° (the default) | 14 | 24 | 4.68 |
-    /// | 322°, −246° | 11 | 23 | 2.14 |
+    /// Defaults (c): s = 0 commands the seated pose of Table 2, so exploration starts from rest; the
+    /// top, about 293° (hip_up 2.5 rad), lies past the hip's 210° soft stop, so the actor throws
+    /// the trunk against the stop with any s ≥ 0.42 instead of needing s → 1. Why, and the sweep
+    /// of the map's ends: docs/experiments.md, "Set-point map".
     pub hip_mid: f32,
     pub hip_up: f32,
     pub hip_down: f32,
     /// Set-point map of the knee, as for the hip: seated −120°, range [−220°, 30°] (the bottom
-    /// past the −160° stop: `hip_mid`, (3)).
+    /// past the −160° stop: docs/experiments.md, "Set-point map", (3)).
     ///
     /// Departure from the first choice (c), measured: the top of the range is 30°, past the knee's
     /// soft stop at 5° (first choice: 5°), so that the actor can lock the knee straight against the

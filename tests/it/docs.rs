@@ -330,3 +330,58 @@ fn the_readme_s_commands_run() {
     let bad = outside_references(&root().join("docs/results.md"), &text);
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
+
+/// The longest run of consecutive `///` lines an item's doc comment may have: a doc comment
+/// says what an item is and why; measured results and histories live in docs/experiments.md.
+const MAX_DOC_LINES: usize = 20;
+
+/// Each run of consecutive `///` lines in `text` longer than `MAX_DOC_LINES`: its first
+/// line (1-based) and its length.
+fn long_doc_comments(text: &str) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut run: Option<(usize, usize)> = None;
+    for (n, line) in text.lines().chain(std::iter::once("")).enumerate() {
+        if line.trim_start().starts_with("///") {
+            run = Some(run.map_or((n + 1, 1), |(start, len)| (start, len + 1)));
+        } else if let Some((start, len)) = run.take() {
+            if len > MAX_DOC_LINES {
+                out.push((start, len));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_doc_length_check_counts_runs() {
+    let long = "/// a\n".repeat(MAX_DOC_LINES + 1);
+    let ok = "/// a\n".repeat(MAX_DOC_LINES);
+    assert_eq!(
+        long_doc_comments(&format!("fn f() {{}}\n{long}fn g() {{}}\n")),
+        vec![(2, 21)]
+    );
+    assert!(long_doc_comments(&format!("{ok}fn f() {{}}\n{ok}")).is_empty());
+    assert!(long_doc_comments(&"//! a\n".repeat(50)).is_empty());
+}
+
+#[test]
+fn item_doc_comments_are_short() {
+    let mut files = Vec::new();
+    walk(&root().join("src"), &mut files);
+    files.retain(|p| p.extension().is_some_and(|x| x == "rs"));
+    files.sort();
+    let mut bad = Vec::new();
+    for file in &files {
+        let text = std::fs::read_to_string(file).unwrap();
+        for (line, len) in long_doc_comments(&text) {
+            let rel = file.strip_prefix(root()).unwrap_or(file);
+            bad.push(format!("{}:{line}: {len} lines of `///`", rel.display()));
+        }
+    }
+    assert!(
+        bad.is_empty(),
+        "doc comments over {MAX_DOC_LINES} lines (keep what and why; move results to \
+         docs/experiments.md):\n{}",
+        bad.join("\n")
+    );
+}

@@ -42,28 +42,10 @@ pub struct UpperParams {
     /// rise, (150°, −140°, 40°). The upper level is not told their order: in 48 of 64 runs it
     /// settles on the fixed task's sequence, floor crouch then rolled crouch.
     ///
-    /// `standup train --task hierarchical-learned` (750 trials, ε 0, α 0.1), successes on
-    /// seeds 0..64 / 64..128 / 128..192 / 192..256; "five" are the rolled crouch,
-    /// (150°, −140°, 40°), the balanced crouch (120°, −120°, 30°), (90°, −90°, 25°) and first-choice
-    /// half-rise (60°, −60°, 20°); "six" the five and the floor crouch:
-    ///
-    /// | candidates | a skip (see [`credited`]) | q_init | successes |
-    /// |---|---|---|---|
-    /// | five (the earlier defaults; 2ρ apart) | counted | 0 | 32 / 25 / 23 |
-    /// | five | not counted | 0 | 10 |
-    /// | six | counted | 0 | 12 |
-    /// | six | not counted | 0 | 27 |
-    /// | six | not counted | −0.5 | 35 / 34 / 21 |
-    /// | the defaults and the balanced crouch | not counted | 0 | 36 |
-    /// | **the defaults** | not counted | 0 | **35 / 40 / 26 / 33** (134 of 256) |
-    /// | the defaults, each angle rounded to 10⁻⁷ rad | not counted | 0 | 40 / 40 / 30 |
-    /// | the defaults | not counted | −0.5 | 36 |
-    ///
-    /// At α 0.2 (the default, see `alpha`) the defaults give 39 / 32 / 29 / 39 (139 of 256).
-    /// With the skip counted, a plan that picks one candidate twice scores −1/3 as soon as
-    /// that candidate is reached, so the floor crouch twice (from which the final sub-task
-    /// rarely succeeds) wins over the floor crouch then the rolled crouch. The fixed task
-    /// (`hierarchical`, 750 trials) gives 44 / 55 / 46 on the same seeds.
+    /// A skip is not counted ([`credited`]): counted, a plan that picks one candidate twice scores
+    /// −1/3 as soon as that candidate is reached, so the floor crouch twice (from which the final
+    /// sub-task rarely succeeds) wins over the floor crouch then the rolled crouch. The sweep of
+    /// candidates, skips and q_init: docs/experiments.md, "Upper-level candidates".
     pub candidates: Vec<[f32; 3]>,
     /// Step size α. Default 0.2: with the default candidates, seeds 0..64 and 128..192,
     /// α 0.05 / 0.1 / 0.2 / 0.3 give 26 + 28 / 35 + 26 / 39 + 29 / 33 + 31 successes within 750
