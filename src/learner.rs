@@ -600,7 +600,7 @@ pub fn squash(z: f32) -> f32 {
     std::f32::consts::FRAC_2_PI * (std::f32::consts::FRAC_PI_2 * z).atan()
 }
 
-/// The output function of kind `code` ([`Squash::code`]): atan (docs/model.md §4.2), tanh, or the
+/// The output function of kind `code` ([`Squash::code`]): atan (docs/model.md §4.2), tanh, or
 /// the "no squashing" variant, a clip to [−1, 1].
 #[inline]
 pub fn squash_with(code: u32, z: f32) -> f32 {

@@ -27,7 +27,6 @@ pub struct PlainParams {
     /// Set-point map of the hip: the actor's squashed output s ∈ (−1, 1) becomes
     /// θd1 = hip_mid + s · (hip_up if s > 0 else hip_down) (rad).
     ///
-    ///
     /// Defaults (c): s = 0 commands the seated pose of Table 2, so exploration starts from rest; the
     /// top, about 293° (hip_up 2.5 rad), lies past the hip's 210° soft stop, so the actor throws
     /// the trunk against the stop with any s ≥ 0.42 instead of needing s → 1. Why, and the sweep
