@@ -383,19 +383,33 @@ pub fn trace(pl: &Plant, start: &RobotState, ctrl: &Controller) -> Vec<TraceRow>
     rows
 }
 
-/// Replay `ctrl`, and when `shift` > 0 also its four ±`shift` set-point shifts: the nominal
-/// outcome with the mean score, standing only if every replay stood.
-pub(crate) fn evaluate(pl: &Plant, start: &RobotState, ctrl: &Controller, shift: f64) -> Outcome {
+/// Replay `ctrl`, and when `shift` > 0 also its four ±`shift` set-point shifts, and from each
+/// of `others` (perturbed start states): the nominal outcome with the mean score, standing
+/// only if every replay stood.
+pub(crate) fn evaluate(
+    pl: &Plant,
+    start: &RobotState,
+    others: &[RobotState],
+    ctrl: &Controller,
+    shift: f64,
+) -> Outcome {
     let mut o = replay(pl, start, ctrl);
+    let (mut total, mut n) = (o.score, 1.0);
     if shift > 0.0 {
-        let mut total = o.score;
         for (a, b) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
             let r = replay(pl, start, &ctrl.shifted(a * shift, b * shift));
             total += r.score;
+            n += 1.0;
             o.stood &= r.stood;
         }
-        o.score = total / 5.0;
     }
+    for st in others {
+        let r = replay(pl, st, ctrl);
+        total += r.score;
+        n += 1.0;
+        o.stood &= r.stood;
+    }
+    o.score = total / n;
     o
 }
 
@@ -547,6 +561,10 @@ pub struct SearchConfig {
     /// ±`robust_shift` rad (4 sign combinations); its score is the mean of the 5 scores and it
     /// stands only if all 5 stand.
     pub robust_shift: f64,
+    /// Start states each candidate is also replayed from (`perturbed_starts`): a search for a
+    /// rise that holds from perturbed starts, as the learners' evaluation asks.
+    #[serde(skip)]
+    pub robust_starts: Vec<RobotState>,
 }
 
 impl Default for SearchConfig {
@@ -559,6 +577,7 @@ impl Default for SearchConfig {
             smoothing: 0.7,
             min_std_frac: 0.01,
             robust_shift: 0.0,
+            robust_starts: Vec::new(),
             init: None,
             init_spread: 0.3,
         }
@@ -628,7 +647,10 @@ pub fn search(
         }
         let outs: Vec<Outcome> = xs
             .par_iter()
-            .map(|x| evaluate(pl, start, &space.controller(x), cfg.robust_shift))
+            .map(|x| {
+                let c = space.controller(x);
+                evaluate(pl, start, &cfg.robust_starts, &c, cfg.robust_shift)
+            })
             .collect();
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&a, &b| outs[b].score.total_cmp(&outs[a].score));
@@ -670,27 +692,20 @@ pub fn search(
     }
 }
 
-/// Margin of a controller: replays with every keyframe set-point shifted by ±`shift` rad
-/// (the four sign combinations) and from `noisy` start states whose joint angles and pitch are
-/// perturbed by up to ±`shift` (uniform, seeded), each placed and settled like the nominal
-/// start. Returns (stood count, total count).
-pub fn margin(
+/// `n` start states whose joint angles and pitch are perturbed by up to ±`shift` rad (uniform,
+/// seeded), each placed and settled like the nominal start.
+pub fn perturbed_starts(
     p: &RobotParams,
     start: Start,
-    ctrl: &Controller,
     shift: f64,
-    noisy: usize,
+    n: usize,
     seed: u64,
-) -> (usize, usize) {
+) -> Vec<RobotState> {
     let pl = Plant::new(p, Switches::default());
     let st0 = start_state(p, &pl, start);
-    let mut runs: Vec<(Controller, RobotState)> =
-        [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
-            .iter()
-            .map(|&(a, b)| (ctrl.shifted(a * shift, b * shift), st0))
-            .collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    for _ in 0..noisy {
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
         let mut q = p.clone();
         let mut u = || (rng.random::<f64>() * 2.0 - 1.0) * shift;
         q.initial_hip += u();
@@ -711,6 +726,30 @@ pub fn margin(
                 s
             }
         };
+        out.push(st);
+    }
+    out
+}
+
+/// Margin of a controller: replays with every keyframe set-point shifted by ±`shift` rad
+/// (the four sign combinations) and from `noisy` start states perturbed by up to ±`shift`
+/// (`perturbed_starts`). Returns (stood count, total count).
+pub fn margin(
+    p: &RobotParams,
+    start: Start,
+    ctrl: &Controller,
+    shift: f64,
+    noisy: usize,
+    seed: u64,
+) -> (usize, usize) {
+    let pl = Plant::new(p, Switches::default());
+    let st0 = start_state(p, &pl, start);
+    let mut runs: Vec<(Controller, RobotState)> =
+        [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+            .iter()
+            .map(|&(a, b)| (ctrl.shifted(a * shift, b * shift), st0))
+            .collect();
+    for st in perturbed_starts(p, start, shift, noisy, seed) {
         runs.push((ctrl.clone(), st));
     }
     let stood = runs

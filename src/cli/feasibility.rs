@@ -58,6 +58,17 @@ pub struct FeasibilityArgs {
     /// Score each candidate over its nominal and ±DEG set-point shifts (0: nominal only).
     #[arg(long, default_value_t = 0.0)]
     pub robust_deg: f64,
+    /// Also score each candidate from N start states perturbed by up to ±DEG (`--robust-deg`),
+    /// drawn once per search from another stream than the margin's starts.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub robust_starts: usize,
+    /// The margin printed for a standing controller: set-point shifts and start perturbations
+    /// of ±DEG.
+    #[arg(long, value_name = "DEG", default_value_t = 2.0)]
+    pub margin_deg: f64,
+    /// ... from this many perturbed starts (besides the 4 set-point shifts).
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    pub margin_starts: usize,
     /// With --replay: write the trajectory here (CSV, radians and SI).
     #[arg(long)]
     pub trace: Option<std::path::PathBuf>,
@@ -100,6 +111,18 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
             }
         }
     }
+    let (md, ms) = (a.margin_deg, a.margin_starts);
+    if !(md.is_finite() && md >= 0.0) {
+        return Err(crate::Error::bad(format!(
+            "--margin-deg {md}: need a finite angle ≥ 0"
+        )));
+    }
+    if a.robust_starts > 0 && a.robust_deg <= 0.0 {
+        return Err(crate::Error::bad(format!(
+            "--robust-starts {}: needs --robust-deg > 0 (the starts' perturbation)",
+            a.robust_starts
+        )));
+    }
     let plant = Plant::new(&params, Switches::default());
     let start = feasibility::start_state(&params, &plant, a.start);
     if let Some(path) = &a.replay {
@@ -114,8 +137,8 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         let start = feasibility::start_state(&params, &plant, f.start);
         let o = feasibility::replay(&plant, &start, &f.controller);
         outln!("replay of {}: {}", path.display(), o.describe());
-        let (ok, n) = feasibility::margin(&params, f.start, &f.controller, 2.0 * deg, 8, a.seed);
-        outln!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
+        let (ok, n) = feasibility::margin(&params, f.start, &f.controller, md * deg, ms, a.seed);
+        outln!("margin (±{md}° set-points, ±{md}° start): {ok}/{n} stood");
         if let Some(tp) = &a.trace {
             let mut out = String::from(
                 "t,theta1,theta2,pitch,dtheta1,dtheta2,dpitch,d,dd,head,hip,target1,target2,contacts\n",
@@ -167,6 +190,13 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         elite: a.elite,
         seed: a.seed,
         robust_shift: a.robust_deg * deg,
+        robust_starts: feasibility::perturbed_starts(
+            &params,
+            a.start,
+            a.robust_deg * deg,
+            a.robust_starts,
+            a.seed ^ 0x5eed_0f57_a475,
+        ),
         ..SearchConfig::default()
     };
     let mut gen = 0;
@@ -196,10 +226,10 @@ pub fn run(a: &FeasibilityArgs) -> crate::Result<()> {
         Some(n) => outln!("first stood at evaluation {n}"),
         None => outln!("no evaluation stood"),
     }
-    if o.stood {
-        let (ok, n) = feasibility::margin(&params, a.start, &r.best, 2.0 * deg, 8, a.seed);
-        outln!("margin (±2° set-points, ±2° start): {ok}/{n} stood");
-    }
+    // The margin of the best, standing or not: under --robust-starts the best may fall from
+    // one of the search's starts and still stand from most.
+    let (ok, n) = feasibility::margin(&params, a.start, &r.best, md * deg, ms, a.seed);
+    outln!("margin (±{md}° set-points, ±{md}° start): {ok}/{n} stood");
     if let Some(path) = &a.out {
         let f = feasibility::Fixture {
             start: a.start,

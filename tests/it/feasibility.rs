@@ -64,6 +64,41 @@ fn seated_controller_has_margin() {
     assert!(stood >= 6, "only {stood}/{total} perturbed replays stood");
 }
 
+/// The perturbed starts are seeded (the same seed gives the same starts, another seed others),
+/// each is placed and settled at rest, and the margin counts the four set-point shifts plus
+/// the replays from exactly those starts.
+#[test]
+fn the_margin_counts_the_shifts_and_the_seeded_perturbed_starts() {
+    let f = load("standup_controller.json");
+    let p = RobotParams::default();
+    let deg = std::f64::consts::PI / 180.0;
+    let starts = feasibility::perturbed_starts(&p, Start::Seated, 3.0 * deg, 6, 11);
+    assert_eq!(starts.len(), 6);
+    assert_eq!(
+        starts,
+        feasibility::perturbed_starts(&p, Start::Seated, 3.0 * deg, 6, 11)
+    );
+    let other = feasibility::perturbed_starts(&p, Start::Seated, 3.0 * deg, 6, 12);
+    assert!(starts.iter().zip(&other).all(|(a, b)| a != b));
+    let pl = Plant::new(&p, Switches::default());
+    let nominal = feasibility::start_state(&p, &pl, Start::Seated);
+    for s in &starts {
+        assert_ne!(*s, nominal);
+        let o = batch::observe(&pl, s);
+        assert!(o.dtheta1.abs() < 1e-2 && o.dtheta2.abs() < 1e-2 && o.dpitch.abs() < 1e-2);
+    }
+    let (shifts, four) = feasibility::margin(&p, Start::Seated, &f.controller, 3.0 * deg, 0, 11);
+    assert_eq!(four, 4);
+    let from_starts = starts
+        .iter()
+        .filter(|s| feasibility::replay(&pl, s, &f.controller).stood)
+        .count();
+    assert_eq!(
+        feasibility::margin(&p, Start::Seated, &f.controller, 3.0 * deg, 6, 11),
+        (shifts + from_starts, 10)
+    );
+}
+
 #[test]
 fn sitting_still_does_not_stand() {
     let p = RobotParams::default();
