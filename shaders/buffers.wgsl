@@ -63,11 +63,13 @@ struct LearnerParams {
     imitate: f32,
     imitate_epochs: u32,
     mu: array<f32, 8>,
-    // Read by the host only (the evaluation settings; fixed grids run on the CPU backend).
+    // Read by the host only (the evaluation settings).
     eval_starts: u32,
     eval_perturb: f32,
     learned_fraction: f32,
     stop_when_learned: u32,
+    // A fixed grid: filled at first use, no allocation; `separable` evaluates it as a product
+    // of 1-D softmaxes (gsbf.wgsl `grid_evaluate`).
     grid: u32,
     separable: u32,
     grid_n: array<u32, 8>,
@@ -131,7 +133,8 @@ struct TaskConsts {
     traj_steps: u32,
     // 2: the trips of step_main's closing canary loop (LOOP_LIMIT_HIT).
     canary_trips: u32,
-    _pad1: u32,
+    // 0, from the host: `exact` (gsbf.wgsl) ORs it into a float's bits.
+    zero: u32,
     _pad2: u32,
     _pad3: u32,
 }

@@ -142,23 +142,46 @@ fn store_obs(l: Learner, x: array<f32, MAX_DIM>) {
     }
 }
 
-// Ensure the networks of pair p have a unit: one at the first input they see, with weight
-// v_init (critic) and 0 (actor).
+// Ensure the networks of pair p have units: one at the first input they see, or with
+// `p.grid` the whole grid, with weight v_init (critic) and 0 (actor).
 fn seed_units(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair: u32,
               x: array<f32, MAX_DIM>) {
     var zero: array<f32, MAX_ACT>;
     var v_init: array<f32, MAX_ACT>;
     v_init[0] = p.v_init;
     if (*ctr).units[2u * pair] == 0u {
-        if gsbf_add_unit(critic_shape(), critic_offset(l, pair), 0u, x, p.mu, v_init) {
+        if p.grid != 0u {
+            (*ctr).units[2u * pair] = gsbf_fill_grid(critic_shape(), critic_offset(l, pair),
+                                                     p.grid_n, p.grid_lo, p.grid_hi, v_init);
+        } else if gsbf_add_unit(critic_shape(), critic_offset(l, pair), 0u, x, p.mu, v_init) {
             (*ctr).units[2u * pair] += 1u;
         }
     }
     if (*ctr).units[2u * pair + 1u] == 0u {
-        if gsbf_add_unit(actor_shape(), actor_offset(l, pair), 0u, x, p.mu, zero) {
+        if p.grid != 0u {
+            (*ctr).units[2u * pair + 1u] = gsbf_fill_grid(actor_shape(), actor_offset(l, pair),
+                                                          p.grid_n, p.grid_lo, p.grid_hi, zero);
+        } else if gsbf_add_unit(actor_shape(), actor_offset(l, pair), 0u, x, p.mu, zero) {
             (*ctr).units[2u * pair + 1u] += 1u;
         }
     }
+}
+
+// Whether a network of `count` units is evaluated separably (src/learner.rs `eval`): a grid
+// learner without centre and shape learning, whose network holds its whole grid (otherwise
+// `evaluate_grid` falls back to the generic evaluation, and so does this kernel).
+fn separable(p: LearnerParams, count: u32) -> bool {
+    return p.separable != 0u && grid_units(critic_shape(), p.grid_n) == count;
+}
+
+// Evaluate a learner's network at x (src/learner.rs `eval`): separably into kept-entry slot
+// `slot` (0 for critics, 1 for actors), or generically into scratch[basis..].
+fn evaluate_net(p: LearnerParams, s: Shape, off: u32, count: u32, x: array<f32, MAX_DIM>,
+                basis: u32, slot: u32) -> Evaluation {
+    if separable(p, count) {
+        return grid_evaluate(s, off, p.grid_n, x, slot);
+    }
+    return gsbf_evaluate(s, off, count, x, basis);
 }
 
 // Start a critic's trace at e = Δt b(x): all other entries 0.
@@ -167,8 +190,18 @@ fn start_trace(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, pair:
     let kc = tc.critic_cap;
     let basis = l.scratch + kc;
     let count = (*ctr).units[2u * pair];
-    _ = gsbf_evaluate(critic_shape(), critic_offset(l, pair), count, x, basis);
     let t0 = trace_offset(l, pair);
+    if separable(p, count) {
+        _ = grid_evaluate(critic_shape(), critic_offset(l, pair), p.grid_n, x, 0u);
+        for (var u = lid; u < kc; u += WG) {
+            nets[t0 + u] = 0.0;
+        }
+        // The zeros are written before the kept units' Δt b (by other invocations).
+        storageBarrier();
+        grid_scatter_add(critic_shape(), t0, 0u, p.dt);
+        return;
+    }
+    _ = gsbf_evaluate(critic_shape(), critic_offset(l, pair), count, x, basis);
     for (var u = lid; u < kc; u += WG) {
         nets[t0 + u] = select(0.0, p.dt * scratch[basis + u], u < count);
     }
@@ -297,11 +330,12 @@ fn values_at_x(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: p
         (*sv).max_c = scratch[co + 3u];
         (*sv).v = gsbf_output(critic_shape(), c0, count_c, basis_c)[0];
     } else {
-        let ev_c = gsbf_evaluate(critic_shape(), c0, count_c, (*sv).x, basis_c);
+        let ev_c = evaluate_net(p, critic_shape(), c0, count_c, (*sv).x, basis_c, 0u);
         (*sv).max_c = ev_c.max_activation;
         (*sv).v = ev_c.y[0];
     }
-    let ev_a = gsbf_evaluate(actor_shape(), a0, (*ctr).units[2u * pair + 1u], (*sv).x, basis_a);
+    let ev_a = evaluate_net(p, actor_shape(), a0, (*ctr).units[2u * pair + 1u], (*sv).x,
+                            basis_a, 1u);
     (*sv).max_a = ev_a.max_activation;
     (*sv).a = ev_a.y;
     (*sv).share = exploration_share((*sv).v, p.v0, p.v1);
@@ -354,6 +388,10 @@ fn bootstrap(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr
     let basis_next = l.scratch + tc.critic_cap;
     let subtask = (*sv).subtask;
     (*sv).next_evaluated = false;
+    // The critic to evaluate at x_{k+1}, if any (one call site: the evaluation is inlined
+    // wherever it is called, and compiling it takes long on a software adapter).
+    var pair = (*sv).pair;
+    var evaluate = false;
     if (*sv).end == END_FAILED {
         (*sv).v_next = p.v_fail;
     } else if (*sv).end == END_SUBTASK_DONE {
@@ -361,19 +399,18 @@ fn bootstrap(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr
         // `completion_bootstrap` the next sub-task's value of x_{k+1} (src/learner.rs).
         (*sv).v_next = 0.0;
         if p.completion_bootstrap != 0u && subtask + 1u < tc.n_subtasks {
-            let next = task_pair_of(l.state, subtask + 1u);
-            let count = (*ctr).units[2u * next];
+            pair = task_pair_of(l.state, subtask + 1u);
             (*sv).v_next = p.v_init;
-            if count > 0u {
-                (*sv).v_next = gsbf_evaluate(critic_shape(), critic_offset(l, next), count,
-                                             (*sv).x_next, basis_next).y[0];
-            }
+            evaluate = (*ctr).units[2u * pair] > 0u;
         }
     } else {
-        let ev = gsbf_evaluate(critic_shape(), critic_offset(l, (*sv).pair),
-                               (*ctr).units[2u * (*sv).pair], (*sv).x_next, basis_next);
-        (*sv).v_next = ev.y[0];
+        evaluate = true;
         (*sv).next_evaluated = true;
+    }
+    if evaluate {
+        let ev = evaluate_net(p, critic_shape(), critic_offset(l, pair), (*ctr).units[2u * pair],
+                              (*sv).x_next, basis_next, 0u);
+        (*sv).v_next = ev.y[0];
         (*sv).max_next = ev.max_activation;
     }
 }
@@ -404,7 +441,10 @@ fn td_error_phase(p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<functi
 // 5. Weight updates: critic through its trace, actor through n_k b^A(x_k); then, when on,
 // each network's centres and widths from its basis at x_k (scratch[basis_c..] and
 // scratch[basis_a..], still as step 1 left them: V(x_{k+1}) wrote scratch[basis_next..])
-// and its output before the update, with the updated weights.
+// and its output before the update, with the updated weights. A separable grid's actor
+// learns over its kept products at x_k (slot 1, as step 1 left it); its critic's step is
+// taken in phase 7's pass over the trace (`grid_critic_and_trace`): nothing in between reads
+// or writes the critic's weights or trace, so the result is the same.
 fn weight_updates(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr<function, StepVars>) {
     let kc = tc.critic_cap;
     let pair = (*sv).pair;
@@ -418,7 +458,9 @@ fn weight_updates(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv
     err_c[0] = (*sv).delta;
     var y_c: array<f32, MAX_ACT>;
     y_c[0] = (*sv).v;
-    gsbf_lms(critic_shape(), c0, (*ctr).units[2u * pair], t0, true, err_c, p.eta_v * p.dt);
+    if !separable(p, (*ctr).units[2u * pair]) {
+        gsbf_lms(critic_shape(), c0, (*ctr).units[2u * pair], t0, true, err_c, p.eta_v * p.dt);
+    }
     if shape_on {
         gsbf_learn_shape(critic_shape(), c0, (*ctr).units[2u * pair], (*sv).x, basis_c, y_c,
                          err_c, p.eta_c * p.dt, p.eta_m * p.dt);
@@ -428,20 +470,25 @@ fn weight_updates(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv
     for (var j = 0u; j < N_ACT; j++) {
         (*sv).err_a[j] = delta_a * (*sv).noise[j];
     }
-    gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, (*sv).err_a,
-             p.eta_a * p.dt);
+    if separable(p, (*ctr).units[2u * pair + 1u]) {
+        grid_lms(actor_shape(), a0, 1u, (*sv).err_a, p.eta_a * p.dt);
+    } else {
+        gsbf_lms(actor_shape(), a0, (*ctr).units[2u * pair + 1u], basis_a, false, (*sv).err_a,
+                 p.eta_a * p.dt);
+    }
     if shape_on {
         gsbf_learn_shape(actor_shape(), a0, (*ctr).units[2u * pair + 1u], (*sv).x, basis_a,
                          (*sv).a, (*sv).err_a, p.eta_c * p.dt, p.eta_m * p.dt);
     }
 }
 
-// 6. Allocation tests at x_k; the units are added by `apply_allocations`.
+// 6. Allocation tests at x_k (none for a fixed grid); the units are added by
+// `apply_allocations`.
 fn allocation_requests(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
                        sv: ptr<function, StepVars>) {
     let na = N_ACT;
     let pair = (*sv).pair;
-    if allocation_wanted(abs((*sv).delta), (*sv).max_c, p.e_max, p.a_min) {
+    if p.grid == 0u && allocation_wanted(abs((*sv).delta), (*sv).max_c, p.e_max, p.a_min) {
         // The one-step TD target V + Δt δ (src/learner.rs explains the departure).
         var w: array<f32, MAX_ACT>;
         if p.zero_new_weight == 0u {
@@ -454,7 +501,7 @@ fn allocation_requests(l: Learner, p: LearnerParams, ctr: ptr<function, Counters
         err_sq += (*sv).err_a[j] * (*sv).err_a[j];
     }
     let err_norm = sqrt(err_sq);
-    if allocation_wanted(err_norm, (*sv).max_a, p.e_max, p.a_min) {
+    if p.grid == 0u && allocation_wanted(err_norm, (*sv).max_a, p.e_max, p.a_min) {
         var w: array<f32, MAX_ACT>;
         if p.zero_new_weight == 0u {
             // Same departure as the critic's: A + Δt δ n.
@@ -466,12 +513,40 @@ fn allocation_requests(l: Learner, p: LearnerParams, ctr: ptr<function, Counters
     }
 }
 
-// 7. Trace and noise. Returns whether the next sub-task took over.
+// A separable critic's weight step (phase 5, deferred) and, with `decay`, its trace's decay,
+// in one pass over the units: w += η_V Δt δ e_k, then e ← decay · e_k (src/learner.rs: the
+// critic's `lms` over the trace, then `trace_step`'s first term).
+fn grid_critic_and_trace(l: Learner, p: LearnerParams, sv: ptr<function, StepVars>, count: u32,
+                         decay: bool) {
+    let w0 = critic_offset(l, (*sv).pair) + weights_offset(critic_shape());
+    let t0 = trace_offset(l, (*sv).pair);
+    let g = p.eta_v * p.dt * (*sv).delta;
+    let d = 1.0 - p.dt / p.kappa;
+    for (var u = lid; u < count; u += WG) {
+        let e = nets[t0 + u];
+        nets[w0 + u] += g * e;
+        if decay {
+            nets[t0 + u] = d * e;
+        }
+    }
+}
+
+// 7. Trace and noise. Returns whether the next sub-task took over. A separable critic's
+// trace takes its decay over every unit and Δt b(x_{k+1}) over the kept products of slot 0:
+// the critic's evaluation at x_{k+1}, or, where the bootstrap evaluated none (a fall, the
+// last sub-task's completion), its evaluation at x_k, the basis the CPU's trace step then
+// reads (the last one written to its scratch for this critic).
 fn trace_and_noise(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
                    sv: ptr<function, StepVars>) -> bool {
     let subtask = (*sv).subtask;
     var reached = false;
-    if (*sv).end == END_SUBTASK_DONE && subtask + 1u < tc.n_subtasks {
+    let count_c = (*ctr).units[2u * (*sv).pair];
+    let grid_c = separable(p, count_c);
+    let next_pair = (*sv).end == END_SUBTASK_DONE && subtask + 1u < tc.n_subtasks;
+    if grid_c {
+        grid_critic_and_trace(l, p, sv, count_c, !next_pair);
+    }
+    if next_pair {
         // The next pair takes over from x_{k+1}; the noise process is kept (docs/model.md §11).
         (*ctr).subtask += 1u;
         (*ctr).best_subtask = max((*ctr).best_subtask, (*ctr).subtask);
@@ -479,6 +554,10 @@ fn trace_and_noise(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>,
         seed_units(l, p, ctr, next, (*sv).x_next);
         start_trace(l, p, ctr, next, (*sv).x_next);
         reached = true;
+    } else if grid_c {
+        // The decay is written before the kept units' Δt b (by other invocations).
+        storageBarrier();
+        grid_scatter_add(critic_shape(), trace_offset(l, (*sv).pair), 0u, p.dt);
     } else {
         let decay = 1.0 - p.dt / p.kappa;
         let count = (*ctr).units[2u * (*sv).pair];
@@ -534,8 +613,9 @@ fn trial_end(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>, sv: ptr
     if lid == 0u {
         let co = cache_offset(l);
         scratch[co] = 0.0;
+        // (Not for a separable grid, which writes no basis.)
         if (*sv).next_evaluated && !ended && !(*info).subtask_reached
-            && p.eta_c == 0.0 && p.eta_m == 0.0 {
+            && p.eta_c == 0.0 && p.eta_m == 0.0 && p.separable == 0u {
             scratch[co] = bitcast<f32>((*ctr).total_steps + 1u);
             scratch[co + 1u] = bitcast<f32>((*sv).pair);
             scratch[co + 2u] = bitcast<f32>((*ctr).units[2u * (*sv).pair]);
@@ -616,12 +696,22 @@ fn imitate(l: Learner, p: LearnerParams, ctr: ptr<function, Counters>) {
                 let pair = bitcast<u32>(scratch[o + DIM + na]);
                 let a0 = actor_offset(l, pair);
                 let count = (*ctr).units[2u * pair + 1u];
-                let ev = gsbf_evaluate_alone(actor_shape(), a0, count, x, basis_a);
+                let grid = separable(p, count);
+                var ev: Evaluation;
+                if grid {
+                    ev = grid_evaluate_alone(actor_shape(), a0, p.grid_n, x, 1u);
+                } else {
+                    ev = gsbf_evaluate_alone(actor_shape(), a0, count, x, basis_a);
+                }
                 var err: array<f32, MAX_ACT>;
                 for (var j = 0u; j < na; j++) {
                     err[j] = scratch[o + DIM + j] - ev.y[j];
                 }
-                gsbf_lms_alone(actor_shape(), a0, count, basis_a, err, p.imitate);
+                if grid {
+                    grid_lms_alone(actor_shape(), a0, 1u, err, p.imitate);
+                } else {
+                    gsbf_lms_alone(actor_shape(), a0, count, basis_a, err, p.imitate);
+                }
             }
         }
     }

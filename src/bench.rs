@@ -7,6 +7,8 @@
 //! steps its learners' robots); the learning modes run [`crate::population::run_group`] with the
 //! task's training hyperparameters, optionally from networks pre-grown to K units
 //! ([`prefill`]), a trial of control steps per call by default (as `train` calls its backend).
+//! The fixed-grid modes (`pendulum`, `grid`) learn on their full grids from the first step, so
+//! they take no K ([`grid_units`]).
 
 use crate::population::{Backend, Population};
 use crate::robot::lane::LANES;
@@ -35,10 +37,18 @@ pub struct BenchResult {
     pub wall_seconds: f64,
 }
 
+/// Units per network of a fixed-grid mode's default configuration (`pendulum` 225, `grid`
+/// 13,230), or None for a mode whose networks grow.
+pub fn grid_units(mode: &str) -> Option<usize> {
+    let kind = crate::config::TaskKind::parse(mode)?;
+    let h = crate::config::Experiment::for_task(kind).learner;
+    (h.basis == crate::learner::Basis::Grid).then(|| h.grid_n.iter().map(|&n| n as usize).product())
+}
+
 /// What one learning measurement runs.
 #[derive(Clone, Copy, Debug)]
 pub struct LearningBench<'a> {
-    /// plain | hierarchical | hierarchical-learned.
+    /// plain | hierarchical | hierarchical-learned | pendulum | grid.
     pub mode: &'a str,
     pub learners: usize,
     /// CPU worker threads (for the GPU: the threads that pre-grow the networks).
@@ -373,7 +383,7 @@ fn result(b: &LearningBench, backend: &str, adapter: String, per_call: u32) -> B
         adapter,
         learners: b.learners,
         threads: if backend == "cpu" { b.threads } else { 0 },
-        units: b.units.unwrap_or(0),
+        units: grid_units(b.mode).unwrap_or(b.units.unwrap_or(0)),
         steps_per_call: per_call,
         sim_seconds_per_second: 0.0,
         wall_seconds: 0.0,
@@ -391,7 +401,7 @@ pub fn learning_cpu(b: &LearningBench) -> crate::Result<BenchResult> {
         let per_call = b.steps_per_call.unwrap_or_else(|| trial_steps(&task, dt));
         let mut pop = Population::new(task, &specs)?;
         let mut upper = scheduler(&mut pop);
-        if let Some(k) = b.units.filter(|&k| k > 0) {
+        if let Some(k) = b.units.filter(|&k| k > 0 && grid_units(b.mode).is_none()) {
             prefill(&mut backend, &mut pop, &mut upper, k);
         }
         let (rate, wall) = drive(&mut backend, &mut pop, &mut upper, per_call, b.seconds, dt);
@@ -406,6 +416,11 @@ pub fn learning_cpu(b: &LearningBench) -> crate::Result<BenchResult> {
             b,
             plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?,
         ),
+        "grid" => go(
+            b,
+            plain::Plain::grid(plain::PlainParams::default(), RobotParams::default(), dt)?,
+        ),
+        "pendulum" => go(b, crate::task::pendulum::Pendulum::default()),
         m => go(b, hier_task(m, dt)?),
     }
 }
@@ -429,12 +444,14 @@ pub fn learning_gpu(
         let per_call = b.steps_per_call.unwrap_or_else(|| trial_steps(&task, dt));
         let mut pop = Population::new(task, &specs)?;
         let mut upper = scheduler(&mut pop);
-        if let Some(k) = b.units.filter(|&k| k > 0) {
+        if let Some(k) = b.units.filter(|&k| k > 0 && grid_units(b.mode).is_none()) {
             prefill(&mut CpuBackend::new(b.threads)?, &mut pop, &mut upper, k);
         }
         let mut backend = GpuBackend::new(ctx, &pop)?;
         // The warm-up call compiles the pipeline.
         let (rate, wall) = drive(&mut backend, &mut pop, &mut upper, per_call, b.seconds, dt);
+        // A dispatch a software adapter's loop limit cut would make the figure meaningless.
+        Backend::<T>::fault(&backend)?;
         let mut r = result(b, "gpu", adapter, per_call);
         r.sim_seconds_per_second = rate;
         r.wall_seconds = wall;
@@ -447,6 +464,12 @@ pub fn learning_gpu(
             b,
             plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?,
         ),
+        "grid" => go(
+            ctx,
+            b,
+            plain::Plain::grid(plain::PlainParams::default(), RobotParams::default(), dt)?,
+        ),
+        "pendulum" => go(ctx, b, crate::task::pendulum::Pendulum::default()),
         m => go(ctx, b, hier_task(m, dt)?),
     }
 }

@@ -913,6 +913,25 @@ const EXP_POLY: [f32; 6] = [
     0.5,
 ];
 
+/// The named constants of [`exp_fast`], which `shaders/gsbf.wgsl` copies (checked).
+#[cfg(test)]
+pub(crate) fn exp_constants() -> [(&'static str, f32); 12] {
+    [
+        ("EXP_FAST_MIN", EXP_FAST_MIN),
+        ("EXP_FAST_MAX", EXP_FAST_MAX),
+        ("EXP_LOG2_E", LOG2_E),
+        ("EXP_ROUND_SHIFT", ROUND_SHIFT),
+        ("EXP_LN2_HI", LN2_HI),
+        ("EXP_LN2_LO", LN2_LO),
+        ("EXP_P0", EXP_POLY[0]),
+        ("EXP_P1", EXP_POLY[1]),
+        ("EXP_P2", EXP_POLY[2]),
+        ("EXP_P3", EXP_POLY[3]),
+        ("EXP_P4", EXP_POLY[4]),
+        ("EXP_P5", EXP_POLY[5]),
+    ]
+}
+
 /// e^z in f32 arithmetic only, for the softmax: z = n ln 2 + r with n = round(z log2 e), e^r
 /// by a degree-7 polynomial, then scaled by 2^n through the exponent bits. Relative error
 /// ≤ 2 ulp against the exact value on [[`EXP_FAST_MIN`], [`EXP_FAST_MAX`]] (tested over every

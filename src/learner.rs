@@ -437,8 +437,8 @@ impl From<bool> for Flag {
 
 /// A learner's resolved parameters: the hot-path copy (no heap, `Copy`) and, member for
 /// member, the GPU's `LearnerParams` (`shaders/buffers.wgsl`), which the GPU backend uploads
-/// as it is. The last members (evaluation settings, the grid) are read by the host only;
-/// they stay here so that one struct holds all a learner's driver reads.
+/// as it is. The evaluation settings are read by the host only; they stay here so that one
+/// struct holds all a learner's driver reads.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Params {
@@ -511,8 +511,7 @@ pub struct Params {
     pub learned_fraction: f32,
     /// [`Schedule::stop_when_learned`] (host only).
     pub stop_when_learned: Flag,
-    /// Fixed-grid networks ([`Basis::Grid`]): filled at first use, no allocation (CPU
-    /// backend only).
+    /// Fixed-grid networks ([`Basis::Grid`]): filled at first use, no allocation.
     pub grid: Flag,
     /// Evaluate grids with [`crate::gsbf::GsbfView::evaluate_grid`]: set for grids without
     /// centre/shape learning (which would break the grid's regularity).

@@ -71,13 +71,13 @@ pub enum BackendChoice {
     /// The GPU backend on a hardware adapter, else the CPU backend with a one-line notice. A
     /// software adapter (Mesa's lavapipe, device type Cpu) counts as none unless
     /// `--allow-software-adapter` is given: the CPU backend is faster than the same WGSL on
-    /// it. Fixed-grid networks, which the GPU backend does not run, take the CPU backend.
+    /// it.
     Auto,
     /// The multi-threaded CPU backend.
     #[default]
     Cpu,
     /// The GPU backend; an error when no hardware adapter exists (a software adapter only
-    /// with `--allow-software-adapter`) or when the networks are fixed grids.
+    /// with `--allow-software-adapter`).
     Gpu,
 }
 
@@ -131,18 +131,13 @@ pub fn gpu_for(
     })
 }
 
-/// What keeps a population off the GPU backend whatever the adapter, if anything: fixed-grid
-/// networks (`learner.basis = "grid"`), which it does not run.
+/// What keeps a population off the GPU backend whatever the adapter, if anything: a per-step
+/// trace, which only the CPU backend records.
 pub(crate) fn gpu_obstacle<T: Task>(pop: &Population<T>) -> Option<String> {
     if pop.tracers.iter().any(|t| t.on()) {
         return Some("a per-step trace (--trace) is recorded by the CPU backend only".into());
     }
-    let i = pop.queued_params().position(|p| p.grid.get())?;
-    Some(format!(
-        "the networks are fixed grids (learner.basis = \"grid\", learner {i} of {}), which \
-         the GPU backend does not run",
-        pop.queued_params().count()
-    ))
+    None
 }
 
 /// The backend for a population, by `opts.backend` ([`gpu_for`]); says which once on stderr

@@ -16,8 +16,8 @@ pub struct BenchArgs {
     /// lavapipe), which they refuse otherwise.
     #[arg(long)]
     pub allow_software_adapter: bool,
-    /// Comma-separated modes: physics, plain, hierarchical, hierarchical-learned (default:
-    /// every mode).
+    /// Comma-separated modes: physics, plain, hierarchical, hierarchical-learned, and the
+    /// fixed grids pendulum and grid (default: every mode).
     #[arg(long, value_delimiter = ',')]
     pub mode: Vec<String>,
     /// Comma-separated population sizes [default: 1,64,1024,4096].
@@ -45,7 +45,14 @@ pub struct BenchArgs {
 }
 
 /// Modes that exist.
-pub const MODES: [&str; 4] = ["physics", "plain", "hierarchical", "hierarchical-learned"];
+pub const MODES: [&str; 6] = [
+    "physics",
+    "plain",
+    "hierarchical",
+    "hierarchical-learned",
+    "pendulum",
+    "grid",
+];
 
 /// Run `standup bench`.
 pub fn run(a: &BenchArgs) -> crate::Result<()> {
@@ -127,8 +134,10 @@ pub fn run(a: &BenchArgs) -> crate::Result<()> {
         None
     };
     for mode in &modes {
-        // Physics has no networks: one row per size, whatever --units.
-        let units: &[usize] = if mode == "physics" { &[0] } else { &a.units };
+        // Physics has no networks and a fixed grid is full from the start: one row per size,
+        // whatever --units.
+        let fixed = mode == "physics" || bench::grid_units(mode).is_some();
+        let units: &[usize] = if fixed { &[0] } else { &a.units };
         for &k in units {
             for &n in &a.learners {
                 let b = bench::LearningBench {

@@ -269,12 +269,6 @@ pub fn run(a: &ReproduceArgs) -> crate::Result<()> {
     if a.grid_trials == 0 {
         return Err(crate::Error::bad("--grid-trials 0: must be ≥ 1"));
     }
-    if a.with_grid && a.backend == crate::train::BackendChoice::Gpu {
-        return Err(crate::Error::bad(
-            "--with-grid --backend gpu: the fixed-grid baseline's networks are grids, which the \
-             GPU backend does not run; use --backend cpu or --backend auto",
-        ));
-    }
     let out = a.out.clone().unwrap_or_else(|| {
         PathBuf::from(if a.quick {
             "results/reproduce-quick"

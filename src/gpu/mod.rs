@@ -32,6 +32,8 @@ pub(crate) const LEARNER_WGSL: &str = include_str!("../../shaders/learner.wgsl")
 pub(crate) const STEP_WGSL: &str = include_str!("../../shaders/step.wgsl");
 /// `shaders/probe.wgsl`: network evaluation only, for tests.
 pub(crate) const PROBE_WGSL: &str = include_str!("../../shaders/probe.wgsl");
+/// `shaders/fma.wgsl`: the adapter's `fma` on given operands ([`GpuContext::fma_rounds_once`]).
+pub(crate) const FMA_WGSL: &str = include_str!("../../shaders/fma.wgsl");
 
 /// Everything the learner entry points need, in dependency order (no entry point).
 pub(crate) fn learner_module() -> String {
@@ -79,6 +81,7 @@ pub fn shader_sources() -> Vec<(&'static str, String)> {
         ("learner.wgsl", learner_module()),
         ("step.wgsl", step_source()),
         ("probe.wgsl", probe_source()),
+        ("fma.wgsl", FMA_WGSL.to_string()),
     ]
 }
 
@@ -137,6 +140,8 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
+    /// [`GpuContext::fma_rounds_once`], once tried.
+    fma_once: std::sync::OnceLock<bool>,
 }
 
 impl GpuContext {
@@ -172,6 +177,7 @@ impl GpuContext {
             queue,
             info,
             limits,
+            fma_once: std::sync::OnceLock::new(),
         })
     }
 
@@ -206,8 +212,61 @@ impl GpuContext {
         Ok(())
     }
 
+    /// Whether WGSL's `fma` rounds once on this adapter, as IEEE's fused multiply-add (and
+    /// Rust's `mul_add`) does, tried once on operands where one rounding and two differ.
+    /// Mesa's lavapipe computes it as a product and a sum; the kernels then emulate it where
+    /// they must round as the CPU does (`fma_exact` in `shaders/gsbf.wgsl`).
+    pub fn fma_rounds_once(&self) -> bool {
+        *self.fma_once.get_or_init(|| {
+            // (1 + 2^-12)² − 1 = 2^-11 + 2^-24 exactly; the rounded square loses the 2^-24.
+            let a = 1.0 + f32::EPSILON * 2048.0;
+            let cases = [(a, a, -1.0f32), (-a, a, 1.0), (3.0, 1.0 / 3.0, -1.0)];
+            let words: Vec<f32> = cases.iter().flat_map(|&(x, y, z)| [x, y, z]).collect();
+            let buf = self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("fma cases"),
+                    contents: bytemuck::cast_slice(&words),
+                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                });
+            let pipeline = self.pipeline("fma", FMA_WGSL, "fma_main");
+            let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("fma"),
+                layout: &pipeline.get_bind_group_layout(0),
+                entries: &[wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: buf.as_entire_binding(),
+                }],
+            });
+            let mut enc = self.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&pipeline);
+                pass.set_bind_group(0, &bind_group, &[]);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
+            self.queue.submit([enc.finish()]);
+            let out: Vec<f32> = self.read_back(&buf, words.len());
+            cases
+                .iter()
+                .enumerate()
+                .all(|(k, &(x, y, z))| out[3 * k + 2].to_bits() == x.mul_add(y, z).to_bits())
+        })
+    }
+
     /// A compute pipeline from WGSL, with its bind-group layout inferred from the shader.
     pub fn pipeline(&self, label: &str, src: &str, entry: &str) -> wgpu::ComputePipeline {
+        self.pipeline_with(label, src, entry, &[])
+    }
+
+    /// [`GpuContext::pipeline`] with values for the shader's `override` constants.
+    pub fn pipeline_with(
+        &self,
+        label: &str,
+        src: &str,
+        entry: &str,
+        constants: &[(&str, f64)],
+    ) -> wgpu::ComputePipeline {
         let module = self
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -220,7 +279,10 @@ impl GpuContext {
                 layout: None,
                 module: &module,
                 entry_point: Some(entry),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants,
+                    ..Default::default()
+                },
                 cache: None,
             })
     }

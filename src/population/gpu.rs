@@ -21,9 +21,9 @@
 //! a call dispatches every chunk in the one submission. One chunk when everything fits.
 //!
 //! Per-learner hyperparameters sit in a storage buffer and the task in a uniform, so one
-//! pipeline, built once, serves a whole sweep, centre and shape learning (η_c, η_M)
-//! included. Fixed-grid networks (`learner.basis = "grid"`) are CPU-only: such learners are
-//! refused with an error naming them.
+//! pipeline, built once, serves a whole sweep, centre and shape learning (η_c, η_M) and
+//! fixed grids (`learner.basis = "grid"`, evaluated separably as on the CPU, a learner's
+//! grid filled at its first use) included.
 //!
 //! Event encoding (per learner: a header of the event count and the steps done in the call,
 //! then 23 words per event: kind, six arguments, the 16 unit counts): kind 1 = trial ended
@@ -62,12 +62,17 @@ pub(crate) const WORKGROUP_SIZES: [u32; 6] = [2, 4, 8, 16, 32, 64];
 /// The workgroup size (invocations per learner) for an adapter and the population's largest
 /// network capacity `k_max`: on a GPU, 32 (a warp); on a CPU adapter (lavapipe), 8 (its SIMD
 /// width, measured fastest, docs/performance.md), or more where the networks are so large
-/// that each invocation would own more than [`UNITS_PER_INVOCATION`] units.
-pub(crate) fn default_workgroup(info: &wgpu::AdapterInfo, k_max: usize) -> u32 {
+/// that each invocation would own more than [`UNITS_PER_INVOCATION`] units
+/// ([`GRID_UNITS_PER_INVOCATION`] when every learner's networks are separable grids).
+pub(crate) fn default_workgroup(info: &wgpu::AdapterInfo, k_max: usize, separable: bool) -> u32 {
     match info.device_type {
         wgpu::DeviceType::Cpu => {
-            let want = k_max.div_ceil(UNITS_PER_INVOCATION).next_power_of_two();
-            want.clamp(8, 64) as u32
+            let per = if separable {
+                GRID_UNITS_PER_INVOCATION
+            } else {
+                UNITS_PER_INVOCATION
+            };
+            k_max.div_ceil(per).next_power_of_two().clamp(8, 64) as u32
         }
         _ => 32,
     }
@@ -82,20 +87,71 @@ pub(crate) fn default_workgroup(info: &wgpu::AdapterInfo, k_max: usize) -> u32 {
 /// [`LOOP_ITERATIONS_PER_STEP`] for the sums), so the workgroup size and the steps per
 /// dispatch ([`lavapipe_steps_per_dispatch`]) keep a dispatch inside the limit.
 pub(crate) const UNITS_PER_INVOCATION: usize = 64;
+/// [`UNITS_PER_INVOCATION`] for a population of separable grids, whose loops run a few
+/// iterations per unit and step ([`grid_iterations_per_unit`]): lavapipe ran the 13,230-unit
+/// grid twice as fast with 16 invocations per learner as with 64 (docs/performance.md).
+pub(crate) const GRID_UNITS_PER_INVOCATION: usize = 1024;
 /// Loop iterations per owned unit and control step (log-activations over the inputs, exp, cut,
 /// outputs, LMS, trace: counted from the kernel, rounded up).
 pub(crate) const LOOP_ITERATIONS_PER_UNIT: u64 = 48;
 /// Loop iterations per control step independent of the units (five sums' lane copies and
 /// trees, the scalar part), rounded up.
 pub(crate) const LOOP_ITERATIONS_PER_STEP: u64 = 1000;
+/// A separable grid's kept products cost [`GRID_PASSES`] × (2 d + n_out + 1) loop iterations
+/// each per step at most (the digits and the product over the inputs, the outputs), of at most
+/// Π_i min(n_i, [`GRID_KEPT_PER_INPUT`]) per evaluation, shared by the invocations, and every
+/// pass's 1-D softmaxes 3 n_i per input: passes are the three evaluations, the actor's LMS, the
+/// trace's new terms, and a trial's or sub-task's start of the trace with its evaluation.
+pub(crate) const GRID_PASSES: u64 = 7;
+/// Entries of one input's 1-D softmax at or above the cut-off, at most, in a grid filled by
+/// `fill_grid` (neighbouring centres lie 2 widths apart: a fifth entry would sit 4 widths or
+/// more from x, below 3.4e-4 of the largest one).
+pub(crate) const GRID_KEPT_PER_INPUT: u64 = 4;
 /// lavapipe's limit of loop iterations per shader invocation, with a margin.
 const LAVAPIPE_LOOP_BUDGET: u64 = 50_000;
 
+/// Loop iterations per owned unit and control step of separable grid networks, at most: their
+/// fill at first use, 2 (d + n_out + 1); a trial start's zeroing of every pair's trace and its
+/// trace's start, n_pairs + 1; the step's pass over the critic and its trace, and a sub-task's
+/// start of its trace, 1 each.
+pub(crate) fn grid_iterations_per_unit(lay: &Layout) -> u64 {
+    (2 * (lay.dim + lay.n_act + 1) + lay.n_pairs + 3) as u64
+}
+
 /// The most control steps per dispatch that keep every invocation of a workgroup of
-/// `workgroup` inside lavapipe's loop limit for networks of `k_max` units (at least 1).
-pub(crate) fn lavapipe_steps_per_dispatch(k_max: usize, workgroup: u32) -> u32 {
-    let owned = (k_max as u64).div_ceil(workgroup as u64);
-    let per_step = LOOP_ITERATIONS_PER_UNIT * owned + LOOP_ITERATIONS_PER_STEP;
+/// `workgroup` inside lavapipe's loop limit for a population of layout `lay` (at least 1):
+/// `grids` are the units per input of its fixed grids, if any, and `separable` says that every
+/// learner evaluates a grid separably (no generic evaluation of its units).
+pub(crate) fn lavapipe_steps_per_dispatch<'a>(
+    lay: &Layout,
+    workgroup: u32,
+    grids: impl IntoIterator<Item = &'a [u32]>,
+    separable: bool,
+) -> u32 {
+    let w = workgroup as u64;
+    let k_max = lay.critic.capacity.max(lay.actor.capacity) as u64;
+    let owned = k_max.div_ceil(w);
+    let (dim, n_out) = (lay.dim as u64, lay.n_act as u64);
+    let grid = grids
+        .into_iter()
+        .map(|n| {
+            let products: u64 = n
+                .iter()
+                .map(|&k| (k as u64).min(GRID_KEPT_PER_INPUT))
+                .product();
+            let axis = n.iter().map(|&k| k as u64).max().unwrap_or(0);
+            let per_pass =
+                products.div_ceil(w) * (2 * dim + n_out + 1) + 3 * axis * dim.div_ceil(w);
+            GRID_PASSES * per_pass
+        })
+        .max()
+        .unwrap_or(0);
+    let per_unit = if separable {
+        grid_iterations_per_unit(lay)
+    } else {
+        LOOP_ITERATIONS_PER_UNIT
+    };
+    let per_step = per_unit * owned + LOOP_ITERATIONS_PER_STEP + grid;
     (LAVAPIPE_LOOP_BUDGET / per_step).clamp(1, u32::MAX as u64) as u32
 }
 
@@ -177,7 +233,10 @@ pub struct TaskConsts {
     /// Trips of the kernel's closing canary loop: 2 (a uniform, so that no compiler can fold
     /// the loop away). See [`LOOP_LIMIT_HIT`].
     pub canary_trips: u32,
-    pub _pad: [u32; 3],
+    /// 0: `exact` in `shaders/gsbf.wgsl` ORs it into a float's bits, an identity that no
+    /// compiler can see through.
+    pub zero: u32,
+    pub _pad: [u32; 2],
 }
 
 /// Bit of a learner's event count that the kernel sets when its closing two-trip loop ran
@@ -287,8 +346,13 @@ pub(crate) fn task_consts<T: GpuTask>(task: &T, lay: &Layout, n: usize) -> TaskC
 /// The learner step on a GPU.
 pub struct GpuBackend {
     ctx: GpuContext,
-    step: wgpu::ComputePipeline,
-    probe: wgpu::ComputePipeline,
+    /// The step and probe pipelines (the probe: tests' network evaluations), each built at
+    /// its first use, once: on a software adapter, compiling the learner module takes tens of
+    /// seconds.
+    step: Option<wgpu::ComputePipeline>,
+    probe: Option<wgpu::ComputePipeline>,
+    /// The bind-group layout of both pipelines.
+    bind_layout: wgpu::BindGroupLayout,
     /// The population in chunks of contiguous learners, each within one binding per buffer;
     /// one chunk when the whole population fits.
     chunks: Vec<Chunk>,
@@ -428,13 +492,15 @@ fn check_pipeline_limits(ctx: &GpuContext, workgroup: u32) -> crate::Result<()> 
     Ok(())
 }
 
-/// The learner step and probe pipelines, built for `workgroup` invocations per learner.
-fn learner_pipelines(
+/// The learner step pipeline (`probe`: the probe pipeline), built for `workgroup` invocations
+/// per learner.
+fn learner_pipeline(
     ctx: &GpuContext,
     layout: &wgpu::BindGroupLayout,
     workgroup: u32,
     lay: &Layout,
-) -> (wgpu::ComputePipeline, wgpu::ComputePipeline) {
+    probe: bool,
+) -> wgpu::ComputePipeline {
     let pipeline_layout = ctx
         .device
         .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -442,6 +508,7 @@ fn learner_pipelines(
             bind_group_layouts: &[Some(layout)],
             immediate_size: 0,
         });
+    let soft_fma = if ctx.fma_rounds_once() { 0.0 } else { 1.0 };
     let pipeline = |label: &str, src: String, entry: &str| {
         let checks = wgpu::ShaderRuntimeChecks {
             force_loop_bounding: false,
@@ -467,15 +534,18 @@ fn learner_pipelines(
                         ("WG", workgroup as f64),
                         ("DIM", lay.dim as f64),
                         ("N_ACT", lay.n_act as f64),
+                        ("SOFT_FMA", soft_fma),
                     ],
                     ..Default::default()
                 },
                 cache: None,
             })
     };
-    let step = pipeline("learner step", crate::gpu::step_source(), "step_main");
-    let probe = pipeline("learner probe", crate::gpu::probe_source(), "probe_main");
-    (step, probe)
+    if probe {
+        pipeline("learner probe", crate::gpu::probe_source(), "probe_main")
+    } else {
+        pipeline("learner step", crate::gpu::step_source(), "step_main")
+    }
 }
 
 /// The device buffers of a chunk, in binding order, and its read-back buffer.
@@ -589,10 +659,10 @@ fn out_of_memory(
 }
 
 impl GpuBackend {
-    /// Build the pipelines and upload `pop`. Fails with a message naming the buffer when one
-    /// learner's slice of it exceeds the adapter's binding limit, naming the population size
-    /// when the device runs out of memory, and naming the learner when one uses a fixed grid
-    /// (CPU-only). The workgroup size is the adapter's `default_workgroup`.
+    /// Upload `pop` (the pipelines are compiled at their first use). Fails with a message
+    /// naming the buffer when one learner's slice of it exceeds the adapter's binding limit,
+    /// and naming the population size when the device runs out of memory. The workgroup size
+    /// is the adapter's `default_workgroup`.
     ///
     /// The environment variables `STANDUP_GPU_WORKGROUP` (overrides the default workgroup
     /// size) and `STANDUP_GPU_MAX_BINDING` (bytes: lowers the adapter's limit per binding, so
@@ -644,23 +714,26 @@ impl GpuBackend {
         max_binding: Option<u64>,
     ) -> crate::Result<GpuBackend> {
         let n = pop.len();
-        if let Some(i) = pop.queued_params().position(|p| p.grid.get()) {
-            return Err(crate::Error::bad(format!(
-                "learner {i}: learner.basis = \"grid\": fixed-grid networks run on the CPU \
-                 backend only for now; use --backend cpu or learner.basis = \"adaptive\""
-            )));
-        }
         let lay = pop.layout;
         let binding_bytes = ctx.binding_bytes().min(max_binding.unwrap_or(u64::MAX));
         let per_chunk = chunk_learners(&ctx, &lay, binding_bytes)?.min(n.max(1));
         let k_max = lay.critic.capacity.max(lay.actor.capacity);
-        let workgroup = workgroup.unwrap_or_else(|| default_workgroup(&ctx.info, k_max));
+        // Every queued run counts: a slot may take any of them.
+        let separable = pop.queued_params().all(|p| p.separable.get());
+        let workgroup = workgroup.unwrap_or_else(|| default_workgroup(&ctx.info, k_max, separable));
         check_pipeline_limits(&ctx, workgroup)?;
         let max_steps_per_dispatch = match ctx.info.device_type {
             // Self-imitation runs a trial's record in one step: give it a dispatch of its own.
             // Every queued run counts: a slot may take any of them.
             wgpu::DeviceType::Cpu if pop.queued_params().any(|p| p.imitate > 0.0) => 1,
-            wgpu::DeviceType::Cpu => lavapipe_steps_per_dispatch(k_max, workgroup),
+            wgpu::DeviceType::Cpu => lavapipe_steps_per_dispatch(
+                &lay,
+                workgroup,
+                pop.queued_params()
+                    .filter(|p| p.grid.get())
+                    .map(|p| &p.grid_n[..lay.dim]),
+                separable,
+            ),
             _ => u32::MAX,
         };
         // Chunks of `per_chunk` learners, the last one the rest; one (empty) for 0 learners.
@@ -685,7 +758,6 @@ impl GpuBackend {
             return Err(oom(e));
         }
         let layout = bind_group_layout(&ctx.device);
-        let (step, probe) = learner_pipelines(&ctx, &layout, workgroup, &lay);
         let consts = task_consts(&pop.task, &lay, 0);
         let chunks: Vec<Chunk> = ranges
             .iter()
@@ -715,8 +787,9 @@ impl GpuBackend {
         }
         Ok(GpuBackend {
             ctx,
-            step,
-            probe,
+            step: None,
+            probe: None,
+            bind_layout: layout,
             chunks,
             per_chunk,
             event_words: vec![0; n * EVENT_STRIDE],
@@ -781,6 +854,21 @@ impl GpuBackend {
     /// Record `call_steps` steps (or one probe) for every chunk, and the read-back copies;
     /// submit once.
     fn dispatch(&mut self, probe: bool, call_steps: u32) {
+        let built = if probe { &self.probe } else { &self.step };
+        if built.is_none() {
+            let p = learner_pipeline(
+                &self.ctx,
+                &self.bind_layout,
+                self.workgroup,
+                &self.layout,
+                probe,
+            );
+            *(if probe {
+                &mut self.probe
+            } else {
+                &mut self.step
+            }) = Some(p);
+        }
         let per = self.steps_per_dispatch.min(call_steps.max(1));
         for c in &mut self.chunks {
             if c.consts.steps != per || c.consts.call_steps != call_steps {
@@ -798,9 +886,12 @@ impl GpuBackend {
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             let (pipeline, dispatches) = if probe {
-                (&self.probe, 1)
+                (self.probe.as_ref().expect("built above"), 1)
             } else {
-                (&self.step, call_steps.div_ceil(per))
+                (
+                    self.step.as_ref().expect("built above"),
+                    call_steps.div_ceil(per),
+                )
             };
             pass.set_pipeline(pipeline);
             for _ in 0..dispatches {
@@ -903,6 +994,56 @@ impl GpuBackend {
             .collect()
     }
 }
+/// `exp_fast` of `shaders/gsbf.wgsl` on `ctx`'s adapter, value by value (for tests: the WGSL
+/// softmax's exp against [`crate::gsbf::exp_fast`]). At most 2^26 values per call.
+pub fn exp_fast_on(ctx: &GpuContext, z: &[f32]) -> Vec<f32> {
+    use wgpu::util::DeviceExt;
+    assert!(
+        z.len() <= 1 << 26,
+        "exp_fast_on: at most 2^26 values per call"
+    );
+    if z.is_empty() {
+        return Vec::new();
+    }
+    let soft = if ctx.fma_rounds_once() { 0.0 } else { 1.0 };
+    let pipeline = ctx.pipeline_with(
+        "exp_fast",
+        &crate::gpu::probe_source(),
+        "exp_main",
+        &[("SOFT_FMA", soft)],
+    );
+    let init = |label: &str, contents: &[u8], usage| {
+        ctx.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage,
+            })
+    };
+    let consts = init(
+        "task consts",
+        bytemuck::bytes_of(&TaskConsts::zeroed()),
+        wgpu::BufferUsages::UNIFORM,
+    );
+    let values = init("exp_fast values", bytemuck::cast_slice(z), storage_usage());
+    let bind_group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("exp_fast"),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[entry(0, &consts), entry(3, &values)],
+    });
+    let groups = (z.len() as u32).div_ceil(64);
+    let (gx, gy) = (groups.min(1024), groups.div_ceil(1024));
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &bind_group, &[]);
+        pass.dispatch_workgroups(gx, gy, 1);
+    }
+    ctx.queue.submit([enc.finish()]);
+    ctx.read_back(&values, z.len())
+}
+
 fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
     wgpu::BindGroupEntry {
         binding,

@@ -150,6 +150,7 @@ fn task_consts() -> Vec<Field> {
         head_success,
         traj_steps,
         canary_trips,
+        zero,
         _pad
     })
 }
@@ -453,6 +454,12 @@ fn wgsl_constants_match_the_rust_ones() {
         ),
         ("EVENT_STRIDE", crate::population::gpu::EVENT_STRIDE as u32),
         ("SUM_LANES", crate::gsbf::SUM_LANES as u32),
+        ("GRID_MAX_DIM", crate::gsbf::GRID_MAX_DIM as u32),
+        ("GRID_MAX_AXIS", crate::gsbf::GRID_MAX_AXIS as u32),
+        (
+            "GRID_SLOT",
+            (crate::gsbf::GRID_MAX_DIM * crate::gsbf::GRID_MAX_AXIS) as u32,
+        ),
         ("N_SUBTASKS", crate::task::hierarchical::N_SUBTASKS as u32),
         ("STATUS_RUNNING", status::RUNNING),
         ("STATUS_SUCCEEDED", status::SUCCEEDED),
@@ -466,11 +473,14 @@ fn wgsl_constants_match_the_rust_ones() {
 }
 
 /// The shader's copies of the f32 constants of the plant's sines and cosines
-/// (`batch::sincos_fast`), bit for bit.
+/// (`batch::sincos_fast`) and of the softmax's exp (`gsbf::exp_fast`), bit for bit.
 #[test]
-fn wgsl_sincos_constants_match_the_rust_ones() {
+fn wgsl_sincos_and_exp_constants_match_the_rust_ones() {
     let m = shader();
-    for (name, rust) in crate::robot::batch::sincos_constants() {
+    let consts = crate::robot::batch::sincos_constants()
+        .into_iter()
+        .chain(crate::gsbf::exp_constants());
+    for (name, rust) in consts {
         let (_, c) = m
             .constants
             .iter()

@@ -13,6 +13,7 @@ mod evaluate;
 mod feasibility;
 mod gpu_chunks;
 mod gpu_dispatch;
+mod gpu_grid;
 mod gpu_learner;
 mod gpu_physics;
 mod gpu_rng;

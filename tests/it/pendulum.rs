@@ -323,8 +323,8 @@ fn train_cli_rejects_bad_input_with_exit_2() {
         (&["--task", "pendulum", "--set", "eta_v=fast"], "eta_v"),
         (&["--task", "pendulum", "--set", "kappa=-1"], "kappa"),
         (
-            &["--task", "pendulum", "--backend", "gpu"],
-            "the networks are fixed grids",
+            &["--task", "pendulum", "--backend", "gpu", "--trace", "0"],
+            "recorded by the CPU backend only",
         ),
         (
             &["--task", "pendulum", "--backend", "tpu"],

@@ -136,8 +136,7 @@ fn bad_flags_are_refused() {
     for args in [
         vec!["reproduce", "--seeds", "0"],
         vec!["reproduce", "--backend", "tpu"],
-        // The fixed-grid baseline cannot run on the GPU backend: refused before anything runs.
-        vec!["reproduce", "--with-grid", "--backend", "gpu"],
+        vec!["reproduce", "--grid-trials", "0", "--with-grid"],
     ] {
         let dir = tempfile::tempdir().unwrap();
         let run = standup()
