@@ -14,6 +14,7 @@ mod feasibility;
 mod golden;
 mod gpu_chunks;
 mod gpu_dispatch;
+mod gpu_grid;
 mod gpu_learner;
 mod gpu_physics;
 mod gpu_rng;
