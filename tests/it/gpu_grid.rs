@@ -6,10 +6,9 @@
 use standup::config::{Experiment, TaskKind};
 use standup::gpu::GpuContext;
 use standup::gsbf::{self, angle_diff, GsbfView, BASIS_CUTOFF};
-use standup::learner::{self, Counters, Hyper, Schedule, TrialEnd};
+use standup::learner::{self, Counters, Hyper, Schedule};
 use standup::population::gpu::{exp_fast_on, GpuBackend, GpuTask};
-use standup::population::{cpu::CpuBackend, Backend, Event, LearnerSpec, Population};
-use standup::report::wilson;
+use standup::population::{cpu::CpuBackend, Backend, LearnerSpec, Population};
 use standup::task::pendulum::Pendulum;
 use standup::task::plain::Plain;
 use standup::task::Task;
