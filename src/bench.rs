@@ -338,6 +338,14 @@ pub fn check_memory(mode: &str, learners: usize) -> crate::Result<()> {
                     plain::Plain::new(plain::PlainParams::default(), RobotParams::default(), dt)?;
                 crate::sweep::Memory::of(&t, hyper)?
             }
+            "grid" => {
+                let t =
+                    plain::Plain::grid(plain::PlainParams::default(), RobotParams::default(), dt)?;
+                crate::sweep::Memory::of(&t, hyper)?
+            }
+            "pendulum" => {
+                crate::sweep::Memory::of(&crate::task::pendulum::Pendulum::default(), hyper)?
+            }
             m => crate::sweep::Memory::of(&hier_task(m, dt)?, hyper)?,
         };
         m.host + spec
