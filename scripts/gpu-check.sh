@@ -14,9 +14,9 @@
 set -uo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 pack="${GPU_CHECK_DIR:-$root/target/gpu-check}"
-# The test binaries that drive the GPU backend through the library (no `standup` binary or
-# source tree needed at run time).
-tests=(gpu_physics gpu_rng gpu_learner hierarchical)
+# The integration tests are one binary (`it`); these of its modules drive the GPU backend
+# through the library (no `standup` binary or source tree needed at run time).
+tests=(gpu_physics gpu_rng gpu_learner gpu_grid hierarchical)
 limit_mib=60
 
 prepare() {
@@ -24,17 +24,13 @@ prepare() {
     cd "$root"
     rm -rf "$pack"
     mkdir -p "$pack/bin"
-    local args=(test --release --no-run --message-format=json)
-    for t in "${tests[@]}"; do args+=(--test "$t"); done
     # `cargo test` builds the `standup` binary too, with the same features as the tests.
-    cargo "${args[@]}" >"$pack/cargo.json"
-    for t in "${tests[@]}"; do
-        exe=$(grep -o "\"executable\":\"[^\"]*/deps/$t-[0-9a-f]*\"" "$pack/cargo.json" |
-            tail -1 | cut -d'"' -f4)
-        [ -n "$exe" ] || { echo "gpu-check: no test binary for $t" >&2; exit 1; }
-        cp "$exe" "$pack/bin/$t"
-    done
-    cp target/release/standup "$pack/bin/standup"
+    cargo test --release --no-run --message-format=json --test it >"$pack/cargo.json"
+    exe=$(grep -o '"executable":"[^"]*/deps/it-[0-9a-f]*"' "$pack/cargo.json" |
+        tail -1 | cut -d'"' -f4)
+    [ -n "$exe" ] || { echo "gpu-check: no test binary for tests/it" >&2; exit 1; }
+    cp "$exe" "$pack/bin/it"
+    cp "${CARGO_TARGET_DIR:-target}/release/standup" "$pack/bin/standup"
     rm "$pack/cargo.json"
     strip "$pack/bin/"*
     cp "$0" "$pack/gpu-check.sh"
@@ -92,17 +88,19 @@ run() {
     export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
     local quick="${GPU_CHECK_QUICK:-0}"
     local learners units seconds spc train_n train_trials test_s gpu_s cpu_s train_s
+    local grid_learners grid_s
     if [ "$quick" = 1 ]; then
         learners=64,256 units=0,50 seconds=0.2 spc=5 train_n=16 train_trials=1
-        test_s=400 gpu_s=300 cpu_s=300 train_s=120
+        grid_learners=16,64 test_s=400 gpu_s=300 cpu_s=300 grid_s=200 train_s=120
     else
         # Sized for an H100/H200 with 16 cores, the timeouts adding up to 570 s, under 10
-        # minutes (80 + 4 × 45 + 140 + 110 + 60 s): the tests take seconds there; each bench
-        # runs 12 measurements (physics at 3 sizes, plain at 3 unit counts × 3 sizes) of 2 s,
-        # plus the pre-growing of the networks on the CPU.
+        # minutes (80 + 5 × 33 + 110 + 80 + 2 × 45 + 45 s): the tests take seconds there;
+        # each adaptive bench runs 12 measurements (physics at 3 sizes, plain at 3 unit
+        # counts × 3 sizes) of 2 s, plus the pre-growing of the networks on the CPU; each
+        # grid bench 6 (grid and pendulum at 64, 1024 and 4096 learners).
         learners=1024,4096,16384 units=0,250,1000 seconds=2 spc=20
-        train_n=4096 train_trials="${GPU_CHECK_TRIALS:-10}"
-        test_s=45 gpu_s=140 cpu_s=110 train_s=60
+        train_n=4096 train_trials="${GPU_CHECK_TRIALS:-10}" grid_learners=64,1024,4096
+        test_s=33 gpu_s=110 cpu_s=80 grid_s=45 train_s=45
     fi
     sep=""
     : >"$OUT/steps.part"
@@ -116,7 +114,7 @@ run() {
     fi
     step adapter 30 adapter.json "$bin/standup" bench --adapter-info
     for t in "${tests[@]}"; do
-        step "test-$t" "$test_s" "test-$t.txt" "$bin/$t" --test-threads 1 --nocapture
+        step "test-$t" "$test_s" "test-$t.txt" "$bin/it" "$t::" --test-threads 1 --nocapture
     done
     local threads
     threads=$(nproc)
@@ -129,6 +127,13 @@ run() {
         --steps-per-call "$spc" --seconds "$seconds"
     step bench-cpu "$cpu_s" bench-cpu.jsonl "$bin/standup" bench --json --backend cpu \
         --threads "$threads" --mode physics,plain --units "$units" --learners "$learners" \
+        --steps-per-call "$spc" --seconds "$seconds"
+    # The fixed grids: the paper's 13,230-unit grid and the pendulum's 15 × 15.
+    step bench-grid-gpu "$grid_s" bench-grid-gpu.jsonl "$bin/standup" bench --json \
+        --backend gpu "${allow[@]}" --mode grid,pendulum --learners "$grid_learners" \
+        --steps-per-call "$spc" --seconds "$seconds"
+    step bench-grid-cpu "$grid_s" bench-grid-cpu.jsonl "$bin/standup" bench --json \
+        --backend cpu --threads "$threads" --mode grid,pendulum --learners "$grid_learners" \
         --steps-per-call "$spc" --seconds "$seconds"
     rm -rf "$OUT/train"
     step train "$train_s" train.txt "$bin/standup" train --backend gpu "${allow[@]}" \

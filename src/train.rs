@@ -201,7 +201,7 @@ pub fn cpu_backend<T: Task + 'static>(
 ) -> crate::Result<Box<dyn Backend<T>>> {
     if opts.backend == BackendChoice::Gpu {
         return Err(crate::Error::bad(format!(
-            "--backend gpu: task {} has no GPU kernels; use --backend cpu or auto",
+            "--backend gpu: task {} has no GPU kernels; use --backend cpu or --backend auto",
             pop.task.name()
         )));
     }

@@ -192,7 +192,7 @@ fn run_with(a: &TrainArgs, beside_others: bool) -> crate::Result<String> {
     if trace.is_some() && backend == BackendChoice::Gpu {
         return Err(crate::Error::bad(
             "--trace: a per-step trace is recorded by the CPU backend only; use --backend cpu \
-             or auto",
+             or --backend auto",
         ));
     }
     let mut e = Experiment::load(a.task, a.config.as_deref(), &a.sets)?;

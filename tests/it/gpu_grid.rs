@@ -8,9 +8,10 @@ use standup::gpu::GpuContext;
 use standup::gsbf::{self, angle_diff, GsbfView, BASIS_CUTOFF};
 use standup::learner::{self, Counters, Hyper, Schedule};
 use standup::population::gpu::{exp_fast_on, GpuBackend, GpuTask};
-use standup::population::{cpu::CpuBackend, Backend, LearnerSpec, Population};
+use standup::population::{cpu::CpuBackend, Backend, Event, LearnerSpec, Population};
+use standup::report::wilson;
 use standup::task::pendulum::Pendulum;
-use standup::task::plain::Plain;
+use standup::task::plain::{Plain, PlainParams};
 use standup::task::Task;
 
 fn ctx() -> GpuContext {
@@ -700,6 +701,227 @@ fn one_grid_learning_step_agrees_with_the_cpu() {
                 "{what} {part}: {} of the step's change",
                 share[k]
             );
+        }
+    }
+}
+
+/// Each learner's trials to its first success (`None`: none within the budget), and the
+/// population's per-trial outcomes (trials, successes), from a finished population's events.
+fn trials_to_success<T: Task>(pop: &mut Population<T>) -> (Vec<Option<u32>>, usize, usize) {
+    let mut first = vec![None; pop.len()];
+    let (mut trials, mut successes) = (0, 0);
+    for (i, e) in pop.take_events() {
+        if let Event::TrialEnded { trial, success, .. } = e {
+            trials += 1;
+            successes += success as usize;
+            if success && first[i].is_none() {
+                first[i] = Some(trial + 1);
+            }
+        }
+    }
+    (first, trials, successes)
+}
+
+fn run_to_end<T: Task, B: Backend<T>>(b: &mut B, pop: &mut Population<T>, per_call: u32) {
+    let mut calls = 0;
+    while !pop.all_finished() {
+        b.run(pop, per_call);
+        calls += 1;
+        assert!(calls < 100_000, "the population finishes");
+    }
+}
+
+/// `n` grid learners from seed `seed0`, `trials` trials each (stopping at the first success),
+/// run to the end on the CPU backend and on the GPU's: their trials to success and outcome
+/// counts (trials, successes), CPU first.
+type Outcomes = (Vec<Option<u32>>, usize, usize);
+fn learn_on_both<T: GpuTask + Clone>(
+    task: &T,
+    hyper: &Hyper,
+    n: u32,
+    trials: u32,
+    seed0: u32,
+) -> (Outcomes, Outcomes) {
+    let s = specs(n, hyper, trials, seed0);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    run_to_end(&mut CpuBackend::new(2).unwrap(), &mut cpu_pop, 2000);
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    run_to_end(&mut g, &mut gpu_pop, 2000);
+    (
+        trials_to_success(&mut cpu_pop),
+        trials_to_success(&mut gpu_pop),
+    )
+}
+
+/// The pendulum's swing-up with 8-s trials and a 1-s hold, which its 15 × 15 grid learns
+/// in 10–20 trials (seeds 0..8 on the CPU: 11 to 20).
+fn short_pendulum() -> Pendulum {
+    Pendulum {
+        trial_seconds: 8.0,
+        hold_seconds: 1.0,
+        ..Pendulum::default()
+    }
+}
+
+/// The `grid` task eased to "do not fall for 1 s" (1-s trials; the head above 0.3 l, about
+/// the seated head, at the end): its 13,230-unit networks learn it in 1–30 trials from the
+/// seated start (the untrained actor falls within about 0.7 s).
+fn eased_robot_task() -> Plain {
+    let e = Experiment::for_task(TaskKind::Grid);
+    let params = PlainParams {
+        trial_seconds: 1.0,
+        stand_fraction: 0.3,
+        stand_seconds: 0.1,
+        ..e.plain
+    };
+    Plain::new(params, e.robot, e.learner.dt as f64).unwrap()
+}
+
+/// Grid learners run `steps` steps from the start on both backends (learning on, trials
+/// ending and restarting): per part (critic weights, actor weights, trace), the largest
+/// normwise relative difference over the learners, and the trials ended.
+fn grid_run_differences<T: GpuTask + Clone>(
+    task: &T,
+    hyper: &Hyper,
+    n: u32,
+    steps: u32,
+) -> ([f64; 3], u32) {
+    let s = specs(n, hyper, 1000, 500);
+    let mut cpu_pop = Population::new(task.clone(), &s).unwrap();
+    CpuBackend::new(2).unwrap().run(&mut cpu_pop, steps);
+    let mut gpu_pop = Population::new(task.clone(), &s).unwrap();
+    let mut g = GpuBackend::new(ctx(), &gpu_pop).unwrap();
+    // Uneven calls: the GPU's results do not depend on where the calls split the run.
+    g.run(&mut gpu_pop, steps / 3);
+    g.run(&mut gpu_pop, steps - steps / 3);
+    g.sync_to_host(&mut gpu_pop);
+    same_counters(&cpu_pop.counters, &gpu_pop.counters);
+    let lay = cpu_pop.layout;
+    let mut rel = [0.0f64; 3];
+    for i in 0..cpu_pop.len() {
+        let ctr = &cpu_pop.counters[i];
+        let (na, nb) = (cpu_pop.nets_of(i), gpu_pop.nets_of(i));
+        let (ca, cb) = (
+            learner::network(&lay, na, ctr, 0, false),
+            learner::network(&lay, nb, ctr, 0, false),
+        );
+        let (aa, ab) = (
+            learner::network(&lay, na, ctr, 0, true),
+            learner::network(&lay, nb, ctr, 0, true),
+        );
+        let (kc, ka) = (ca.count, aa.count * lay.n_act);
+        assert!(
+            ca.weights[..kc].iter().any(|&w| w != 0.0),
+            "learner {i} learned"
+        );
+        let parts = [
+            norm_rel(&ca.weights[..kc], &cb.weights[..kc]),
+            norm_rel(&aa.weights[..ka], &ab.weights[..ka]),
+            norm_rel(
+                &learner::trace(&lay, na, 0)[..kc],
+                &learner::trace(&lay, nb, 0)[..kc],
+            ),
+        ];
+        for k in 0..3 {
+            rel[k] = rel[k].max(parts[k]);
+        }
+    }
+    let trials = cpu_pop.counters.iter().map(|c| c.trial).sum();
+    (rel, trials)
+}
+
+/// A scripted seed learns in the same number of trials on both backends: the pendulum's
+/// swing-up on its 15 × 15 grid, and the `grid` task's 13,230-unit networks on the eased
+/// criterion. Seeds 0..8 of each are printed; the scripted seed, 1 (13 and 10 trials on the
+/// CPU: learnt, not a lucky first trial), must agree, and, the networks parting by rounding
+/// only, so must most of the others.
+#[test]
+fn a_scripted_seed_takes_the_same_trials_to_success_on_both_backends() {
+    let cases = [
+        (
+            "pendulum",
+            learn_on_both(&short_pendulum(), &pendulum_grid(), 8, 100, 0),
+        ),
+        (
+            "grid",
+            learn_on_both(&eased_robot_task(), &robot_grid(), 8, 40, 0),
+        ),
+    ];
+    for (what, ((c, ..), (g, ..))) in cases {
+        let same = c.iter().zip(&g).filter(|(a, b)| a == b).count();
+        println!("{what}: trials to success, seeds 0..8: cpu {c:?}, gpu {g:?} ({same} of 8 alike)");
+        assert!(
+            c[1].is_some_and(|t| t >= 5),
+            "{what}: the scripted seed learns, in more than a few trials: {c:?}"
+        );
+        assert_eq!(c[1], g[1], "{what}: the scripted seed's trials to success");
+        if software() {
+            assert!(same >= 6, "{what}: {same} of 8 seeds alike");
+        }
+    }
+}
+
+/// 32 seeds per task: the share of learners that succeed, and the per-trial success rate,
+/// within overlapping Wilson 95 % intervals on the two backends.
+#[test]
+fn grid_success_rates_agree_within_their_wilson_intervals_on_32_seeds() {
+    let cases = [
+        (
+            "pendulum",
+            learn_on_both(&short_pendulum(), &pendulum_grid(), 32, 15, 100),
+        ),
+        (
+            "grid",
+            learn_on_both(&eased_robot_task(), &robot_grid(), 32, 10, 100),
+        ),
+    ];
+    for (what, (c, g)) in cases {
+        let learned = |o: &Outcomes| o.0.iter().filter(|t| t.is_some()).count();
+        let (lc, lg) = (learned(&c), learned(&g));
+        let (wc, wg) = (wilson(lc, 32), wilson(lg, 32));
+        let (tc, tg) = (wilson(c.2, c.1), wilson(g.2, g.1));
+        println!(
+            "{what}: learners that succeeded cpu {lc}/32 {wc:.2?}, gpu {lg}/32 {wg:.2?}; \
+             successful trials cpu {}/{} {tc:.3?}, gpu {}/{} {tg:.3?}",
+            c.2, c.1, g.2, g.1
+        );
+        assert!(overlap(wc, wg), "{what}: learners that succeeded");
+        assert!(overlap(tc, tg), "{what}: per-trial success rates");
+        // Neither all nor none: the comparison can tell a broken learner from a working one.
+        assert!(lc > 4 && lc < 32, "{what}: {lc} of 32 learned on the CPU");
+    }
+}
+
+fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {
+    a.0 <= b.1 && b.0 <= a.1
+}
+
+/// Grid learners over a run of many steps, trials ending and restarting: the networks agree
+/// within tolerances measured on lavapipe, where both plants agree to rounding (the
+/// pendulum's to the bit). Each step's difference is within its derived bound
+/// (`one_grid_learning_step_agrees_with_the_cpu`); over a run they add up, and grow where the
+/// plants part (the robot's contacts amplify rounding fastest). The run changes every weight
+/// by its whole size (they start at zero), so a port error shows at order one.
+#[test]
+fn grid_learning_runs_agree_with_the_cpu() {
+    let pendulum = Pendulum {
+        trial_seconds: 1.0,
+        ..Pendulum::default()
+    };
+    let (p, pt) = grid_run_differences(&pendulum, &pendulum_grid(), 32, 2000);
+    let (r, rt) = grid_run_differences(&robot_task(), &robot_grid(), 16, 300);
+    for (what, d, trials, tol) in [("pendulum", p, pt, 1e-4), ("grid", r, rt, 1e-2)] {
+        println!(
+            "{what}: relative differences critic {:.2e}, actor {:.2e}, trace {:.2e} \
+             ({trials} trials ended)",
+            d[0], d[1], d[2]
+        );
+        assert!(trials > 0, "{what}: trials ended within the run");
+        if software() {
+            for (k, part) in ["critic", "actor", "trace"].iter().enumerate() {
+                assert!(d[k] < tol, "{what} {part}: {:e} (> {tol:e})", d[k]);
+            }
         }
     }
 }

@@ -138,13 +138,29 @@ fn gpu_backend_trains_with_centre_and_shape_learning_and_agrees_with_the_cpu() {
 
 #[test]
 fn gpu_backend_refuses_what_it_cannot_run_with_a_clear_message() {
-    // Fixed grids (the `grid` task's basis) are CPU-only.
+    // Perturbed training starts and the per-step trace are the CPU backend's only; `gpu`
+    // refuses them before it looks for an adapter, naming what to use instead.
     let tmp = tempfile::tempdir().unwrap();
-    let o = train_task(&tmp.path().join("x"), "grid", "gpu", &[]);
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("learner.basis = \"grid\""), "{err}");
-    assert!(err.contains("use --backend cpu or --backend auto"), "{err}");
+    let cases: [(&str, Vec<&str>, &str); 2] = [
+        (
+            "plain",
+            vec!["--set", "robot.train_perturb=3deg"],
+            "robot.train_perturb",
+        ),
+        ("pendulum", vec!["--trace", "0"], "--trace"),
+    ];
+    for (i, (task, extra, names)) in cases.iter().enumerate() {
+        let dir = tmp.path().join(format!("x{i}"));
+        let o = train_task(&dir, task, "gpu", extra);
+        assert_eq!(o.status.code(), Some(2), "{task}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(names), "{task}: {err}");
+        assert!(err.contains("use --backend cpu or --backend auto"), "{err}");
+        assert!(
+            !dir.join("runs.jsonl").exists(),
+            "{task}: nothing is written"
+        );
+    }
 }
 
 #[test]
@@ -420,7 +436,10 @@ fn a_software_adapter_is_refused_unless_allowed() {
 }
 
 #[test]
-fn every_task_runs_under_backend_auto_and_grids_take_the_cpu() {
+fn every_task_runs_under_backend_auto_on_the_gpu_where_there_is_one() {
+    // Every task has GPU kernels, the fixed grids (pendulum, grid) included: `auto` takes the
+    // adapter for each (a software one only with --allow-software-adapter), and says nothing
+    // of a fallback.
     let tmp = tempfile::tempdir().unwrap();
     let gpu = adapter().is_some();
     for kind in standup::config::TaskKind::ALL {
@@ -444,42 +463,15 @@ fn every_task_runs_under_backend_auto_and_grids_take_the_cpu() {
         assert!(o.status.success(), "{task}: {err}");
         let recs = read_records(&dir.join("runs.jsonl")).unwrap();
         assert_eq!(recs.len(), 2, "{task}");
-        // The pendulum and the grid baseline learn on fixed grids by default.
-        let grid = matches!(task, "pendulum" | "grid");
-        let want = if gpu && !grid { "gpu" } else { "cpu" };
+        let want = if gpu { "gpu" } else { "cpu" };
         for r in &recs {
             assert_eq!(r.backend, want, "{task}: {err}");
         }
-        let notices = err
-            .lines()
-            .filter(|l| l.contains("the networks are fixed grids"))
-            .count();
-        assert_eq!(notices, grid as usize, "{task}: {err}");
-        if grid {
-            // --backend gpu refuses the same population, saying what to use instead.
-            let o = standup(&[
-                "train",
-                "--task",
-                task,
-                "--learners",
-                "2",
-                "--trials",
-                "1",
-                "--backend",
-                "gpu",
-                "--allow-software-adapter",
-                "--out",
-                tmp.path().join(format!("{task}-gpu")).to_str().unwrap(),
-            ]);
-            let err = String::from_utf8_lossy(&o.stderr);
-            assert_eq!(o.status.code(), Some(2), "{task}: {err}");
-            assert!(
-                err.contains("fixed grids") && err.contains("use --backend cpu or --backend auto"),
-                "{task}: {err}"
-            );
+        if gpu {
+            assert!(!err.contains("using the CPU backend"), "{task}: {err}");
         }
     }
-    // The pendulum sweep of the README, likewise.
+    // The pendulum sweep of the README (fixed 15 x 15 grids), likewise.
     let sweep = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/sweeps/pendulum.toml");
     let dir = tmp.path().join("sweep");
     let o = standup(&[
@@ -495,10 +487,10 @@ fn every_task_runs_under_backend_auto_and_grids_take_the_cpu() {
     ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("the networks are fixed grids"), "{err}");
     let recs = read_records(&dir.join("runs.jsonl")).unwrap();
     assert_eq!(recs.len(), 16);
-    assert!(recs.iter().all(|r| r.backend == "cpu"));
+    let want = if gpu { "gpu" } else { "cpu" };
+    assert!(recs.iter().all(|r| r.backend == want), "{err}");
 }
 
 #[test]
