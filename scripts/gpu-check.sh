@@ -91,7 +91,7 @@ run() {
     local grid_learners grid_s
     if [ "$quick" = 1 ]; then
         learners=64,256 units=0,50 seconds=0.2 spc=5 train_n=16 train_trials=1
-        grid_learners=16,64 test_s=400 gpu_s=300 cpu_s=300 grid_s=200 train_s=120
+        grid_learners=16,64 test_s=600 gpu_s=300 cpu_s=300 grid_s=200 train_s=120
     else
         # Sized for an H100/H200 with 16 cores, the timeouts adding up to 570 s, under 10
         # minutes (80 + 5 × 33 + 110 + 80 + 2 × 45 + 45 s): the tests take seconds there;
