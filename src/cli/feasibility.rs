@@ -62,8 +62,8 @@ pub struct FeasibilityArgs {
     /// drawn once per search from another stream than the margin's starts.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub robust_starts: usize,
-    /// The margin printed for a standing controller: set-point shifts and start perturbations
-    /// of ±DEG.
+    /// The margin printed for the best (or replayed) controller: the four set-point shifts of
+    /// ±DEG, and starts perturbed by up to ±DEG.
     #[arg(long, value_name = "DEG", default_value_t = 2.0)]
     pub margin_deg: f64,
     /// ... from this many perturbed starts (besides the 4 set-point shifts).

@@ -99,6 +99,36 @@ fn the_margin_counts_the_shifts_and_the_seeded_perturbed_starts() {
     );
 }
 
+/// A rise from the seated x(0) exists on the default plant that the learners' `learned`
+/// measure would accept: the kept robust controller (found by `standup feasibility
+/// --robust-deg 3 --robust-starts N`, docs/experiments.md "A rise from perturbed starts")
+/// stands from x(0) and from at least 80 % of 128 starts perturbed by up to ±3°, drawn from a
+/// stream its search never saw (107 of 128 when kept).
+#[test]
+fn a_rise_stands_from_four_in_five_perturbed_starts() {
+    assert_stands("robust_standup_controller.json", Start::Seated);
+    let f = load("robust_standup_controller.json");
+    let p = RobotParams::default();
+    let pl = Plant::new(&p, Switches::default());
+    let deg = std::f64::consts::PI / 180.0;
+    let starts = feasibility::perturbed_starts(&p, Start::Seated, 3.0 * deg, 128, 1);
+    let stood = starts
+        .iter()
+        .filter(|s| feasibility::replay(&pl, s, &f.controller).stood)
+        .count();
+    assert!(
+        stood * 5 >= 128 * 4,
+        "{stood} of 128 perturbed starts stood"
+    );
+    // The first kept rise, searched from x(0) alone, holds from fewer.
+    let old = load("standup_controller.json");
+    let old_stood = starts
+        .iter()
+        .filter(|s| feasibility::replay(&pl, s, &old.controller).stood)
+        .count();
+    assert!(old_stood < stood, "{old_stood} against {stood}");
+}
+
 #[test]
 fn sitting_still_does_not_stand() {
     let p = RobotParams::default();
