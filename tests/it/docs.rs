@@ -291,7 +291,10 @@ fn the_readme_s_commands_run() {
         assert!(script.contains(needed), "the README shows no `{needed}`");
     }
     let dir = tempfile::tempdir().unwrap();
-    std::os::unix::fs::symlink(root().join("examples"), dir.path().join("examples")).unwrap();
+    // The commands run from the repository's root: its example files and fixtures are there.
+    for d in ["examples", "tests"] {
+        std::os::unix::fs::symlink(root().join(d), dir.path().join(d)).unwrap();
+    }
     let bin = Path::new(env!("CARGO_BIN_EXE_standup")).parent().unwrap();
     let path = format!(
         "{}:{}",
