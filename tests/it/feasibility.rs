@@ -129,6 +129,27 @@ fn a_rise_stands_from_four_in_five_perturbed_starts() {
     assert!(old_stood < stood, "{old_stood} against {stood}");
 }
 
+/// Stage B's final rise (from the last sub-goal, (211°, −155°, 5°), at rest) has a rise that
+/// holds from nearly every start perturbed by up to ±3°: the kept controller, found by one
+/// search scored from 16 perturbed starts (`final_rise_controller.json`, docs/learning.md),
+/// stands from its start and from at least 60 of 64 held-out starts (63 when kept).
+#[test]
+fn the_final_rise_stands_from_nearly_every_perturbed_start() {
+    let f = load("final_rise_controller.json");
+    let mut p = RobotParams::default();
+    apply_overrides(&mut p, &f.overrides);
+    let deg = std::f64::consts::PI / 180.0;
+    assert!((p.initial_hip - 211.0 * deg).abs() < 1e-9);
+    let pl = Plant::new(&p, Switches::default());
+    let st = feasibility::start_state(&p, &pl, Start::Seated);
+    assert!(feasibility::replay(&pl, &st, &f.controller).stood);
+    let stood = feasibility::perturbed_starts(&p, Start::Seated, 3.0 * deg, 64, 1)
+        .iter()
+        .filter(|s| feasibility::replay(&pl, s, &f.controller).stood)
+        .count();
+    assert!(stood >= 60, "{stood} of 64 perturbed starts stood");
+}
+
 #[test]
 fn sitting_still_does_not_stand() {
     let p = RobotParams::default();
