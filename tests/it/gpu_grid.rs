@@ -3,6 +3,7 @@
 //! (the pendulum's 15 × 15 grid, the `grid` task's 13,230 units) against the CPU backend's.
 //! These tests fail, not skip, when no adapter exists.
 
+use crate::common::run_to_end;
 use standup::config::{Experiment, TaskKind};
 use standup::gpu::GpuContext;
 use standup::gsbf::{self, angle_diff, GsbfView, BASIS_CUTOFF};
@@ -173,6 +174,40 @@ struct Agreement {
 }
 
 impl Agreement {
+    /// Adds unit k, whose basis values are `b` (CPU, GPU) and whose basis bound is `eps`
+    /// (relative), to the agreement, and its terms of the output bounds: Σ_j |w| |Δb| into
+    /// `dy` and Σ_j |w b| into `wb`. A unit kept on one side only must lie within that bound
+    /// of the cut-off, and counts with its whole value.
+    fn add_unit(
+        &mut self,
+        net: &GsbfView,
+        k: usize,
+        (bc, bg): (f64, f64),
+        eps: f64,
+        dy: &mut [f64],
+        wb: &mut [f64],
+    ) {
+        let big = bc.max(bg);
+        let dk = if (bc == 0.0) != (bg == 0.0) {
+            self.flips += 1;
+            self.basis = self.basis.max((big / BASIS_CUTOFF as f64 - 1.0) / eps);
+            big
+        } else {
+            if big > 0.0 {
+                let diff = (bc - bg).abs();
+                self.basis = self.basis.max(diff / (eps * big));
+                self.basis_rel = self.basis_rel.max(diff / big);
+                self.kept += 1;
+            }
+            eps * big
+        };
+        for j in 0..dy.len() {
+            let w = net.weight(k, j).abs() as f64;
+            dy[j] += w * dk;
+            wb[j] += w * big;
+        }
+    }
+
     fn merge(&mut self, o: Agreement) {
         self.basis = self.basis.max(o.basis);
         self.output = self.output.max(o.output);
@@ -273,28 +308,14 @@ fn separable_agrees_with_generic(
             .sum::<f64>()
             + (d as f64 - 1.0) * U;
         let eps = (eps_e[k] + eps_s + 2.0 * U + eps_sep) * (1.0 + 1e-3);
-        let (bc, bg) = (cpu_b[k] as f64, gpu_b[k] as f64);
-        let big = bc.max(bg);
-        let dk = if (bc == 0.0) != (bg == 0.0) {
-            // Kept on one side only: its value within the bound of the cut-off.
-            a.flips += 1;
-            let over = (big / BASIS_CUTOFF as f64 - 1.0) / eps;
-            a.basis = a.basis.max(over);
-            big
-        } else {
-            let diff = (bc - bg).abs();
-            if big > 0.0 {
-                a.basis = a.basis.max(diff / (eps * big));
-                a.basis_rel = a.basis_rel.max(diff / big);
-                a.kept += 1;
-            }
-            eps * big
-        };
-        for j in 0..no {
-            let w = net.weight(k, j).abs() as f64;
-            dy_bound[j] += w * dk;
-            wb[j] += w * big;
-        }
+        a.add_unit(
+            net,
+            k,
+            (cpu_b[k] as f64, gpu_b[k] as f64),
+            eps,
+            &mut dy_bound,
+            &mut wb,
+        );
     }
     let m = kept_products as f64;
     for j in 0..no {
@@ -369,24 +390,7 @@ fn separable_agrees_with_cpu_separable(
         if big > 0.0 {
             m += 1;
         }
-        let dk = if (bc == 0.0) != (bg == 0.0) {
-            a.flips += 1;
-            a.basis = a.basis.max((big / BASIS_CUTOFF as f64 - 1.0) / eps);
-            big
-        } else {
-            if big > 0.0 {
-                let diff = (bc - bg).abs();
-                a.basis = a.basis.max(diff / (eps * big));
-                a.basis_rel = a.basis_rel.max(diff / big);
-                a.kept += 1;
-            }
-            eps * big
-        };
-        for j in 0..no {
-            let w = net.weight(k, j).abs() as f64;
-            dy[j] += w * dk;
-            wb[j] += w * big;
-        }
+        a.add_unit(net, k, (bc, bg), eps, &mut dy, &mut wb);
     }
     for j in 0..no {
         let bound = dy[j] + (m as f64 + (m as f64 / 64.0).ceil() + 7.0) * U * wb[j];
@@ -720,15 +724,6 @@ fn trials_to_success<T: Task>(pop: &mut Population<T>) -> (Vec<Option<u32>>, usi
         }
     }
     (first, trials, successes)
-}
-
-fn run_to_end<T: Task, B: Backend<T>>(b: &mut B, pop: &mut Population<T>, per_call: u32) {
-    let mut calls = 0;
-    while !pop.all_finished() {
-        b.run(pop, per_call);
-        calls += 1;
-        assert!(calls < 100_000, "the population finishes");
-    }
 }
 
 /// `n` grid learners from seed `seed0`, `trials` trials each (stopping at the first success),

@@ -1,6 +1,7 @@
 //! The WGSL learner against the CPU learner, on whatever adapter wgpu finds (lavapipe in CI).
 //! These tests fail, not skip, when no adapter exists.
 
+use crate::common::run_to_end;
 use standup::gpu::{self, GpuContext};
 use standup::learner::{self, Counters, Hyper, Schedule, TrialEnd};
 use standup::population::{
@@ -504,15 +505,6 @@ fn outcomes<T: Task>(pop: &mut Population<T>) -> (usize, usize, usize) {
         }
     }
     t
-}
-
-fn run_to_end<T: Task, B: Backend<T>>(b: &mut B, pop: &mut Population<T>, per_call: u32) {
-    let mut calls = 0;
-    while !pop.all_finished() {
-        b.run(pop, per_call);
-        calls += 1;
-        assert!(calls < 100_000, "the population finishes");
-    }
 }
 
 fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {

@@ -5,28 +5,32 @@ use crate::common::standup;
 
 const EXPERIMENTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/experiments");
 
-#[test]
-fn stage_a_balance_is_learned_by_at_least_7_of_8_runs_within_150_trials() {
+/// Train `task` with stage file `file` on `seeds` (plus `extra` flags); the runs' records.
+fn train_stage(task: &str, file: &str, seeds: &str, extra: &[&str]) -> Vec<serde_json::Value> {
     let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("a");
-    let o = standup(&[
-        "train",
-        "--task",
-        "plain",
-        "--config",
-        &format!("{EXPERIMENTS}/stage-a-balance.toml"),
-        "--seeds",
-        "0..8",
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let runs = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
-    let records: Vec<serde_json::Value> = runs
+    let out = tmp.path().join(file);
+    let config = format!("{EXPERIMENTS}/{file}.toml");
+    let mut args = vec![
+        "train", "--task", task, "--config", &config, "--seeds", seeds,
+    ];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--quiet", "--out", out.to_str().unwrap()]);
+    let o = standup(&args);
+    assert!(
+        o.status.success(),
+        "{file}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    std::fs::read_to_string(out.join("runs.jsonl"))
+        .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+        .collect()
+}
+
+#[test]
+fn stage_a_balance_is_learned_by_at_least_7_of_8_runs_within_150_trials() {
+    let records = train_stage("plain", "stage-a-balance", "0..8", &[]);
     assert_eq!(records.len(), 8);
     let learned = records.iter().filter(|r| r["learned"] == true).count();
     // 32 of 32 on seeds 0..32 and on 1000..1032; 3 of 32 when the evaluation's perturbed
@@ -43,28 +47,7 @@ fn stage_a_balance_is_learned_by_at_least_7_of_8_runs_within_150_trials() {
 /// Runs learned (greedy, from x(0) and the perturbed starts) by stage file `file` on seeds
 /// 1000..1016 within 600 trials, with the greedy policy standing from x(0) in each.
 fn stage_c_learned_within_600(file: &str) -> usize {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join(file);
-    let o = standup(&[
-        "train",
-        "--task",
-        "hierarchical",
-        "--config",
-        &format!("{EXPERIMENTS}/{file}.toml"),
-        "--seeds",
-        "1000..1016",
-        "--trials",
-        "600",
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let runs = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
-    let records: Vec<serde_json::Value> = runs
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let records = train_stage("hierarchical", file, "1000..1016", &["--trials", "600"]);
     assert_eq!(records.len(), 16);
     let learned: Vec<&serde_json::Value> =
         records.iter().filter(|r| r["learned"] == true).collect();
@@ -98,27 +81,7 @@ fn every_stage_file_trains_its_task() {
         ("hierarchical", "stage-c-imitation"),
         ("plain", "stage-d-plain"),
     ] {
-        let path = format!("{EXPERIMENTS}/{file}.toml");
-        let tmp = tempfile::tempdir().unwrap();
-        let out = tmp.path().join(file);
-        let o = standup(&[
-            "train",
-            "--task",
-            task,
-            "--config",
-            &path,
-            "--seeds",
-            "1",
-            "--trials",
-            "1",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(
-            o.status.success(),
-            "{file}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
+        let records = train_stage(task, file, "1", &["--trials", "1"]);
+        assert_eq!(records.len(), 1, "{file}");
     }
 }
