@@ -701,6 +701,9 @@ pub fn perturbed_starts(
     n: usize,
     seed: u64,
 ) -> Vec<RobotState> {
+    if n == 0 {
+        return Vec::new();
+    }
     let pl = Plant::new(p, Switches::default());
     let st0 = start_state(p, &pl, start);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);

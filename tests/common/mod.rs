@@ -23,3 +23,8 @@ pub fn run_to_end<T: Task, B: Backend<T>>(b: &mut B, pop: &mut Population<T>, pe
         assert!(calls < 100_000, "the population finishes");
     }
 }
+
+/// Whether two intervals (e.g. Wilson intervals) overlap.
+pub fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {
+    a.0 <= b.1 && b.0 <= a.1
+}

@@ -3,11 +3,11 @@
 //! (the pendulum's 15 × 15 grid, the `grid` task's 13,230 units) against the CPU backend's.
 //! These tests fail, not skip, when no adapter exists.
 
-use crate::common::run_to_end;
+use crate::common::{overlap, run_to_end};
 use standup::config::{Experiment, TaskKind};
 use standup::gpu::GpuContext;
 use standup::gsbf::{self, angle_diff, GsbfView, BASIS_CUTOFF};
-use standup::learner::{self, Counters, Hyper, Schedule};
+use standup::learner::{self, Counters, Hyper, Layout, Schedule};
 use standup::population::gpu::{exp_fast_on, GpuBackend, GpuTask};
 use standup::population::{cpu::CpuBackend, Backend, Event, LearnerSpec, Population};
 use standup::report::wilson;
@@ -520,6 +520,29 @@ fn norm_rel(a: &[f32], b: &[f32]) -> f64 {
     diff / scale.max(f64::MIN_POSITIVE)
 }
 
+/// A learner's critic and actor (pair 0) in its network words `nets`.
+fn pair0<'a>(lay: &Layout, nets: &'a [f32], ctr: &Counters) -> (GsbfView<'a>, GsbfView<'a>) {
+    (
+        learner::network(lay, nets, ctr, 0, false),
+        learner::network(lay, nets, ctr, 0, true),
+    )
+}
+
+/// Normwise relative differences of two copies `a`, `b` of a learner's networks (pair 0,
+/// relative to `a`): critic weights, actor weights, critic trace.
+fn differences(lay: &Layout, a: &[f32], b: &[f32], ctr: &Counters) -> [f64; 3] {
+    let ((ca, aa), (cb, ab)) = (pair0(lay, a, ctr), pair0(lay, b, ctr));
+    let (kc, ka) = (ca.count, aa.count * lay.n_act);
+    [
+        norm_rel(&ca.weights[..kc], &cb.weights[..kc]),
+        norm_rel(&aa.weights[..ka], &ab.weights[..ka]),
+        norm_rel(
+            &learner::trace(lay, a, 0)[..kc],
+            &learner::trace(lay, b, 0)[..kc],
+        ),
+    ]
+}
+
 /// The counters of two populations that ran the same steps, but for the trial returns (f32
 /// sums of rewards, which differ by rounding).
 fn same_counters(a: &[Counters], b: &[Counters]) {
@@ -589,14 +612,7 @@ fn one_grid_step_agrees<T: GpuTask + Clone>(
     for i in 0..cpu_pop.len() {
         let ctr = &cpu_pop.counters[i];
         let (na, nb) = (cpu_pop.nets_of(i), gpu_pop.nets_of(i));
-        let (ca, cb) = (
-            learner::network(&lay, na, ctr, 0, false),
-            learner::network(&lay, nb, ctr, 0, false),
-        );
-        let (aa, ab) = (
-            learner::network(&lay, na, ctr, 0, true),
-            learner::network(&lay, nb, ctr, 0, true),
-        );
+        let ((ca, aa), (cb, ab)) = (pair0(&lay, na, ctr), pair0(&lay, nb, ctr));
         assert_eq!(ca.centres, cb.centres, "learner {i}: critic centres");
         assert_eq!(aa.mu, ab.mu, "learner {i}: actor widths");
         let inf = |v: &[f32]| v.iter().fold(0.0f32, |m, x| m.max(x.abs())) as f64;
@@ -625,27 +641,9 @@ fn one_grid_step_agrees<T: GpuTask + Clone>(
             eta_a * dt * 4.0 * (ddelta + delta_a * sb.eps_b) / wa,
             eps_bx,
         ];
-        let parts = [
-            norm_rel(&ca.weights[..kc], &cb.weights[..kc]),
-            norm_rel(&aa.weights[..ka], &ab.weights[..ka]),
-            norm_rel(
-                &learner::trace(&lay, na, 0)[..kc],
-                &learner::trace(&lay, nb, 0)[..kc],
-            ),
-        ];
+        let parts = differences(&lay, na, nb, ctr);
         let nb0 = &before[i * lay.nets_len()..(i + 1) * lay.nets_len()];
-        let (c0, a0) = (
-            learner::network(&lay, nb0, ctr, 0, false),
-            learner::network(&lay, nb0, ctr, 0, true),
-        );
-        let step = [
-            norm_rel(&ca.weights[..kc], &c0.weights[..kc]),
-            norm_rel(&aa.weights[..ka], &a0.weights[..ka]),
-            norm_rel(
-                &learner::trace(&lay, na, 0)[..kc],
-                &learner::trace(&lay, nb0, 0)[..kc],
-            ),
-        ];
+        let step = differences(&lay, na, nb0, ctr);
         for k in 0..3 {
             over[k] = over[k].max(parts[k] / bounds[k] * (1.0 - 1e-3));
             rel[k] = rel[k].max(parts[k]);
@@ -797,27 +795,12 @@ fn grid_run_differences<T: GpuTask + Clone>(
     for i in 0..cpu_pop.len() {
         let ctr = &cpu_pop.counters[i];
         let (na, nb) = (cpu_pop.nets_of(i), gpu_pop.nets_of(i));
-        let (ca, cb) = (
-            learner::network(&lay, na, ctr, 0, false),
-            learner::network(&lay, nb, ctr, 0, false),
-        );
-        let (aa, ab) = (
-            learner::network(&lay, na, ctr, 0, true),
-            learner::network(&lay, nb, ctr, 0, true),
-        );
-        let (kc, ka) = (ca.count, aa.count * lay.n_act);
+        let (ca, _) = pair0(&lay, na, ctr);
         assert!(
-            ca.weights[..kc].iter().any(|&w| w != 0.0),
+            ca.weights[..ca.count].iter().any(|&w| w != 0.0),
             "learner {i} learned"
         );
-        let parts = [
-            norm_rel(&ca.weights[..kc], &cb.weights[..kc]),
-            norm_rel(&aa.weights[..ka], &ab.weights[..ka]),
-            norm_rel(
-                &learner::trace(&lay, na, 0)[..kc],
-                &learner::trace(&lay, nb, 0)[..kc],
-            ),
-        ];
+        let parts = differences(&lay, na, nb, ctr);
         for k in 0..3 {
             rel[k] = rel[k].max(parts[k]);
         }
@@ -886,10 +869,6 @@ fn grid_success_rates_agree_within_their_wilson_intervals_on_32_seeds() {
         // Neither all nor none: the comparison can tell a broken learner from a working one.
         assert!(lc > 4 && lc < 32, "{what}: {lc} of 32 learned on the CPU");
     }
-}
-
-fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {
-    a.0 <= b.1 && b.0 <= a.1
 }
 
 /// Grid learners over a run of many steps, trials ending and restarting: the networks agree

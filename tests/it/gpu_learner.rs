@@ -1,7 +1,7 @@
 //! The WGSL learner against the CPU learner, on whatever adapter wgpu finds (lavapipe in CI).
 //! These tests fail, not skip, when no adapter exists.
 
-use crate::common::run_to_end;
+use crate::common::{overlap, run_to_end};
 use standup::gpu::{self, GpuContext};
 use standup::learner::{self, Counters, Hyper, Schedule, TrialEnd};
 use standup::population::{
@@ -505,10 +505,6 @@ fn outcomes<T: Task>(pop: &mut Population<T>) -> (usize, usize, usize) {
         }
     }
     t
-}
-
-fn overlap(a: (f64, f64), b: (f64, f64)) -> bool {
-    a.0 <= b.1 && b.0 <= a.1
 }
 
 /// Learning on, fixed seeds, small budgets: the two backends' trajectories part (f32
